@@ -1,0 +1,172 @@
+//! Exponential moving average of model weights, with the decay schedule of Diffusion Policy's
+//! `EMAModel`: decay = 1 - (1 + s / inv_gamma)^(-power), clamped to [min_value, max_value],
+//! where s = optimization_step - update_after_step - 1, and 0 while s <= 0.
+
+use std::collections::HashMap;
+
+use burn::module::{ModuleMapper, ModuleVisitor, Param, ParamId};
+use burn::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// Decay schedule of the EMA.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EmaConfig {
+    pub power: f64,
+    pub max_value: f64,
+    pub min_value: f64,
+    pub inv_gamma: f64,
+    pub update_after_step: usize,
+}
+
+impl Default for EmaConfig {
+    fn default() -> Self {
+        Self {
+            power: 0.75,
+            max_value: 0.9999,
+            min_value: 0.0,
+            inv_gamma: 1.0,
+            update_after_step: 0,
+        }
+    }
+}
+
+impl EmaConfig {
+    /// The decay used by the update at `optimization_step` (0 for the first update).
+    pub fn decay(&self, optimization_step: usize) -> f64 {
+        let step = optimization_step as i64 - self.update_after_step as i64 - 1;
+        if step <= 0 {
+            return 0.0;
+        }
+        let value = 1.0 - (1.0 + step as f64 / self.inv_gamma).powf(-self.power);
+        value.clamp(self.min_value, self.max_value)
+    }
+}
+
+/// EMA weights of a module. The averaged copy lives on a device without autodiff.
+#[derive(Debug, Clone)]
+pub struct EmaModel<M: Module> {
+    model: M,
+    config: EmaConfig,
+    optimization_step: usize,
+}
+
+impl<M: Module> EmaModel<M> {
+    /// Starts from a copy of `model` (its parameters keep their ids, which pair them up).
+    pub fn new(model: &M, config: EmaConfig) -> Self {
+        Self {
+            model: model.valid(),
+            config,
+            optimization_step: 0,
+        }
+    }
+
+    /// Resumes with a saved average and step count.
+    pub fn from_parts(model: M, config: EmaConfig, optimization_step: usize) -> Self {
+        Self {
+            model,
+            config,
+            optimization_step,
+        }
+    }
+
+    /// ema = decay * ema + (1 - decay) * current, for every float parameter.
+    pub fn update(&mut self, current: &M) {
+        let decay = self.config.decay(self.optimization_step);
+        let mut collector = ParamCollector::default();
+        current.valid().visit(&mut collector);
+        let mut blender = ParamBlender {
+            current: collector.params,
+            decay,
+        };
+        self.model = self.model.clone().map(&mut blender);
+        self.optimization_step += 1;
+    }
+
+    /// The averaged weights.
+    pub fn model(&self) -> &M {
+        &self.model
+    }
+
+    pub fn optimization_step(&self) -> usize {
+        self.optimization_step
+    }
+
+    /// The decay the next update will use.
+    pub fn next_decay(&self) -> f64 {
+        self.config.decay(self.optimization_step)
+    }
+}
+
+/// Collects every float parameter, flattened, by id.
+#[derive(Default)]
+struct ParamCollector {
+    params: HashMap<ParamId, Tensor<1>>,
+}
+
+impl ModuleVisitor for ParamCollector {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        self.params.insert(param.id, param.val().flatten::<1>(0, D - 1));
+    }
+}
+
+/// Blends each parameter with the collected one of the same id.
+struct ParamBlender {
+    current: HashMap<ParamId, Tensor<1>>,
+    decay: f64,
+}
+
+impl ModuleMapper for ParamBlender {
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        let Some(current) = self.current.remove(&param.id) else {
+            return param;
+        };
+        let decay = self.decay;
+        param.map(|ema| {
+            let current = current.reshape(ema.shape());
+            if decay == 0.0 { current } else { ema * decay + current * (1.0 - decay) }
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn decay_schedule_matches_reference() {
+        let c = EmaConfig::default();
+        assert_eq!(c.decay(0), 0.0);
+        assert_eq!(c.decay(1), 0.0);
+        assert!((c.decay(2) - (1.0 - 2f64.powf(-0.75))).abs() < 1e-12);
+        assert!((c.decay(101) - (1.0 - 101f64.powf(-0.75))).abs() < 1e-12);
+        assert_eq!(c.decay(10_000_000), 0.9999);
+    }
+
+    #[test]
+    fn update_blends_parameters() {
+        use burn::nn::{Linear, LinearConfig};
+        let device = Device::flex();
+        let model: Linear = LinearConfig::new(2, 3).init(&device);
+        let mut ema = EmaModel::new(&model, EmaConfig::default());
+        let doubled = model.clone().map(&mut Scale(2.0));
+        ema.update(&doubled); // decay 0: copies
+        ema.update(&model); // decay 0: copies
+        ema.update(&doubled); // decay 1 - 2^-0.75
+        let d = EmaConfig::default().decay(2) as f32;
+        let w = model.weight.val().into_data().to_vec::<f32>().unwrap_or_default();
+        let e = ema.model().weight.val().into_data().to_vec::<f32>().unwrap_or_default();
+        for (w, e) in w.iter().zip(&e) {
+            let expected = d * w + (1.0 - d) * 2.0 * w;
+            assert!((e - expected).abs() < 1e-6, "{e} vs {expected}");
+        }
+        assert_eq!(ema.optimization_step(), 3);
+    }
+
+    struct Scale(f32);
+    impl ModuleMapper for Scale {
+        fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+            let s = self.0;
+            param.map(|t| t * s)
+        }
+    }
+}

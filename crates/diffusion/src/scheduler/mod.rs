@@ -1,0 +1,226 @@
+//! Noise schedulers of the diffusion head, matched to Hugging Face diffusers 0.43
+//! (`DDPMScheduler`, `DDIMScheduler`) for the configurations Diffusion Policy uses.
+//!
+//! Every scheduler works on (B, T, Da) action chunks and takes its randomness from an RNG that
+//! the caller passes in and seeds.
+
+mod ddim;
+mod ddpm;
+mod schedule;
+
+pub use ddim::Ddim;
+pub use ddpm::Ddpm;
+pub use schedule::{BetaSchedule, NoiseSchedule};
+
+use burn::prelude::*;
+use rand::RngCore;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+use crate::DiffusionError;
+
+/// What the denoising network predicts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PredictionType {
+    /// The added noise (Diffusion Policy's default).
+    Epsilon,
+    /// The clean sample x0.
+    Sample,
+}
+
+/// Which sampler runs the reverse process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SchedulerKind {
+    Ddpm,
+    Ddim,
+}
+
+impl std::str::FromStr for SchedulerKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "ddpm" => Ok(Self::Ddpm),
+            "ddim" => Ok(Self::Ddim),
+            other => Err(format!("unknown scheduler `{other}` (expected ddpm or ddim)")),
+        }
+    }
+}
+
+/// One diffusion step of the reverse process, plus the forward (noising) process for training.
+pub trait NoiseScheduler: Send + Sync + std::fmt::Debug {
+    /// The training schedule (betas, cumulative alphas).
+    fn schedule(&self) -> &NoiseSchedule;
+
+    /// The inference timesteps, in the order they are visited (descending).
+    fn timesteps(&self) -> &[usize];
+
+    /// x_t = sqrt(abar_t) x0 + sqrt(1 - abar_t) noise, with one timestep per batch row.
+    ///
+    /// x0, noise (B, T, Da); timesteps (B) -> (B, T, Da)
+    fn add_noise(&self, x0: Tensor<3>, noise: Tensor<3>, timesteps: &[usize]) -> Tensor<3> {
+        self.schedule().add_noise(x0, noise, timesteps)
+    }
+
+    /// x_t -> x_{t-1} given the network output at timestep `t` (one of [`Self::timesteps`]).
+    ///
+    /// model_output, sample (B, T, Da) -> (B, T, Da)
+    fn step(&self, model_output: Tensor<3>, t: usize, sample: Tensor<3>, rng: &mut dyn RngCore) -> Tensor<3>;
+}
+
+/// Scheduler settings, defaults as in Diffusion Policy's configs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SchedulerConfig {
+    pub kind: SchedulerKind,
+    #[serde(default = "default_train_timesteps")]
+    pub num_train_timesteps: usize,
+    #[serde(default = "default_beta_schedule")]
+    pub beta_schedule: BetaSchedule,
+    #[serde(default = "default_prediction_type")]
+    pub prediction_type: PredictionType,
+    /// Clamp the predicted x0 to [-clip_sample_range, clip_sample_range].
+    #[serde(default = "default_true")]
+    pub clip_sample: bool,
+    #[serde(default = "default_clip_range")]
+    pub clip_sample_range: f32,
+    /// Number of reverse steps at inference.
+    pub inference_steps: usize,
+    /// DDIM only: 0 is deterministic.
+    #[serde(default)]
+    pub eta: f32,
+    /// DDIM only: use alpha_bar = 1 before the first step (diffusers `set_alpha_to_one`).
+    #[serde(default = "default_true")]
+    pub set_alpha_to_one: bool,
+}
+
+fn default_train_timesteps() -> usize {
+    100
+}
+fn default_beta_schedule() -> BetaSchedule {
+    BetaSchedule::SquaredcosCapV2
+}
+fn default_prediction_type() -> PredictionType {
+    PredictionType::Epsilon
+}
+fn default_true() -> bool {
+    true
+}
+fn default_clip_range() -> f32 {
+    1.0
+}
+
+impl SchedulerConfig {
+    /// DDPM as Diffusion Policy trains and samples it: 100 steps each way.
+    pub fn ddpm() -> Self {
+        Self {
+            kind: SchedulerKind::Ddpm,
+            num_train_timesteps: default_train_timesteps(),
+            beta_schedule: default_beta_schedule(),
+            prediction_type: default_prediction_type(),
+            clip_sample: true,
+            clip_sample_range: default_clip_range(),
+            inference_steps: 100,
+            eta: 0.0,
+            set_alpha_to_one: true,
+        }
+    }
+
+    /// DDIM with `inference_steps` deterministic steps over the same training schedule.
+    pub fn ddim(inference_steps: usize) -> Self {
+        Self {
+            kind: SchedulerKind::Ddim,
+            inference_steps,
+            ..Self::ddpm()
+        }
+    }
+
+    /// Refuses settings that cannot run, naming the field.
+    pub fn validate(&self) -> Result<(), DiffusionError> {
+        if self.num_train_timesteps < 2 {
+            return Err(DiffusionError::config("num_train_timesteps", "must be at least 2"));
+        }
+        if self.inference_steps == 0 || self.inference_steps > self.num_train_timesteps {
+            return Err(DiffusionError::config(
+                "inference_steps",
+                format!(
+                    "{} must be in 1..={} (num_train_timesteps)",
+                    self.inference_steps, self.num_train_timesteps
+                ),
+            ));
+        }
+        if !(self.eta >= 0.0 && self.eta.is_finite()) {
+            return Err(DiffusionError::config("eta", format!("{} must be finite and >= 0", self.eta)));
+        }
+        if !(self.clip_sample_range > 0.0) {
+            return Err(DiffusionError::config("clip_sample_range", "must be > 0"));
+        }
+        if let BetaSchedule::Linear { beta_start, beta_end } = self.beta_schedule
+            && !(0.0 < beta_start && beta_start <= beta_end && beta_end < 1.0)
+        {
+            return Err(DiffusionError::config(
+                "beta_schedule",
+                format!("linear betas need 0 < beta_start <= beta_end < 1, got {beta_start}..{beta_end}"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Validates and builds the scheduler this config names.
+    pub fn build(&self) -> Result<Box<dyn NoiseScheduler>, DiffusionError> {
+        self.validate()?;
+        Ok(match self.kind {
+            SchedulerKind::Ddpm => Box::new(Ddpm::new(self)),
+            SchedulerKind::Ddim => Box::new(Ddim::new(self)),
+        })
+    }
+}
+
+/// diffusers' "leading" spacing: (0..N) * (N_train / N), descending.
+pub(crate) fn leading_timesteps(num_train: usize, inference_steps: usize) -> Vec<usize> {
+    let ratio = num_train / inference_steps;
+    (0..inference_steps).rev().map(|i| i * ratio).collect()
+}
+
+/// The network's estimate of x0 at a step with cumulative alpha `alpha_prod_t`, before clipping.
+pub(crate) fn predict_x0(
+    prediction_type: PredictionType,
+    model_output: Tensor<3>,
+    sample: Tensor<3>,
+    alpha_prod_t: f64,
+) -> Tensor<3> {
+    match prediction_type {
+        PredictionType::Epsilon => {
+            let beta_prod_t = 1.0 - alpha_prod_t;
+            (sample - model_output * beta_prod_t.sqrt()) / alpha_prod_t.sqrt()
+        }
+        PredictionType::Sample => model_output,
+    }
+}
+
+/// Standard normal noise of `shape` drawn from `rng` (row-major order).
+pub fn standard_normal<const D: usize>(shape: [usize; D], device: &Device, rng: &mut dyn RngCore) -> Tensor<D> {
+    let n: usize = shape.iter().product();
+    let values: Vec<f32> = (0..n).map(|_| StandardNormal.sample(rng)).collect();
+    Tensor::from_data(TensorData::new(values, shape), device)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn leading_spacing_matches_diffusers() {
+        assert_eq!(leading_timesteps(100, 8), vec![84, 72, 60, 48, 36, 24, 12, 0]);
+        assert_eq!(leading_timesteps(100, 100)[..3], [99, 98, 97]);
+    }
+
+    #[test]
+    fn refuses_bad_inference_steps() {
+        let err = SchedulerConfig::ddim(0).validate().unwrap_err().to_string();
+        assert!(err.contains("inference_steps"), "{err}");
+        let err = SchedulerConfig::ddim(101).validate().unwrap_err().to_string();
+        assert!(err.contains("inference_steps"), "{err}");
+        assert!(SchedulerConfig::ddim(16).validate().is_ok());
+    }
+}
