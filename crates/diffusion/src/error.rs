@@ -13,6 +13,9 @@ pub enum DiffusionError {
         expected: Vec<usize>,
         found: Vec<usize>,
     },
+    /// A weight file that does not fit the model.
+    #[error("cannot load weights from {origin}: {reason}")]
+    Checkpoint { origin: String, reason: String },
 }
 
 impl DiffusionError {

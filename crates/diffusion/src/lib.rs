@@ -20,4 +20,4 @@ pub use scheduler::{
     BetaSchedule, Ddim, Ddpm, NoiseSchedule, NoiseScheduler, PredictionType, SchedulerConfig,
     SchedulerKind,
 };
-pub use unet::{ConditionalUnet1D, FilmCache, UnetConfig, UnetPreset};
+pub use unet::{ConditionalUnet1D, FilmCache, StateDictSource, UnetConfig, UnetPreset};

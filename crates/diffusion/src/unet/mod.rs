@@ -9,10 +9,12 @@
 
 mod blocks;
 mod config;
+mod import;
 mod model;
 mod step_embedding;
 
 pub use blocks::{Conv1dBlock, FilmResidualBlock};
+pub use import::StateDictSource;
 pub use config::{UnetConfig, UnetPreset};
 pub use model::{ConditionalUnet1D, FilmCache, UnetParamCounts};
 pub use step_embedding::{StepEncoder, sinusoidal_embedding};

@@ -1,0 +1,113 @@
+//! DDPM and DDIM against diffusers 0.43 (fixture: tools/golden/make_fixtures.py).
+//! Tolerances: schedule values 1e-6 relative; one step's result 1e-5 absolute.
+
+mod common;
+
+use std::collections::HashMap;
+
+use burn::prelude::*;
+use common::{Array, load, max_abs_diff, values};
+use sp_diffusion::{
+    BetaSchedule, Ddim, Ddpm, NoiseSchedule, NoiseScheduler, PredictionType, SchedulerConfig,
+};
+
+fn fixture() -> HashMap<String, Array> {
+    load("schedulers.safetensors")
+}
+
+fn assert_close_rel(found: &[f32], expected: &[f32], rel: f32, what: &str) {
+    assert_eq!(found.len(), expected.len(), "{what}: length");
+    for (i, (a, b)) in found.iter().zip(expected).enumerate() {
+        assert!((a - b).abs() <= rel * b.abs().max(1e-6), "{what}[{i}]: {a} vs {b}");
+    }
+}
+
+fn assert_step(found: Tensor<3>, expected: &Array, what: &str) {
+    let err = max_abs_diff(&values(found), &expected.f32());
+    assert!(err < 1e-5, "{what}: max abs error {err}");
+}
+
+#[test]
+fn schedules_match() {
+    let f = fixture();
+    let cos = NoiseSchedule::new(BetaSchedule::SquaredcosCapV2, 100);
+    assert_close_rel(&cos.betas, &f["squaredcos.betas"].f32(), 1e-6, "squaredcos betas");
+    assert_close_rel(&cos.alphas_cumprod, &f["squaredcos.alphas_cumprod"].f32(), 1e-6, "squaredcos alphas_cumprod");
+    let lin = NoiseSchedule::new(BetaSchedule::Linear { beta_start: 1e-4, beta_end: 0.02 }, 100);
+    assert_close_rel(&lin.betas, &f["linear.betas"].f32(), 1e-6, "linear betas");
+    assert_close_rel(&lin.alphas_cumprod, &f["linear.alphas_cumprod"].f32(), 1e-6, "linear alphas_cumprod");
+}
+
+#[test]
+fn add_noise_matches() {
+    let f = fixture();
+    let device = Device::flex();
+    let s = SchedulerConfig::ddpm().build().unwrap();
+    let t = f["add_noise.timesteps"].usize();
+    let out = s.add_noise(f["x0"].tensor(&device), f["noise"].tensor(&device), &t);
+    assert_step(out, &f["add_noise.result"], "add_noise");
+}
+
+fn with_prediction(mut config: SchedulerConfig, prediction: &str) -> SchedulerConfig {
+    config.prediction_type = match prediction {
+        "epsilon" => PredictionType::Epsilon,
+        _ => PredictionType::Sample,
+    };
+    config
+}
+
+#[test]
+fn ddpm_steps_match() {
+    let f = fixture();
+    let device = Device::flex();
+    let mut checked = 0;
+    for prediction in ["epsilon", "sample"] {
+        for steps in [100, 10] {
+            let mut config = with_prediction(SchedulerConfig::ddpm(), prediction);
+            config.inference_steps = steps;
+            let ddpm = Ddpm::new(&config);
+            let prefix = format!("ddpm.{prediction}.{steps}");
+            assert_eq!(ddpm.timesteps(), f[&format!("{prefix}.timesteps")].usize().as_slice(), "{prefix} timesteps");
+            for (name, expected) in f.iter().filter(|(k, _)| k.starts_with(&format!("{prefix}.t")) && k.ends_with(".prev")) {
+                let t: usize = name[prefix.len() + 2..name.len() - 5].parse().expect("timestep in key");
+                let noise = f[&name.replace(".prev", ".noise")].tensor(&device);
+                let out = ddpm.step_with_noise(f["model_output"].tensor(&device), t, f["sample"].tensor(&device), noise);
+                assert_step(out, expected, name);
+                checked += 1;
+            }
+        }
+    }
+    assert_eq!(checked, 12);
+}
+
+#[test]
+fn ddim_steps_match() {
+    let f = fixture();
+    let device = Device::flex();
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
+    let mut checked = 0;
+    for prediction in ["epsilon", "sample"] {
+        for steps in [8, 16] {
+            let config = with_prediction(SchedulerConfig::ddim(steps), prediction);
+            let ddim = config.build().unwrap();
+            let prefix = format!("ddim.{prediction}.{steps}");
+            assert_eq!(ddim.timesteps(), f[&format!("{prefix}.timesteps")].usize().as_slice(), "{prefix} timesteps");
+            for (name, expected) in f.iter().filter(|(k, _)| k.starts_with(&format!("{prefix}.t")) && k.ends_with(".prev")) {
+                let t: usize = name[prefix.len() + 2..name.len() - 5].parse().expect("timestep in key");
+                let out = ddim.step(f["model_output"].tensor(&device), t, f["sample"].tensor(&device), &mut rng);
+                assert_step(out, expected, name);
+                checked += 1;
+            }
+        }
+    }
+    assert_eq!(checked, 12);
+    let mut config = SchedulerConfig::ddim(8);
+    config.eta = 0.5;
+    let out = Ddim::new(&config).step_with_noise(
+        f["model_output"].tensor(&device),
+        48,
+        f["sample"].tensor(&device),
+        f["ddim.eta0.5.t48.noise"].tensor(&device),
+    );
+    assert_step(out, &f["ddim.eta0.5.t48.prev"], "ddim eta 0.5");
+}
