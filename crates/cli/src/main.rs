@@ -1,1 +1,33 @@
-fn main() {}
+//! `stereopolicy`: the command-line entry point of StereoPolicy-rs.
+
+mod bench;
+mod inspect;
+mod plot;
+mod train_synthetic;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "stereopolicy", version, about = "Stereo visuomotor diffusion policies in Rust")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Print a configuration's structure as JSON (parameter counts, schedules).
+    Inspect(inspect::InspectArgs),
+    /// Train a low-dim diffusion policy on synthetic reaching trajectories and evaluate it.
+    TrainSynthetic(train_synthetic::TrainSyntheticArgs),
+    /// Measure latency and throughput; prints a table.
+    Bench(bench::BenchArgs),
+}
+
+fn main() -> anyhow::Result<()> {
+    match Cli::parse().command {
+        Command::Inspect(args) => inspect::run(args),
+        Command::TrainSynthetic(args) => train_synthetic::run(args),
+        Command::Bench(args) => bench::run(args),
+    }
+}

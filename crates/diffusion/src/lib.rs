@@ -9,15 +9,17 @@
 //! Shapes follow the project glossary (ARCHITECTURE.md): B batch, T horizon, Da action dim,
 //! G global condition dim.
 
+pub mod denoise;
 pub mod ema;
 pub mod error;
 pub mod scheduler;
 pub mod unet;
 
+pub use denoise::{denoising_loss, sample_chunk};
 pub use ema::{EmaConfig, EmaModel};
 pub use error::DiffusionError;
 pub use scheduler::{
     BetaSchedule, Ddim, Ddpm, NoiseSchedule, NoiseScheduler, PredictionType, SchedulerConfig,
-    SchedulerKind,
+    SchedulerKind, standard_normal,
 };
 pub use unet::{ConditionalUnet1D, FilmCache, StateDictSource, UnetConfig, UnetPreset};

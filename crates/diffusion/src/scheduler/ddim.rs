@@ -79,6 +79,10 @@ impl NoiseScheduler for Ddim {
         &self.schedule
     }
 
+    fn prediction_type(&self) -> PredictionType {
+        self.prediction_type
+    }
+
     fn timesteps(&self) -> &[usize] {
         &self.timesteps
     }

@@ -73,6 +73,10 @@ impl NoiseScheduler for Ddpm {
         &self.schedule
     }
 
+    fn prediction_type(&self) -> PredictionType {
+        self.prediction_type
+    }
+
     fn timesteps(&self) -> &[usize] {
         &self.timesteps
     }

@@ -53,6 +53,9 @@ pub trait NoiseScheduler: Send + Sync + std::fmt::Debug {
     /// The training schedule (betas, cumulative alphas).
     fn schedule(&self) -> &NoiseSchedule;
 
+    /// What the network is trained to predict.
+    fn prediction_type(&self) -> PredictionType;
+
     /// The inference timesteps, in the order they are visited (descending).
     fn timesteps(&self) -> &[usize];
 

@@ -1,0 +1,63 @@
+//! `stereopolicy inspect`: configurations as JSON, so users can check them against the paper
+//! and the reference implementation.
+
+use anyhow::Context;
+use burn::prelude::*;
+use clap::{Args, Subcommand};
+use serde_json::json;
+use sp_diffusion::{SchedulerConfig, SchedulerKind, UnetConfig, UnetPreset};
+
+#[derive(Args)]
+pub struct InspectArgs {
+    #[command(subcommand)]
+    what: What,
+}
+
+#[derive(Subcommand)]
+enum What {
+    /// Parameter count of each UNet component and the total.
+    Unet {
+        #[arg(long, default_value = "cpu-small")]
+        preset: UnetPreset,
+        #[arg(long)]
+        action_dim: usize,
+        /// Global condition dimension (observation features of all To steps).
+        #[arg(long)]
+        cond_dim: usize,
+        #[arg(long, default_value_t = 16)]
+        horizon: usize,
+    },
+    /// Betas, cumulative alphas and inference timesteps of a scheduler.
+    Scheduler {
+        #[arg(long, default_value = "ddpm")]
+        kind: SchedulerKind,
+        #[arg(long, default_value_t = 100)]
+        inference_steps: usize,
+    },
+}
+
+pub fn run(args: InspectArgs) -> anyhow::Result<()> {
+    let value = match args.what {
+        What::Unet { preset, action_dim, cond_dim, horizon } => {
+            let config = UnetConfig {
+                horizon,
+                ..UnetConfig::preset(preset, action_dim, cond_dim)
+            };
+            let model = config.init(&Device::flex()).context("building the UNet")?;
+            json!({ "config": config, "params": model.param_counts() })
+        }
+        What::Scheduler { kind, inference_steps } => {
+            let config = SchedulerConfig { kind, inference_steps, ..SchedulerConfig::ddpm() };
+            let scheduler = config.build().context("building the scheduler")?;
+            let schedule = scheduler.schedule();
+            json!({
+                "config": config,
+                "betas": schedule.betas,
+                "alphas_cumprod": schedule.alphas_cumprod,
+                "timesteps": scheduler.timesteps(),
+            })
+        }
+    };
+    println!("{}", serde_json::to_string_pretty(&value)?);
+    Ok(())
+}
