@@ -53,7 +53,13 @@ fn median_ms(repeats: usize, mut f: impl FnMut()) -> f64 {
 }
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
-    let BenchWhat::Unet { preset, action_dim, cond_dim, repeats, pytorch } = args.what;
+    let BenchWhat::Unet {
+        preset,
+        action_dim,
+        cond_dim,
+        repeats,
+        pytorch,
+    } = args.what;
     let device = Device::flex();
     let config = UnetConfig::preset(preset, action_dim, cond_dim);
     let unet = config.init(&device)?;
@@ -72,9 +78,16 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         sync(unet.forward_cached(sample.clone(), t.clone(), &cache));
     });
     let mut sampling = Vec::new();
-    for (name, scheduler) in [("ddpm-100", SchedulerConfig::ddpm()), ("ddim-8", SchedulerConfig::ddim(8))] {
+    for (name, scheduler) in [
+        ("ddpm-100", SchedulerConfig::ddpm()),
+        ("ddim-8", SchedulerConfig::ddim(8)),
+    ] {
         let scheduler = scheduler.build()?;
-        let n = if name == "ddpm-100" { sample_repeats } else { repeats };
+        let n = if name == "ddpm-100" {
+            sample_repeats
+        } else {
+            repeats
+        };
         let ms = median_ms(n, || {
             sync(sample_chunk(&unet, scheduler.as_ref(), cond.clone(), &mut rng));
         });
@@ -84,7 +97,11 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         ("forward (uncached), batch 1".into(), forward),
         ("denoising step (FiLM cached), batch 1".into(), cached),
     ];
-    rows.extend(sampling.iter().map(|(n, ms)| (format!("sample chunk {n}, batch 1"), *ms)));
+    rows.extend(
+        sampling
+            .iter()
+            .map(|(n, ms)| (format!("sample chunk {n}, batch 1"), *ms)),
+    );
 
     let reference = match pytorch {
         Some(python) => Some(run_pytorch(&python, preset, action_dim, cond_dim, repeats)?),
@@ -106,7 +123,10 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
                 let py_ms = py.get(key).and_then(Value::as_f64).unwrap_or(f64::NAN);
                 println!("| {name} | {ms:.2} | {py_ms:.2} | {:.2} |", ms / py_ms);
             }
-            println!("(PyTorch: {}; the reference has no FiLM cache, so its step time is its forward)", py["torch"]);
+            println!(
+                "(PyTorch: {}; the reference has no FiLM cache, so its step time is its forward)",
+                py["torch"]
+            );
         }
         None => {
             println!("| measurement | burn ms (median) |");
@@ -119,18 +139,33 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn run_pytorch(python: &PathBuf, preset: UnetPreset, action_dim: usize, cond_dim: usize, repeats: usize) -> anyhow::Result<Value> {
+fn run_pytorch(
+    python: &PathBuf,
+    preset: UnetPreset,
+    action_dim: usize,
+    cond_dim: usize,
+    repeats: usize,
+) -> anyhow::Result<Value> {
     let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../bench/unet_pytorch.py");
     let preset = serde_json::to_value(preset)?;
     let output = Command::new(python)
         .arg(&script)
         .args(["--preset", preset.as_str().unwrap_or("cpu-small")])
-        .args(["--action-dim", &action_dim.to_string(), "--cond-dim", &cond_dim.to_string()])
+        .args([
+            "--action-dim",
+            &action_dim.to_string(),
+            "--cond-dim",
+            &cond_dim.to_string(),
+        ])
         .args(["--repeats", &repeats.to_string()])
         .output()
         .with_context(|| format!("running {} {}", python.display(), script.display()))?;
     if !output.status.success() {
-        bail!("{} failed: {}", script.display(), String::from_utf8_lossy(&output.stderr));
+        bail!(
+            "{} failed: {}",
+            script.display(),
+            String::from_utf8_lossy(&output.stderr)
+        );
     }
     let stdout = String::from_utf8_lossy(&output.stdout);
     let last = stdout.lines().last().unwrap_or_default();

@@ -38,7 +38,12 @@ enum What {
 
 pub fn run(args: InspectArgs) -> anyhow::Result<()> {
     let value = match args.what {
-        What::Unet { preset, action_dim, cond_dim, horizon } => {
+        What::Unet {
+            preset,
+            action_dim,
+            cond_dim,
+            horizon,
+        } => {
             let config = UnetConfig {
                 horizon,
                 ..UnetConfig::preset(preset, action_dim, cond_dim)
@@ -46,8 +51,15 @@ pub fn run(args: InspectArgs) -> anyhow::Result<()> {
             let model = config.init(&Device::flex()).context("building the UNet")?;
             json!({ "config": config, "params": model.param_counts() })
         }
-        What::Scheduler { kind, inference_steps } => {
-            let config = SchedulerConfig { kind, inference_steps, ..SchedulerConfig::ddpm() };
+        What::Scheduler {
+            kind,
+            inference_steps,
+        } => {
+            let config = SchedulerConfig {
+                kind,
+                inference_steps,
+                ..SchedulerConfig::ddpm()
+            };
             let scheduler = config.build().context("building the scheduler")?;
             let schedule = scheduler.schedule();
             json!({

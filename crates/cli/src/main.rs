@@ -8,7 +8,11 @@ mod train_synthetic;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "stereopolicy", version, about = "Stereo visuomotor diffusion policies in Rust")]
+#[command(
+    name = "stereopolicy",
+    version,
+    about = "Stereo visuomotor diffusion policies in Rust"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

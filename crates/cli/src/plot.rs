@@ -2,7 +2,11 @@
 
 /// A log-scale line chart of `values`, `width` x `height` characters, with axis labels.
 pub fn ascii_log_curve(values: &[f32], width: usize, height: usize) -> String {
-    let finite: Vec<f32> = values.iter().copied().filter(|v| v.is_finite() && *v > 0.0).collect();
+    let finite: Vec<f32> = values
+        .iter()
+        .copied()
+        .filter(|v| v.is_finite() && *v > 0.0)
+        .collect();
     if finite.is_empty() || width == 0 || height < 2 {
         return String::from("(no data)\n");
     }
@@ -10,11 +14,16 @@ pub fn ascii_log_curve(values: &[f32], width: usize, height: usize) -> String {
     let bins: Vec<f32> = (0..width.min(finite.len()))
         .map(|i| {
             let n = finite.len();
-            let (a, b) = (i * n / width.min(n), ((i + 1) * n / width.min(n)).max(i * n / width.min(n) + 1));
+            let (a, b) = (
+                i * n / width.min(n),
+                ((i + 1) * n / width.min(n)).max(i * n / width.min(n) + 1),
+            );
             finite[a..b].iter().sum::<f32>() / (b - a) as f32
         })
         .collect();
-    let (lo, hi) = bins.iter().fold((f32::INFINITY, 0f32), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+    let (lo, hi) = bins
+        .iter()
+        .fold((f32::INFINITY, 0f32), |(lo, hi), &v| (lo.min(v), hi.max(v)));
     let (llo, lhi) = (lo.log10(), hi.log10().max(lo.log10() + 1e-6));
     let row_of = |v: f32| (((lhi - v.log10()) / (lhi - llo)) * (height - 1) as f32).round() as usize;
     let mut out = String::new();
@@ -27,7 +36,12 @@ pub fn ascii_log_curve(values: &[f32], width: usize, height: usize) -> String {
         out.push('\n');
     }
     out.push_str(&format!("{:>9} +{}\n", "", "-".repeat(bins.len())));
-    out.push_str(&format!("{:>11}step 0{:>w$}\n", "", values.len(), w = bins.len().saturating_sub(6)));
+    out.push_str(&format!(
+        "{:>11}step 0{:>w$}\n",
+        "",
+        values.len(),
+        w = bins.len().saturating_sub(6)
+    ));
     out
 }
 

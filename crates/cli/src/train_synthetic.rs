@@ -62,13 +62,25 @@ fn parse_prediction(s: &str) -> Result<PredictionType, String> {
 pub fn run(args: TrainSyntheticArgs) -> anyhow::Result<()> {
     let device = Device::flex();
     let (obs_steps, horizon) = (2, 16);
-    let train = SyntheticTrajectories::generate(args.episodes, args.episode_len, obs_steps, horizon, args.seed);
-    let held_out = SyntheticTrajectories::generate(args.eval_episodes, args.episode_len, obs_steps, horizon, args.seed + 1_000_003);
+    let train =
+        SyntheticTrajectories::generate(args.episodes, args.episode_len, obs_steps, horizon, args.seed);
+    let held_out = SyntheticTrajectories::generate(
+        args.eval_episodes,
+        args.episode_len,
+        obs_steps,
+        horizon,
+        args.seed + 1_000_003,
+    );
     let obs_norm = LinearNormalizer::fit("observation.state", train.obs_rows(), OBS_DIM, &[])?;
     let act_norm = LinearNormalizer::fit("action", train.action_rows(), ACTION_DIM, &[])?;
     let mut config = LowDimPolicyConfig::new(OBS_DIM, ACTION_DIM, args.preset);
     config.scheduler.prediction_type = args.prediction;
-    let policy = LowDimPolicy::new(config.clone(), obs_norm, act_norm.clone(), &device.clone().autodiff())?;
+    let policy = LowDimPolicy::new(
+        config.clone(),
+        obs_norm,
+        act_norm.clone(),
+        &device.clone().autodiff(),
+    )?;
     println!(
         "train-synthetic: {} windows from {} trajectories, UNet {:?} ({} parameters), {} steps of batch {}",
         train.len(),
@@ -90,21 +102,36 @@ pub fn run(args: TrainSyntheticArgs) -> anyhow::Result<()> {
     let (_, ema, report) = fit_low_dim(policy, &train, &fit, Some(&bar))?;
     bar.finish();
 
-    println!("\nloss (log scale, mean per bin):\n{}", ascii_log_curve(&report.losses, 60, 10));
+    println!(
+        "\nloss (log scale, mean per bin):\n{}",
+        ascii_log_curve(&report.losses, 60, 10)
+    );
     let mut rows = Vec::new();
     let indices: Vec<usize> = (0..held_out.len()).collect();
     let (obs, actions) = held_out.batch(&indices, &device);
     for (name, scheduler) in [
         ("DDPM-100", config.scheduler.clone()),
-        ("DDIM-16", SchedulerConfig { prediction_type: args.prediction, ..SchedulerConfig::ddim(16) }),
+        (
+            "DDIM-16",
+            SchedulerConfig {
+                prediction_type: args.prediction,
+                ..SchedulerConfig::ddim(16)
+            },
+        ),
     ] {
         let policy = ema.model().clone().with_scheduler(scheduler)?;
         let mut rng = ChaCha8Rng::seed_from_u64(args.seed + 7);
         let sampled = policy.sample(obs.clone(), &mut rng)?;
-        let err = (act_norm.normalize(sampled) - act_norm.normalize(actions.clone())).abs().mean().into_scalar::<f32>();
+        let err = (act_norm.normalize(sampled) - act_norm.normalize(actions.clone()))
+            .abs()
+            .mean()
+            .into_scalar::<f32>();
         rows.push((name, err));
     }
-    println!("held-out chunks ({} windows): mean abs error in normalised units", held_out.len());
+    println!(
+        "held-out chunks ({} windows): mean abs error in normalised units",
+        held_out.len()
+    );
     println!("| sampler  | error  |\n|----------|--------|");
     for (name, err) in &rows {
         println!("| {name:<8} | {err:.4} |");
@@ -114,12 +141,13 @@ pub fn run(args: TrainSyntheticArgs) -> anyhow::Result<()> {
         report.wall_secs,
         report.samples_per_sec,
         report.losses.first().copied().unwrap_or(f32::NAN),
-        report.losses.iter().rev().take(50).sum::<f32>() / report.losses.len().min(50).max(1) as f32
+        report.losses.iter().rev().take(50).sum::<f32>() / report.losses.len().clamp(1, 50) as f32
     );
 
     fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let metrics_path = args.out.join("metrics.jsonl");
-    let mut metrics = fs::File::create(&metrics_path).with_context(|| format!("creating {}", metrics_path.display()))?;
+    let mut metrics =
+        fs::File::create(&metrics_path).with_context(|| format!("creating {}", metrics_path.display()))?;
     for (step, loss) in report.losses.iter().enumerate() {
         writeln!(metrics, "{}", json!({"step": step, "loss": loss}))?;
     }
@@ -130,7 +158,10 @@ pub fn run(args: TrainSyntheticArgs) -> anyhow::Result<()> {
         "samples_per_sec": report.samples_per_sec,
         "held_out_error": rows.iter().map(|(n, e)| json!({"sampler": n, "mean_abs_error": e})).collect::<Vec<_>>(),
     });
-    fs::write(args.out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
+    fs::write(
+        args.out.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?,
+    )?;
     println!("wrote {}", args.out.display());
     Ok(())
 }

@@ -1,11 +1,11 @@
 //! The two uses of a noise-prediction network: the training loss and the reverse process.
 
 use burn::prelude::*;
-use rand::RngCore;
 use rand::Rng;
+use rand::RngCore;
 
-use crate::scheduler::{NoiseScheduler, PredictionType, standard_normal};
 use crate::ConditionalUnet1D;
+use crate::scheduler::{NoiseScheduler, PredictionType, standard_normal};
 
 /// Diffusion training loss: noise the clean chunk at a uniformly drawn timestep per sample,
 /// predict the noise (or x0), MSE over all T x Da entries.

@@ -123,7 +123,11 @@ impl ModuleMapper for ParamBlender {
         let decay = self.decay;
         param.map(|ema| {
             let current = current.reshape(ema.shape());
-            if decay == 0.0 { current } else { ema * decay + current * (1.0 - decay) }
+            if decay == 0.0 {
+                current
+            } else {
+                ema * decay + current * (1.0 - decay)
+            }
         })
     }
 }
@@ -153,8 +157,19 @@ mod tests {
         ema.update(&model); // decay 0: copies
         ema.update(&doubled); // decay 1 - 2^-0.75
         let d = EmaConfig::default().decay(2) as f32;
-        let w = model.weight.val().into_data().try_to_vec::<f32>().unwrap_or_default();
-        let e = ema.model().weight.val().into_data().try_to_vec::<f32>().unwrap_or_default();
+        let w = model
+            .weight
+            .val()
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap_or_default();
+        let e = ema
+            .model()
+            .weight
+            .val()
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap_or_default();
         for (w, e) in w.iter().zip(&e) {
             let expected = d * w + (1.0 - d) * 2.0 * w;
             assert!((e - expected).abs() < 1e-6, "{e} vs {expected}");

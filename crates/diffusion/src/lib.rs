@@ -19,7 +19,7 @@ pub use denoise::{denoising_loss, sample_chunk};
 pub use ema::{EmaConfig, EmaModel};
 pub use error::DiffusionError;
 pub use scheduler::{
-    BetaSchedule, Ddim, Ddpm, NoiseSchedule, NoiseScheduler, PredictionType, SchedulerConfig,
-    SchedulerKind, standard_normal,
+    BetaSchedule, Ddim, Ddpm, NoiseSchedule, NoiseScheduler, PredictionType, SchedulerConfig, SchedulerKind,
+    standard_normal,
 };
 pub use unet::{ConditionalUnet1D, FilmCache, StateDictSource, UnetConfig, UnetPreset};

@@ -1,5 +1,6 @@
 //! DDPM and DDIM against diffusers 0.43 (fixture: tools/golden/make_fixtures.py).
 //! Tolerances: schedule values 1e-6 relative; one step's result 1e-5 absolute.
+#![allow(clippy::unwrap_used)] // a failing unwrap is a failing test
 
 mod common;
 
@@ -18,7 +19,10 @@ fn fixture() -> HashMap<String, Array> {
 fn assert_close_rel(found: &[f32], expected: &[f32], rel: f32, what: &str) {
     assert_eq!(found.len(), expected.len(), "{what}: length");
     for (i, (a, b)) in found.iter().zip(expected).enumerate() {
-        assert!((a - b).abs() <= rel * b.abs().max(1e-6), "{what}[{i}]: {a} vs {b}");
+        assert!(
+            (a - b).abs() <= rel * b.abs().max(1e-6),
+            "{what}[{i}]: {a} vs {b}"
+        );
     }
 }
 
@@ -32,10 +36,26 @@ fn schedules_match() {
     let f = fixture();
     let cos = NoiseSchedule::new(BetaSchedule::SquaredcosCapV2, 100);
     assert_close_rel(&cos.betas, &f["squaredcos.betas"].f32(), 1e-6, "squaredcos betas");
-    assert_close_rel(&cos.alphas_cumprod, &f["squaredcos.alphas_cumprod"].f32(), 1e-6, "squaredcos alphas_cumprod");
-    let lin = NoiseSchedule::new(BetaSchedule::Linear { beta_start: 1e-4, beta_end: 0.02 }, 100);
+    assert_close_rel(
+        &cos.alphas_cumprod,
+        &f["squaredcos.alphas_cumprod"].f32(),
+        1e-6,
+        "squaredcos alphas_cumprod",
+    );
+    let lin = NoiseSchedule::new(
+        BetaSchedule::Linear {
+            beta_start: 1e-4,
+            beta_end: 0.02,
+        },
+        100,
+    );
     assert_close_rel(&lin.betas, &f["linear.betas"].f32(), 1e-6, "linear betas");
-    assert_close_rel(&lin.alphas_cumprod, &f["linear.alphas_cumprod"].f32(), 1e-6, "linear alphas_cumprod");
+    assert_close_rel(
+        &lin.alphas_cumprod,
+        &f["linear.alphas_cumprod"].f32(),
+        1e-6,
+        "linear alphas_cumprod",
+    );
 }
 
 #[test]
@@ -67,11 +87,25 @@ fn ddpm_steps_match() {
             config.inference_steps = steps;
             let ddpm = Ddpm::new(&config);
             let prefix = format!("ddpm.{prediction}.{steps}");
-            assert_eq!(ddpm.timesteps(), f[&format!("{prefix}.timesteps")].usize().as_slice(), "{prefix} timesteps");
-            for (name, expected) in f.iter().filter(|(k, _)| k.starts_with(&format!("{prefix}.t")) && k.ends_with(".prev")) {
-                let t: usize = name[prefix.len() + 2..name.len() - 5].parse().expect("timestep in key");
+            assert_eq!(
+                ddpm.timesteps(),
+                f[&format!("{prefix}.timesteps")].usize().as_slice(),
+                "{prefix} timesteps"
+            );
+            for (name, expected) in f
+                .iter()
+                .filter(|(k, _)| k.starts_with(&format!("{prefix}.t")) && k.ends_with(".prev"))
+            {
+                let t: usize = name[prefix.len() + 2..name.len() - 5]
+                    .parse()
+                    .expect("timestep in key");
                 let noise = f[&name.replace(".prev", ".noise")].tensor(&device);
-                let out = ddpm.step_with_noise(f["model_output"].tensor(&device), t, f["sample"].tensor(&device), noise);
+                let out = ddpm.step_with_noise(
+                    f["model_output"].tensor(&device),
+                    t,
+                    f["sample"].tensor(&device),
+                    noise,
+                );
                 assert_step(out, expected, name);
                 checked += 1;
             }
@@ -91,10 +125,24 @@ fn ddim_steps_match() {
             let config = with_prediction(SchedulerConfig::ddim(steps), prediction);
             let ddim = config.build().unwrap();
             let prefix = format!("ddim.{prediction}.{steps}");
-            assert_eq!(ddim.timesteps(), f[&format!("{prefix}.timesteps")].usize().as_slice(), "{prefix} timesteps");
-            for (name, expected) in f.iter().filter(|(k, _)| k.starts_with(&format!("{prefix}.t")) && k.ends_with(".prev")) {
-                let t: usize = name[prefix.len() + 2..name.len() - 5].parse().expect("timestep in key");
-                let out = ddim.step(f["model_output"].tensor(&device), t, f["sample"].tensor(&device), &mut rng);
+            assert_eq!(
+                ddim.timesteps(),
+                f[&format!("{prefix}.timesteps")].usize().as_slice(),
+                "{prefix} timesteps"
+            );
+            for (name, expected) in f
+                .iter()
+                .filter(|(k, _)| k.starts_with(&format!("{prefix}.t")) && k.ends_with(".prev"))
+            {
+                let t: usize = name[prefix.len() + 2..name.len() - 5]
+                    .parse()
+                    .expect("timestep in key");
+                let out = ddim.step(
+                    f["model_output"].tensor(&device),
+                    t,
+                    f["sample"].tensor(&device),
+                    &mut rng,
+                );
                 assert_step(out, expected, name);
                 checked += 1;
             }

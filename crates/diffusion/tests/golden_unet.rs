@@ -1,5 +1,6 @@
 //! ConditionalUnet1D against the PyTorch reference (fixture: tools/golden/make_fixtures.py).
 //! Tolerance: max abs error 1e-4 on the output (the reference output is computed in f64).
+#![allow(clippy::unwrap_used)] // a failing unwrap is a failing test
 
 mod common;
 
@@ -90,5 +91,8 @@ fn wrong_shape_is_named() {
         .load_reference_state_dict(StateDictSource::Bytes(serialize_f32(&reference_state_dict(&f))))
         .unwrap_err()
         .to_string();
-    assert!(err.contains("cond_encoder") && err.to_lowercase().contains("shape"), "{err}");
+    assert!(
+        err.contains("cond_encoder") && err.to_lowercase().contains("shape"),
+        "{err}"
+    );
 }

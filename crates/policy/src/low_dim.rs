@@ -9,8 +9,7 @@ use burn::prelude::*;
 use rand::RngCore;
 use serde::{Deserialize, Serialize};
 use sp_diffusion::{
-    ConditionalUnet1D, NoiseScheduler, SchedulerConfig, UnetConfig, UnetPreset, denoising_loss,
-    sample_chunk,
+    ConditionalUnet1D, NoiseScheduler, SchedulerConfig, UnetConfig, UnetPreset, denoising_loss, sample_chunk,
 };
 
 use crate::{LinearNormalizer, PolicyError};
@@ -143,7 +142,9 @@ impl LowDimPolicy {
         {
             return Err(PolicyError::Data {
                 field: "scheduler".into(),
-                reason: "must keep the training schedule (num_train_timesteps, beta_schedule, prediction_type)".into(),
+                reason:
+                    "must keep the training schedule (num_train_timesteps, beta_schedule, prediction_type)"
+                        .into(),
             });
         }
         self.scheduler = Arc::from(scheduler.build()?);
@@ -171,7 +172,11 @@ impl LowDimPolicy {
     /// obs (B, To, Do) in data units -> global condition (B, To*Do) in normalised units.
     fn condition(&self, obs: Tensor<3>) -> Result<Tensor<2>, PolicyError> {
         let [b, to, d] = obs.dims();
-        self.check("obs (B, To, Do)", &[b, to, d], &[b, self.config.obs_steps, self.config.obs_dim])?;
+        self.check(
+            "obs (B, To, Do)",
+            &[b, to, d],
+            &[b, self.config.obs_steps, self.config.obs_dim],
+        )?;
         // (B, To, Do) -> (B, To*Do), time-major
         Ok(self.obs_normalizer.normalize(obs).reshape([b, to * d]))
     }
@@ -179,9 +184,18 @@ impl LowDimPolicy {
     /// Denoising loss on a batch in data units.
     ///
     /// obs (B, To, Do), actions (B, T, Da) -> scalar (1)
-    pub fn loss(&self, obs: Tensor<3>, actions: Tensor<3>, rng: &mut dyn RngCore) -> Result<Tensor<1>, PolicyError> {
+    pub fn loss(
+        &self,
+        obs: Tensor<3>,
+        actions: Tensor<3>,
+        rng: &mut dyn RngCore,
+    ) -> Result<Tensor<1>, PolicyError> {
         let [b, t, a] = actions.dims();
-        self.check("actions (B, T, Da)", &[b, t, a], &[obs.dims()[0], self.config.horizon, self.config.action_dim])?;
+        self.check(
+            "actions (B, T, Da)",
+            &[b, t, a],
+            &[obs.dims()[0], self.config.horizon, self.config.action_dim],
+        )?;
         let cond = self.condition(obs)?;
         let actions = self.action_normalizer.normalize(actions);
         Ok(denoising_loss(&self.unet, self.scheduler(), actions, cond, rng))

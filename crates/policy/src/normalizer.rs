@@ -20,7 +20,7 @@ impl LinearNormalizer {
     /// Fits min-max statistics of `rows` (N rows of D values, row-major) for field `field`.
     /// `identity_dims` keep scale 1 and offset 0.
     pub fn fit(field: &str, rows: &[f32], dim: usize, identity_dims: &[usize]) -> Result<Self, PolicyError> {
-        if dim == 0 || rows.is_empty() || rows.len() % dim != 0 {
+        if dim == 0 || rows.is_empty() || !rows.len().is_multiple_of(dim) {
             return Err(PolicyError::Data {
                 field: field.to_string(),
                 reason: format!("{} values do not form rows of {dim}", rows.len()),
@@ -103,13 +103,17 @@ mod tests {
         let n = LinearNormalizer::fit("action", &rows, 3, &[2]).unwrap();
         let device = Device::flex();
         let x = Tensor::<2>::from_data(TensorData::new(rows.to_vec(), [3, 3]), &device);
-        let y = n.normalize(x.clone()).into_data().to_vec::<f32>().unwrap();
+        let y = n.normalize(x.clone()).into_data().try_to_vec::<f32>().unwrap();
         // dim 0: [0, 4] -> [-1, 1]; dim 1 constant -> 0; dim 2 identity.
         let expected = [-1.0, 0.0, 3.0, 0.0, 0.0, 0.5, 1.0, 0.0, -0.5];
         for (a, b) in y.iter().zip(expected) {
             assert!((a - b).abs() < 1e-6, "{y:?}");
         }
-        let back = n.unnormalize(n.normalize(x)).into_data().to_vec::<f32>().unwrap();
+        let back = n
+            .unnormalize(n.normalize(x))
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
         for (a, b) in back.iter().zip(rows) {
             assert!((a - b).abs() < 1e-5);
         }
@@ -117,7 +121,9 @@ mod tests {
 
     #[test]
     fn refuses_nan_naming_field_and_dimension() {
-        let err = LinearNormalizer::fit("action", &[0.0, f32::NAN], 2, &[]).unwrap_err().to_string();
+        let err = LinearNormalizer::fit("action", &[0.0, f32::NAN], 2, &[])
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("action") && err.contains("dimension 1"), "{err}");
     }
 }

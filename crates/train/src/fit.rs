@@ -83,7 +83,9 @@ pub fn fit_low_dim(
     let start = Instant::now();
     let mut losses = Vec::with_capacity(config.steps);
     for step in 0..config.steps {
-        let indices: Vec<usize> = (0..config.batch_size).map(|_| rng.random_range(0..data.len())).collect();
+        let indices: Vec<usize> = (0..config.batch_size)
+            .map(|_| rng.random_range(0..data.len()))
+            .collect();
         let (obs, actions) = data.batch(&indices, &device);
         let loss = policy.loss(obs, actions, &mut rng)?;
         let value = loss.clone().into_scalar::<f32>();

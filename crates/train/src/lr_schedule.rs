@@ -31,7 +31,11 @@ mod tests {
 
     #[test]
     fn warmup_then_cosine_to_zero() {
-        let s = CosineWithWarmup { base_lr: 1e-4, warmup_steps: 500, total_steps: 1500 };
+        let s = CosineWithWarmup {
+            base_lr: 1e-4,
+            warmup_steps: 500,
+            total_steps: 1500,
+        };
         assert_eq!(s.lr(0), 0.0);
         assert!((s.lr(250) - 5e-5).abs() < 1e-12);
         assert!((s.lr(500) - 1e-4).abs() < 1e-12);

@@ -26,7 +26,13 @@ fn min_jerk(tau: f32) -> f32 {
 
 impl SyntheticTrajectories {
     /// `episodes` trajectories of `episode_len` steps, one window per step.
-    pub fn generate(episodes: usize, episode_len: usize, obs_steps: usize, horizon: usize, seed: u64) -> Self {
+    pub fn generate(
+        episodes: usize,
+        episode_len: usize,
+        obs_steps: usize,
+        horizon: usize,
+        seed: u64,
+    ) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let (mut obs, mut actions) = (Vec::new(), Vec::new());
         let last = episode_len.saturating_sub(1) as isize;
@@ -36,7 +42,10 @@ impl SyntheticTrajectories {
             let position = |k: isize| {
                 let tau = k.clamp(0, last) as f32 / last.max(1) as f32;
                 let s = min_jerk(tau);
-                [start[0] + (goal[0] - start[0]) * s, start[1] + (goal[1] - start[1]) * s]
+                [
+                    start[0] + (goal[0] - start[0]) * s,
+                    start[1] + (goal[1] - start[1]) * s,
+                ]
             };
             for k in 0..episode_len as isize {
                 let first = k - (obs_steps as isize - 1);
@@ -51,7 +60,12 @@ impl SyntheticTrajectories {
                 }
             }
         }
-        Self { obs_steps, horizon, obs, actions }
+        Self {
+            obs_steps,
+            horizon,
+            obs,
+            actions,
+        }
     }
 
     pub fn len(&self) -> usize {
@@ -75,8 +89,16 @@ impl SyntheticTrajectories {
     /// The windows at `indices`: obs (B, To, Do), actions (B, T, Da).
     pub fn batch(&self, indices: &[usize], device: &Device) -> (Tensor<3>, Tensor<3>) {
         let (o, a) = (self.obs_steps * OBS_DIM, self.horizon * ACTION_DIM);
-        let obs: Vec<f32> = indices.iter().flat_map(|&i| &self.obs[i * o..(i + 1) * o]).copied().collect();
-        let act: Vec<f32> = indices.iter().flat_map(|&i| &self.actions[i * a..(i + 1) * a]).copied().collect();
+        let obs: Vec<f32> = indices
+            .iter()
+            .flat_map(|&i| &self.obs[i * o..(i + 1) * o])
+            .copied()
+            .collect();
+        let act: Vec<f32> = indices
+            .iter()
+            .flat_map(|&i| &self.actions[i * a..(i + 1) * a])
+            .copied()
+            .collect();
         let b = indices.len();
         (
             Tensor::from_data(TensorData::new(obs, [b, self.obs_steps, OBS_DIM]), device),

@@ -44,7 +44,13 @@ impl Ddim {
     /// The step with its noise given (used only when eta > 0).
     ///
     /// model_output, sample, noise (B, T, Da) -> (B, T, Da)
-    pub fn step_with_noise(&self, model_output: Tensor<3>, t: usize, sample: Tensor<3>, noise: Tensor<3>) -> Tensor<3> {
+    pub fn step_with_noise(
+        &self,
+        model_output: Tensor<3>,
+        t: usize,
+        sample: Tensor<3>,
+        noise: Tensor<3>,
+    ) -> Tensor<3> {
         let (prev, std) = self.deterministic_part(model_output, t, sample);
         if std > 0.0 { prev + noise * std } else { prev }
     }
@@ -53,11 +59,18 @@ impl Ddim {
     fn deterministic_part(&self, model_output: Tensor<3>, t: usize, sample: Tensor<3>) -> (Tensor<3>, f64) {
         let ac = &self.schedule.alphas_cumprod;
         let alpha_prod_t = ac[t] as f64;
-        let alpha_prod_prev = t.checked_sub(self.step_ratio).map_or(self.final_alpha_cumprod, |p| ac[p] as f64);
+        let alpha_prod_prev = t
+            .checked_sub(self.step_ratio)
+            .map_or(self.final_alpha_cumprod, |p| ac[p] as f64);
         let beta_prod_t = 1.0 - alpha_prod_t;
         let beta_prod_prev = 1.0 - alpha_prod_prev;
 
-        let x0 = predict_x0(self.prediction_type, model_output.clone(), sample.clone(), alpha_prod_t);
+        let x0 = predict_x0(
+            self.prediction_type,
+            model_output.clone(),
+            sample.clone(),
+            alpha_prod_t,
+        );
         // The noise estimate comes from the unclipped x0, as in diffusers.
         let epsilon = match self.prediction_type {
             PredictionType::Epsilon => model_output,
@@ -91,6 +104,10 @@ impl NoiseScheduler for Ddim {
         let device = sample.device();
         let dims = sample.dims();
         let (prev, std) = self.deterministic_part(model_output, t, sample);
-        if std > 0.0 { prev + standard_normal(dims, &device, rng) * std } else { prev }
+        if std > 0.0 {
+            prev + standard_normal(dims, &device, rng) * std
+        } else {
+            prev
+        }
     }
 }

@@ -35,7 +35,13 @@ impl Ddpm {
     /// The step with its variance noise given (diffusers draws it from its generator).
     ///
     /// model_output, sample, noise (B, T, Da) -> (B, T, Da)
-    pub fn step_with_noise(&self, model_output: Tensor<3>, t: usize, sample: Tensor<3>, noise: Tensor<3>) -> Tensor<3> {
+    pub fn step_with_noise(
+        &self,
+        model_output: Tensor<3>,
+        t: usize,
+        sample: Tensor<3>,
+        noise: Tensor<3>,
+    ) -> Tensor<3> {
         let (mean, std) = self.mean_and_std(model_output, t, sample);
         match std {
             Some(std) => mean + noise * std,

@@ -141,7 +141,10 @@ impl SchedulerConfig {
     /// Refuses settings that cannot run, naming the field.
     pub fn validate(&self) -> Result<(), DiffusionError> {
         if self.num_train_timesteps < 2 {
-            return Err(DiffusionError::config("num_train_timesteps", "must be at least 2"));
+            return Err(DiffusionError::config(
+                "num_train_timesteps",
+                "must be at least 2",
+            ));
         }
         if self.inference_steps == 0 || self.inference_steps > self.num_train_timesteps {
             return Err(DiffusionError::config(
@@ -153,9 +156,12 @@ impl SchedulerConfig {
             ));
         }
         if !(self.eta >= 0.0 && self.eta.is_finite()) {
-            return Err(DiffusionError::config("eta", format!("{} must be finite and >= 0", self.eta)));
+            return Err(DiffusionError::config(
+                "eta",
+                format!("{} must be finite and >= 0", self.eta),
+            ));
         }
-        if !(self.clip_sample_range > 0.0) {
+        if self.clip_sample_range.is_nan() || self.clip_sample_range <= 0.0 {
             return Err(DiffusionError::config("clip_sample_range", "must be > 0"));
         }
         if let BetaSchedule::Linear { beta_start, beta_end } = self.beta_schedule
@@ -202,7 +208,11 @@ pub(crate) fn predict_x0(
 }
 
 /// Standard normal noise of `shape` drawn from `rng` (row-major order).
-pub fn standard_normal<const D: usize>(shape: [usize; D], device: &Device, rng: &mut dyn RngCore) -> Tensor<D> {
+pub fn standard_normal<const D: usize>(
+    shape: [usize; D],
+    device: &Device,
+    rng: &mut dyn RngCore,
+) -> Tensor<D> {
     let n: usize = shape.iter().product();
     let values: Vec<f32> = (0..n).map(|_| StandardNormal.sample(rng)).collect();
     Tensor::from_data(TensorData::new(values, shape), device)

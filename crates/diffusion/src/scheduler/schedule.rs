@@ -48,7 +48,10 @@ impl NoiseSchedule {
                 Some(*acc)
             })
             .collect();
-        Self { betas, alphas_cumprod }
+        Self {
+            betas,
+            alphas_cumprod,
+        }
     }
 
     pub fn num_train_timesteps(&self) -> usize {

@@ -114,16 +114,32 @@ impl UnetConfig {
             return Err(DiffusionError::config("action_dim", "must be at least 1"));
         }
         if self.down_dims.is_empty() {
-            return Err(DiffusionError::config("down_dims", "must name at least one level"));
+            return Err(DiffusionError::config(
+                "down_dims",
+                "must name at least one level",
+            ));
         }
-        if let Some(&c) = self.down_dims.iter().find(|&&c| self.n_groups == 0 || c % self.n_groups != 0) {
+        if let Some(&c) = self
+            .down_dims
+            .iter()
+            .find(|&&c| self.n_groups == 0 || !c.is_multiple_of(self.n_groups))
+        {
             return Err(DiffusionError::config(
                 "down_dims",
                 format!("width {c} is not divisible by n_groups = {}", self.n_groups),
             ));
         }
+        if !self.down_dims[0].is_multiple_of(8) {
+            return Err(DiffusionError::config(
+                "down_dims",
+                format!(
+                    "the first width {} must be divisible by 8 (the final block's groups)",
+                    self.down_dims[0]
+                ),
+            ));
+        }
         let factor = 1usize << (self.down_dims.len() - 1);
-        if self.horizon == 0 || self.horizon % factor != 0 {
+        if self.horizon == 0 || !self.horizon.is_multiple_of(factor) {
             return Err(DiffusionError::config(
                 "horizon",
                 format!(
@@ -133,13 +149,13 @@ impl UnetConfig {
                 ),
             ));
         }
-        if self.kernel_size % 2 == 0 {
+        if self.kernel_size.is_multiple_of(2) {
             return Err(DiffusionError::config(
                 "kernel_size",
                 format!("{} must be odd (same-length padding)", self.kernel_size),
             ));
         }
-        if self.step_embed_dim < 4 || self.step_embed_dim % 2 != 0 {
+        if self.step_embed_dim < 4 || !self.step_embed_dim.is_multiple_of(2) {
             return Err(DiffusionError::config(
                 "step_embed_dim",
                 format!("{} must be even and at least 4", self.step_embed_dim),

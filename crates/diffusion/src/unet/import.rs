@@ -15,8 +15,14 @@ use crate::DiffusionError;
 /// Regex rewrites from the reference's state-dict keys to this crate's module paths,
 /// applied in order.
 const KEY_RULES: &[(&str, &str)] = &[
-    (r"^diffusion_step_encoder\.1\.", "diffusion_step_encoder.linear_in."),
-    (r"^diffusion_step_encoder\.3\.", "diffusion_step_encoder.linear_out."),
+    (
+        r"^diffusion_step_encoder\.1\.",
+        "diffusion_step_encoder.linear_in.",
+    ),
+    (
+        r"^diffusion_step_encoder\.3\.",
+        "diffusion_step_encoder.linear_out.",
+    ),
     (r"^(down_modules|up_modules)\.(\d+)\.0\.", "$1.$2.res1."),
     (r"^(down_modules|up_modules)\.(\d+)\.1\.", "$1.$2.res2."),
     (r"^down_modules\.(\d+)\.2\.conv\.", "down_modules.$1.downsample."),

@@ -1,7 +1,7 @@
 //! The ConditionalUnet1D module, its FiLM cache and its parameter counts.
 
-use burn::nn::conv::{Conv1d, Conv1dConfig, ConvTranspose1d, ConvTranspose1dConfig};
 use burn::nn::PaddingConfig1d;
+use burn::nn::conv::{Conv1d, Conv1dConfig, ConvTranspose1d, ConvTranspose1dConfig};
 use burn::prelude::*;
 use burn::tensor::activation::mish;
 use serde::Serialize;
