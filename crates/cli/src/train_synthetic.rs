@@ -23,16 +23,16 @@ use crate::plot::ascii_log_curve;
 #[derive(Args)]
 pub struct TrainSyntheticArgs {
     /// Training trajectories.
-    #[arg(long, default_value_t = 32)]
+    #[arg(long, default_value_t = 16)]
     episodes: usize,
     /// Held-out trajectories for evaluation.
     #[arg(long, default_value_t = 8)]
     eval_episodes: usize,
     #[arg(long, default_value_t = 32)]
     episode_len: usize,
-    #[arg(long, default_value_t = 1500)]
+    #[arg(long, default_value_t = 1000)]
     steps: usize,
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = 32)]
     batch_size: usize,
     /// Peak learning rate (the paper uses 1e-4 over far longer runs).
     #[arg(long, default_value_t = 1e-3)]
@@ -46,7 +46,7 @@ pub struct TrainSyntheticArgs {
     prediction: PredictionType,
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Output folder for metrics.jsonl and summary.json.
+    /// Output folder: metrics.jsonl, summary.json and the EMA policy (policy/).
     #[arg(long, default_value = "out/train-synthetic")]
     out: PathBuf,
 }
@@ -61,6 +61,7 @@ fn parse_prediction(s: &str) -> Result<PredictionType, String> {
 
 pub fn run(args: TrainSyntheticArgs) -> anyhow::Result<()> {
     let device = Device::flex();
+    device.seed(args.seed); // initial weights
     let (obs_steps, horizon) = (2, 16);
     let train =
         SyntheticTrajectories::generate(args.episodes, args.episode_len, obs_steps, horizon, args.seed);
@@ -107,34 +108,32 @@ pub fn run(args: TrainSyntheticArgs) -> anyhow::Result<()> {
         ascii_log_curve(&report.losses, 60, 10)
     );
     let mut rows = Vec::new();
-    let indices: Vec<usize> = (0..held_out.len()).collect();
-    let (obs, actions) = held_out.batch(&indices, &device);
-    for (name, scheduler) in [
-        ("DDPM-100", config.scheduler.clone()),
-        (
-            "DDIM-16",
-            SchedulerConfig {
-                prediction_type: args.prediction,
-                ..SchedulerConfig::ddim(16)
-            },
-        ),
+    let train_subset: Vec<usize> = (0..train.len()).step_by((train.len() / 256).max(1)).collect();
+    let held_out_all: Vec<usize> = (0..held_out.len()).collect();
+    let ddim = SchedulerConfig {
+        prediction_type: args.prediction,
+        ..SchedulerConfig::ddim(16)
+    };
+    for (split, data, indices) in [
+        ("train", &train, &train_subset),
+        ("held-out", &held_out, &held_out_all),
     ] {
-        let policy = ema.model().clone().with_scheduler(scheduler)?;
-        let mut rng = ChaCha8Rng::seed_from_u64(args.seed + 7);
-        let sampled = policy.sample(obs.clone(), &mut rng)?;
-        let err = (act_norm.normalize(sampled) - act_norm.normalize(actions.clone()))
-            .abs()
-            .mean()
-            .into_scalar::<f32>();
-        rows.push((name, err));
+        let (obs, actions) = data.batch(indices, &device);
+        for (sampler, scheduler) in [("DDPM-100", config.scheduler.clone()), ("DDIM-16", ddim.clone())] {
+            let policy = ema.model().clone().with_scheduler(scheduler)?;
+            let mut rng = ChaCha8Rng::seed_from_u64(args.seed + 7);
+            let sampled = policy.sample(obs.clone(), &mut rng)?;
+            let err = (act_norm.normalize(sampled) - act_norm.normalize(actions.clone()))
+                .abs()
+                .mean()
+                .into_scalar::<f32>();
+            rows.push((split, indices.len(), sampler, err));
+        }
     }
-    println!(
-        "held-out chunks ({} windows): mean abs error in normalised units",
-        held_out.len()
-    );
-    println!("| sampler  | error  |\n|----------|--------|");
-    for (name, err) in &rows {
-        println!("| {name:<8} | {err:.4} |");
+    println!("sampled chunks vs the expert's (EMA weights): mean abs error in normalised units");
+    println!("| windows        | sampler  | error  |\n|----------------|----------|--------|");
+    for (split, n, sampler, err) in &rows {
+        println!("| {split:<8} {n:>5} | {sampler:<8} | {err:.4} |");
     }
     println!(
         "\ntrain: {:.1} s, {:.0} samples/s; loss {:.4} -> {:.4}",
@@ -156,7 +155,10 @@ pub fn run(args: TrainSyntheticArgs) -> anyhow::Result<()> {
         "fit": fit,
         "wall_secs": report.wall_secs,
         "samples_per_sec": report.samples_per_sec,
-        "held_out_error": rows.iter().map(|(n, e)| json!({"sampler": n, "mean_abs_error": e})).collect::<Vec<_>>(),
+        "chunk_error": rows
+            .iter()
+            .map(|(split, n, sampler, err)| json!({"split": split, "windows": n, "sampler": sampler, "mean_abs_error": err}))
+            .collect::<Vec<_>>(),
     });
     fs::write(
         args.out.join("summary.json"),

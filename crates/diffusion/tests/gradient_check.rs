@@ -13,10 +13,14 @@ use sp_diffusion::{ConditionalUnet1D, UnetConfig, standard_normal};
 
 const H: f32 = 1e-2;
 
+/// Weights seeded for reproducibility; 4 channels x 8 steps per GroupNorm group keep the
+/// normalisation well conditioned for finite differences.
 fn tiny(device: &Device) -> ConditionalUnet1D {
+    device.seed(0);
     UnetConfig {
-        horizon: 4,
-        down_dims: vec![8, 16],
+        horizon: 8,
+        down_dims: vec![16, 32],
+        n_groups: 4,
         kernel_size: 3,
         step_embed_dim: 8,
         ..UnetConfig::cpu_small(2, 3)
@@ -80,10 +84,10 @@ fn input_gradients_match_finite_differences() {
     let model = tiny(&device);
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let x = Inputs {
-        sample: standard_normal([2, 4, 2], &device, &mut rng),
+        sample: standard_normal([2, 8, 2], &device, &mut rng),
         t: Tensor::from_floats([3.0, 71.0], &device),
         cond: standard_normal([2, 3], &device, &mut rng),
-        weight: standard_normal([2, 4, 2], &device, &mut rng),
+        weight: standard_normal([2, 8, 2], &device, &mut rng),
     };
     let sample = x.sample.clone().require_grad();
     let cond = x.cond.clone().require_grad();
@@ -122,10 +126,10 @@ fn parameter_gradients_match_finite_differences() {
     let model = tiny(&device);
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let x = Inputs {
-        sample: standard_normal([2, 4, 2], &device, &mut rng),
+        sample: standard_normal([2, 8, 2], &device, &mut rng),
         t: Tensor::from_floats([9.0, 40.0], &device),
         cond: standard_normal([2, 3], &device, &mut rng),
-        weight: standard_normal([2, 4, 2], &device, &mut rng),
+        weight: standard_normal([2, 8, 2], &device, &mut rng),
     };
     let grads = loss(&model, x.sample.clone(), x.cond.clone(), &x).backward();
     let mid = &model.mid_modules[0];

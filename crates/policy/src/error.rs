@@ -14,6 +14,12 @@ pub enum PolicyError {
         expected: Vec<usize>,
         found: Vec<usize>,
     },
+    /// A checkpoint that cannot be written or read.
+    #[error("checkpoint {path}: {reason}")]
+    Checkpoint {
+        path: std::path::PathBuf,
+        reason: String,
+    },
     #[error(transparent)]
     Diffusion(#[from] DiffusionError),
 }

@@ -4,6 +4,7 @@
 //!   low-dim variant); the image encoders of the paper plug in as observation encoders.
 //! - [`LinearNormalizer`]: min-max normalisation, fitted from data and saved with the policy.
 
+pub mod checkpoint;
 pub mod error;
 pub mod low_dim;
 pub mod normalizer;

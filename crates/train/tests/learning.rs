@@ -16,6 +16,7 @@ use sp_train::{FitConfig, SyntheticTrajectories, fit_low_dim};
 #[test]
 fn loss_falls_and_samples_match_the_data() {
     let device = Device::flex();
+    device.seed(0); // initial weights
     let data = SyntheticTrajectories::generate(1, 24, 2, 16, 7);
     let obs_norm = LinearNormalizer::fit("obs", data.obs_rows(), OBS_DIM, &[]).unwrap();
     let act_norm = LinearNormalizer::fit("action", data.action_rows(), ACTION_DIM, &[]).unwrap();

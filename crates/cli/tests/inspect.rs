@@ -1,0 +1,85 @@
+//! `stereopolicy inspect` prints the reference numbers (the acceptance commands).
+#![allow(clippy::unwrap_used)] // a failing unwrap is a failing test
+
+use std::process::Command;
+
+use serde_json::Value;
+
+fn inspect(args: &[&str]) -> Value {
+    let out = Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
+        .arg("inspect")
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn unet_paper_preset_has_the_reference_parameter_count() {
+    // 255,612,042: the original diffusion_policy ConditionalUnet1D with down_dims [512, 1024, 2048],
+    // kernel 5, 8 groups, step embedding 128, cond_predict_scale, input 10, global cond 274.
+    let v = inspect(&[
+        "unet",
+        "--preset",
+        "paper",
+        "--action-dim",
+        "10",
+        "--cond-dim",
+        "274",
+    ]);
+    assert_eq!(v["params"]["total"], 255_612_042);
+    let parts: u64 = [
+        "diffusion_step_encoder",
+        "down_modules",
+        "mid_modules",
+        "up_modules",
+        "final_conv",
+    ]
+    .iter()
+    .map(|k| v["params"][k].as_u64().unwrap())
+    .sum();
+    assert_eq!(parts, 255_612_042);
+}
+
+#[test]
+fn ddim_8_timesteps_and_betas() {
+    let v = inspect(&["scheduler", "--kind", "ddim", "--inference-steps", "8"]);
+    let t: Vec<u64> = v["timesteps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_u64().unwrap())
+        .collect();
+    assert_eq!(t, [84, 72, 60, 48, 36, 24, 12, 0]);
+    let betas = v["betas"].as_array().unwrap();
+    assert!((betas[0].as_f64().unwrap() - 6.3128e-4).abs() < 1e-7);
+    assert!((betas[99].as_f64().unwrap() - 0.999).abs() < 1e-6);
+}
+
+#[test]
+fn impossible_configuration_is_refused_with_the_field() {
+    let out = Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
+        .args([
+            "inspect",
+            "unet",
+            "--preset",
+            "paper",
+            "--action-dim",
+            "10",
+            "--cond-dim",
+            "4",
+            "--horizon",
+            "10",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("horizon"), "{err}");
+    let out = Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
+        .args(["inspect", "scheduler", "--kind", "ddim", "--inference-steps", "0"])
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("inference_steps"));
+}

@@ -1,0 +1,186 @@
+//! Saving and loading a policy: `policy.json` (format version, config, normalizers) and
+//! `weights.safetensors` (burn-store, our module paths), written into a temporary sibling
+//! folder and renamed into place, so a reader never sees a half-written checkpoint.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use burn::prelude::*;
+use burn::store::{ModuleSnapshot, SafetensorsStore};
+use serde::{Deserialize, Serialize};
+
+use crate::{LinearNormalizer, LowDimPolicy, LowDimPolicyConfig, PolicyError};
+
+pub const FORMAT_VERSION: u32 = 1;
+const META_FILE: &str = "policy.json";
+const WEIGHTS_FILE: &str = "weights.safetensors";
+
+#[derive(Debug, Serialize, Deserialize)]
+struct PolicyMeta {
+    format_version: u32,
+    kind: String,
+    config: LowDimPolicyConfig,
+    obs_normalizer: LinearNormalizer,
+    action_normalizer: LinearNormalizer,
+}
+
+fn io_error(path: &Path, e: impl std::fmt::Display) -> PolicyError {
+    PolicyError::Checkpoint {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    }
+}
+
+/// Writes the folder `dir` atomically: `fill` writes into a fresh temporary sibling, which then
+/// replaces `dir` (an existing `dir` is moved aside first and removed after).
+pub fn write_dir_atomically(
+    dir: &Path,
+    fill: impl FnOnce(&Path) -> Result<(), PolicyError>,
+) -> Result<(), PolicyError> {
+    let name = dir
+        .file_name()
+        .ok_or_else(|| io_error(dir, "has no folder name"))?;
+    let parent = dir.parent().map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+    fs::create_dir_all(&parent).map_err(|e| io_error(&parent, e))?;
+    let tmp = parent.join(format!(".{}.tmp-{}", name.to_string_lossy(), std::process::id()));
+    let old = parent.join(format!(".{}.old-{}", name.to_string_lossy(), std::process::id()));
+    let _ = fs::remove_dir_all(&tmp);
+    fs::create_dir(&tmp).map_err(|e| io_error(&tmp, e))?;
+    if let Err(e) = fill(&tmp) {
+        let _ = fs::remove_dir_all(&tmp);
+        return Err(e);
+    }
+    for entry in fs::read_dir(&tmp).map_err(|e| io_error(&tmp, e))? {
+        let path = entry.map_err(|e| io_error(&tmp, e))?.path();
+        fs::File::open(&path)
+            .and_then(|f| f.sync_all())
+            .map_err(|e| io_error(&path, e))?;
+    }
+    if dir.exists() {
+        fs::rename(dir, &old).map_err(|e| io_error(dir, e))?;
+    }
+    fs::rename(&tmp, dir).map_err(|e| io_error(dir, e))?;
+    let _ = fs::remove_dir_all(&old);
+    Ok(())
+}
+
+impl LowDimPolicy {
+    /// Saves config, normalizers and weights into the folder `dir` (replaced atomically).
+    pub fn save(&self, dir: &Path) -> Result<(), PolicyError> {
+        let meta = PolicyMeta {
+            format_version: FORMAT_VERSION,
+            kind: "low-dim".into(),
+            config: self.config().clone(),
+            obs_normalizer: self.obs_normalizer.clone(),
+            action_normalizer: self.action_normalizer.clone(),
+        };
+        write_dir_atomically(dir, |tmp| {
+            let meta_path = tmp.join(META_FILE);
+            let json = serde_json::to_string_pretty(&meta).map_err(|e| io_error(&meta_path, e))?;
+            fs::write(&meta_path, json).map_err(|e| io_error(&meta_path, e))?;
+            let weights_path = tmp.join(WEIGHTS_FILE);
+            let mut store = SafetensorsStore::from_file(&weights_path);
+            self.save_into(&mut store).map_err(|e| io_error(&weights_path, e))
+        })
+    }
+
+    /// Loads a policy saved by [`Self::save`] onto `device`; every weight must be present with
+    /// the shape the saved config implies.
+    pub fn load(dir: &Path, device: &Device) -> Result<Self, PolicyError> {
+        let meta_path = dir.join(META_FILE);
+        let text = fs::read_to_string(&meta_path).map_err(|e| io_error(&meta_path, e))?;
+        let meta: PolicyMeta = serde_json::from_str(&text).map_err(|e| io_error(&meta_path, e))?;
+        if meta.format_version != FORMAT_VERSION || meta.kind != "low-dim" {
+            return Err(io_error(
+                &meta_path,
+                format!(
+                    "is a `{}` checkpoint of format {}; this build reads `low-dim` format {FORMAT_VERSION}",
+                    meta.kind, meta.format_version
+                ),
+            ));
+        }
+        let mut policy = Self::new(meta.config, meta.obs_normalizer, meta.action_normalizer, device)?;
+        let weights_path = dir.join(WEIGHTS_FILE);
+        if !weights_path.exists() {
+            return Err(io_error(&weights_path, "is missing"));
+        }
+        let mut store = SafetensorsStore::from_file(&weights_path)
+            .allow_partial(true)
+            .validate(true);
+        let result = policy
+            .load_from(&mut store)
+            .map_err(|e| io_error(&weights_path, e))?;
+        if let Some(error) = result.errors.first() {
+            return Err(io_error(&weights_path, error));
+        }
+        if !result.missing.is_empty() || !result.unused.is_empty() {
+            let missing: Vec<&str> = result.missing.iter().map(|(p, _)| p.as_str()).collect();
+            return Err(io_error(
+                &weights_path,
+                format!(
+                    "missing keys [{}], unexpected keys [{}]",
+                    missing.join(", "),
+                    result.unused.join(", ")
+                ),
+            ));
+        }
+        Ok(policy)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sp_diffusion::UnetPreset;
+
+    fn policy(device: &Device) -> LowDimPolicy {
+        let mut config = LowDimPolicyConfig::new(3, 2, UnetPreset::CpuSmall);
+        config.down_dims = vec![8, 16];
+        let obs = LinearNormalizer::fit("obs", &[0.0, 1.0, 2.0, 1.0, 3.0, 5.0], 3, &[]).unwrap();
+        LowDimPolicy::new(config, obs, LinearNormalizer::identity(2), device).unwrap()
+    }
+
+    fn weights(p: &LowDimPolicy) -> Vec<f32> {
+        p.unet
+            .final_conv
+            .weight
+            .val()
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap()
+    }
+
+    #[test]
+    fn round_trip_keeps_weights_and_normalizers() {
+        let device = Device::flex();
+        let dir = std::env::temp_dir().join(format!("sp-ckpt-{}", std::process::id()));
+        let original = policy(&device);
+        original.save(&dir).unwrap();
+        original.save(&dir).unwrap(); // replacing an existing checkpoint works too
+        let loaded = LowDimPolicy::load(&dir, &device).unwrap();
+        assert_eq!(weights(&original), weights(&loaded));
+        assert_eq!(original.obs_normalizer, loaded.obs_normalizer);
+        assert_eq!(original.config(), loaded.config());
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn other_configuration_is_refused_naming_the_key() {
+        let device = Device::flex();
+        let dir = std::env::temp_dir().join(format!("sp-ckpt-other-{}", std::process::id()));
+        policy(&device).save(&dir).unwrap();
+        // Tamper: claim a wider UNet than the weights hold.
+        let meta_path = dir.join(META_FILE);
+        let text = fs::read_to_string(&meta_path).unwrap().replace(
+            "\"down_dims\": [\n      8,\n      16\n    ]",
+            "\"down_dims\": [16, 32]",
+        );
+        fs::write(&meta_path, text).unwrap();
+        let err = LowDimPolicy::load(&dir, &device).unwrap_err().to_string();
+        assert!(
+            err.contains("weights.safetensors") && err.to_lowercase().contains("shape"),
+            "{err}"
+        );
+        let _ = fs::remove_dir_all(&dir);
+    }
+}
