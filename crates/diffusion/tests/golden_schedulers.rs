@@ -8,9 +8,7 @@ use std::collections::HashMap;
 
 use burn::prelude::*;
 use common::{Array, load, max_abs_diff, values};
-use sp_diffusion::{
-    BetaSchedule, Ddim, Ddpm, NoiseSchedule, NoiseScheduler, PredictionType, SchedulerConfig,
-};
+use sp_diffusion::{BetaSchedule, Ddim, NoiseSchedule, NoiseScheduler, PredictionType, SchedulerConfig};
 
 fn fixture() -> HashMap<String, Array> {
     load("schedulers.safetensors")
@@ -76,39 +74,47 @@ fn with_prediction(mut config: SchedulerConfig, prediction: &str) -> SchedulerCo
     config
 }
 
+/// Checks the timesteps and every fixture step `{kind}.{prediction}.{steps}.t{t}.prev` of one
+/// scheduler; steps with a `.noise` fixture get that noise, the others draw from an RNG (eta 0
+/// draws none). Returns how many steps were checked.
+fn check_steps(f: &HashMap<String, Array>, kind: &str, config: SchedulerConfig, prediction: &str) -> usize {
+    let device = Device::flex();
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
+    let steps = config.inference_steps;
+    let scheduler = with_prediction(config, prediction).build().unwrap();
+    let prefix = format!("{kind}.{prediction}.{steps}");
+    let expected_t = f[&format!("{prefix}.timesteps")].usize();
+    assert_eq!(scheduler.timesteps(), expected_t.as_slice(), "{prefix} timesteps");
+    let mut checked = 0;
+    for (name, expected) in f
+        .iter()
+        .filter(|(k, _)| k.starts_with(&format!("{prefix}.t")) && k.ends_with(".prev"))
+    {
+        let t: usize = name[prefix.len() + 2..name.len() - 5]
+            .parse()
+            .expect("timestep in key");
+        let (output, sample) = (f["model_output"].tensor(&device), f["sample"].tensor(&device));
+        let out = match f.get(&name.replace(".prev", ".noise")) {
+            Some(noise) => scheduler.step_with_noise(output, t, sample, noise.tensor(&device)),
+            None => scheduler.step(output, t, sample, &mut rng),
+        };
+        assert_step(out, expected, name);
+        checked += 1;
+    }
+    checked
+}
+
 #[test]
 fn ddpm_steps_match() {
     let f = fixture();
-    let device = Device::flex();
     let mut checked = 0;
     for prediction in ["epsilon", "sample"] {
         for steps in [100, 10] {
-            let mut config = with_prediction(SchedulerConfig::ddpm(), prediction);
-            config.inference_steps = steps;
-            let ddpm = Ddpm::new(&config);
-            let prefix = format!("ddpm.{prediction}.{steps}");
-            assert_eq!(
-                ddpm.timesteps(),
-                f[&format!("{prefix}.timesteps")].usize().as_slice(),
-                "{prefix} timesteps"
-            );
-            for (name, expected) in f
-                .iter()
-                .filter(|(k, _)| k.starts_with(&format!("{prefix}.t")) && k.ends_with(".prev"))
-            {
-                let t: usize = name[prefix.len() + 2..name.len() - 5]
-                    .parse()
-                    .expect("timestep in key");
-                let noise = f[&name.replace(".prev", ".noise")].tensor(&device);
-                let out = ddpm.step_with_noise(
-                    f["model_output"].tensor(&device),
-                    t,
-                    f["sample"].tensor(&device),
-                    noise,
-                );
-                assert_step(out, expected, name);
-                checked += 1;
-            }
+            let config = SchedulerConfig {
+                inference_steps: steps,
+                ..SchedulerConfig::ddpm()
+            };
+            checked += check_steps(&f, "ddpm", config, prediction);
         }
     }
     assert_eq!(checked, 12);
@@ -118,34 +124,10 @@ fn ddpm_steps_match() {
 fn ddim_steps_match() {
     let f = fixture();
     let device = Device::flex();
-    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
     let mut checked = 0;
     for prediction in ["epsilon", "sample"] {
         for steps in [8, 16] {
-            let config = with_prediction(SchedulerConfig::ddim(steps), prediction);
-            let ddim = config.build().unwrap();
-            let prefix = format!("ddim.{prediction}.{steps}");
-            assert_eq!(
-                ddim.timesteps(),
-                f[&format!("{prefix}.timesteps")].usize().as_slice(),
-                "{prefix} timesteps"
-            );
-            for (name, expected) in f
-                .iter()
-                .filter(|(k, _)| k.starts_with(&format!("{prefix}.t")) && k.ends_with(".prev"))
-            {
-                let t: usize = name[prefix.len() + 2..name.len() - 5]
-                    .parse()
-                    .expect("timestep in key");
-                let out = ddim.step(
-                    f["model_output"].tensor(&device),
-                    t,
-                    f["sample"].tensor(&device),
-                    &mut rng,
-                );
-                assert_step(out, expected, name);
-                checked += 1;
-            }
+            checked += check_steps(&f, "ddim", SchedulerConfig::ddim(steps), prediction);
         }
     }
     assert_eq!(checked, 12);

@@ -66,10 +66,39 @@ pub trait NoiseScheduler: Send + Sync + std::fmt::Debug {
         self.schedule().add_noise(x0, noise, timesteps)
     }
 
-    /// x_t -> x_{t-1} given the network output at timestep `t` (one of [`Self::timesteps`]).
+    /// The deterministic part of x_t -> x_{t-1} and the standard deviation of the noise added
+    /// to it, given the network output at timestep `t` (one of [`Self::timesteps`]).
+    ///
+    /// model_output, sample (B, T, Da) -> (B, T, Da), std
+    fn step_mean(&self, model_output: Tensor<3>, t: usize, sample: Tensor<3>) -> (Tensor<3>, f64);
+
+    /// x_t -> x_{t-1} with the noise given (diffusers draws it from its generator).
+    ///
+    /// model_output, sample, noise (B, T, Da) -> (B, T, Da)
+    fn step_with_noise(
+        &self,
+        model_output: Tensor<3>,
+        t: usize,
+        sample: Tensor<3>,
+        noise: Tensor<3>,
+    ) -> Tensor<3> {
+        let (mean, std) = self.step_mean(model_output, t, sample);
+        if std > 0.0 { mean + noise * std } else { mean }
+    }
+
+    /// x_t -> x_{t-1}, drawing the noise from `rng`.
     ///
     /// model_output, sample (B, T, Da) -> (B, T, Da)
-    fn step(&self, model_output: Tensor<3>, t: usize, sample: Tensor<3>, rng: &mut dyn RngCore) -> Tensor<3>;
+    fn step(&self, model_output: Tensor<3>, t: usize, sample: Tensor<3>, rng: &mut dyn RngCore) -> Tensor<3> {
+        let device = sample.device();
+        let dims = sample.dims();
+        let (mean, std) = self.step_mean(model_output, t, sample);
+        if std > 0.0 {
+            mean + standard_normal(dims, &device, rng) * std
+        } else {
+            mean
+        }
+    }
 }
 
 /// Scheduler settings, defaults as in Diffusion Policy's configs.
@@ -191,19 +220,53 @@ pub(crate) fn leading_timesteps(num_train: usize, inference_steps: usize) -> Vec
     (0..inference_steps).rev().map(|i| i * ratio).collect()
 }
 
-/// The network's estimate of x0 at a step with cumulative alpha `alpha_prod_t`, before clipping.
-pub(crate) fn predict_x0(
-    prediction_type: PredictionType,
-    model_output: Tensor<3>,
-    sample: Tensor<3>,
-    alpha_prod_t: f64,
-) -> Tensor<3> {
-    match prediction_type {
-        PredictionType::Epsilon => {
-            let beta_prod_t = 1.0 - alpha_prod_t;
-            (sample - model_output * beta_prod_t.sqrt()) / alpha_prod_t.sqrt()
+/// What DDPM and DDIM share: the training schedule, the inference timesteps and the x0 estimate.
+#[derive(Debug, Clone)]
+pub(crate) struct SamplerBase {
+    pub schedule: NoiseSchedule,
+    pub timesteps: Vec<usize>,
+    pub step_ratio: usize,
+    pub prediction_type: PredictionType,
+    pub clip_sample_range: Option<f32>,
+}
+
+impl SamplerBase {
+    /// From a config that [`SchedulerConfig::validate`] accepted.
+    pub fn new(config: &SchedulerConfig) -> Self {
+        Self {
+            schedule: NoiseSchedule::new(config.beta_schedule, config.num_train_timesteps),
+            timesteps: leading_timesteps(config.num_train_timesteps, config.inference_steps),
+            step_ratio: config.num_train_timesteps / config.inference_steps,
+            prediction_type: config.prediction_type,
+            clip_sample_range: config.clip_sample.then_some(config.clip_sample_range),
         }
-        PredictionType::Sample => model_output,
+    }
+
+    /// (alpha_bar_t, alpha_bar_prev), where the step before the first uses `final_alpha_bar`.
+    pub fn alpha_bars(&self, t: usize, final_alpha_bar: f64) -> (f64, f64) {
+        let ac = &self.schedule.alphas_cumprod;
+        let prev = t
+            .checked_sub(self.step_ratio)
+            .map_or(final_alpha_bar, |p| ac[p] as f64);
+        (ac[t] as f64, prev)
+    }
+
+    /// The network's estimate of x0 at cumulative alpha `alpha_bar_t`, before clipping.
+    pub fn predict_x0(&self, model_output: Tensor<3>, sample: Tensor<3>, alpha_bar_t: f64) -> Tensor<3> {
+        match self.prediction_type {
+            PredictionType::Epsilon => {
+                (sample - model_output * (1.0 - alpha_bar_t).sqrt()) / alpha_bar_t.sqrt()
+            }
+            PredictionType::Sample => model_output,
+        }
+    }
+
+    /// x0 clamped to the clip range when clipping is on.
+    pub fn clip(&self, x0: Tensor<3>) -> Tensor<3> {
+        match self.clip_sample_range {
+            Some(range) => x0.clamp(-range, range),
+            None => x0,
+        }
     }
 }
 
