@@ -2,16 +2,14 @@
 //! Tolerances: schedule values 1e-6 relative; one step's result 1e-5 absolute.
 #![allow(clippy::unwrap_used)] // a failing unwrap is a failing test
 
-mod common;
-
 use std::collections::HashMap;
 
 use burn::prelude::*;
-use common::{Array, load, max_abs_diff, values};
 use sp_diffusion::{BetaSchedule, Ddim, NoiseSchedule, NoiseScheduler, PredictionType, SchedulerConfig};
+use sp_testing::{Array, fixture_path, load, max_abs_diff, values};
 
 fn fixture() -> HashMap<String, Array> {
-    load("schedulers.safetensors")
+    load(fixture_path(env!("CARGO_MANIFEST_DIR"), "schedulers.safetensors"))
 }
 
 fn assert_close_rel(found: &[f32], expected: &[f32], rel: f32, what: &str) {

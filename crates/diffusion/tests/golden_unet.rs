@@ -2,13 +2,11 @@
 //! Tolerance: max abs error 1e-4 on the output (the reference output is computed in f64).
 #![allow(clippy::unwrap_used)] // a failing unwrap is a failing test
 
-mod common;
-
 use std::collections::HashMap;
 
 use burn::prelude::*;
-use common::{Array, load, max_abs_diff, serialize_f32, values};
 use sp_diffusion::{ConditionalUnet1D, StateDictSource, UnetConfig};
+use sp_testing::{Array, fixture_path, load, max_abs_diff, serialize_f32, values};
 
 /// The fixture's int8 weights, dequantized, as (PyTorch key, shape, values).
 fn reference_state_dict(f: &HashMap<String, Array>) -> Vec<(String, Vec<usize>, Vec<f32>)> {
@@ -26,7 +24,10 @@ fn reference_state_dict(f: &HashMap<String, Array>) -> Vec<(String, Vec<usize>, 
 }
 
 fn loaded_model(device: &Device) -> (ConditionalUnet1D, HashMap<String, Array>) {
-    let f = load("unet_cpu_small.safetensors");
+    let f = load(fixture_path(
+        env!("CARGO_MANIFEST_DIR"),
+        "unet_cpu_small.safetensors",
+    ));
     let bytes = serialize_f32(&reference_state_dict(&f));
     let model = UnetConfig::cpu_small(2, 8)
         .init(device)
@@ -68,7 +69,10 @@ fn cached_film_agrees_with_uncached() {
 #[test]
 fn missing_key_is_named() {
     let device = Device::flex();
-    let f = load("unet_cpu_small.safetensors");
+    let f = load(fixture_path(
+        env!("CARGO_MANIFEST_DIR"),
+        "unet_cpu_small.safetensors",
+    ));
     let mut dict = reference_state_dict(&f);
     dict.retain(|(k, _, _)| k != "mid_modules.1.cond_encoder.1.weight");
     let err = UnetConfig::cpu_small(2, 8)
@@ -83,7 +87,10 @@ fn missing_key_is_named() {
 #[test]
 fn wrong_shape_is_named() {
     let device = Device::flex();
-    let f = load("unet_cpu_small.safetensors");
+    let f = load(fixture_path(
+        env!("CARGO_MANIFEST_DIR"),
+        "unet_cpu_small.safetensors",
+    ));
     // The fixture has G = 8; a model built for G = 9 has wider FiLM inputs.
     let err = UnetConfig::cpu_small(2, 9)
         .init(&device)

@@ -1,6 +1,6 @@
-//! Reading the golden fixtures written by tools/golden/make_fixtures.py.
-#![allow(dead_code)] // each test binary uses a part
-#![allow(clippy::unwrap_used)]
+//! Test helpers shared by the crates' golden tests: reading the safetensors fixtures written by
+//! `tools/golden/*.py`, building state dicts, comparing tensors. A dev-dependency only.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // helpers of tests: a failure is a failing test
 
 use std::collections::HashMap;
 use std::path::PathBuf;
@@ -30,15 +30,13 @@ impl Array {
     }
 }
 
-pub fn fixture_path(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures")
-        .join(name)
+/// `<crate>/tests/fixtures/<name>`; pass `env!("CARGO_MANIFEST_DIR")` as `crate_dir`.
+pub fn fixture_path(crate_dir: &str, name: &str) -> PathBuf {
+    PathBuf::from(crate_dir).join("tests/fixtures").join(name)
 }
 
 /// Every tensor of a fixture file, by name.
-pub fn load(name: &str) -> HashMap<String, Array> {
-    let path = fixture_path(name);
+pub fn load(path: PathBuf) -> HashMap<String, Array> {
     let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
     let file = SafeTensors::deserialize(&bytes).expect("valid safetensors");
     file.tensors()
@@ -81,6 +79,16 @@ pub fn values<const D: usize>(tensor: Tensor<D>) -> Vec<f32> {
 pub fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len(), "length mismatch");
     a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+}
+
+/// The fixture tensors under `prefix` (prefix stripped), as a state dict.
+pub fn state_dict(f: &HashMap<String, Array>, prefix: &str) -> Vec<(String, Vec<usize>, Vec<f32>)> {
+    let mut out: Vec<_> = f
+        .iter()
+        .filter_map(|(name, a)| Some((name.strip_prefix(prefix)?.to_string(), a.shape.clone(), a.f32())))
+        .collect();
+    out.sort_by(|a, b| a.0.cmp(&b.0));
+    out
 }
 
 /// A safetensors file of f32 tensors.

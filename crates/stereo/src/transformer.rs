@@ -1,0 +1,153 @@
+//! The Stereo Transformer: token MLP, L [`StereoLayer`]s with 2D RoPE, final LayerNorm, readout.
+
+use burn::module::Param;
+use burn::nn::{LayerNorm, LayerNormConfig};
+use burn::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::layer::{LayerRope, Mlp};
+use crate::{Rope2d, StereoLayer, grid_positions};
+
+/// How one vector per view is read out of the two token streams.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Readout {
+    /// A learnable token prepended to the left stream (never rotated).
+    Cls,
+    /// The mean of every token of both streams (symmetric in left and right).
+    Mean,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StereoTransformerConfig {
+    /// C_in: channels of the feature maps the tokens come from.
+    pub in_channels: usize,
+    /// d: token width.
+    pub dim: usize,
+    pub heads: usize,
+    pub layers: usize,
+    pub mlp_ratio: usize,
+    /// Width of the per-view output vector (128 in the paper).
+    pub out_dim: usize,
+    pub readout: Readout,
+    /// RoPE frequency base (CroCo's RoPE100).
+    pub rope_base: f64,
+    /// Also rotate self-attention queries and keys.
+    pub rope_in_self_attention: bool,
+}
+
+impl StereoTransformerConfig {
+    /// The paper's setting: d 256, 8 heads, 2 layers, MLP x4, 128-d CLS readout.
+    pub fn paper(in_channels: usize) -> Self {
+        Self {
+            in_channels,
+            dim: 256,
+            heads: 8,
+            layers: 2,
+            mlp_ratio: 4,
+            out_dim: 128,
+            readout: Readout::Cls,
+            rope_base: 100.0,
+            rope_in_self_attention: false,
+        }
+    }
+
+    /// Refuses widths the heads and RoPE cannot split, naming the field.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.heads == 0 || !self.dim.is_multiple_of(self.heads) {
+            return Err(format!(
+                "`dim` {} is not divisible by `heads` {}",
+                self.dim, self.heads
+            ));
+        }
+        if !(self.dim / self.heads).is_multiple_of(4) {
+            return Err(format!(
+                "`dim / heads` = {} must be divisible by 4 for 2D RoPE (two rotated halves of pairs)",
+                self.dim / self.heads
+            ));
+        }
+        if self.in_channels == 0 || self.out_dim == 0 || self.layers == 0 {
+            return Err("`in_channels`, `out_dim` and `layers` must be at least 1".into());
+        }
+        Ok(())
+    }
+
+    pub fn init(&self, device: &Device) -> Result<StereoTransformer, String> {
+        self.validate()?;
+        let d = self.dim;
+        Ok(StereoTransformer {
+            token_mlp: Mlp::new(self.in_channels, d, d, device),
+            cls: (self.readout == Readout::Cls).then(|| {
+                Param::from_tensor(Tensor::<3>::random(
+                    [1, 1, d],
+                    burn::tensor::Distribution::Normal(0.0, 0.02),
+                    device,
+                ))
+            }),
+            layers: (0..self.layers)
+                .map(|_| StereoLayer::new(d, self.heads, self.mlp_ratio, device))
+                .collect(),
+            norm: LayerNormConfig::new(d).init(device),
+            head: Mlp::new(d, d, self.out_dim, device),
+            config: self.clone(),
+        })
+    }
+}
+
+#[derive(Module, Debug)]
+pub struct StereoTransformer {
+    /// Linear(C_in, d) - GELU - Linear(d, d), per token.
+    pub token_mlp: Mlp,
+    /// (1, 1, d), with the `cls` readout.
+    pub cls: Option<Param<Tensor<3>>>,
+    pub layers: Vec<StereoLayer>,
+    pub norm: LayerNorm,
+    /// Linear(d, d) - GELU - Linear(d, out).
+    pub head: Mlp,
+    #[module(skip)]
+    config: StereoTransformerConfig,
+}
+
+impl StereoTransformer {
+    pub fn config(&self) -> &StereoTransformerConfig {
+        &self.config
+    }
+
+    /// Fuses a stereo pair of feature maps.
+    ///
+    /// left, right (B, C_in, h, w) -> (B, out_dim)
+    pub fn forward(&self, left: Tensor<4>, right: Tensor<4>) -> Tensor<2> {
+        let [b, c, h, w] = left.dims();
+        let device = left.device();
+        // (B, C, h, w) -> (B, h*w, C), row-major tokens
+        let tokens = |x: Tensor<4>| self.token_mlp.forward(x.reshape([b, c, h * w]).swap_dims(1, 2));
+        let (mut l, mut r) = (tokens(left), tokens(right));
+        let grid = grid_positions(h, w);
+        let mut left_positions = grid.clone();
+        if let Some(cls) = &self.cls {
+            // The CLS token sits at position (0, 0): a rotation by zero, i.e. not rotated.
+            l = Tensor::cat(vec![cls.val().expand([b, 1, self.config.dim]), l], 1);
+            left_positions.insert(0, [0, 0]);
+        }
+        let head_dim = self.config.dim / self.config.heads;
+        let rope = Rope2d::new(head_dim, h.max(w), self.config.rope_base, &device);
+        let layer_rope = LayerRope {
+            rope: &rope,
+            left_positions: &left_positions,
+            right_positions: &grid,
+            in_self_attention: self.config.rope_in_self_attention,
+        };
+        for layer in &self.layers {
+            (l, r) = layer.forward(l, r, layer_rope);
+        }
+        let (l, r) = (self.norm.forward(l), self.norm.forward(r));
+        let d = self.config.dim;
+        let pooled = match self.config.readout {
+            // (B, Nl, d) -> (B, d)
+            Readout::Cls => l.slice([0..b, 0..1, 0..d]).reshape([b, d]),
+            // (B, Nl + Nr, d) -> (B, d)
+            Readout::Mean => Tensor::cat(vec![l, r], 1).mean_dim(1).reshape([b, d]),
+        };
+        self.head.forward(pooled)
+    }
+}
