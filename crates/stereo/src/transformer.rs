@@ -151,3 +151,66 @@ impl StereoTransformer {
         self.head.forward(pooled)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::Distribution;
+
+    fn small(readout: Readout) -> StereoTransformerConfig {
+        StereoTransformerConfig {
+            dim: 32,
+            heads: 4,
+            out_dim: 16,
+            readout,
+            ..StereoTransformerConfig::paper(8)
+        }
+    }
+
+    fn max_abs(a: Tensor<2>, b: Tensor<2>) -> f32 {
+        (a - b).abs().max().into_scalar::<f32>()
+    }
+
+    #[test]
+    fn mean_readout_is_symmetric_in_left_and_right() {
+        let device = Device::flex();
+        let model = small(Readout::Mean).init(&device).unwrap();
+        let left = Tensor::<4>::random([2, 8, 3, 4], Distribution::Normal(0.0, 1.0), &device);
+        let right = Tensor::<4>::random([2, 8, 3, 4], Distribution::Normal(0.0, 1.0), &device);
+        let a = model.forward(left.clone(), right.clone());
+        let b = model.forward(right, left);
+        assert!(max_abs(a, b) < 1e-5);
+    }
+
+    #[test]
+    fn output_depends_on_disparity() {
+        let device = Device::flex();
+        let model = small(Readout::Cls).init(&device).unwrap();
+        let image = Tensor::<4>::random([1, 8, 4, 6], Distribution::Normal(0.0, 1.0), &device);
+        // The right view of a fronto-parallel scene: the left features shifted by one column.
+        let shifted = Tensor::cat(
+            vec![
+                image.clone().slice([0..1, 0..8, 0..4, 1..6]),
+                image.clone().slice([0..1, 0..8, 0..4, 0..1]),
+            ],
+            3,
+        );
+        let same = model.forward(image.clone(), image.clone());
+        let pair = model.forward(image, shifted);
+        assert!(
+            max_abs(same, pair) > 1e-3,
+            "a shifted right view must change the output"
+        );
+    }
+
+    #[test]
+    fn refuses_heads_that_do_not_split() {
+        let mut config = small(Readout::Cls);
+        config.heads = 5;
+        assert!(config.validate().unwrap_err().contains("heads"));
+        config.heads = 8; // head dim 4: fine
+        assert!(config.validate().is_ok());
+        config.heads = 16; // head dim 2: RoPE cannot split it
+        assert!(config.validate().unwrap_err().contains("RoPE"));
+    }
+}
