@@ -114,3 +114,44 @@ pub fn serialize_f32(tensors: &[(String, Vec<usize>, Vec<f32>)]) -> Vec<u8> {
         .collect();
     safetensors::serialize(views, None).expect("serialize")
 }
+
+/// The JSON object stored under `key` in a fixture's safetensors metadata.
+pub fn metadata_json(path: PathBuf, key: &str) -> String {
+    let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+    let (_, meta) = SafeTensors::read_metadata(&bytes).expect("valid safetensors");
+    meta.metadata()
+        .as_ref()
+        .and_then(|m| m.get(key).cloned())
+        .unwrap_or_else(|| panic!("no metadata `{key}`"))
+}
+
+fn fnv1a(name: &str) -> u64 {
+    name.bytes().fold(0xCBF2_9CE4_8422_2325u64, |h, b| {
+        (h ^ b as u64).wrapping_mul(0x0100_0000_01B3)
+    })
+}
+
+fn splitmix64(x: u64) -> u64 {
+    let z = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    let z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    let z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The deterministic weights of `tools/golden/hash_weights.py`, bit for bit: 1-D `*weight`
+/// 1 + 0.2u, other 1-D 0.1u, else u / sqrt(fan_in), with u in [-1, 1) from splitmix64.
+pub fn hash_weights(name: &str, shape: &[usize]) -> Vec<f32> {
+    let n: usize = shape.iter().product();
+    let seed = fnv1a(name);
+    (0..n as u64)
+        .map(|i| {
+            let u = (splitmix64(seed ^ i) >> 40) as f64 / (1u64 << 24) as f64 * 2.0 - 1.0;
+            let v = match shape.len() {
+                1 if name.ends_with("weight") => 1.0 + 0.2 * u,
+                1 => 0.1 * u,
+                _ => u * (1.0 / (n / shape[0]) as f64).sqrt(),
+            };
+            v as f32
+        })
+        .collect()
+}

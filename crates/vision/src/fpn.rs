@@ -1,0 +1,53 @@
+//! Feature Pyramid Network (Lin et al. 2017) as torchvision's `FeaturePyramidNetwork` without
+//! extra blocks: 1x1 lateral convs to one width, nearest top-down upsampling, 3x3 output convs.
+
+use burn::nn::PaddingConfig2d;
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::prelude::*;
+use burn::tensor::module::interpolate;
+use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
+
+#[derive(Module, Debug)]
+pub struct Fpn {
+    /// 1x1 conv C_i -> width, per level.
+    pub inner_blocks: Vec<Conv2d>,
+    /// 3x3 conv width -> width, per level.
+    pub layer_blocks: Vec<Conv2d>,
+}
+
+impl Fpn {
+    pub fn new(in_channels: &[usize], width: usize, device: &Device) -> Self {
+        Self {
+            inner_blocks: in_channels
+                .iter()
+                .map(|&c| Conv2dConfig::new([c, width], [1, 1]).init(device))
+                .collect(),
+            layer_blocks: in_channels
+                .iter()
+                .map(|_| {
+                    Conv2dConfig::new([width, width], [3, 3])
+                        .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
+                        .init(device)
+                })
+                .collect(),
+        }
+    }
+
+    /// [C2..C5] (B, C_i, H_i, W_i) -> [P2..P5] (B, width, H_i, W_i)
+    pub fn forward(&self, features: &[Tensor<4>]) -> Vec<Tensor<4>> {
+        let n = features.len();
+        let mut last = self.inner_blocks[n - 1].forward(features[n - 1].clone());
+        let mut results = vec![self.layer_blocks[n - 1].forward(last.clone())];
+        for i in (0..n - 1).rev() {
+            let lateral = self.inner_blocks[i].forward(features[i].clone());
+            let [_, _, h, w] = lateral.dims();
+            let top_down = interpolate(
+                last,
+                InterpolateOptions::new(InterpolateMode::Nearest).with_output_size([h, w]),
+            );
+            last = lateral + top_down;
+            results.insert(0, self.layer_blocks[i].forward(last.clone()));
+        }
+        results
+    }
+}

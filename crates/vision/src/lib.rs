@@ -1,0 +1,19 @@
+//! Image encoders of the observation encoders.
+//!
+//! - [`ResNet18`]: torchvision's ResNet18 (7x7/2 stem, 3x3/2 max-pool, four stages of two
+//!   basic blocks), with GroupNorm(C/16) for training from scratch or frozen BatchNorm for
+//!   pretrained weights; returns the stage outputs C2..C5 (strides 4..32).
+//! - [`Fpn`]: torchvision's FeaturePyramidNetwork over C2..C5 -> P2..P5 of one width.
+//! - [`SpatialSoftmax`]: robomimic's keypoint pooling, (B, C, H, W) -> (B, 2K).
+//!
+//! Field names are torchvision's, so its state dicts load with few remappings.
+
+pub mod fpn;
+pub mod norm;
+pub mod resnet;
+pub mod spatial_softmax;
+
+pub use fpn::Fpn;
+pub use norm::{FrozenBatchNorm2d, Norm2d, NormKind};
+pub use resnet::{ResNet18, ResNet18Config};
+pub use spatial_softmax::SpatialSoftmax;

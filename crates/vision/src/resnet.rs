@@ -1,0 +1,128 @@
+//! ResNet18 (He et al. 2016) as torchvision builds it, returning the four stage outputs.
+
+use burn::nn::PaddingConfig2d;
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
+use burn::prelude::*;
+use burn::tensor::activation::relu;
+use serde::{Deserialize, Serialize};
+
+use crate::{Norm2d, NormKind};
+
+/// Stage widths of ResNet18: C2..C5.
+pub const STAGE_CHANNELS: [usize; 4] = [64, 128, 256, 512];
+
+fn conv(c_in: usize, c_out: usize, kernel: usize, stride: usize, padding: usize, device: &Device) -> Conv2d {
+    Conv2dConfig::new([c_in, c_out], [kernel, kernel])
+        .with_stride([stride, stride])
+        .with_padding(PaddingConfig2d::Explicit(padding, padding, padding, padding))
+        .with_bias(false)
+        .init(device)
+}
+
+/// 1x1 strided conv + norm on the identity path when the shape changes.
+#[derive(Module, Debug)]
+pub struct Downsample {
+    pub conv: Conv2d,
+    pub norm: Norm2d,
+}
+
+/// conv3x3 - norm - ReLU - conv3x3 - norm, + identity, ReLU.
+#[derive(Module, Debug)]
+pub struct BasicBlock {
+    pub conv1: Conv2d,
+    pub bn1: Norm2d,
+    pub conv2: Conv2d,
+    pub bn2: Norm2d,
+    pub downsample: Option<Downsample>,
+}
+
+impl BasicBlock {
+    fn new(c_in: usize, c_out: usize, stride: usize, norm: NormKind, device: &Device) -> Self {
+        Self {
+            conv1: conv(c_in, c_out, 3, stride, 1, device),
+            bn1: Norm2d::new(norm, c_out, device),
+            conv2: conv(c_out, c_out, 3, 1, 1, device),
+            bn2: Norm2d::new(norm, c_out, device),
+            downsample: (stride != 1 || c_in != c_out).then(|| Downsample {
+                conv: conv(c_in, c_out, 1, stride, 0, device),
+                norm: Norm2d::new(norm, c_out, device),
+            }),
+        }
+    }
+
+    /// (B, C_in, H, W) -> (B, C_out, H/s, W/s)
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let out = relu(self.bn1.forward(self.conv1.forward(x.clone())));
+        let out = self.bn2.forward(self.conv2.forward(out));
+        let identity = match &self.downsample {
+            Some(d) => d.norm.forward(d.conv.forward(x)),
+            None => x,
+        };
+        relu(out + identity)
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ResNet18Config {
+    pub norm: NormKind,
+}
+
+impl ResNet18Config {
+    pub fn init(&self, device: &Device) -> ResNet18 {
+        let mut c_in = 64;
+        let mut stage = |i: usize| {
+            let c = STAGE_CHANNELS[i];
+            let stride = if i == 0 { 1 } else { 2 };
+            let blocks = vec![
+                BasicBlock::new(c_in, c, stride, self.norm, device),
+                BasicBlock::new(c, c, 1, self.norm, device),
+            ];
+            c_in = c;
+            blocks
+        };
+        let (layer1, layer2, layer3, layer4) = (stage(0), stage(1), stage(2), stage(3));
+        ResNet18 {
+            conv1: conv(3, 64, 7, 2, 3, device),
+            bn1: Norm2d::new(self.norm, 64, device),
+            maxpool: MaxPool2dConfig::new([3, 3])
+                .with_strides([2, 2])
+                .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
+                .init(),
+            layer1,
+            layer2,
+            layer3,
+            layer4,
+        }
+    }
+}
+
+#[derive(Module, Debug)]
+pub struct ResNet18 {
+    pub conv1: Conv2d,
+    pub bn1: Norm2d,
+    pub maxpool: MaxPool2d,
+    pub layer1: Vec<BasicBlock>,
+    pub layer2: Vec<BasicBlock>,
+    pub layer3: Vec<BasicBlock>,
+    pub layer4: Vec<BasicBlock>,
+}
+
+impl ResNet18 {
+    /// image (B, 3, H, W) -> [C2 (B, 64, H/4, W/4), C3 (B, 128, H/8), C4 (B, 256, H/16), C5 (B, 512, H/32)]
+    pub fn forward(&self, image: Tensor<4>) -> [Tensor<4>; 4] {
+        let mut x = self
+            .maxpool
+            .forward(relu(self.bn1.forward(self.conv1.forward(image))));
+        let mut run = |blocks: &[BasicBlock]| {
+            x = blocks.iter().fold(x.clone(), |x, b| b.forward(x));
+            x.clone()
+        };
+        [
+            run(&self.layer1),
+            run(&self.layer2),
+            run(&self.layer3),
+            run(&self.layer4),
+        ]
+    }
+}
