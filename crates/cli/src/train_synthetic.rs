@@ -14,9 +14,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::json;
 use sp_diffusion::{PredictionType, SchedulerConfig, UnetPreset};
-use sp_policy::{LinearNormalizer, LowDimPolicy, LowDimPolicyConfig};
+use sp_policy::{DiffusionPolicy, LinearNormalizer, PolicyConfig};
 use sp_train::synthetic::{ACTION_DIM, OBS_DIM};
-use sp_train::{FitConfig, SyntheticTrajectories, fit_low_dim};
+use sp_train::{BatchSource, FitConfig, SyntheticTrajectories, fit};
 
 use crate::plot::ascii_log_curve;
 
@@ -74,9 +74,9 @@ pub fn run(args: TrainSyntheticArgs) -> anyhow::Result<()> {
     );
     let obs_norm = LinearNormalizer::fit("observation.state", train.obs_rows(), OBS_DIM, &[])?;
     let act_norm = LinearNormalizer::fit("action", train.action_rows(), ACTION_DIM, &[])?;
-    let mut config = LowDimPolicyConfig::new(OBS_DIM, ACTION_DIM, args.preset);
+    let mut config = PolicyConfig::state_only(OBS_DIM, ACTION_DIM, args.preset);
     config.scheduler.prediction_type = args.prediction;
-    let policy = LowDimPolicy::new(
+    let policy = DiffusionPolicy::new(
         config.clone(),
         obs_norm,
         act_norm.clone(),
@@ -91,7 +91,7 @@ pub fn run(args: TrainSyntheticArgs) -> anyhow::Result<()> {
         args.steps,
         args.batch_size
     );
-    let fit = FitConfig {
+    let fit_config = FitConfig {
         steps: args.steps,
         batch_size: args.batch_size,
         lr: args.lr,
@@ -100,7 +100,7 @@ pub fn run(args: TrainSyntheticArgs) -> anyhow::Result<()> {
         ..FitConfig::default()
     };
     let bar = ProgressBar::new(args.steps as u64);
-    let (_, ema, report) = fit_low_dim(policy, &train, &fit, Some(&bar))?;
+    let (_, ema, report) = fit(policy, &train, &fit_config, Some(&bar))?;
     bar.finish();
 
     println!(
@@ -122,7 +122,7 @@ pub fn run(args: TrainSyntheticArgs) -> anyhow::Result<()> {
         for (sampler, scheduler) in [("DDPM-100", config.scheduler.clone()), ("DDIM-16", ddim.clone())] {
             let policy = ema.model().clone().with_scheduler(scheduler)?;
             let mut rng = ChaCha8Rng::seed_from_u64(args.seed + 7);
-            let sampled = policy.sample(obs.clone(), &mut rng)?;
+            let sampled = policy.sample(&obs, &mut rng)?;
             let err = (act_norm.normalize(sampled) - act_norm.normalize(actions.clone()))
                 .abs()
                 .mean()
@@ -152,7 +152,7 @@ pub fn run(args: TrainSyntheticArgs) -> anyhow::Result<()> {
     }
     let summary = json!({
         "config": config,
-        "fit": fit,
+        "fit": fit_config,
         "wall_secs": report.wall_secs,
         "samples_per_sec": report.samples_per_sec,
         "chunk_error": rows

@@ -9,18 +9,19 @@ use burn::prelude::*;
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 use serde::{Deserialize, Serialize};
 
-use crate::{LinearNormalizer, LowDimPolicy, LowDimPolicyConfig, PolicyError};
+use crate::{DiffusionPolicy, LinearNormalizer, PolicyConfig, PolicyError};
 
 pub const FORMAT_VERSION: u32 = 1;
 const META_FILE: &str = "policy.json";
 const WEIGHTS_FILE: &str = "weights.safetensors";
+const KIND: &str = "diffusion-policy";
 
 #[derive(Debug, Serialize, Deserialize)]
 struct PolicyMeta {
     format_version: u32,
     kind: String,
-    config: LowDimPolicyConfig,
-    obs_normalizer: LinearNormalizer,
+    config: PolicyConfig,
+    state_normalizer: LinearNormalizer,
     action_normalizer: LinearNormalizer,
 }
 
@@ -64,14 +65,14 @@ pub fn write_dir_atomically(
     Ok(())
 }
 
-impl LowDimPolicy {
+impl DiffusionPolicy {
     /// Saves config, normalizers and weights into the folder `dir` (replaced atomically).
     pub fn save(&self, dir: &Path) -> Result<(), PolicyError> {
         let meta = PolicyMeta {
             format_version: FORMAT_VERSION,
-            kind: "low-dim".into(),
+            kind: KIND.into(),
             config: self.config().clone(),
-            obs_normalizer: self.obs_normalizer.clone(),
+            state_normalizer: self.state_normalizer.clone(),
             action_normalizer: self.action_normalizer.clone(),
         };
         write_dir_atomically(dir, |tmp| {
@@ -90,16 +91,16 @@ impl LowDimPolicy {
         let meta_path = dir.join(META_FILE);
         let text = fs::read_to_string(&meta_path).map_err(|e| io_error(&meta_path, e))?;
         let meta: PolicyMeta = serde_json::from_str(&text).map_err(|e| io_error(&meta_path, e))?;
-        if meta.format_version != FORMAT_VERSION || meta.kind != "low-dim" {
+        if meta.format_version != FORMAT_VERSION || meta.kind != KIND {
             return Err(io_error(
                 &meta_path,
                 format!(
-                    "is a `{}` checkpoint of format {}; this build reads `low-dim` format {FORMAT_VERSION}",
+                    "is a `{}` checkpoint of format {}; this build reads `{KIND}` format {FORMAT_VERSION}",
                     meta.kind, meta.format_version
                 ),
             ));
         }
-        let mut policy = Self::new(meta.config, meta.obs_normalizer, meta.action_normalizer, device)?;
+        let mut policy = Self::new(meta.config, meta.state_normalizer, meta.action_normalizer, device)?;
         let weights_path = dir.join(WEIGHTS_FILE);
         if !weights_path.exists() {
             return Err(io_error(&weights_path, "is missing"));
@@ -133,14 +134,14 @@ mod tests {
     use super::*;
     use sp_diffusion::UnetPreset;
 
-    fn policy(device: &Device) -> LowDimPolicy {
-        let mut config = LowDimPolicyConfig::new(3, 2, UnetPreset::CpuSmall);
+    fn policy(device: &Device) -> DiffusionPolicy {
+        let mut config = PolicyConfig::state_only(3, 2, UnetPreset::CpuSmall);
         config.down_dims = vec![8, 16];
         let obs = LinearNormalizer::fit("obs", &[0.0, 1.0, 2.0, 1.0, 3.0, 5.0], 3, &[]).unwrap();
-        LowDimPolicy::new(config, obs, LinearNormalizer::identity(2), device).unwrap()
+        DiffusionPolicy::new(config, obs, LinearNormalizer::identity(2), device).unwrap()
     }
 
-    fn weights(p: &LowDimPolicy) -> Vec<f32> {
+    fn weights(p: &DiffusionPolicy) -> Vec<f32> {
         p.unet
             .final_conv
             .weight
@@ -157,9 +158,9 @@ mod tests {
         let original = policy(&device);
         original.save(&dir).unwrap();
         original.save(&dir).unwrap(); // replacing an existing checkpoint works too
-        let loaded = LowDimPolicy::load(&dir, &device).unwrap();
+        let loaded = DiffusionPolicy::load(&dir, &device).unwrap();
         assert_eq!(weights(&original), weights(&loaded));
-        assert_eq!(original.obs_normalizer, loaded.obs_normalizer);
+        assert_eq!(original.state_normalizer, loaded.state_normalizer);
         assert_eq!(original.config(), loaded.config());
         let _ = fs::remove_dir_all(&dir);
     }
@@ -176,7 +177,7 @@ mod tests {
             "\"down_dims\": [16, 32]",
         );
         fs::write(&meta_path, text).unwrap();
-        let err = LowDimPolicy::load(&dir, &device).unwrap_err().to_string();
+        let err = DiffusionPolicy::load(&dir, &device).unwrap_err().to_string();
         assert!(
             err.contains("weights.safetensors") && err.to_lowercase().contains("shape"),
             "{err}"

@@ -1,14 +1,17 @@
 //! Policies: observation encoding, the diffusion head and the normalizer, put together.
 //!
-//! - [`LowDimPolicy`]: a diffusion policy conditioned on state vectors (Diffusion Policy's
-//!   low-dim variant); the image encoders of the paper plug in as observation encoders.
+//! - [`DiffusionPolicy`]: an observation encoder ([`encoder`]: StereoPolicy's stereo encoder,
+//!   the RGB and Multi-View baselines, or state only) conditioning the Diffusion Policy head.
 //! - [`LinearNormalizer`]: min-max normalisation, fitted from data and saved with the policy.
 
 pub mod checkpoint;
+pub mod encoder;
 pub mod error;
-pub mod low_dim;
 pub mod normalizer;
+pub mod observation;
+pub mod policy;
 
 pub use error::PolicyError;
-pub use low_dim::{LowDimPolicy, LowDimPolicyConfig};
 pub use normalizer::LinearNormalizer;
+pub use observation::{ObsBatch, ViewFrames};
+pub use policy::{DiffusionPolicy, PolicyConfig};

@@ -3,14 +3,35 @@
 use std::time::Instant;
 
 use burn::optim::{AdamWConfig, GradientsParams};
+use burn::prelude::*;
 use indicatif::{ProgressBar, ProgressStyle};
+use rand::RngCore;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use sp_diffusion::{EmaConfig, EmaModel};
-use sp_policy::{LowDimPolicy, PolicyError};
+use sp_policy::{DiffusionPolicy, ObsBatch, PolicyError};
 
-use crate::{CosineWithWarmup, SyntheticTrajectories};
+use crate::CosineWithWarmup;
+
+/// Where training batches come from: any dataset, sampled with the trainer's RNG.
+pub trait BatchSource {
+    /// Number of training windows.
+    fn len(&self) -> usize;
+
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The windows at `indices`: observations and action chunks (B, T, Da) in data units.
+    fn batch(&self, indices: &[usize], device: &Device) -> (ObsBatch, Tensor<3>);
+
+    /// A batch of `size` windows drawn uniformly with replacement.
+    fn sample_batch(&self, size: usize, rng: &mut dyn RngCore, device: &Device) -> (ObsBatch, Tensor<3>) {
+        let indices: Vec<usize> = (0..size).map(|_| rng.random_range(0..self.len())).collect();
+        self.batch(&indices, device)
+    }
+}
 
 /// Optimiser and loop settings; defaults are Diffusion Policy's (DESIGN.md 4.3).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -53,12 +74,18 @@ pub struct FitReport {
 
 /// Trains `policy` (built on an autodiff device) on `data`; returns the trained weights, their
 /// EMA (on the plain device) and the loss curve. `progress` shows rate and ETA when given.
-pub fn fit_low_dim(
-    mut policy: LowDimPolicy,
-    data: &SyntheticTrajectories,
+pub fn fit(
+    mut policy: DiffusionPolicy,
+    data: &dyn BatchSource,
     config: &FitConfig,
     progress: Option<&ProgressBar>,
-) -> Result<(LowDimPolicy, EmaModel<LowDimPolicy>, FitReport), PolicyError> {
+) -> Result<(DiffusionPolicy, EmaModel<DiffusionPolicy>, FitReport), PolicyError> {
+    if data.is_empty() {
+        return Err(PolicyError::Data {
+            field: "dataset".into(),
+            reason: "has no training windows".into(),
+        });
+    }
     let device = policy.unet.final_conv.weight.val().device();
     let mut optimizer = AdamWConfig::new()
         .with_beta_1(config.betas.0)
@@ -83,11 +110,8 @@ pub fn fit_low_dim(
     let start = Instant::now();
     let mut losses = Vec::with_capacity(config.steps);
     for step in 0..config.steps {
-        let indices: Vec<usize> = (0..config.batch_size)
-            .map(|_| rng.random_range(0..data.len()))
-            .collect();
-        let (obs, actions) = data.batch(&indices, &device);
-        let loss = policy.loss(obs, actions, &mut rng)?;
+        let (obs, actions) = data.sample_batch(config.batch_size, &mut rng, &device);
+        let loss = policy.loss(&obs, actions, &mut rng)?;
         let value = loss.clone().into_scalar::<f32>();
         if !value.is_finite() {
             return Err(PolicyError::Data {

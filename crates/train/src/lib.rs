@@ -5,6 +5,6 @@ pub mod fit;
 pub mod lr_schedule;
 pub mod synthetic;
 
-pub use fit::{FitConfig, FitReport, fit_low_dim};
+pub use fit::{BatchSource, FitConfig, FitReport, fit};
 pub use lr_schedule::CosineWithWarmup;
 pub use synthetic::SyntheticTrajectories;

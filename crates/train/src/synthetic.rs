@@ -7,6 +7,9 @@
 use burn::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use sp_policy::ObsBatch;
+
+use crate::BatchSource;
 
 pub const OBS_DIM: usize = 5;
 pub const ACTION_DIM: usize = 2;
@@ -68,14 +71,6 @@ impl SyntheticTrajectories {
         }
     }
 
-    pub fn len(&self) -> usize {
-        self.obs.len() / (self.obs_steps * OBS_DIM)
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-
     /// Every observation frame, (N * To) rows of Do.
     pub fn obs_rows(&self) -> &[f32] {
         &self.obs
@@ -85,9 +80,15 @@ impl SyntheticTrajectories {
     pub fn action_rows(&self) -> &[f32] {
         &self.actions
     }
+}
 
-    /// The windows at `indices`: obs (B, To, Do), actions (B, T, Da).
-    pub fn batch(&self, indices: &[usize], device: &Device) -> (Tensor<3>, Tensor<3>) {
+impl BatchSource for SyntheticTrajectories {
+    fn len(&self) -> usize {
+        self.obs.len() / (self.obs_steps * OBS_DIM)
+    }
+
+    /// The windows at `indices`: state (B, To, Do), actions (B, T, Da).
+    fn batch(&self, indices: &[usize], device: &Device) -> (ObsBatch, Tensor<3>) {
         let (o, a) = (self.obs_steps * OBS_DIM, self.horizon * ACTION_DIM);
         let obs: Vec<f32> = indices
             .iter()
@@ -101,7 +102,10 @@ impl SyntheticTrajectories {
             .collect();
         let b = indices.len();
         (
-            Tensor::from_data(TensorData::new(obs, [b, self.obs_steps, OBS_DIM]), device),
+            ObsBatch::state_only(Tensor::from_data(
+                TensorData::new(obs, [b, self.obs_steps, OBS_DIM]),
+                device,
+            )),
             Tensor::from_data(TensorData::new(act, [b, self.horizon, ACTION_DIM]), device),
         )
     }
@@ -110,6 +114,7 @@ impl SyntheticTrajectories {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::BatchSource;
 
     #[test]
     fn windows_are_edge_replicated_and_consistent() {

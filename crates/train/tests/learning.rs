@@ -9,9 +9,9 @@ use burn::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use sp_diffusion::UnetPreset;
-use sp_policy::{LinearNormalizer, LowDimPolicy, LowDimPolicyConfig};
+use sp_policy::{DiffusionPolicy, LinearNormalizer, PolicyConfig};
 use sp_train::synthetic::{ACTION_DIM, OBS_DIM};
-use sp_train::{FitConfig, SyntheticTrajectories, fit_low_dim};
+use sp_train::{BatchSource, FitConfig, SyntheticTrajectories, fit};
 
 #[test]
 fn loss_falls_and_samples_match_the_data() {
@@ -20,17 +20,18 @@ fn loss_falls_and_samples_match_the_data() {
     let data = SyntheticTrajectories::generate(1, 24, 2, 16, 7);
     let obs_norm = LinearNormalizer::fit("obs", data.obs_rows(), OBS_DIM, &[]).unwrap();
     let act_norm = LinearNormalizer::fit("action", data.action_rows(), ACTION_DIM, &[]).unwrap();
-    let mut config = LowDimPolicyConfig::new(OBS_DIM, ACTION_DIM, UnetPreset::CpuSmall);
+    let mut config = PolicyConfig::state_only(OBS_DIM, ACTION_DIM, UnetPreset::CpuSmall);
     config.down_dims = vec![16, 32];
-    let policy = LowDimPolicy::new(config, obs_norm, act_norm.clone(), &device.clone().autodiff()).unwrap();
-    let fit = FitConfig {
+    let policy =
+        DiffusionPolicy::new(config, obs_norm, act_norm.clone(), &device.clone().autodiff()).unwrap();
+    let fit_config = FitConfig {
         steps: 2500,
         batch_size: 32,
         lr: 2e-3,
         warmup_steps: 50,
         ..FitConfig::default()
     };
-    let (trained, ema, report) = fit_low_dim(policy, &data, &fit, None).unwrap();
+    let (trained, ema, report) = fit(policy, &data, &fit_config, None).unwrap();
     let mean = |s: &[f32]| s.iter().sum::<f32>() / s.len() as f32;
     let (first, last) = (
         mean(&report.losses[1..11]),
@@ -49,9 +50,9 @@ fn loss_falls_and_samples_match_the_data() {
 
     let indices: Vec<usize> = (0..data.len()).collect();
     let (obs, actions) = data.batch(&indices, &device);
-    let error = |policy: &LowDimPolicy| {
+    let error = |policy: &DiffusionPolicy| {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let sampled = policy.sample(obs.clone(), &mut rng).unwrap();
+        let sampled = policy.sample(&obs, &mut rng).unwrap();
         (act_norm.normalize(sampled) - act_norm.normalize(actions.clone()))
             .abs()
             .mean()

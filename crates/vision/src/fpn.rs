@@ -35,10 +35,16 @@ impl Fpn {
 
     /// [C2..C5] (B, C_i, H_i, W_i) -> [P2..P5] (B, width, H_i, W_i)
     pub fn forward(&self, features: &[Tensor<4>]) -> Vec<Tensor<4>> {
+        self.forward_from(features, 0)
+    }
+
+    /// Only the levels from `first` up (0 = P2): the top-down path stops there, so a coarse
+    /// token level costs no finer convolutions. -> [P_{first+2}..P5]
+    pub fn forward_from(&self, features: &[Tensor<4>], first: usize) -> Vec<Tensor<4>> {
         let n = features.len();
         let mut last = self.inner_blocks[n - 1].forward(features[n - 1].clone());
         let mut results = vec![self.layer_blocks[n - 1].forward(last.clone())];
-        for i in (0..n - 1).rev() {
+        for i in (first..n - 1).rev() {
             let lateral = self.inner_blocks[i].forward(features[i].clone());
             let [_, _, h, w] = lateral.dims();
             let top_down = interpolate(

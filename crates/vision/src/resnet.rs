@@ -9,9 +9,6 @@ use serde::{Deserialize, Serialize};
 
 use crate::{Norm2d, NormKind};
 
-/// Stage widths of ResNet18: C2..C5.
-pub const STAGE_CHANNELS: [usize; 4] = [64, 128, 256, 512];
-
 fn conv(c_in: usize, c_out: usize, kernel: usize, stride: usize, padding: usize, device: &Device) -> Conv2d {
     Conv2dConfig::new([c_in, c_out], [kernel, kernel])
         .with_stride([stride, stride])
@@ -66,13 +63,28 @@ impl BasicBlock {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ResNet18Config {
     pub norm: NormKind,
+    /// Channels of the stem and the first stage: 64 is torchvision's ResNet18; smaller widths
+    /// (multiples of 16, for GroupNorm's C/16 groups) make CPU-sized variants.
+    pub base_width: usize,
 }
 
 impl ResNet18Config {
+    /// torchvision's ResNet18 with the given normalisation.
+    pub fn standard(norm: NormKind) -> Self {
+        Self { norm, base_width: 64 }
+    }
+
+    /// Widths of C2..C5: base x [1, 2, 4, 8].
+    pub fn stage_channels(&self) -> [usize; 4] {
+        [1, 2, 4, 8].map(|m| m * self.base_width)
+    }
+
     pub fn init(&self, device: &Device) -> ResNet18 {
-        let mut c_in = 64;
+        let widths = self.stage_channels();
+        let base = self.base_width;
+        let mut c_in = base;
         let mut stage = |i: usize| {
-            let c = STAGE_CHANNELS[i];
+            let c = widths[i];
             let stride = if i == 0 { 1 } else { 2 };
             let blocks = vec![
                 BasicBlock::new(c_in, c, stride, self.norm, device),
@@ -83,8 +95,8 @@ impl ResNet18Config {
         };
         let (layer1, layer2, layer3, layer4) = (stage(0), stage(1), stage(2), stage(3));
         ResNet18 {
-            conv1: conv(3, 64, 7, 2, 3, device),
-            bn1: Norm2d::new(self.norm, 64, device),
+            conv1: conv(3, base, 7, 2, 3, device),
+            bn1: Norm2d::new(self.norm, base, device),
             maxpool: MaxPool2dConfig::new([3, 3])
                 .with_strides([2, 2])
                 .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
@@ -109,7 +121,8 @@ pub struct ResNet18 {
 }
 
 impl ResNet18 {
-    /// image (B, 3, H, W) -> [C2 (B, 64, H/4, W/4), C3 (B, 128, H/8), C4 (B, 256, H/16), C5 (B, 512, H/32)]
+    /// image (B, 3, H, W) -> [C2 (B, w, H/4, W/4), C3 (B, 2w, H/8), C4 (B, 4w, H/16), C5 (B, 8w, H/32)],
+    /// w = base width (64 for the standard network)
     pub fn forward(&self, image: Tensor<4>) -> [Tensor<4>; 4] {
         let mut x = self
             .maxpool

@@ -69,10 +69,7 @@ fn fixture() -> HashMap<String, Array> {
 fn resnet18_gn_fpn_and_spatial_softmax_match_reference() {
     let f = fixture();
     let device = Device::flex();
-    let mut resnet = ResNet18Config {
-        norm: NormKind::Group,
-    }
-    .init(&device);
+    let mut resnet = ResNet18Config::standard(NormKind::Group).init(&device);
     load_into(
         &mut resnet,
         "resnet.",

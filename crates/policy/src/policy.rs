@@ -1,7 +1,9 @@
-//! A diffusion policy conditioned on low-dimensional observations.
+//! `DiffusionPolicy`: observation encoder + ConditionalUnet1D + scheduler + normalizers, one
+//! code path for every encoder variant.
 //!
-//! obs (B, To, Do) -> normalise -> flatten to the global condition (B, To*Do) ->
-//! ConditionalUnet1D + scheduler -> action chunk (B, T, Da) -> unnormalise.
+//! views -> encoder -> (B, To, F); state (B, To, Ds) -> normalise; concat -> (B, To, F + Ds) ->
+//! flatten time-major to the global condition (B, To*(F + Ds)) -> UNet + scheduler ->
+//! action chunk (B, T, Da) -> unnormalise.
 
 use std::sync::Arc;
 
@@ -12,13 +14,15 @@ use sp_diffusion::{
     ConditionalUnet1D, NoiseScheduler, SchedulerConfig, UnetConfig, UnetPreset, denoising_loss, sample_chunk,
 };
 
-use crate::{LinearNormalizer, PolicyError};
+use crate::encoder::{EncoderConfig, EncoderVariant, ObsEncoder, ObsEncoderModule};
+use crate::{LinearNormalizer, ObsBatch, PolicyError};
 
-/// Everything that defines a low-dim policy; saved with its weights.
+/// Everything that defines a policy; saved with its weights.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct LowDimPolicyConfig {
-    /// Do: observation (state) dimension.
-    pub obs_dim: usize,
+pub struct PolicyConfig {
+    pub encoder: EncoderConfig,
+    /// Ds: proprioceptive state dimension.
+    pub state_dim: usize,
     /// Da: action dimension.
     pub action_dim: usize,
     /// To: observation steps the policy sees.
@@ -32,11 +36,12 @@ pub struct LowDimPolicyConfig {
     pub scheduler: SchedulerConfig,
 }
 
-impl LowDimPolicyConfig {
+impl PolicyConfig {
     /// To 2, T 16, Ta 8, DDPM 100 steps, with the UNet preset's widths.
-    pub fn new(obs_dim: usize, action_dim: usize, preset: UnetPreset) -> Self {
+    pub fn new(encoder: EncoderConfig, state_dim: usize, action_dim: usize, preset: UnetPreset) -> Self {
         Self {
-            obs_dim,
+            encoder,
+            state_dim,
             action_dim,
             obs_steps: 2,
             horizon: 16,
@@ -46,12 +51,22 @@ impl LowDimPolicyConfig {
         }
     }
 
+    /// A policy on state vectors only.
+    pub fn state_only(state_dim: usize, action_dim: usize, preset: UnetPreset) -> Self {
+        Self::new(EncoderConfig::StateOnly, state_dim, action_dim, preset)
+    }
+
+    /// G = To x (F + Ds): the UNet's global condition width.
+    pub fn global_cond_dim(&self) -> usize {
+        self.obs_steps * (self.encoder.feature_dim() + self.state_dim)
+    }
+
     /// The UNet configuration this policy implies.
     pub fn unet(&self) -> UnetConfig {
         UnetConfig {
             horizon: self.horizon,
             down_dims: self.down_dims.clone(),
-            ..UnetConfig::cpu_small(self.action_dim, self.obs_steps * self.obs_dim)
+            ..UnetConfig::cpu_small(self.action_dim, self.global_cond_dim())
         }
     }
 
@@ -61,8 +76,11 @@ impl LowDimPolicyConfig {
             field: field.to_string(),
             reason,
         };
-        if self.obs_dim == 0 {
-            return Err(bad("obs_dim", "must be at least 1".into()));
+        if self.global_cond_dim() == 0 {
+            return Err(bad(
+                "state_dim",
+                "a policy without images needs a state of at least 1 dimension".into(),
+            ));
         }
         if self.obs_steps == 0 {
             return Err(bad("obs_steps", "must be at least 1".into()));
@@ -78,37 +96,40 @@ impl LowDimPolicyConfig {
                 ),
             ));
         }
+        self.encoder.validate()?;
         self.unet().validate()?;
         self.scheduler.validate()?;
         Ok(())
     }
 }
 
-/// UNet weights plus the normalizers fitted on the training data.
+/// Encoder and UNet weights plus the normalizers fitted on the training data.
 #[derive(Module, Debug)]
-pub struct LowDimPolicy {
+pub struct DiffusionPolicy {
+    /// None for a state-only policy.
+    pub encoder: Option<ObsEncoderModule>,
     pub unet: ConditionalUnet1D,
     #[module(skip)]
-    pub obs_normalizer: LinearNormalizer,
+    pub state_normalizer: LinearNormalizer,
     #[module(skip)]
     pub action_normalizer: LinearNormalizer,
     #[module(skip)]
-    config: LowDimPolicyConfig,
+    config: PolicyConfig,
     #[module(skip)]
     scheduler: Arc<dyn NoiseScheduler>,
 }
 
-impl LowDimPolicy {
-    /// A fresh policy; the normalizers must match Do and Da.
+impl DiffusionPolicy {
+    /// A fresh policy; the normalizers must match Ds and Da.
     pub fn new(
-        config: LowDimPolicyConfig,
-        obs_normalizer: LinearNormalizer,
+        config: PolicyConfig,
+        state_normalizer: LinearNormalizer,
         action_normalizer: LinearNormalizer,
         device: &Device,
     ) -> Result<Self, PolicyError> {
         config.validate()?;
         for (name, n, dim) in [
-            ("obs_normalizer", &obs_normalizer, config.obs_dim),
+            ("state_normalizer", &state_normalizer, config.state_dim),
             ("action_normalizer", &action_normalizer, config.action_dim),
         ] {
             if n.dim() != dim {
@@ -120,15 +141,16 @@ impl LowDimPolicy {
             }
         }
         Ok(Self {
+            encoder: ObsEncoderModule::new(&config.encoder, device)?,
             unet: config.unet().init(device)?,
             scheduler: Arc::from(config.scheduler.build()?),
-            obs_normalizer,
+            state_normalizer,
             action_normalizer,
             config,
         })
     }
 
-    pub fn config(&self) -> &LowDimPolicyConfig {
+    pub fn config(&self) -> &PolicyConfig {
         &self.config
     }
 
@@ -169,24 +191,44 @@ impl LowDimPolicy {
         }
     }
 
-    /// obs (B, To, Do) in data units -> global condition (B, To*Do) in normalised units.
-    fn condition(&self, obs: Tensor<3>) -> Result<Tensor<2>, PolicyError> {
-        let [b, to, d] = obs.dims();
-        self.check(
-            "obs (B, To, Do)",
-            &[b, to, d],
-            &[b, self.config.obs_steps, self.config.obs_dim],
-        )?;
-        // (B, To, Do) -> (B, To*Do), time-major
-        Ok(self.obs_normalizer.normalize(obs).reshape([b, to * d]))
+    /// Observations in data units -> global condition (B, To*(F + Ds)) in normalised units.
+    /// With `rng`, train-time augmentation (random crops); without, center crops.
+    fn condition(&self, obs: &ObsBatch, rng: Option<&mut dyn RngCore>) -> Result<Tensor<2>, PolicyError> {
+        let c = &self.config;
+        let [b, to, ds] = obs.state.dims();
+        self.check("state (B, To, Ds)", &[b, to, ds], &[b, c.obs_steps, c.state_dim])?;
+        if let Some(images) = c.encoder.images() {
+            let need_right = matches!(&c.encoder, EncoderConfig::Stereo(_))
+                || matches!(&c.encoder, EncoderConfig::Rgb(r) if r.right_as_camera);
+            obs.check_views(images.views, images.image_size, need_right)?;
+        }
+        let state = self.state_normalizer.normalize(obs.state.clone());
+        let per_step = match &self.encoder {
+            // (B, To, F) ++ (B, To, Ds) -> (B, To, F + Ds)
+            Some(encoder) => Tensor::cat(vec![encoder.encode(&obs.views, rng), state], 2),
+            None => state,
+        };
+        let width = per_step.dims()[2];
+        // (B, To, F + Ds) -> (B, To*(F + Ds)), time-major
+        Ok(per_step.reshape([b, to * width]))
+    }
+
+    /// The encoder variant of this policy.
+    pub fn variant(&self) -> EncoderVariant {
+        match &self.config.encoder {
+            EncoderConfig::StateOnly => EncoderVariant::StateOnly,
+            EncoderConfig::Stereo(_) => EncoderVariant::Stereo,
+            EncoderConfig::Rgb(r) if r.right_as_camera => EncoderVariant::MultiView,
+            EncoderConfig::Rgb(_) => EncoderVariant::Rgb,
+        }
     }
 
     /// Denoising loss on a batch in data units.
     ///
-    /// obs (B, To, Do), actions (B, T, Da) -> scalar (1)
+    /// obs (B, To, ...), actions (B, T, Da) -> scalar (1)
     pub fn loss(
         &self,
-        obs: Tensor<3>,
+        obs: &ObsBatch,
         actions: Tensor<3>,
         rng: &mut dyn RngCore,
     ) -> Result<Tensor<1>, PolicyError> {
@@ -194,16 +236,16 @@ impl LowDimPolicy {
         self.check(
             "actions (B, T, Da)",
             &[b, t, a],
-            &[obs.dims()[0], self.config.horizon, self.config.action_dim],
+            &[obs.batch_size(), self.config.horizon, self.config.action_dim],
         )?;
-        let cond = self.condition(obs)?;
+        let cond = self.condition(obs, Some(&mut *rng))?;
         let actions = self.action_normalizer.normalize(actions);
         Ok(denoising_loss(&self.unet, self.scheduler(), actions, cond, rng))
     }
 
-    /// Samples a chunk of T actions in data units. obs (B, To, Do) -> (B, T, Da)
-    pub fn sample(&self, obs: Tensor<3>, rng: &mut dyn RngCore) -> Result<Tensor<3>, PolicyError> {
-        let cond = self.condition(obs)?;
+    /// Samples a chunk of T actions in data units. obs (B, To, ...) -> (B, T, Da)
+    pub fn sample(&self, obs: &ObsBatch, rng: &mut dyn RngCore) -> Result<Tensor<3>, PolicyError> {
+        let cond = self.condition(obs, None)?;
         let chunk = sample_chunk(&self.unet, self.scheduler(), cond, rng);
         Ok(self.action_normalizer.unnormalize(chunk))
     }

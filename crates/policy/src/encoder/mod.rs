@@ -1,0 +1,54 @@
+//! Observation encoders: each turns the camera views of a batch into per-step features
+//! (B, To, F); the policy appends the state and flattens the To steps into the UNet condition.
+
+mod config;
+pub mod crop;
+mod rgb;
+mod stereo;
+
+pub use config::{
+    EncoderConfig, EncoderPreset, EncoderVariant, ImageConfig, RgbEncoderConfig, StereoEncoderConfig,
+    TokenLevel,
+};
+pub use rgb::{CameraEncoder, RgbEncoder};
+pub use stereo::{StereoEncoder, StereoViewEncoder};
+
+use burn::prelude::*;
+use rand::RngCore;
+
+use crate::{PolicyError, ViewFrames};
+
+/// Camera views -> per-step features.
+pub trait ObsEncoder {
+    /// views (V of (B, To, 3, H, W)) -> (B, To, F). With `rng`, train-time random crops; without,
+    /// center crops. Shapes are checked by the policy before this is called.
+    fn encode(&self, views: &[ViewFrames], rng: Option<&mut dyn RngCore>) -> Tensor<3>;
+}
+
+/// The encoder a configuration names (one factory for every variant).
+#[derive(Module, Debug)]
+pub enum ObsEncoderModule {
+    Stereo(StereoEncoder),
+    Rgb(RgbEncoder),
+}
+
+impl ObsEncoderModule {
+    /// None for `state-only`, which has no image encoder.
+    pub fn new(config: &EncoderConfig, device: &Device) -> Result<Option<Self>, PolicyError> {
+        config.validate()?;
+        Ok(match config {
+            EncoderConfig::StateOnly => None,
+            EncoderConfig::Stereo(c) => Some(Self::Stereo(StereoEncoder::new(c, device))),
+            EncoderConfig::Rgb(c) => Some(Self::Rgb(RgbEncoder::new(c, device))),
+        })
+    }
+}
+
+impl ObsEncoder for ObsEncoderModule {
+    fn encode(&self, views: &[ViewFrames], rng: Option<&mut dyn RngCore>) -> Tensor<3> {
+        match self {
+            Self::Stereo(e) => e.encode(views, rng),
+            Self::Rgb(e) => e.encode(views, rng),
+        }
+    }
+}

@@ -1,0 +1,87 @@
+//! The Diffusion Policy robomimic image encoder: per camera ResNet18-GN -> SpatialSoftmax(K) ->
+//! Linear(2K, F) -> ReLU. The RGB baseline reads the left image of each view; the Multi-View
+//! baseline also reads the right image as a separate camera with its own network.
+
+use burn::nn::{Linear, LinearConfig};
+use burn::prelude::*;
+use burn::tensor::activation::relu;
+use rand::RngCore;
+use sp_vision::{ResNet18, SpatialSoftmax};
+
+use super::crop::{crop_at, crop_offsets};
+use super::{ObsEncoder, RgbEncoderConfig};
+use crate::ViewFrames;
+
+#[derive(Module, Debug)]
+pub struct CameraEncoder {
+    pub backbone: ResNet18,
+    pub pool: SpatialSoftmax,
+    pub linear: Linear,
+}
+
+impl CameraEncoder {
+    /// images (N, 3, h, w) -> (N, F)
+    pub fn forward(&self, images: Tensor<4>) -> Tensor<2> {
+        let [_, _, _, c5] = self.backbone.forward(images);
+        relu(self.linear.forward(self.pool.forward(c5)))
+    }
+}
+
+#[derive(Module, Debug)]
+pub struct RgbEncoder {
+    /// One network per camera: view-major, left (then right with `right_as_camera`).
+    pub cameras: Vec<CameraEncoder>,
+    #[module(skip)]
+    config: RgbEncoderConfig,
+}
+
+impl RgbEncoder {
+    /// From a config that `EncoderConfig::validate` accepted.
+    pub fn new(config: &RgbEncoderConfig, device: &Device) -> Self {
+        let per_view = if config.right_as_camera { 2 } else { 1 };
+        let c5 = config.backbone.stage_channels()[3];
+        let cameras = (0..config.images.views * per_view)
+            .map(|_| CameraEncoder {
+                backbone: config.backbone.init(device),
+                pool: SpatialSoftmax::new(c5, config.keypoints, device),
+                linear: LinearConfig::new(2 * config.keypoints, config.feature_dim).init(device),
+            })
+            .collect();
+        Self {
+            cameras,
+            config: config.clone(),
+        }
+    }
+}
+
+impl ObsEncoder for RgbEncoder {
+    fn encode(&self, views: &[ViewFrames], mut rng: Option<&mut (dyn RngCore + '_)>) -> Tensor<3> {
+        let crop = self.config.images.crop_size;
+        let mut images = Vec::new();
+        for frames in views {
+            images.push(frames.left.clone());
+            if self.config.right_as_camera {
+                images.push(frames.right.clone().unwrap_or_else(|| frames.left.clone()));
+            }
+        }
+        let features = images
+            .into_iter()
+            .zip(&self.cameras)
+            .map(|(image, net)| {
+                let [b, to, c, h, w] = image.dims();
+                let n = b * to;
+                // Cameras are cropped independently, as in the reference.
+                let offsets = crop_offsets(
+                    n,
+                    [h, w],
+                    crop,
+                    rng.as_mut().map(|r| &mut **r as &mut dyn RngCore),
+                );
+                // (B, To, 3, H, W) -> (B*To, 3, h, w) -> (B*To, F) -> (B, To, F)
+                let z = net.forward(crop_at(image.reshape([n, c, h, w]), &offsets, crop));
+                z.reshape([b, to, self.config.feature_dim])
+            })
+            .collect();
+        Tensor::cat(features, 2)
+    }
+}

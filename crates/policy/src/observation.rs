@@ -1,0 +1,76 @@
+//! A batch of observations as the policy consumes it.
+
+use burn::prelude::*;
+
+use crate::PolicyError;
+
+/// The images of one camera view over To steps: (B, To, 3, H, W), float in [-1, 1].
+#[derive(Debug, Clone)]
+pub struct ViewFrames {
+    pub left: Tensor<5>,
+    /// Absent for monocular cameras; stereo encoders refuse a view without it.
+    pub right: Option<Tensor<5>>,
+}
+
+/// Camera views and proprioceptive state of B samples over To steps.
+#[derive(Debug, Clone)]
+pub struct ObsBatch {
+    pub views: Vec<ViewFrames>,
+    /// (B, To, Ds) in data units.
+    pub state: Tensor<3>,
+}
+
+impl ObsBatch {
+    /// A batch with state only.
+    pub fn state_only(state: Tensor<3>) -> Self {
+        Self {
+            views: Vec::new(),
+            state,
+        }
+    }
+
+    pub fn batch_size(&self) -> usize {
+        self.state.dims()[0]
+    }
+
+    /// Checks every view against the expected count and image size, naming the view and shape.
+    pub fn check_views(
+        &self,
+        expected_views: usize,
+        image_size: [usize; 2],
+        need_right: bool,
+    ) -> Result<(), PolicyError> {
+        if self.views.len() != expected_views {
+            return Err(PolicyError::Shape {
+                name: "views".into(),
+                expected: vec![expected_views],
+                found: vec![self.views.len()],
+            });
+        }
+        let [b, to, _] = self.state.dims();
+        for (v, view) in self.views.iter().enumerate() {
+            let expected = [b, to, 3, image_size[0], image_size[1]];
+            let mut images = vec![("left", &view.left)];
+            match &view.right {
+                Some(right) => images.push(("right", right)),
+                None if need_right => {
+                    return Err(PolicyError::Data {
+                        field: format!("view {v} right image"),
+                        reason: "is missing; the stereo encoder needs both images of every view".into(),
+                    });
+                }
+                None => {}
+            }
+            for (side, image) in images {
+                if image.dims() != expected {
+                    return Err(PolicyError::Shape {
+                        name: format!("view {v} {side} image (B, To, 3, H, W)"),
+                        expected: expected.to_vec(),
+                        found: image.dims().to_vec(),
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,73 @@
+//! Every encoder variant runs through the same DiffusionPolicy path, and bad observations are
+//! refused with the view and shape named.
+#![allow(clippy::unwrap_used)] // a failing unwrap is a failing test
+
+use burn::prelude::*;
+use burn::tensor::Distribution;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use sp_diffusion::UnetPreset;
+use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant};
+use sp_policy::{DiffusionPolicy, LinearNormalizer, ObsBatch, PolicyConfig, ViewFrames};
+
+const SIZE: [usize; 2] = [40, 40];
+
+fn policy(variant: EncoderVariant, device: &Device) -> DiffusionPolicy {
+    let encoder = EncoderConfig::preset(variant, EncoderPreset::CpuSmall, 1, SIZE);
+    let mut config = PolicyConfig::new(encoder, 3, 2, UnetPreset::CpuSmall);
+    config.down_dims = vec![16, 32];
+    DiffusionPolicy::new(config, LinearNormalizer::identity(3), LinearNormalizer::identity(2), device).unwrap()
+}
+
+fn images(b: usize, size: [usize; 2], device: &Device) -> Tensor<5> {
+    Tensor::random([b, 2, 3, size[0], size[1]], Distribution::Uniform(-1.0, 1.0), device)
+}
+
+fn obs(b: usize, device: &Device) -> ObsBatch {
+    ObsBatch {
+        views: vec![ViewFrames { left: images(b, SIZE, device), right: Some(images(b, SIZE, device)) }],
+        state: Tensor::random([b, 2, 3], Distribution::Uniform(-1.0, 1.0), device),
+    }
+}
+
+#[test]
+fn every_variant_trains_and_samples_through_one_path() {
+    let device = Device::flex();
+    for variant in [EncoderVariant::Stereo, EncoderVariant::Rgb, EncoderVariant::MultiView] {
+        let p = policy(variant, &device);
+        assert_eq!(p.variant(), variant);
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let batch = obs(2, &device);
+        let actions = Tensor::<3>::random([2, 16, 2], Distribution::Uniform(-1.0, 1.0), &device);
+        let loss = p.loss(&batch, actions, &mut rng).unwrap().into_scalar::<f32>();
+        assert!(loss.is_finite() && loss > 0.0, "{variant:?}: loss {loss}");
+        let chunk = p.sample(&batch, &mut rng).unwrap();
+        assert_eq!(chunk.dims(), [2, 16, 2], "{variant:?}");
+    }
+}
+
+#[test]
+fn bad_observations_name_the_view_and_shape() {
+    let device = Device::flex();
+    let stereo = policy(EncoderVariant::Stereo, &device);
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+
+    let mut missing_right = obs(1, &device);
+    missing_right.views[0].right = None;
+    let err = stereo.sample(&missing_right, &mut rng).unwrap_err().to_string();
+    assert!(err.contains("view 0 right"), "{err}");
+
+    let mut wrong_size = obs(1, &device);
+    wrong_size.views[0].left = images(1, [32, 40], &device);
+    let err = stereo.sample(&wrong_size, &mut rng).unwrap_err().to_string();
+    assert!(err.contains("view 0 left") && err.contains("32"), "{err}");
+
+    let mut two_views = obs(1, &device);
+    two_views.views.push(two_views.views[0].clone());
+    let err = stereo.sample(&two_views, &mut rng).unwrap_err().to_string();
+    assert!(err.contains("views"), "{err}");
+
+    // The RGB baseline reads only left images: a missing right image is fine there.
+    let rgb = policy(EncoderVariant::Rgb, &device);
+    assert!(rgb.sample(&missing_right, &mut rng).is_ok());
+}
