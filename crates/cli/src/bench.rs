@@ -6,12 +6,16 @@ use std::process::Command;
 use std::time::Instant;
 
 use anyhow::{Context, bail};
+use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
+use burn::tensor::Distribution;
 use clap::{Args, Subcommand};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::Value;
 use sp_diffusion::{SchedulerConfig, UnetConfig, UnetPreset, sample_chunk, standard_normal};
+use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant};
+use sp_policy::{DiffusionPolicy, LinearNormalizer, ObsBatch, PolicyConfig, ViewFrames};
 
 #[derive(Args)]
 pub struct BenchArgs {
@@ -36,6 +40,19 @@ enum BenchWhat {
         #[arg(long)]
         pytorch: Option<PathBuf>,
     },
+    /// One training step (loss, backward, AdamW) of the whole policy, per encoder variant.
+    TrainStep {
+        #[arg(long, default_value = "cpu-small")]
+        preset: EncoderPreset,
+        #[arg(long, default_value_t = 64)]
+        batch_size: usize,
+        #[arg(long, num_args = 2, value_names = ["H", "W"], default_values_t = [64, 64])]
+        image_size: Vec<usize>,
+        #[arg(long, default_value_t = 1)]
+        views: usize,
+        #[arg(long, default_value_t = 5)]
+        repeats: usize,
+    },
 }
 
 /// Median wall time in milliseconds of `repeats` calls after one warm-up.
@@ -53,13 +70,100 @@ fn median_ms(repeats: usize, mut f: impl FnMut()) -> f64 {
 }
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
-    let BenchWhat::Unet {
-        preset,
-        action_dim,
-        cond_dim,
-        repeats,
-        pytorch,
-    } = args.what;
+    match args.what {
+        BenchWhat::Unet {
+            preset,
+            action_dim,
+            cond_dim,
+            repeats,
+            pytorch,
+        } => bench_unet(preset, action_dim, cond_dim, repeats, pytorch),
+        BenchWhat::TrainStep {
+            preset,
+            batch_size,
+            image_size,
+            views,
+            repeats,
+        } => bench_train_step(preset, batch_size, [image_size[0], image_size[1]], views, repeats),
+    }
+}
+
+/// Whole-policy training steps (cpu-small UNet head, state 10, Da 10, To 2, T 16).
+fn bench_train_step(
+    preset: EncoderPreset,
+    batch: usize,
+    size: [usize; 2],
+    views: usize,
+    repeats: usize,
+) -> anyhow::Result<()> {
+    let device = Device::flex().autodiff();
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    println!(
+        "training step, batch {batch}, {views} view(s) of {}x{} stereo pairs x To 2, encoder preset {preset:?}, UNet cpu-small",
+        size[0], size[1]
+    );
+    println!("| encoder | parameters | step ms (median of {repeats}) | samples/s |\n|---|---|---|---|");
+    for variant in [
+        EncoderVariant::Stereo,
+        EncoderVariant::Rgb,
+        EncoderVariant::MultiView,
+    ] {
+        let encoder = EncoderConfig::preset(variant, preset, views, size);
+        let config = PolicyConfig::new(encoder, 10, 10, UnetPreset::CpuSmall);
+        let mut policy = DiffusionPolicy::new(
+            config,
+            LinearNormalizer::identity(10),
+            LinearNormalizer::identity(10),
+            &device,
+        )?;
+        let mut optimizer = AdamWConfig::new()
+            .with_epsilon(1e-8)
+            .with_weight_decay(1e-6)
+            .init();
+        let image = || {
+            Tensor::<5>::random(
+                [batch, 2, 3, size[0], size[1]],
+                Distribution::Uniform(-1.0, 1.0),
+                &device,
+            )
+        };
+        let obs = ObsBatch {
+            views: (0..views)
+                .map(|_| ViewFrames {
+                    left: image(),
+                    right: Some(image()),
+                })
+                .collect(),
+            state: Tensor::random([batch, 2, 10], Distribution::Uniform(-1.0, 1.0), &device),
+        };
+        let actions = Tensor::<3>::random([batch, 16, 10], Distribution::Uniform(-1.0, 1.0), &device);
+        let params = policy.num_params();
+        let mut step = || -> anyhow::Result<()> {
+            let loss = policy.loss(&obs, actions.clone(), &mut rng)?;
+            let grads = GradientsParams::from_grads(loss.backward(), &policy);
+            policy = optimizer.step(1e-4, policy.clone(), grads);
+            let _ = policy.unet.final_conv.weight.val().into_data();
+            Ok(())
+        };
+        step()?; // warm-up, and the only place an error can surface
+        let ms = median_ms(repeats, || {
+            let _ = step();
+        });
+        println!(
+            "| {variant:?} | {params} | {ms:.0} | {:.1} |",
+            batch as f64 / (ms / 1e3)
+        );
+    }
+    Ok(())
+}
+
+fn bench_unet(
+    preset: UnetPreset,
+    action_dim: usize,
+    cond_dim: usize,
+    repeats: usize,
+    pytorch: Option<PathBuf>,
+) -> anyhow::Result<()> {
     let device = Device::flex();
     let config = UnetConfig::preset(preset, action_dim, cond_dim);
     let unet = config.init(&device)?;

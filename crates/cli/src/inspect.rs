@@ -6,6 +6,8 @@ use burn::prelude::*;
 use clap::{Args, Subcommand};
 use serde_json::json;
 use sp_diffusion::{SchedulerConfig, SchedulerKind, UnetConfig, UnetPreset};
+use sp_policy::count_params;
+use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant, ObsEncoderModule};
 
 #[derive(Args)]
 pub struct InspectArgs {
@@ -26,6 +28,18 @@ enum What {
         cond_dim: usize,
         #[arg(long, default_value_t = 16)]
         horizon: usize,
+    },
+    /// Tokens per image, parameter counts (trainable, frozen) and output width of an encoder.
+    Encoder {
+        #[arg(long, default_value = "stereo")]
+        variant: EncoderVariant,
+        #[arg(long, default_value = "cpu-small")]
+        preset: EncoderPreset,
+        /// Image height and width as recorded.
+        #[arg(long, num_args = 2, value_names = ["H", "W"], default_values_t = [84, 84])]
+        image_size: Vec<usize>,
+        #[arg(long, default_value_t = 1)]
+        views: usize,
     },
     /// Betas, cumulative alphas and inference timesteps of a scheduler.
     Scheduler {
@@ -50,6 +64,26 @@ pub fn run(args: InspectArgs) -> anyhow::Result<()> {
             };
             let model = config.init(&Device::flex()).context("building the UNet")?;
             json!({ "config": config, "params": model.param_counts() })
+        }
+        What::Encoder {
+            variant,
+            preset,
+            image_size,
+            views,
+        } => {
+            let size = [image_size[0], image_size[1]];
+            let config = EncoderConfig::preset(variant, preset, views, size);
+            let device = Device::flex().autodiff();
+            let encoder = ObsEncoderModule::new(&config, &device).context("building the encoder")?;
+            let params = encoder.as_ref().map(count_params).unwrap_or_default();
+            let grid = config.token_grid();
+            json!({
+                "config": config,
+                "token_grid": grid,
+                "tokens_per_image": grid.map(|[h, w]| h * w),
+                "params": params,
+                "feature_dim_per_step": config.feature_dim(),
+            })
         }
         What::Scheduler {
             kind,

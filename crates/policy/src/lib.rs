@@ -9,9 +9,11 @@ pub mod encoder;
 pub mod error;
 pub mod normalizer;
 pub mod observation;
+pub mod param_count;
 pub mod policy;
 
 pub use error::PolicyError;
 pub use normalizer::LinearNormalizer;
 pub use observation::{ObsBatch, ViewFrames};
+pub use param_count::{ParamCount, count_params};
 pub use policy::{DiffusionPolicy, PolicyConfig};

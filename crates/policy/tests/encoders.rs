@@ -16,16 +16,29 @@ fn policy(variant: EncoderVariant, device: &Device) -> DiffusionPolicy {
     let encoder = EncoderConfig::preset(variant, EncoderPreset::CpuSmall, 1, SIZE);
     let mut config = PolicyConfig::new(encoder, 3, 2, UnetPreset::CpuSmall);
     config.down_dims = vec![16, 32];
-    DiffusionPolicy::new(config, LinearNormalizer::identity(3), LinearNormalizer::identity(2), device).unwrap()
+    DiffusionPolicy::new(
+        config,
+        LinearNormalizer::identity(3),
+        LinearNormalizer::identity(2),
+        device,
+    )
+    .unwrap()
 }
 
 fn images(b: usize, size: [usize; 2], device: &Device) -> Tensor<5> {
-    Tensor::random([b, 2, 3, size[0], size[1]], Distribution::Uniform(-1.0, 1.0), device)
+    Tensor::random(
+        [b, 2, 3, size[0], size[1]],
+        Distribution::Uniform(-1.0, 1.0),
+        device,
+    )
 }
 
 fn obs(b: usize, device: &Device) -> ObsBatch {
     ObsBatch {
-        views: vec![ViewFrames { left: images(b, SIZE, device), right: Some(images(b, SIZE, device)) }],
+        views: vec![ViewFrames {
+            left: images(b, SIZE, device),
+            right: Some(images(b, SIZE, device)),
+        }],
         state: Tensor::random([b, 2, 3], Distribution::Uniform(-1.0, 1.0), device),
     }
 }
@@ -33,7 +46,11 @@ fn obs(b: usize, device: &Device) -> ObsBatch {
 #[test]
 fn every_variant_trains_and_samples_through_one_path() {
     let device = Device::flex();
-    for variant in [EncoderVariant::Stereo, EncoderVariant::Rgb, EncoderVariant::MultiView] {
+    for variant in [
+        EncoderVariant::Stereo,
+        EncoderVariant::Rgb,
+        EncoderVariant::MultiView,
+    ] {
         let p = policy(variant, &device);
         assert_eq!(p.variant(), variant);
         let mut rng = ChaCha8Rng::seed_from_u64(0);
