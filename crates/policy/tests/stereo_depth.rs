@@ -131,10 +131,43 @@ fn train_and_eval(variant: EncoderVariant, steps: usize) -> f32 {
         .into_scalar::<f32>()
 }
 
+/// Gradients reach every part of the stereo encoder: the probe memorises one fixed batch of 16
+/// scenes (loss falls at least 3x in 100 steps; measured 0.315 -> 0.090, mean of the last 10).
+#[test]
+fn stereo_probe_memorises_one_batch() {
+    let device = Device::flex().autodiff();
+    device.seed(0);
+    let config = EncoderConfig::preset(EncoderVariant::Stereo, EncoderPreset::CpuSmall, 1, [SIZE, SIZE]);
+    let encoder = ObsEncoderModule::new(&config, &device).unwrap().unwrap();
+    let mut probe = DepthProbe {
+        encoder,
+        head: LinearConfig::new(config.feature_dim(), 1).init(&device),
+    };
+    let mut optimizer = AdamWConfig::new()
+        .with_epsilon(1e-8)
+        .with_weight_decay(1e-6)
+        .init();
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let (views, targets) = batch(16, &mut rng, &device);
+    let mut losses = Vec::new();
+    for _ in 0..100 {
+        let loss = (probe.forward(&views, None) - targets.clone())
+            .powi_scalar(2)
+            .mean();
+        losses.push(loss.clone().into_scalar::<f32>());
+        let grads = GradientsParams::from_grads(loss.backward(), &probe);
+        probe = optimizer.step(1e-3, probe, grads);
+    }
+    let last = losses[90..].iter().sum::<f32>() / 10.0;
+    eprintln!("memorising one batch: loss {:.3} -> {last:.3}", losses[0]);
+    assert!(last < losses[0] / 3.0, "loss {} -> {last}", losses[0]);
+}
+
 /// Known to fail as of this commit: neither encoder's loss falls below the target variance
 /// (about 0.4) in 300-900 steps, with P3 or P2 tokens, pixel or 3x3-cell textures; the loss
-/// curves of different runs are nearly identical, so the image features seem to reach the head
-/// barely at all. Investigating this is the open part of the encoder issue; run with
+/// curves of different runs are nearly identical. Gradients do flow (the probe memorises a fixed
+/// batch, test above), so the encoder fails to generalise a disparity function from fresh scenes.
+/// Investigating this is the open part of the encoder issue; run with
 /// `cargo test --release -p sp-policy --test stereo_depth -- --ignored --nocapture`.
 #[test]
 #[ignore = "stereo encoder does not yet learn this task; see the doc comment"]
