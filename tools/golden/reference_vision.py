@@ -8,8 +8,13 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 
+NORM = {"group": lambda c: nn.GroupNorm(c // 16, c), "batch": nn.BatchNorm2d}
+norm_kind = "group"
+
+
 def gn(c):
-    return nn.GroupNorm(c // 16, c)
+    """The norm of the network being built: GroupNorm(C/16) or BatchNorm (set `norm_kind`)."""
+    return NORM[norm_kind](c)
 
 
 class BasicBlock(nn.Module):

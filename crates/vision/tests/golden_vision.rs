@@ -102,3 +102,20 @@ fn resnet18_gn_fpn_and_spatial_softmax_match_reference() {
     eprintln!("SpatialSoftmax: max abs error {err:.2e}");
     assert!(err < 1e-5, "SpatialSoftmax: {err}");
 }
+
+#[test]
+fn resnet18_frozen_batchnorm_matches_reference_in_eval_mode() {
+    let f = fixture();
+    let device = Device::flex();
+    let mut resnet = ResNet18Config::standard(NormKind::FrozenBatch).init(&device);
+    load_into(
+        &mut resnet,
+        "resnet_bn.",
+        &[
+            (r"\.downsample\.0\.", ".downsample.conv."),
+            (r"\.downsample\.1\.", ".downsample.norm."),
+        ],
+    );
+    let [_, _, _, c5] = resnet.forward(f["input"].tensor(&device));
+    check(c5, &f["resnet_bn.c5"], "ResNet18 frozen-BN C5");
+}
