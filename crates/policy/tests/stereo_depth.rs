@@ -12,7 +12,9 @@ use burn::prelude::*;
 use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sp_policy::ViewFrames;
-use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant, ObsEncoder, ObsEncoderModule};
+use sp_policy::encoder::{
+    EncoderConfig, EncoderPreset, EncoderVariant, ObsEncoder, ObsEncoderModule, TokenLevel,
+};
 
 const SIZE: usize = 40;
 const MAX_DISPARITY: usize = 8;
@@ -83,19 +85,24 @@ impl DepthProbe {
     }
 }
 
-/// Mean absolute error on held-out scenes after `steps` of training.
-fn train_and_eval(variant: EncoderVariant, steps: usize) -> f32 {
-    let device = Device::flex().autodiff();
+/// A seeded probe: the cpu-small encoder (stereo tokens at `level`) and a linear head.
+fn new_probe(variant: EncoderVariant, level: TokenLevel, device: &Device) -> DepthProbe {
     device.seed(0);
     let mut config = EncoderConfig::preset(variant, EncoderPreset::CpuSmall, 1, [SIZE, SIZE]);
     if let EncoderConfig::Stereo(c) = &mut config {
-        c.token_level = sp_policy::encoder::TokenLevel::P2;
+        c.token_level = level;
     }
-    let encoder = ObsEncoderModule::new(&config, &device).unwrap().unwrap();
-    let mut probe = DepthProbe {
+    let encoder = ObsEncoderModule::new(&config, device).unwrap().unwrap();
+    DepthProbe {
         encoder,
-        head: LinearConfig::new(config.feature_dim(), 1).init(&device),
-    };
+        head: LinearConfig::new(config.feature_dim(), 1).init(device),
+    }
+}
+
+/// Mean absolute error on held-out scenes after `steps` of training.
+fn train_and_eval(variant: EncoderVariant, steps: usize) -> f32 {
+    let device = Device::flex().autodiff();
+    let mut probe = new_probe(variant, TokenLevel::P2, &device);
     let mut optimizer = AdamWConfig::new()
         .with_epsilon(1e-8)
         .with_weight_decay(1e-6)
@@ -131,18 +138,13 @@ fn train_and_eval(variant: EncoderVariant, steps: usize) -> f32 {
         .into_scalar::<f32>()
 }
 
-/// Gradients reach every part of the stereo encoder: the probe memorises one fixed batch of 16
-/// scenes (loss falls at least 3x in 100 steps; measured 0.315 -> 0.090, mean of the last 10).
+/// Gradients reach every part of the stereo encoder: the probe (P3 tokens, the cpu-small
+/// default) memorises one fixed batch of 16 scenes (loss falls at least 3x in 100 steps;
+/// measured 0.315 -> 0.090, mean of the last 10). With P2 tokens it does not (0.295 -> 0.269).
 #[test]
 fn stereo_probe_memorises_one_batch() {
     let device = Device::flex().autodiff();
-    device.seed(0);
-    let config = EncoderConfig::preset(EncoderVariant::Stereo, EncoderPreset::CpuSmall, 1, [SIZE, SIZE]);
-    let encoder = ObsEncoderModule::new(&config, &device).unwrap().unwrap();
-    let mut probe = DepthProbe {
-        encoder,
-        head: LinearConfig::new(config.feature_dim(), 1).init(&device),
-    };
+    let mut probe = new_probe(EncoderVariant::Stereo, TokenLevel::P3, &device);
     let mut optimizer = AdamWConfig::new()
         .with_epsilon(1e-8)
         .with_weight_decay(1e-6)
