@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use std::process::Command;
 use std::time::Instant;
 
+use crate::args::kebab;
 use anyhow::{Context, bail};
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
@@ -27,7 +28,7 @@ pub struct BenchArgs {
 enum BenchWhat {
     /// Batch-1 UNet forward, cached denoising step, and full DDPM/DDIM sampling.
     Unet {
-        #[arg(long, default_value = "cpu-small")]
+        #[arg(long, default_value = "cpu-small", value_parser = kebab::<UnetPreset>)]
         preset: UnetPreset,
         #[arg(long, default_value_t = 10)]
         action_dim: usize,
@@ -42,7 +43,7 @@ enum BenchWhat {
     },
     /// One training step (loss, backward, AdamW) of the whole policy, per encoder variant.
     TrainStep {
-        #[arg(long, default_value = "cpu-small")]
+        #[arg(long, default_value = "cpu-small", value_parser = kebab::<EncoderPreset>)]
         preset: EncoderPreset,
         #[arg(long, default_value_t = 64)]
         batch_size: usize,

@@ -1,6 +1,7 @@
 //! `stereopolicy inspect`: configurations as JSON, so users can check them against the paper
 //! and the reference implementation.
 
+use crate::args::kebab;
 use anyhow::Context;
 use burn::prelude::*;
 use clap::{Args, Subcommand};
@@ -19,7 +20,7 @@ pub struct InspectArgs {
 enum What {
     /// Parameter count of each UNet component and the total.
     Unet {
-        #[arg(long, default_value = "cpu-small")]
+        #[arg(long, default_value = "cpu-small", value_parser = kebab::<UnetPreset>)]
         preset: UnetPreset,
         #[arg(long)]
         action_dim: usize,
@@ -31,9 +32,9 @@ enum What {
     },
     /// Tokens per image, parameter counts (trainable, frozen) and output width of an encoder.
     Encoder {
-        #[arg(long, default_value = "stereo")]
+        #[arg(long, default_value = "stereo", value_parser = kebab::<EncoderVariant>)]
         variant: EncoderVariant,
-        #[arg(long, default_value = "cpu-small")]
+        #[arg(long, default_value = "cpu-small", value_parser = kebab::<EncoderPreset>)]
         preset: EncoderPreset,
         /// Image height and width as recorded.
         #[arg(long, num_args = 2, value_names = ["H", "W"], default_values_t = [84, 84])]
@@ -43,7 +44,7 @@ enum What {
     },
     /// Betas, cumulative alphas and inference timesteps of a scheduler.
     Scheduler {
-        #[arg(long, default_value = "ddpm")]
+        #[arg(long, default_value = "ddpm", value_parser = kebab::<SchedulerKind>)]
         kind: SchedulerKind,
         #[arg(long, default_value_t = 100)]
         inference_steps: usize,

@@ -1,5 +1,6 @@
 //! `stereopolicy`: the command-line entry point of StereoPolicy-rs.
 
+mod args;
 mod bench;
 mod inspect;
 mod plot;

@@ -6,6 +6,7 @@ use std::fs;
 use std::io::Write;
 use std::path::PathBuf;
 
+use crate::args::kebab;
 use anyhow::Context;
 use burn::prelude::*;
 use clap::Args;
@@ -39,24 +40,16 @@ pub struct TrainSyntheticArgs {
     lr: f64,
     #[arg(long, default_value_t = 100)]
     warmup_steps: usize,
-    #[arg(long, default_value = "cpu-small")]
+    #[arg(long, default_value = "cpu-small", value_parser = kebab::<UnetPreset>)]
     preset: UnetPreset,
     /// What the network predicts: epsilon (Diffusion Policy's default) or sample.
-    #[arg(long, default_value = "epsilon", value_parser = parse_prediction)]
+    #[arg(long, default_value = "epsilon", value_parser = kebab::<PredictionType>)]
     prediction: PredictionType,
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Output folder: metrics.jsonl, summary.json and the EMA policy (policy/).
     #[arg(long, default_value = "out/train-synthetic")]
     out: PathBuf,
-}
-
-fn parse_prediction(s: &str) -> Result<PredictionType, String> {
-    match s {
-        "epsilon" => Ok(PredictionType::Epsilon),
-        "sample" => Ok(PredictionType::Sample),
-        other => Err(format!("unknown prediction type `{other}` (epsilon or sample)")),
-    }
 }
 
 pub fn run(args: TrainSyntheticArgs) -> anyhow::Result<()> {

@@ -37,17 +37,6 @@ pub enum SchedulerKind {
     Ddim,
 }
 
-impl std::str::FromStr for SchedulerKind {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "ddpm" => Ok(Self::Ddpm),
-            "ddim" => Ok(Self::Ddim),
-            other => Err(format!("unknown scheduler `{other}` (expected ddpm or ddim)")),
-        }
-    }
-}
-
 /// One diffusion step of the reverse process, plus the forward (noising) process for training.
 pub trait NoiseScheduler: Send + Sync + std::fmt::Debug {
     /// The training schedule (betas, cumulative alphas).

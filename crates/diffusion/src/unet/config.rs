@@ -29,20 +29,6 @@ impl UnetPreset {
     }
 }
 
-impl std::str::FromStr for UnetPreset {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "paper" => Ok(Self::Paper),
-            "real" => Ok(Self::Real),
-            "cpu-small" => Ok(Self::CpuSmall),
-            other => Err(format!(
-                "unknown UNet preset `{other}` (expected paper, real or cpu-small)"
-            )),
-        }
-    }
-}
-
 /// Configuration of a [`ConditionalUnet1D`]. Field defaults are the Diffusion Policy values.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct UnetConfig {
@@ -192,11 +178,5 @@ mod tests {
         let mut config = UnetConfig::cpu_small(2, 8);
         config.down_dims = vec![60, 128];
         assert!(config.validate().unwrap_err().to_string().contains("down_dims"));
-    }
-
-    #[test]
-    fn preset_parses() {
-        assert_eq!("cpu-small".parse::<UnetPreset>(), Ok(UnetPreset::CpuSmall));
-        assert!("huge".parse::<UnetPreset>().is_err());
     }
 }

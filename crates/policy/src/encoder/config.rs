@@ -16,19 +16,6 @@ pub enum EncoderPreset {
     CpuSmall,
 }
 
-impl std::str::FromStr for EncoderPreset {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "paper" => Ok(Self::Paper),
-            "cpu-small" => Ok(Self::CpuSmall),
-            other => Err(format!(
-                "unknown encoder preset `{other}` (expected paper or cpu-small)"
-            )),
-        }
-    }
-}
-
 /// Which observation encoder a policy uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -41,21 +28,6 @@ pub enum EncoderVariant {
     Rgb,
     /// Left and right as two separate cameras through the RGB encoder; no fusion.
     MultiView,
-}
-
-impl std::str::FromStr for EncoderVariant {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "state-only" => Ok(Self::StateOnly),
-            "stereo" => Ok(Self::Stereo),
-            "rgb" => Ok(Self::Rgb),
-            "multi-view" => Ok(Self::MultiView),
-            other => Err(format!(
-                "unknown encoder `{other}` (expected stereo, rgb, multi-view or state-only)"
-            )),
-        }
-    }
 }
 
 /// The camera images an encoder expects, and its crop.
