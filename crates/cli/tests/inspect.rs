@@ -5,12 +5,17 @@ use std::process::Command;
 
 use serde_json::Value;
 
-fn inspect(args: &[&str]) -> Value {
-    let out = Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
+/// `stereopolicy inspect <args>`.
+fn run_inspect(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
         .arg("inspect")
         .args(args)
         .output()
-        .unwrap();
+        .unwrap()
+}
+
+fn inspect(args: &[&str]) -> Value {
+    let out = run_inspect(args);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     serde_json::from_slice(&out.stdout).unwrap()
 }
@@ -59,27 +64,20 @@ fn ddim_8_timesteps_and_betas() {
 
 #[test]
 fn impossible_configuration_is_refused_with_the_field() {
-    let out = Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
-        .args([
-            "inspect",
-            "unet",
-            "--preset",
-            "paper",
-            "--action-dim",
-            "10",
-            "--cond-dim",
-            "4",
-            "--horizon",
-            "10",
-        ])
-        .output()
-        .unwrap();
+    let out = run_inspect(&[
+        "unet",
+        "--preset",
+        "paper",
+        "--action-dim",
+        "10",
+        "--cond-dim",
+        "4",
+        "--horizon",
+        "10",
+    ]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("horizon"), "{err}");
-    let out = Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
-        .args(["inspect", "scheduler", "--kind", "ddim", "--inference-steps", "0"])
-        .output()
-        .unwrap();
+    let out = run_inspect(&["scheduler", "--kind", "ddim", "--inference-steps", "0"]);
     assert!(String::from_utf8_lossy(&out.stderr).contains("inference_steps"));
 }

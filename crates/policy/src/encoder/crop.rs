@@ -40,6 +40,12 @@ pub fn crop_at(images: Tensor<4>, offsets: &[[usize; 2]], crop: [usize; 2]) -> T
     Tensor::cat(crops, 0)
 }
 
+/// Frames of one camera, (B, To, C, H, W) -> (B*To, C, h, w), each frame cropped at its offset.
+pub fn crop_frames(frames: Tensor<5>, offsets: &[[usize; 2]], crop: [usize; 2]) -> Tensor<4> {
+    let [b, to, c, h, w] = frames.dims();
+    crop_at(frames.reshape([b * to, c, h, w]), offsets, crop)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -8,7 +8,7 @@ use burn::tensor::activation::relu;
 use rand::RngCore;
 use sp_vision::{ResNet18, SpatialSoftmax};
 
-use super::crop::{crop_at, crop_offsets};
+use super::crop::{crop_frames, crop_offsets};
 use super::{ObsEncoder, RgbEncoderConfig};
 use crate::ViewFrames;
 
@@ -68,7 +68,7 @@ impl ObsEncoder for RgbEncoder {
             .into_iter()
             .zip(&self.cameras)
             .map(|(image, net)| {
-                let [b, to, c, h, w] = image.dims();
+                let [b, to, _, h, w] = image.dims();
                 let n = b * to;
                 // Cameras are cropped independently, as in the reference.
                 let offsets = crop_offsets(
@@ -78,7 +78,7 @@ impl ObsEncoder for RgbEncoder {
                     rng.as_mut().map(|r| &mut **r as &mut dyn RngCore),
                 );
                 // (B, To, 3, H, W) -> (B*To, 3, h, w) -> (B*To, F) -> (B, To, F)
-                let z = net.forward(crop_at(image.reshape([n, c, h, w]), &offsets, crop));
+                let z = net.forward(crop_frames(image, &offsets, crop));
                 z.reshape([b, to, self.config.feature_dim])
             })
             .collect();

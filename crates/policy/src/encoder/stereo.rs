@@ -6,7 +6,7 @@ use rand::RngCore;
 use sp_stereo::StereoTransformer;
 use sp_vision::{Fpn, ResNet18};
 
-use super::crop::{crop_at, crop_offsets};
+use super::crop::{crop_frames, crop_offsets};
 use super::{ObsEncoder, StereoEncoderConfig};
 use crate::ViewFrames;
 
@@ -53,7 +53,7 @@ impl ObsEncoder for StereoEncoder {
             .iter()
             .zip(&self.views)
             .map(|(frames, net)| {
-                let [b, to, c, h, w] = frames.left.dims();
+                let [b, to, _, h, w] = frames.left.dims();
                 let n = b * to;
                 let right = frames.right.clone().unwrap_or_else(|| frames.left.clone());
                 // One offset per sample, the same for its left and right image.
@@ -64,8 +64,8 @@ impl ObsEncoder for StereoEncoder {
                     rng.as_mut().map(|r| &mut **r as &mut dyn RngCore),
                 );
                 // (B, To, 3, H, W) -> (B*To, 3, h, w)
-                let left = crop_at(frames.left.clone().reshape([n, c, h, w]), &offsets, crop);
-                let right = crop_at(right.reshape([n, c, h, w]), &offsets, crop);
+                let left = crop_frames(frames.left.clone(), &offsets, crop);
+                let right = crop_frames(right, &offsets, crop);
                 // Shared weights: left and right go through the backbone as one batch of 2N.
                 let stages = net.backbone.forward(Tensor::cat(vec![left, right], 0));
                 let tokens = net.fpn.forward_from(&stages, level).swap_remove(0);
