@@ -5,8 +5,9 @@
 use std::collections::HashMap;
 
 use burn::prelude::*;
-use sp_diffusion::{ConditionalUnet1D, StateDictSource, UnetConfig};
+use sp_diffusion::{ConditionalUnet1D, UnetConfig};
 use sp_testing::{Array, fixture_path, load, max_abs_diff, serialize_f32, values};
+use sp_weights::WeightSource;
 
 /// The fixture's int8 weights, dequantized, as (PyTorch key, shape, values).
 fn reference_state_dict(f: &HashMap<String, Array>) -> Vec<(String, Vec<usize>, Vec<f32>)> {
@@ -32,7 +33,7 @@ fn loaded_model(device: &Device) -> (ConditionalUnet1D, HashMap<String, Array>) 
     let model = UnetConfig::cpu_small(2, 8)
         .init(device)
         .expect("valid config")
-        .load_reference_state_dict(StateDictSource::Bytes(bytes))
+        .load_reference_state_dict(WeightSource::Bytes(bytes))
         .expect("reference weights load");
     (model, f)
 }
@@ -78,7 +79,7 @@ fn missing_key_is_named() {
     let err = UnetConfig::cpu_small(2, 8)
         .init(&device)
         .unwrap()
-        .load_reference_state_dict(StateDictSource::Bytes(serialize_f32(&dict)))
+        .load_reference_state_dict(WeightSource::Bytes(serialize_f32(&dict)))
         .unwrap_err()
         .to_string();
     assert!(err.contains("mid_modules.1.cond_encoder.weight"), "{err}");
@@ -95,7 +96,7 @@ fn wrong_shape_is_named() {
     let err = UnetConfig::cpu_small(2, 9)
         .init(&device)
         .unwrap()
-        .load_reference_state_dict(StateDictSource::Bytes(serialize_f32(&reference_state_dict(&f))))
+        .load_reference_state_dict(WeightSource::Bytes(serialize_f32(&reference_state_dict(&f))))
         .unwrap_err()
         .to_string();
     assert!(

@@ -88,3 +88,66 @@ fn bad_observations_name_the_view_and_shape() {
     let rgb = policy(EncoderVariant::Rgb, &device);
     assert!(rgb.sample(&missing_right, &mut rng).is_ok());
 }
+
+/// DINOv2 features on the external view: they reach the tokens (the output changes when the
+/// ViT's weights change), the ViT is frozen (counted frozen; no gradient reaches it) and the
+/// down-convolution trains.
+#[test]
+fn dino_features_on_the_external_view_are_frozen_and_used() {
+    use burn::module::Module;
+    use sp_policy::encoder::{DinoFeaturesConfig, ObsEncoder, ObsEncoderModule};
+    use sp_policy::param_count::count_params;
+    use sp_vision::DinoV2Config;
+
+    let device = Device::flex().autodiff();
+    device.seed(3);
+    let mut config = EncoderConfig::preset(EncoderVariant::Stereo, EncoderPreset::CpuSmall, 1, SIZE);
+    let EncoderConfig::Stereo(c) = &mut config else {
+        unreachable!()
+    };
+    let vit = DinoV2Config {
+        dim: 32,
+        depth: 1,
+        heads: 2,
+        position_grid: 4,
+        ..DinoV2Config::vit_small()
+    };
+    c.dino = Some(DinoFeaturesConfig {
+        vit,
+        input_size: 56,
+        channels: 8,
+        views: vec![0],
+    });
+    let encoder = ObsEncoderModule::new(&config, &device).unwrap().unwrap();
+    let ObsEncoderModule::Stereo(stereo) = &encoder else {
+        unreachable!()
+    };
+    let dino = stereo.views[0].dino.as_ref().unwrap();
+    let vit_params = dino.vit.num_params();
+    assert_eq!(count_params(&encoder).frozen, vit_params);
+
+    let batch = obs(2, &device);
+    let z = encoder.encode(&batch.views, None);
+    assert_eq!(z.dims(), [2, 2, 128]);
+    let grads = z.clone().sum().backward();
+    let patch = &dino.vit.patch_embed.proj.weight;
+    assert!(patch.grad(&grads).is_none(), "the frozen ViT got a gradient");
+    assert!(
+        dino.down.weight.grad(&grads).is_some(),
+        "the down-convolution got no gradient"
+    );
+
+    // Other ViT weights, same everything else: a different encoding.
+    let mut other = encoder.clone();
+    if let ObsEncoderModule::Stereo(s) = &mut other {
+        let d = s.views[0].dino.as_mut().unwrap();
+        let pos = d.vit.pos_embed.val();
+        let noise = Tensor::random(pos.shape(), Distribution::Normal(0.0, 1.0), &device);
+        d.vit.pos_embed = burn::module::Param::from_tensor(pos + noise).set_require_grad(false);
+    }
+    let changed = (other.encode(&batch.views, None) - z)
+        .abs()
+        .max()
+        .into_scalar::<f32>();
+    assert!(changed > 1e-6, "DINOv2 features do not reach the output");
+}

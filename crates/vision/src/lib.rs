@@ -5,14 +5,17 @@
 //!   pretrained weights; returns the stage outputs C2..C5 (strides 4..32).
 //! - [`Fpn`]: torchvision's FeaturePyramidNetwork over C2..C5 -> P2..P5 of one width.
 //! - [`SpatialSoftmax`]: robomimic's keypoint pooling, (B, C, H, W) -> (B, 2K).
+//! - [`DinoV2`]: DINOv2's ViT (ViT-S/14), frozen patch features from a local checkpoint.
 //!
 //! Field names are torchvision's, so its state dicts load with few remappings.
 
+pub mod dinov2;
 pub mod fpn;
 pub mod norm;
 pub mod resnet;
 pub mod spatial_softmax;
 
+pub use dinov2::{DinoV2, DinoV2Config};
 pub use fpn::Fpn;
 pub use norm::{FrozenBatchNorm2d, Norm2d, NormKind};
 pub use resnet::{ResNet18, ResNet18Config};

@@ -1,13 +1,9 @@
 //! Loading a PyTorch state dict of the reference `ConditionalUnet1D` (safetensors).
 //!
 //! PyTorch keys such as `down_modules.0.1.blocks.0.block.1.weight` map to our field names
-//! (`down_modules.0.res2.block1.norm.gamma`); Linear weights are transposed by burn-store's
-//! PyTorch adapter. Every key must be used and every parameter filled, or loading fails with
-//! the keys named.
+//! (`down_modules.0.res2.block1.norm.gamma`); `sp_weights` does the loading and checking.
 
-use std::path::Path;
-
-use burn::store::{KeyRemapper, ModuleSnapshot, PyTorchToBurnAdapter, SafetensorsStore};
+use sp_weights::{KeyMap, WeightSource, load_pytorch_weights};
 
 use super::ConditionalUnet1D;
 use crate::DiffusionError;
@@ -37,48 +33,16 @@ const KEY_RULES: &[(&str, &str)] = &[
     (r"^final_conv\.1\.", "final_conv."),
 ];
 
-/// Where reference weights come from.
-#[derive(Debug, Clone)]
-pub enum StateDictSource<'a> {
-    File(&'a Path),
-    Bytes(Vec<u8>),
-}
-
 impl ConditionalUnet1D {
     /// Replaces every parameter with the reference state dict's (shapes checked).
-    pub fn load_reference_state_dict(mut self, source: StateDictSource<'_>) -> Result<Self, DiffusionError> {
-        let origin = match &source {
-            StateDictSource::File(path) => path.display().to_string(),
-            StateDictSource::Bytes(_) => "<bytes>".to_string(),
+    pub fn load_reference_state_dict(self, source: WeightSource) -> Result<Self, DiffusionError> {
+        let keys = KeyMap {
+            rules: KEY_RULES,
+            ignored: &[],
         };
-        let fail = |reason: String| DiffusionError::Checkpoint {
-            origin: origin.clone(),
-            reason,
-        };
-        let remapper = KEY_RULES
-            .iter()
-            .try_fold(KeyRemapper::new(), |r, (from, to)| r.add_pattern(*from, *to))
-            .map_err(|e| fail(format!("bad key rule: {e}")))?;
-        let store = match source {
-            StateDictSource::File(path) => SafetensorsStore::from_file(path),
-            StateDictSource::Bytes(bytes) => SafetensorsStore::from_bytes(Some(bytes)),
-        };
-        let mut store = store
-            .with_from_adapter(PyTorchToBurnAdapter)
-            .remap(remapper)
-            .allow_partial(true)
-            .validate(true);
-        let result = self.load_from(&mut store).map_err(|e| fail(e.to_string()))?;
-        if let Some(error) = result.errors.first() {
-            return Err(fail(error.to_string()));
-        }
-        if !result.missing.is_empty() {
-            let keys: Vec<&str> = result.missing.iter().map(|(path, _)| path.as_str()).collect();
-            return Err(fail(format!("missing keys for {}", keys.join(", "))));
-        }
-        if !result.unused.is_empty() {
-            return Err(fail(format!("unexpected keys {}", result.unused.join(", "))));
-        }
-        Ok(self)
+        load_pytorch_weights(self, source, keys).map_err(|e| DiffusionError::Checkpoint {
+            origin: e.origin,
+            reason: e.reason,
+        })
     }
 }

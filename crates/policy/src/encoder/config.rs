@@ -4,6 +4,7 @@ use serde::{Deserialize, Serialize};
 use sp_stereo::{Readout, StereoTransformerConfig};
 use sp_vision::{NormKind, ResNet18Config};
 
+use super::DinoFeaturesConfig;
 use crate::PolicyError;
 
 /// Named sizes of the image encoders.
@@ -81,8 +82,26 @@ pub struct StereoEncoderConfig {
     pub backbone: ResNet18Config,
     pub fpn_width: usize,
     pub token_level: TokenLevel,
-    /// `in_channels` equals `fpn_width`.
+    /// `in_channels` equals `fpn_width`; views with DINOv2 features add `dino.channels`.
     pub transformer: StereoTransformerConfig,
+    /// Frozen DINOv2 features concatenated with the CNN's on external views.
+    #[serde(default)]
+    pub dino: Option<DinoFeaturesConfig>,
+}
+
+impl StereoEncoderConfig {
+    /// The transformer of view `view`: its tokens carry the DINOv2 channels on external views.
+    pub fn view_transformer(&self, view: usize) -> StereoTransformerConfig {
+        let extra = self
+            .dino
+            .as_ref()
+            .filter(|d| d.views.contains(&view))
+            .map_or(0, |d| d.channels);
+        StereoTransformerConfig {
+            in_channels: self.fpn_width + extra,
+            ..self.transformer.clone()
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -107,7 +126,9 @@ pub enum EncoderConfig {
 }
 
 impl EncoderConfig {
-    /// The encoder `variant` at size `preset` for `views` cameras of `image_size`.
+    /// The encoder `variant` at size `preset` for `views` cameras of `image_size`. View 0 is the
+    /// external camera (DINOv2 features in the `paper` stereo preset); later views are wrist
+    /// cameras.
     pub fn preset(
         variant: EncoderVariant,
         preset: EncoderPreset,
@@ -141,6 +162,7 @@ impl EncoderConfig {
                         readout: Readout::Cls,
                         ..StereoTransformerConfig::paper(fpn_width)
                     },
+                    dino: (preset == EncoderPreset::Paper).then(|| DinoFeaturesConfig::paper(vec![0])),
                 })
             }
             EncoderVariant::Rgb | EncoderVariant::MultiView => Self::Rgb(RgbEncoderConfig {
@@ -225,6 +247,21 @@ impl EncoderConfig {
                 c.transformer
                     .validate()
                     .map_err(|e| bad("encoder.transformer", e))?;
+                if let Some(dino) = &c.dino {
+                    dino.vit.validate().map_err(|e| bad("encoder.dino.vit", e))?;
+                    if let Some(v) = dino.views.iter().find(|&&v| v >= c.images.views) {
+                        return Err(bad(
+                            "encoder.dino.views",
+                            format!("view {v} does not exist ({} views)", c.images.views),
+                        ));
+                    }
+                    if dino.channels == 0 || dino.input_size < dino.vit.patch_size {
+                        return Err(bad(
+                            "encoder.dino",
+                            "channels must be at least 1 and input_size at least one patch".into(),
+                        ));
+                    }
+                }
                 &c.backbone
             }
             Self::Rgb(c) => {

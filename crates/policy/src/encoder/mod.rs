@@ -3,6 +3,7 @@
 
 mod config;
 pub mod crop;
+mod dino;
 mod rgb;
 mod stereo;
 
@@ -10,6 +11,7 @@ pub use config::{
     EncoderConfig, EncoderPreset, EncoderVariant, ImageConfig, RgbEncoderConfig, StereoEncoderConfig,
     TokenLevel,
 };
+pub use dino::{DinoFeatures, DinoFeaturesConfig};
 pub use rgb::{CameraEncoder, RgbEncoder};
 pub use stereo::{StereoEncoder, StereoViewEncoder};
 

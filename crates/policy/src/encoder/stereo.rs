@@ -1,5 +1,6 @@
 //! The StereoPolicy encoder, per camera view: one ResNet18+FPN shared by the left and right
-//! images, tokens at one FPN level, the Stereo Transformer, a 128-d vector per view.
+//! images, tokens at one FPN level (with frozen DINOv2 features on external views), the Stereo
+//! Transformer, a 128-d vector per view.
 
 use burn::prelude::*;
 use rand::RngCore;
@@ -7,13 +8,15 @@ use sp_stereo::StereoTransformer;
 use sp_vision::{Fpn, ResNet18};
 
 use super::crop::{crop_frames, crop_offsets};
-use super::{ObsEncoder, StereoEncoderConfig};
+use super::{DinoFeatures, ObsEncoder, StereoEncoderConfig};
 use crate::ViewFrames;
 
 #[derive(Module, Debug)]
 pub struct StereoViewEncoder {
     pub backbone: ResNet18,
     pub fpn: Fpn,
+    /// On external views only.
+    pub dino: Option<DinoFeatures>,
     pub transformer: StereoTransformer,
 }
 
@@ -28,12 +31,17 @@ pub struct StereoEncoder {
 impl StereoEncoder {
     /// From a config that `EncoderConfig::validate` accepted.
     pub fn new(config: &StereoEncoderConfig, device: &Device) -> Self {
+        let stride = config.token_level.stride();
         let views = (0..config.images.views)
-            .map(|_| StereoViewEncoder {
+            .map(|view| StereoViewEncoder {
                 backbone: config.backbone.init(device),
                 fpn: Fpn::new(&config.backbone.stage_channels(), config.fpn_width, device),
+                dino: config.dino.as_ref().filter(|d| d.views.contains(&view)).map(|d| {
+                    DinoFeatures::new(d, stride, device)
+                        .unwrap_or_else(|e| unreachable!("validated DINOv2 config: {e}"))
+                }),
                 transformer: config
-                    .transformer
+                    .view_transformer(view)
                     .init(device)
                     .unwrap_or_else(|e| unreachable!("validated transformer config: {e}")),
             })
@@ -42,6 +50,18 @@ impl StereoEncoder {
             views,
             config: config.clone(),
         }
+    }
+}
+
+impl StereoEncoder {
+    /// Loads the public DINOv2 checkpoint (a local safetensors file) into every external view.
+    pub fn load_dino_weights(mut self, path: &std::path::Path) -> Result<Self, sp_weights::WeightError> {
+        for view in &mut self.views {
+            if let Some(dino) = view.dino.take() {
+                view.dino = Some(dino.load_vit(sp_weights::WeightSource::file(path))?);
+            }
+        }
+        Ok(self)
     }
 }
 
@@ -67,9 +87,14 @@ impl ObsEncoder for StereoEncoder {
                 let left = crop_frames(frames.left.clone(), &offsets, crop);
                 let right = crop_frames(right, &offsets, crop);
                 // Shared weights: left and right go through the backbone as one batch of 2N.
-                let stages = net.backbone.forward(Tensor::cat(vec![left, right], 0));
-                let tokens = net.fpn.forward_from(&stages, level).swap_remove(0);
-                let [_, d, th, tw] = tokens.dims();
+                let pair = Tensor::cat(vec![left, right], 0);
+                let stages = net.backbone.forward(pair.clone());
+                let mut tokens = net.fpn.forward_from(&stages, level).swap_remove(0);
+                let [_, _, th, tw] = tokens.dims();
+                if let Some(dino) = &net.dino {
+                    tokens = Tensor::cat(vec![tokens, dino.forward(pair, [th, tw])], 1);
+                }
+                let d = tokens.dims()[1];
                 let l = tokens.clone().slice([0..n, 0..d, 0..th, 0..tw]);
                 let r = tokens.slice([n..2 * n, 0..d, 0..th, 0..tw]);
                 // (B*To, out) -> (B, To, out)

@@ -1,0 +1,86 @@
+//! Frozen DINOv2 features for external views, brought to the stereo token grid (paper, app. A):
+//! images resized to the ViT's input, patch tokens upsampled to `stride` x the token grid, and a
+//! trainable `stride` x `stride` convolution with stride `stride` (4x4/4 at P2 tokens) down to the
+//! grid, where they are concatenated with the CNN features.
+
+use burn::module::Module;
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::prelude::*;
+use burn::tensor::module::interpolate;
+use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
+use serde::{Deserialize, Serialize};
+use sp_vision::dinov2::{IMAGENET_MEAN, IMAGENET_STD};
+use sp_vision::{DinoV2, DinoV2Config};
+use sp_weights::{WeightError, WeightSource};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DinoFeaturesConfig {
+    pub vit: DinoV2Config,
+    /// Side of the square ViT input the images are resized to (224).
+    pub input_size: usize,
+    /// Channels of the trainable down-convolution, concatenated with the CNN's.
+    pub channels: usize,
+    /// Indices of the external views that get these features (wrist views do not).
+    pub views: Vec<usize>,
+}
+
+impl DinoFeaturesConfig {
+    /// ViT-S/14 at 224 px on the given views, 256 channels.
+    pub fn paper(views: Vec<usize>) -> Self {
+        Self {
+            vit: DinoV2Config::vit_small(),
+            input_size: 224,
+            channels: 256,
+            views,
+        }
+    }
+}
+
+#[derive(Module, Debug)]
+pub struct DinoFeatures {
+    /// Frozen: its parameters never require gradients.
+    pub vit: DinoV2,
+    pub down: Conv2d,
+    #[module(skip)]
+    input_size: usize,
+    #[module(skip)]
+    stride: usize,
+}
+
+impl DinoFeatures {
+    /// `stride`: pixels per token of the grid the features go to.
+    pub fn new(config: &DinoFeaturesConfig, stride: usize, device: &Device) -> Result<Self, String> {
+        let vit = config.vit.init(device)?.no_grad();
+        Ok(Self {
+            vit,
+            down: Conv2dConfig::new([config.vit.dim, config.channels], [stride, stride])
+                .with_stride([stride, stride])
+                .init(device),
+            input_size: config.input_size,
+            stride,
+        })
+    }
+
+    /// Replaces the ViT's random weights with a local copy of the public checkpoint.
+    pub fn load_vit(mut self, source: WeightSource) -> Result<Self, WeightError> {
+        self.vit = self.vit.load_pytorch_weights(source)?.no_grad();
+        Ok(self)
+    }
+
+    /// images (N, 3, h, w) in [-1, 1], token grid [gh, gw] -> (N, channels, gh, gw)
+    pub fn forward(&self, images: Tensor<4>, [gh, gw]: [usize; 2]) -> Tensor<4> {
+        let device = images.device();
+        let stats = |v: [f32; 3]| Tensor::<1>::from_floats(v, &device).reshape([1, 3, 1, 1]);
+        // [-1, 1] -> [0, 1] -> ImageNet-normalised
+        let x = ((images.detach() + 1.0) * 0.5 - stats(IMAGENET_MEAN)) / stats(IMAGENET_STD);
+        let bilinear = |size: [usize; 2]| {
+            InterpolateOptions::new(InterpolateMode::Bilinear)
+                .with_align_corners(false)
+                .with_output_size(size)
+        };
+        let x = interpolate(x, bilinear([self.input_size, self.input_size]));
+        let patches = self.vit.forward(x).detach();
+        let up = interpolate(patches, bilinear([gh * self.stride, gw * self.stride]));
+        self.down.forward(up)
+    }
+}
