@@ -2,10 +2,49 @@
 //! configuration files and `inspect` output use.
 
 use serde::de::DeserializeOwned;
+use sp_sim::{EnvConfig, RigConfig, TaskKind, ViewAngle};
 
 /// Parses `s` as the serde name of a `T` variant; the error lists the accepted names.
 pub fn kebab<T: DeserializeOwned>(s: &str) -> Result<T, String> {
     serde_json::from_value(serde_json::Value::String(s.to_string())).map_err(|e| e.to_string())
+}
+
+/// The benchmark scene and its cameras (shared by `render`, `collect`, `eval`, `demo`).
+#[derive(clap::Args, Debug, Clone)]
+pub struct SceneArgs {
+    #[arg(long, default_value = "reach", value_parser = kebab::<TaskKind>)]
+    pub task: TaskKind,
+    /// External stereo baseline in metres.
+    #[arg(long, default_value_t = 0.06)]
+    pub baseline: f64,
+    /// Metres from the external rig to the workspace centre.
+    #[arg(long, default_value_t = 0.8)]
+    pub distance: f64,
+    #[arg(long, default_value = "frontview", value_parser = kebab::<ViewAngle>)]
+    pub angle: ViewAngle,
+    /// Image height and width.
+    #[arg(long, num_args = 2, value_names = ["H", "W"], default_values_t = [64, 64])]
+    pub image_size: Vec<usize>,
+    /// Add the wrist stereo camera (2 cm baseline) as a second view.
+    #[arg(long)]
+    pub wrist: bool,
+}
+
+impl SceneArgs {
+    pub fn env_config(&self, depth: bool) -> EnvConfig {
+        EnvConfig {
+            rig: RigConfig {
+                baseline: self.baseline,
+                distance: self.distance,
+                angle: self.angle,
+                image_size: [self.image_size[0], self.image_size[1]],
+                ..RigConfig::default()
+            },
+            wrist: self.wrist,
+            depth,
+            ..EnvConfig::new(self.task)
+        }
+    }
 }
 
 #[cfg(test)]

@@ -53,6 +53,9 @@ enum BenchWhat {
         views: usize,
         #[arg(long, default_value_t = 5)]
         repeats: usize,
+        /// Encoder variants to time (comma-separated).
+        #[arg(long, value_delimiter = ',', default_value = "stereo,rgb,multi-view", value_parser = kebab::<EncoderVariant>)]
+        variants: Vec<EncoderVariant>,
     },
 }
 
@@ -85,7 +88,15 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             image_size,
             views,
             repeats,
-        } => bench_train_step(preset, batch_size, [image_size[0], image_size[1]], views, repeats),
+            variants,
+        } => bench_train_step(
+            preset,
+            batch_size,
+            [image_size[0], image_size[1]],
+            views,
+            repeats,
+            &variants,
+        ),
     }
 }
 
@@ -96,6 +107,7 @@ fn bench_train_step(
     size: [usize; 2],
     views: usize,
     repeats: usize,
+    variants: &[EncoderVariant],
 ) -> anyhow::Result<()> {
     let device = Device::flex().autodiff();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
@@ -104,11 +116,7 @@ fn bench_train_step(
         size[0], size[1]
     );
     println!("| encoder | parameters | step ms (median of {repeats}) | samples/s |\n|---|---|---|---|");
-    for variant in [
-        EncoderVariant::Stereo,
-        EncoderVariant::Rgb,
-        EncoderVariant::MultiView,
-    ] {
+    for &variant in variants {
         let encoder = EncoderConfig::preset(variant, preset, views, size);
         let config = PolicyConfig::new(encoder, 10, 10, UnetPreset::CpuSmall);
         let mut policy = DiffusionPolicy::new(

@@ -4,6 +4,7 @@ mod args;
 mod bench;
 mod inspect;
 mod plot;
+mod render;
 mod train_synthetic;
 
 use clap::{Parser, Subcommand};
@@ -27,6 +28,8 @@ enum Command {
     TrainSynthetic(train_synthetic::TrainSyntheticArgs),
     /// Measure latency and throughput; prints a table.
     Bench(bench::BenchArgs),
+    /// Render a benchmark scene's cameras as a contact sheet (left, right, depth, wrist).
+    Render(render::RenderArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -34,5 +37,6 @@ fn main() -> anyhow::Result<()> {
         Command::Inspect(args) => inspect::run(args),
         Command::TrainSynthetic(args) => train_synthetic::run(args),
         Command::Bench(args) => bench::run(args),
+        Command::Render(args) => render::run(args),
     }
 }

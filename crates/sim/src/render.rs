@@ -1,0 +1,150 @@
+//! Offscreen rendering of the stereo cameras (EGL; Mesa's llvmpipe on CPU-only machines), and
+//! depth and segmentation by ray casting (`mj_multiRay`), which is also the fallback when EGL is
+//! missing.
+
+use mujoco_rs::prelude::*;
+use mujoco_rs::renderer::MjRenderer;
+
+use crate::rig::StereoPair;
+use crate::{Data, SimError};
+
+/// An RGB image, (H, W, 3) u8, row 0 at the top.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Image {
+    pub width: usize,
+    pub height: usize,
+    pub rgb: Vec<u8>,
+}
+
+/// One stereo view at one instant. Depth (left camera, z-depth in metres) when asked for.
+#[derive(Debug, Clone)]
+pub struct StereoFrame {
+    pub left: Image,
+    pub right: Image,
+    pub depth: Option<Vec<f32>>,
+}
+
+/// The renderer and the camera ids of each stereo view.
+pub struct Cameras {
+    renderer: Option<MjRenderer>,
+    /// (left id, right id) per view.
+    ids: Vec<(usize, usize)>,
+    size: [usize; 2],
+    depth: bool,
+}
+
+impl std::fmt::Debug for Cameras {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Cameras")
+            .field("ids", &self.ids)
+            .field("size", &self.size)
+            .finish()
+    }
+}
+
+/// Points EGL at Mesa unless the user chose a vendor, so pixels are the same on machines with
+/// and without a GPU.
+fn prefer_mesa() {
+    const MESA: &str = "/usr/share/glvnd/egl_vendor.d/50_mesa.json";
+    if std::env::var_os("__EGL_VENDOR_LIBRARY_FILENAMES").is_none() && std::path::Path::new(MESA).exists() {
+        // SAFETY-free: set before any EGL call of this process, from the thread creating it.
+        // (std::env::set_var is unsafe in edition 2024 only because of concurrent readers.)
+        #[allow(unsafe_code)]
+        unsafe {
+            std::env::set_var("__EGL_VENDOR_LIBRARY_FILENAMES", MESA);
+        }
+    }
+}
+
+impl Cameras {
+    /// `views`: camera name prefixes (`<view>_left`, `<view>_right`). Without EGL the renderer is
+    /// absent and [`Cameras::render`] fails with [`SimError::NoRenderer`].
+    pub fn new(model: &MjModel, views: &[&str], size: [usize; 2], depth: bool) -> Result<Self, SimError> {
+        let id = |name: String| {
+            model
+                .name_to_id(MjtObjBase::mjOBJ_CAMERA, &name)
+                .ok_or(SimError::MissingCamera(name))
+        };
+        let ids = views
+            .iter()
+            .map(|v| Ok((id(format!("{v}_left"))?, id(format!("{v}_right"))?)))
+            .collect::<Result<Vec<_>, SimError>>()?;
+        prefer_mesa();
+        let renderer = MjRenderer::builder()
+            .width(size[1] as u32)
+            .height(size[0] as u32)
+            .rgb(true)
+            .depth(depth)
+            .build(model)
+            .ok();
+        Ok(Self {
+            renderer,
+            ids,
+            size,
+            depth,
+        })
+    }
+
+    /// Whether images can be rendered (EGL found).
+    pub fn can_render(&self) -> bool {
+        self.renderer.is_some()
+    }
+
+    /// Every view's pair at the data's current state.
+    pub fn render(&mut self, data: &mut Data) -> Result<Vec<StereoFrame>, SimError> {
+        let renderer = self.renderer.as_mut().ok_or(SimError::NoRenderer)?;
+        let [h, w] = self.size;
+        let mut shoot = |camera: usize, depth: bool| -> Result<(Image, Option<Vec<f32>>), SimError> {
+            renderer.set_camera(MjvCamera::new_fixed(camera));
+            renderer
+                .sync_data(data)
+                .map_err(|e| SimError::Render(e.to_string()))?;
+            renderer.render().map_err(|e| SimError::Render(e.to_string()))?;
+            let rgb = renderer.rgb_flat().ok_or(SimError::NoRenderer)?.to_vec();
+            let depth = depth
+                .then(|| renderer.depth_flat().map(<[f32]>::to_vec))
+                .flatten();
+            Ok((
+                Image {
+                    width: w,
+                    height: h,
+                    rgb,
+                },
+                depth,
+            ))
+        };
+        self.ids
+            .iter()
+            .map(|&(l, r)| {
+                let (left, depth) = shoot(l, self.depth)?;
+                let (right, _) = shoot(r, false)?;
+                Ok(StereoFrame { left, right, depth })
+            })
+            .collect()
+    }
+}
+
+/// Z-depth (metres; `f32::INFINITY` where nothing is hit) and geom id (-1: none) per pixel of
+/// the left camera of `pair`, by casting one ray per pixel centre.
+pub fn ray_depth_and_segmentation(data: &mut Data, pair: &StereoPair) -> (Vec<f32>, Vec<i32>) {
+    let k = pair.intrinsics;
+    let directions: Vec<[f64; 3]> = (0..k.height)
+        .flat_map(|v| (0..k.width).map(move |u| (u, v)))
+        .map(|(u, v)| pair.left.ray(&k, u as f64 + 0.5, v as f64 + 0.5))
+        .collect();
+    // Directions have unit length along the optical axis, so distances are z-depths.
+    let (geoms, distances) = data.multi_ray(&pair.left.position, &directions, None, true, None, 1e3, None);
+    let depth = geoms
+        .iter()
+        .zip(&distances)
+        .map(|(g, &d)| {
+            if g.is_some() && d >= 0.0 {
+                d as f32
+            } else {
+                f32::INFINITY
+            }
+        })
+        .collect();
+    let segmentation = geoms.iter().map(|g| g.map_or(-1, |g| g as i32)).collect();
+    (depth, segmentation)
+}

@@ -1,0 +1,77 @@
+//! Tasks: a randomised layout from a seed, a scripted expert with privileged state, a success
+//! test, a step limit. Object size and distance vary together so that apparent size in one image
+//! does not settle depth.
+
+mod reach;
+
+use mujoco_rs::prelude::*;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+pub use reach::Reach;
+
+use crate::pose::Pose;
+use crate::rig::{StereoPair, Vec3};
+use crate::{Data, SimError};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TaskKind {
+    /// Touch a floating target whose depth along the left camera's ray is random and whose
+    /// radius grows with it (the smallest depth-ambiguous task).
+    Reach,
+}
+
+impl TaskKind {
+    pub fn build(self) -> Box<dyn Task> {
+        match self {
+            Self::Reach => Box::new(Reach::default()),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Reach => "reach",
+        }
+    }
+}
+
+/// The objects a task adds to the scene, and where the gripper starts.
+#[derive(Debug, Clone)]
+pub struct Layout {
+    pub assets: String,
+    pub objects: String,
+    pub gripper_start: Pose,
+}
+
+pub trait Task: Send {
+    /// The language instruction stored with each episode.
+    fn instruction(&self) -> &'static str;
+    /// Control steps before an episode counts as failed.
+    fn max_steps(&self) -> usize;
+    /// A new random layout (objects, sizes, start pose) seen through `rig`.
+    fn sample(&mut self, rng: &mut ChaCha8Rng, rig: &StereoPair) -> Result<Layout, SimError>;
+    /// The expert's next absolute end-effector command, given the last command.
+    fn expert(&mut self, data: &Data, last_command: &Pose) -> Pose;
+    fn success(&self, data: &Data) -> bool;
+}
+
+/// World position of a body.
+pub fn body_position(data: &Data, name: &str) -> Vec3 {
+    let id = data
+        .model()
+        .name_to_id(MjtObjBase::mjOBJ_BODY, name)
+        .unwrap_or_else(|| unreachable!("the scene defines body `{name}`"));
+    data.xpos()[id]
+}
+
+/// Moves `from` toward `to` by at most `max_step` metres.
+pub fn step_toward(from: Vec3, to: Vec3, max_step: f64) -> Vec3 {
+    let d = crate::rig::sub(to, from);
+    let n = crate::rig::norm(d);
+    if n <= max_step {
+        to
+    } else {
+        crate::rig::add(from, crate::rig::scale(d, max_step / n))
+    }
+}

@@ -1,0 +1,99 @@
+//! `reach`: touch a floating target with the fingertips.
+//!
+//! The target sits on the left camera's ray through a random pixel, at a random z-depth within
+//! +-`depth_range` of the rig's distance, with a radius proportional to that depth, so that in the
+//! left image it looks the same at every depth: only stereo (or motion of the gripper relative to
+//! it) tells how far away it is. It does not collide; success is the tool centre point inside it.
+
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+
+use super::{Layout, Task, body_position, step_toward};
+use crate::pose::{IDENTITY, MAX_OPENING, Pose};
+use crate::rig::{Vec3, add, norm, scale, sub};
+use crate::{Data, SimError, StereoPair};
+
+#[derive(Debug, Clone)]
+pub struct Reach {
+    /// Radius / z-depth (the target's angular size).
+    pub angular_radius: f64,
+    /// Half-width of the z-depth interval around the rig distance (metres).
+    pub depth_range: f64,
+    /// Expert speed, metres per control step.
+    pub speed: f64,
+    target: Vec3,
+    radius: f64,
+}
+
+impl Default for Reach {
+    fn default() -> Self {
+        Self {
+            angular_radius: 0.06,
+            depth_range: 0.2,
+            speed: 0.05,
+            target: [0.0; 3],
+            radius: 0.0,
+        }
+    }
+}
+
+/// Where the tool centre point starts (above the robot's side of the table).
+const HOME: Vec3 = [-0.2, 0.0, 0.25];
+
+impl Task for Reach {
+    fn instruction(&self) -> &'static str {
+        "touch the red ball with the fingertips"
+    }
+
+    fn max_steps(&self) -> usize {
+        30
+    }
+
+    fn sample(&mut self, rng: &mut ChaCha8Rng, rig: &StereoPair) -> Result<Layout, SimError> {
+        let k = rig.intrinsics;
+        let rig_distance = crate::rig::norm(sub(crate::rig::WORKSPACE_CENTRE, rig.left.position));
+        for _ in 0..1000 {
+            let u = rng.random_range(0.2..0.8) * k.width as f64;
+            let v = rng.random_range(0.25..0.75) * k.height as f64;
+            let depth = rig_distance + rng.random_range(-self.depth_range..self.depth_range);
+            let point = add(rig.left.position, scale(rig.left.ray(&k, u, v), depth));
+            let radius = self.angular_radius * depth;
+            let reachable = point[2] > radius + 0.03 && point[0].abs() < 0.45 && point[1].abs() < 0.35;
+            if reachable && norm(sub(point, HOME)) > 2.0 * radius {
+                self.target = point;
+                self.radius = radius;
+                let [x, y, z] = point;
+                let start = [
+                    HOME[0] + rng.random_range(-0.03..0.03),
+                    HOME[1] + rng.random_range(-0.03..0.03),
+                    HOME[2] + rng.random_range(-0.03..0.03),
+                ];
+                return Ok(Layout {
+                    assets: r#"<texture name="ball" type="cube" builtin="checker" rgb1="0.85 0.1 0.1" rgb2="0.95 0.75 0.2" width="32" height="32"/>
+  <material name="ball" texture="ball"/>"#
+                        .into(),
+                    objects: format!(
+                        r#"<body name="target" mocap="true" pos="{x} {y} {z}"><geom name="target" type="sphere" size="{radius}" material="ball" contype="0" conaffinity="0"/></body>"#
+                    ),
+                    gripper_start: Pose {
+                        position: start,
+                        rotation: IDENTITY,
+                        gripper: MAX_OPENING / 2.0,
+                    },
+                });
+            }
+        }
+        Err(SimError::Placement)
+    }
+
+    fn expert(&mut self, _data: &Data, last_command: &Pose) -> Pose {
+        Pose {
+            position: step_toward(last_command.position, self.target, self.speed),
+            ..*last_command
+        }
+    }
+
+    fn success(&self, data: &Data) -> bool {
+        norm(sub(body_position(data, "gripper"), self.target)) < self.radius
+    }
+}
