@@ -2,6 +2,7 @@
 
 mod args;
 mod bench;
+mod collect;
 mod inspect;
 mod plot;
 mod render;
@@ -28,6 +29,8 @@ enum Command {
     TrainSynthetic(train_synthetic::TrainSyntheticArgs),
     /// Measure latency and throughput; prints a table.
     Bench(bench::BenchArgs),
+    /// Record expert demonstrations on a benchmark task as a LeRobot v3 dataset.
+    Collect(collect::CollectArgs),
     /// Render a benchmark scene's cameras as a contact sheet (left, right, depth, wrist).
     Render(render::RenderArgs),
 }
@@ -38,5 +41,6 @@ fn main() -> anyhow::Result<()> {
         Command::TrainSynthetic(args) => train_synthetic::run(args),
         Command::Bench(args) => bench::run(args),
         Command::Render(args) => render::run(args),
+        Command::Collect(args) => collect::run(args),
     }
 }

@@ -91,6 +91,17 @@ const SETTLE_STEPS: usize = 100;
 impl Env {
     /// A new episode: the task's layout for `seed`, compiled, settled.
     pub fn new(config: &EnvConfig, seed: u64) -> Result<Self, SimError> {
+        Self::build(config, seed, None)
+    }
+
+    /// The next episode on `seed`, keeping the renderer (creating an EGL context costs more
+    /// than compiling a scene).
+    pub fn reset(self, seed: u64) -> Result<Self, SimError> {
+        let config = self.config.clone();
+        Self::build(&config, seed, Some(self.cameras))
+    }
+
+    fn build(config: &EnvConfig, seed: u64, cameras: Option<Cameras>) -> Result<Self, SimError> {
         let rig = StereoPair::external(&config.rig);
         let mut task = config.task.build();
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -106,7 +117,11 @@ impl Env {
         let physics_per_step = (1.0 / (config.control_hz * model.opt().timestep))
             .round()
             .max(1.0) as usize;
-        let cameras = Cameras::new(&model, &config.views(), config.rig.image_size, config.depth)?;
+        let cameras = match cameras {
+            // Same scene structure, so the same camera ids; textures are the same assets.
+            Some(c) if c.can_render() => c,
+            _ => Cameras::new(&model, &config.views(), config.rig.image_size, config.depth)?,
+        };
         let data = MjData::new(model);
         let mut env = Self {
             config: config.clone(),

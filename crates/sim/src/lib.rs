@@ -7,6 +7,7 @@
 //! - [`render`]: EGL rendering (RGB, depth) and ray-cast depth/segmentation.
 //! - [`tasks`]: what to do, how an expert does it, when it succeeded.
 //! - [`env`]: reset from a seed, step with an action, observe.
+//! - [`record`]: expert episodes and the dataset spec (LeRobot keys, calibration).
 
 use std::sync::Arc;
 
@@ -14,6 +15,7 @@ use mujoco_rs::prelude::{MjData, MjModel};
 
 pub mod env;
 pub mod pose;
+pub mod record;
 pub mod render;
 pub mod rig;
 pub mod scene;

@@ -8,13 +8,7 @@ use mujoco_rs::renderer::MjRenderer;
 use crate::rig::StereoPair;
 use crate::{Data, SimError};
 
-/// An RGB image, (H, W, 3) u8, row 0 at the top.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Image {
-    pub width: usize,
-    pub height: usize,
-    pub rgb: Vec<u8>,
-}
+pub use sp_data::Image;
 
 /// One stereo view at one instant. Depth (left camera, z-depth in metres) when asked for.
 #[derive(Debug, Clone)]

@@ -72,26 +72,9 @@ pub fn upscale(image: &Image, factor: usize) -> Image {
     }
 }
 
-/// PNG bytes of an RGB image.
-pub fn encode_png(image: &Image) -> Vec<u8> {
-    let mut bytes = Vec::new();
-    {
-        let mut encoder = png::Encoder::new(&mut bytes, image.width as u32, image.height as u32);
-        encoder.set_color(png::ColorType::Rgb);
-        encoder.set_depth(png::BitDepth::Eight);
-        let mut writer = encoder
-            .write_header()
-            .unwrap_or_else(|e| unreachable!("in-memory PNG header: {e}"));
-        writer
-            .write_image_data(&image.rgb)
-            .unwrap_or_else(|e| unreachable!("in-memory PNG data of the right length: {e}"));
-    }
-    bytes
-}
-
 /// Writes a PNG atomically (temporary file, then rename).
 pub fn write_png(image: &Image, path: &Path) -> std::io::Result<()> {
     let tmp = path.with_extension("png.partial");
-    std::fs::write(&tmp, encode_png(image))?;
+    std::fs::write(&tmp, image.encode_png())?;
     std::fs::rename(tmp, path)
 }

@@ -1,0 +1,59 @@
+//! Recorded episodes in memory, and what a dataset holds.
+
+use serde::{Deserialize, Serialize};
+
+use crate::Image;
+
+/// Stereo calibration of one camera of a rectified pair (stored in the feature's `info`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StereoCalibration {
+    /// The view this camera belongs to, e.g. `front`.
+    pub view: String,
+    /// `left` or `right`.
+    pub side: String,
+    /// Feature key of the other camera of the pair.
+    pub pair: String,
+    pub baseline_m: f64,
+    /// fx, fy, cx, cy in pixels.
+    pub intrinsics: [f64; 4],
+    /// The right camera's pose in the left camera's frame (4x4, row-major, metres).
+    pub left_from_right: [[f64; 4]; 4],
+}
+
+/// One camera stream of a dataset.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraSpec {
+    /// Feature key, `observation.images.<view>_<side>`.
+    pub key: String,
+    /// (H, W).
+    pub size: [usize; 2],
+    pub calibration: Option<StereoCalibration>,
+}
+
+/// What every frame of a dataset carries.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DatasetSpec {
+    pub fps: u32,
+    pub robot_type: String,
+    pub cameras: Vec<CameraSpec>,
+    pub state_names: Vec<String>,
+    pub action_names: Vec<String>,
+}
+
+/// One time step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    /// One image per camera of the spec, in its order.
+    pub images: Vec<Image>,
+    pub state: Vec<f32>,
+    pub action: Vec<f32>,
+    /// Seconds from the episode's start.
+    pub timestamp: f32,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Episode {
+    /// The language instruction.
+    pub task: String,
+    pub frames: Vec<Frame>,
+}

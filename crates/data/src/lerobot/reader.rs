@@ -1,0 +1,329 @@
+//! Reading a LeRobot v3 dataset into memory, every key, shape and value checked, with errors
+//! that name the file and the key.
+
+use std::path::{Path, PathBuf};
+
+use arrow_array::cast::AsArray;
+use arrow_array::types::{Float32Type, Float64Type, Int64Type};
+use arrow_array::{Array, ArrayRef, RecordBatch};
+use arrow_schema::DataType;
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+
+use super::schema::{ACTION, CODEBASE_VERSION, IMAGE_PREFIX, Info, STATE, cameras, vector_names};
+use crate::{DataError, DatasetSpec, Episode, Frame, Image};
+
+/// A dataset read into memory.
+#[derive(Debug, Clone)]
+pub struct LeRobotDataset {
+    pub root: PathBuf,
+    pub info: Info,
+    pub spec: DatasetSpec,
+    pub episodes: Vec<Episode>,
+}
+
+/// Values of a vector column (fixed-size list, list or large list of f32/f64), row by row.
+fn vectors(column: &ArrayRef, width: usize, path: &Path, key: &str) -> Result<Vec<Vec<f32>>, DataError> {
+    let bad = |reason: String| DataError::key(path, key, reason);
+    let rows: Vec<ArrayRef> = match column.data_type() {
+        DataType::FixedSizeList(_, _) => column
+            .as_fixed_size_list()
+            .iter()
+            .map(|r| r.ok_or(()))
+            .collect::<Result<_, _>>(),
+        DataType::List(_) => column
+            .as_list::<i32>()
+            .iter()
+            .map(|r| r.ok_or(()))
+            .collect::<Result<_, _>>(),
+        DataType::LargeList(_) => column
+            .as_list::<i64>()
+            .iter()
+            .map(|r| r.ok_or(()))
+            .collect::<Result<_, _>>(),
+        other => return Err(bad(format!("is {other}, expected a list of floats"))),
+    }
+    .map_err(|()| bad("has a null row".into()))?;
+    rows.iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let values: Vec<f32> = match r.data_type() {
+                DataType::Float32 => r.as_primitive::<Float32Type>().values().to_vec(),
+                DataType::Float64 => r
+                    .as_primitive::<Float64Type>()
+                    .values()
+                    .iter()
+                    .map(|&v| v as f32)
+                    .collect(),
+                other => return Err(bad(format!("row {i} holds {other}, expected floats"))),
+            };
+            if values.len() != width {
+                return Err(bad(format!(
+                    "row {i} has {} values, info.json says {width}",
+                    values.len()
+                )));
+            }
+            if let Some(j) = values.iter().position(|v| !v.is_finite()) {
+                return Err(bad(format!("row {i}, dimension {j} is {}", values[j])));
+            }
+            Ok(values)
+        })
+        .collect()
+}
+
+fn integers(column: &ArrayRef, path: &Path, key: &str) -> Result<Vec<i64>, DataError> {
+    match column.data_type() {
+        DataType::Int64 => Ok(column.as_primitive::<Int64Type>().values().to_vec()),
+        other => Err(DataError::key(path, key, format!("is {other}, expected int64"))),
+    }
+}
+
+fn floats(column: &ArrayRef, path: &Path, key: &str) -> Result<Vec<f32>, DataError> {
+    match column.data_type() {
+        DataType::Float32 => Ok(column.as_primitive::<Float32Type>().values().to_vec()),
+        DataType::Float64 => Ok(column
+            .as_primitive::<Float64Type>()
+            .values()
+            .iter()
+            .map(|&v| v as f32)
+            .collect()),
+        other => Err(DataError::key(path, key, format!("is {other}, expected a float"))),
+    }
+}
+
+/// PNG images of an image column (`struct {bytes, path}` or plain binary), decoded and sized.
+fn images(column: &ArrayRef, size: [usize; 2], path: &Path, key: &str) -> Result<Vec<Image>, DataError> {
+    let bad = |reason: String| DataError::key(path, key, reason);
+    let bytes = match column.data_type() {
+        DataType::Struct(_) => column
+            .as_struct()
+            .column_by_name("bytes")
+            .ok_or_else(|| bad("image struct has no `bytes` field".into()))?
+            .clone(),
+        DataType::Binary | DataType::LargeBinary => column.clone(),
+        other => return Err(bad(format!("is {other}, expected PNG bytes"))),
+    };
+    let cells: Vec<Option<&[u8]>> = match bytes.data_type() {
+        DataType::Binary => bytes.as_binary::<i32>().iter().collect(),
+        DataType::LargeBinary => bytes.as_binary::<i64>().iter().collect(),
+        other => return Err(bad(format!("`bytes` is {other}, expected binary"))),
+    };
+    cells
+        .into_iter()
+        .enumerate()
+        .map(|(i, cell)| {
+            let cell = cell.ok_or_else(|| {
+                bad(format!(
+                    "row {i} has no image bytes (external image paths are not supported)"
+                ))
+            })?;
+            let image = Image::decode_png(cell).map_err(|e| bad(format!("row {i}: {e}")))?;
+            if [image.height, image.width] != size {
+                return Err(bad(format!(
+                    "row {i} is {}x{}, info.json says {}x{}",
+                    image.height, image.width, size[0], size[1]
+                )));
+            }
+            Ok(image)
+        })
+        .collect()
+}
+
+fn column<'a>(batch: &'a RecordBatch, path: &Path, key: &str) -> Result<&'a ArrayRef, DataError> {
+    batch
+        .column_by_name(key)
+        .ok_or_else(|| DataError::key(path, key, "column missing from the data file"))
+}
+
+fn data_files(root: &Path) -> Result<Vec<PathBuf>, DataError> {
+    let data = root.join("data");
+    let mut files = Vec::new();
+    for chunk in std::fs::read_dir(&data).map_err(DataError::io(&data))? {
+        let chunk = chunk.map_err(DataError::io(&data))?.path();
+        if !chunk.is_dir() {
+            continue;
+        }
+        for file in std::fs::read_dir(&chunk).map_err(DataError::io(&chunk))? {
+            let file = file.map_err(DataError::io(&chunk))?.path();
+            if file.extension().is_some_and(|e| e == "parquet") {
+                files.push(file);
+            }
+        }
+    }
+    files.sort();
+    if files.is_empty() {
+        return Err(DataError::format(&data, "holds no parquet files"));
+    }
+    Ok(files)
+}
+
+impl LeRobotDataset {
+    /// Reads `root`. With `cameras`, only those image keys are read and each must exist.
+    pub fn open(root: &Path, wanted_cameras: Option<&[String]>) -> Result<Self, DataError> {
+        let info_path = root.join("meta/info.json");
+        let text = std::fs::read_to_string(&info_path).map_err(DataError::io(&info_path))?;
+        let info: Info =
+            serde_json::from_str(&text).map_err(|e| DataError::format(&info_path, e.to_string()))?;
+        if info.codebase_version != CODEBASE_VERSION {
+            return Err(DataError::key(
+                &info_path,
+                "codebase_version",
+                format!(
+                    "is {:?}, this reader reads {CODEBASE_VERSION:?}",
+                    info.codebase_version
+                ),
+            ));
+        }
+        let mut all_cameras = cameras(&info.features).map_err(|e| DataError::format(&info_path, e))?;
+        if let Some(wanted) = wanted_cameras {
+            for key in wanted {
+                if !all_cameras.iter().any(|c| &c.key == key) {
+                    let have: Vec<&str> = all_cameras.iter().map(|c| c.key.as_str()).collect();
+                    return Err(DataError::key(
+                        &info_path,
+                        key,
+                        format!("no such camera; the dataset has {have:?}"),
+                    ));
+                }
+            }
+            all_cameras.retain(|c| wanted.contains(&c.key));
+            all_cameras.sort_by_key(|c| wanted.iter().position(|w| *w == c.key));
+        }
+        let names =
+            |key: &str| vector_names(&info.features, key).map_err(|e| DataError::key(&info_path, key, e));
+        let spec = DatasetSpec {
+            fps: info.fps,
+            robot_type: info.robot_type.clone().unwrap_or_default(),
+            cameras: all_cameras,
+            state_names: names(STATE)?,
+            action_names: names(ACTION)?,
+        };
+        let tasks = read_tasks(root)?;
+        let mut episodes: Vec<Episode> = Vec::new();
+        let mut current: Option<i64> = None;
+        for path in data_files(root)? {
+            let file = std::fs::File::open(&path).map_err(DataError::io(&path))?;
+            let reader = ParquetRecordBatchReaderBuilder::try_new(file)
+                .and_then(|b| b.build())
+                .map_err(|e| DataError::format(&path, e.to_string()))?;
+            for batch in reader {
+                let batch = batch.map_err(|e| DataError::format(&path, e.to_string()))?;
+                let state = vectors(
+                    column(&batch, &path, STATE)?,
+                    spec.state_names.len(),
+                    &path,
+                    STATE,
+                )?;
+                let action = vectors(
+                    column(&batch, &path, ACTION)?,
+                    spec.action_names.len(),
+                    &path,
+                    ACTION,
+                )?;
+                let timestamp = floats(column(&batch, &path, "timestamp")?, &path, "timestamp")?;
+                let episode_index =
+                    integers(column(&batch, &path, "episode_index")?, &path, "episode_index")?;
+                let task_index = integers(column(&batch, &path, "task_index")?, &path, "task_index")?;
+                let mut camera_images = spec
+                    .cameras
+                    .iter()
+                    .map(|c| {
+                        images(column(&batch, &path, &c.key)?, c.size, &path, &c.key).map(Vec::into_iter)
+                    })
+                    .collect::<Result<Vec<_>, _>>()?;
+                for (row, ((state, action), timestamp)) in
+                    state.into_iter().zip(action).zip(timestamp).enumerate()
+                {
+                    if current != Some(episode_index[row]) {
+                        current = Some(episode_index[row]);
+                        let task = usize::try_from(task_index[row])
+                            .ok()
+                            .and_then(|t| tasks.get(t))
+                            .cloned()
+                            .unwrap_or_default();
+                        episodes.push(Episode {
+                            task,
+                            frames: Vec::new(),
+                        });
+                    }
+                    let images = camera_images
+                        .iter_mut()
+                        .map(|it| it.next().unwrap_or_else(|| unreachable!("one image per row")))
+                        .collect();
+                    if let Some(e) = episodes.last_mut() {
+                        e.frames.push(Frame {
+                            images,
+                            state,
+                            action,
+                            timestamp,
+                        });
+                    }
+                }
+            }
+        }
+        if episodes.len() != info.total_episodes {
+            return Err(DataError::key(
+                &info_path,
+                "total_episodes",
+                format!(
+                    "says {}, the data files hold {}",
+                    info.total_episodes,
+                    episodes.len()
+                ),
+            ));
+        }
+        Ok(Self {
+            root: root.to_path_buf(),
+            info,
+            spec,
+            episodes,
+        })
+    }
+
+    /// Image keys of the stereo pair of `view`: (`<view>_left`, `<view>_right`).
+    pub fn stereo_keys(view: &str) -> (String, String) {
+        (
+            format!("{IMAGE_PREFIX}{view}_left"),
+            format!("{IMAGE_PREFIX}{view}_right"),
+        )
+    }
+}
+
+/// meta/tasks.parquet: the task strings by task_index (empty when the file is absent).
+fn read_tasks(root: &Path) -> Result<Vec<String>, DataError> {
+    let path = root.join("meta/tasks.parquet");
+    if !path.exists() {
+        return Ok(Vec::new());
+    }
+    let file = std::fs::File::open(&path).map_err(DataError::io(&path))?;
+    let reader = ParquetRecordBatchReaderBuilder::try_new(file)
+        .and_then(|b| b.build())
+        .map_err(|e| DataError::format(&path, e.to_string()))?;
+    let mut tasks: Vec<(i64, String)> = Vec::new();
+    for batch in reader {
+        let batch = batch.map_err(|e| DataError::format(&path, e.to_string()))?;
+        let index = integers(column(&batch, &path, "task_index")?, &path, "task_index")?;
+        let names = column(&batch, &path, "task")?;
+        let names: Vec<String> = match names.data_type() {
+            DataType::Utf8 => names
+                .as_string::<i32>()
+                .iter()
+                .map(|s| s.unwrap_or_default().to_string())
+                .collect(),
+            DataType::LargeUtf8 => names
+                .as_string::<i64>()
+                .iter()
+                .map(|s| s.unwrap_or_default().to_string())
+                .collect(),
+            other => {
+                return Err(DataError::key(
+                    &path,
+                    "task",
+                    format!("is {other}, expected strings"),
+                ));
+            }
+        };
+        tasks.extend(index.into_iter().zip(names));
+    }
+    tasks.sort();
+    Ok(tasks.into_iter().map(|(_, t)| t).collect())
+}

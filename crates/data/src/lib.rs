@@ -1,0 +1,21 @@
+//! Datasets of stereo demonstrations.
+//!
+//! - [`lerobot`]: the LeRobot v3 layout (PNG-in-parquet images, stereo pairs as
+//!   `observation.images.<view>_left` / `_right` with calibration in each feature's `info`),
+//!   written atomically and read back with every key, shape and value checked.
+//! - [`episode`]: the in-memory form of recorded episodes.
+//! - [`stats`]: per-feature statistics (stats.json) and the normaliser ranges.
+//! - [`sampler`]: (T, To)-windows over episodes with edge padding, split by episode.
+
+pub mod episode;
+pub mod error;
+pub mod image;
+pub mod lerobot;
+pub mod sampler;
+pub mod stats;
+
+pub use episode::{CameraSpec, DatasetSpec, Episode, Frame, StereoCalibration};
+pub use error::DataError;
+pub use image::Image;
+pub use lerobot::{LeRobotDataset, LeRobotWriter};
+pub use sampler::{SequenceSampler, Window};

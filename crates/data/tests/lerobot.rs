@@ -1,0 +1,192 @@
+//! LeRobot v3 round trip, and bad datasets refused with the file and key named.
+#![allow(clippy::unwrap_used)] // a failing unwrap is a failing test
+
+use std::path::Path;
+
+use sp_data::{
+    CameraSpec, DatasetSpec, Episode, Frame, Image, LeRobotDataset, LeRobotWriter, StereoCalibration,
+};
+
+fn spec() -> DatasetSpec {
+    let calibration = |side: &str, pair: &str| StereoCalibration {
+        view: "front".into(),
+        side: side.into(),
+        pair: pair.into(),
+        baseline_m: 0.06,
+        intrinsics: [77.0, 77.0, 16.0, 12.0],
+        left_from_right: [
+            [1.0, 0.0, 0.0, 0.06],
+            [0.0, 1.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+        ],
+    };
+    let (l, r) = LeRobotDataset::stereo_keys("front");
+    DatasetSpec {
+        fps: 10,
+        robot_type: "test".into(),
+        cameras: vec![
+            CameraSpec {
+                key: l.clone(),
+                size: [24, 32],
+                calibration: Some(calibration("left", &r)),
+            },
+            CameraSpec {
+                key: r.clone(),
+                size: [24, 32],
+                calibration: Some(calibration("right", &l)),
+            },
+        ],
+        state_names: vec!["a".into(), "b".into(), "c".into()],
+        action_names: vec!["x".into(), "y".into()],
+    }
+}
+
+fn episode(seed: usize, len: usize) -> Episode {
+    let image = |k: usize| Image {
+        width: 32,
+        height: 24,
+        rgb: (0..24 * 32 * 3).map(|i| ((i * 7 + k * 31) % 251) as u8).collect(),
+    };
+    Episode {
+        task: if seed.is_multiple_of(2) {
+            "reach".into()
+        } else {
+            "pick".into()
+        },
+        frames: (0..len)
+            .map(|t| Frame {
+                images: vec![image(seed * 100 + t), image(seed * 100 + t + 50)],
+                state: vec![seed as f32, t as f32, 0.5],
+                action: vec![t as f32 * 0.1, -(seed as f32)],
+                timestamp: t as f32 / 10.0,
+            })
+            .collect(),
+    }
+}
+
+fn write(dir: &Path, episodes: &[Episode]) -> std::path::PathBuf {
+    let mut w = LeRobotWriter::create(&dir.join("ds"), spec()).unwrap();
+    for e in episodes {
+        w.add_episode(e).unwrap();
+    }
+    w.finish().unwrap()
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("sp-data-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+#[test]
+fn a_written_dataset_reads_back_identically() {
+    let dir = tmp("roundtrip");
+    let episodes: Vec<Episode> = (0..3).map(|s| episode(s, 4 + s)).collect();
+    let root = write(&dir, &episodes);
+    for file in [
+        "meta/info.json",
+        "meta/stats.json",
+        "meta/tasks.parquet",
+        "meta/episodes/chunk-000/file-000.parquet",
+        "data/chunk-000/file-000.parquet",
+    ] {
+        assert!(root.join(file).exists(), "{file}");
+    }
+    let ds = LeRobotDataset::open(&root, None).unwrap();
+    assert_eq!(ds.spec, spec());
+    assert_eq!(ds.episodes, episodes);
+    assert_eq!(ds.info.total_frames, 15);
+    assert_eq!(ds.info.codebase_version, "v3.0");
+    let stats: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(root.join("meta/stats.json")).unwrap()).unwrap();
+    assert_eq!(stats["action"]["max"][0].as_f64().unwrap(), 0.5f32 as f64);
+    assert_eq!(
+        stats["observation.images.front_left"]["mean"]
+            .as_array()
+            .unwrap()
+            .len(),
+        3
+    );
+    // Only the asked cameras, in the asked order.
+    let (l, r) = LeRobotDataset::stereo_keys("front");
+    let right_only = LeRobotDataset::open(&root, Some(std::slice::from_ref(&r))).unwrap();
+    assert_eq!(
+        right_only.episodes[1].frames[2].images[0],
+        episodes[1].frames[2].images[1]
+    );
+    let err = LeRobotDataset::open(&root, Some(&[l, "observation.images.wrist_left".into()]))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("observation.images.wrist_left") && err.contains("info.json"),
+        "{err}"
+    );
+}
+
+#[test]
+fn bad_episodes_are_refused_before_anything_is_written() {
+    let dir = tmp("bad");
+    let mut w = LeRobotWriter::create(&dir.join("ds"), spec()).unwrap();
+    let mut nan = episode(0, 3);
+    nan.frames[1].action[1] = f32::NAN;
+    let err = w.add_episode(&nan).unwrap_err().to_string();
+    assert!(
+        err.contains("action") && err.contains("NaN") && err.contains("frame 1"),
+        "{err}"
+    );
+    let mut small = episode(0, 3);
+    small.frames[0].images[1].width = 16;
+    let err = w.add_episode(&small).unwrap_err().to_string();
+    assert!(err.contains("front_right"), "{err}");
+    let mut missing = episode(0, 3);
+    missing.frames[2].images.pop();
+    assert!(
+        w.add_episode(&missing)
+            .unwrap_err()
+            .to_string()
+            .contains("1 images for 2 cameras")
+    );
+}
+
+#[test]
+fn an_unfinished_write_leaves_no_dataset_and_an_existing_one_is_not_overwritten() {
+    let dir = tmp("atomic");
+    let mut w = LeRobotWriter::create(&dir.join("ds"), spec()).unwrap();
+    w.add_episode(&episode(0, 3)).unwrap();
+    drop(w); // killed before finish
+    assert!(!dir.join("ds").exists());
+    assert!(LeRobotDataset::open(&dir.join("ds"), None).is_err());
+    write(&dir, &[episode(1, 2)]);
+    let err = LeRobotWriter::create(&dir.join("ds"), spec())
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("already exists"), "{err}");
+}
+
+#[test]
+fn a_corrupt_data_file_or_info_names_the_file() {
+    let dir = tmp("corrupt");
+    let root = write(&dir, &[episode(0, 3)]);
+    let data = root.join("data/chunk-000/file-000.parquet");
+    let bytes = std::fs::read(&data).unwrap();
+    std::fs::write(&data, &bytes[..bytes.len() / 2]).unwrap();
+    let err = LeRobotDataset::open(&root, None).unwrap_err().to_string();
+    assert!(err.contains("file-000.parquet"), "{err}");
+
+    let root = {
+        let dir = tmp("version");
+        write(&dir, &[episode(0, 3)])
+    };
+    let info = root.join("meta/info.json");
+    let text = std::fs::read_to_string(&info)
+        .unwrap()
+        .replace("\"v3.0\"", "\"v2.1\"");
+    std::fs::write(&info, text).unwrap();
+    let err = LeRobotDataset::open(&root, None).unwrap_err().to_string();
+    assert!(
+        err.contains("codebase_version") && err.contains("info.json"),
+        "{err}"
+    );
+}

@@ -1,0 +1,88 @@
+//! Expert demonstrations as dataset episodes, and the dataset spec of an env configuration.
+
+use sp_data::{CameraSpec, DatasetSpec, Episode, Frame, StereoCalibration};
+
+use crate::pose::POSE_NAMES;
+use crate::scene::wrist_pair;
+use crate::{Env, EnvConfig, SimError, StereoPair};
+
+/// `observation.images.<view>_<side>`
+pub fn camera_key(view: &str, side: &str) -> String {
+    format!("{}{view}_{side}", sp_data::lerobot::IMAGE_PREFIX)
+}
+
+fn calibration(view: &str, side: &str, pair: &StereoPair) -> StereoCalibration {
+    let k = pair.intrinsics;
+    StereoCalibration {
+        view: view.into(),
+        side: side.into(),
+        pair: camera_key(view, if side == "left" { "right" } else { "left" }),
+        baseline_m: pair.baseline,
+        intrinsics: [k.fx, k.fy, k.cx, k.cy],
+        left_from_right: pair.left_from_right(),
+    }
+}
+
+/// Cameras (left, right per view), state and action names, fps of datasets recorded with `config`.
+pub fn dataset_spec(config: &EnvConfig) -> DatasetSpec {
+    let external = StereoPair::external(&config.rig);
+    let cameras = config
+        .views()
+        .into_iter()
+        .flat_map(|view| {
+            let pair = if view == crate::scene::WRIST_VIEW {
+                wrist_pair(external.intrinsics)
+            } else {
+                external
+            };
+            ["left", "right"].map(|side| CameraSpec {
+                key: camera_key(view, side),
+                size: config.rig.image_size,
+                calibration: Some(calibration(view, side, &pair)),
+            })
+        })
+        .collect();
+    let names = |prefix: &str| POSE_NAMES.iter().map(|n| format!("{prefix}{n}")).collect();
+    DatasetSpec {
+        fps: config.control_hz.round() as u32,
+        robot_type: "stereopolicy-floating-gripper".into(),
+        cameras,
+        state_names: names("ee_"),
+        action_names: names("target_"),
+    }
+}
+
+/// The expert's episode on `seed`, or None when the expert failed (such episodes are not kept).
+/// Each frame holds the observation and the action taken from it; after success one more frame
+/// holds the final pose.
+pub fn expert_episode(env: &mut Env) -> Result<Option<Episode>, SimError> {
+    let config = env.config().clone();
+    let mut observation = env.observe()?;
+    let mut frames = Vec::new();
+    let frame = |obs: &crate::Observation, action: [f32; crate::pose::POSE_DIM], t: usize| Frame {
+        images: obs
+            .frames
+            .iter()
+            .flat_map(|f| [f.left.clone(), f.right.clone()])
+            .collect(),
+        state: obs.state.to_vec(),
+        action: action.to_vec(),
+        timestamp: t as f32 / config.control_hz as f32,
+    };
+    loop {
+        let action = env.expert_action();
+        frames.push(frame(&observation, action, frames.len()));
+        let outcome = env.step(&action)?;
+        observation = outcome.observation;
+        if outcome.done {
+            if !outcome.success {
+                return Ok(None);
+            }
+            frames.push(frame(&observation, action, frames.len()));
+            return Ok(Some(Episode {
+                task: env.instruction().to_string(),
+                frames,
+            }));
+        }
+    }
+}
