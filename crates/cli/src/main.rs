@@ -3,9 +3,12 @@
 mod args;
 mod bench;
 mod collect;
+mod demo;
+mod eval;
 mod inspect;
 mod plot;
 mod render;
+mod train;
 mod train_synthetic;
 
 use clap::{Parser, Subcommand};
@@ -31,6 +34,12 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Record expert demonstrations on a benchmark task as a LeRobot v3 dataset.
     Collect(collect::CollectArgs),
+    /// The main job: collect demonstrations, train StereoPolicy-DP and RGB-DP, evaluate both.
+    Demo(demo::DemoArgs),
+    /// Train a diffusion policy (any encoder variant) on a recorded dataset.
+    Train(train::TrainArgs),
+    /// Closed-loop success rate of a checkpoint on held-out seeds of a benchmark task.
+    Eval(eval::EvalArgs),
     /// Render a benchmark scene's cameras as a contact sheet (left, right, depth, wrist).
     Render(render::RenderArgs),
 }
@@ -42,5 +51,8 @@ fn main() -> anyhow::Result<()> {
         Command::Bench(args) => bench::run(args),
         Command::Render(args) => render::run(args),
         Command::Collect(args) => collect::run(args),
+        Command::Train(args) => train::run(args),
+        Command::Demo(args) => demo::run(args),
+        Command::Eval(args) => eval::run(args),
     }
 }

@@ -74,3 +74,13 @@ impl ObsBatch {
         Ok(())
     }
 }
+
+/// u8 RGB pixels (H, W, 3) to (3, H, W) floats in [-1, 1], appended to `out` (the one place
+/// camera images become model inputs: datasets and live rollouts alike).
+pub fn push_chw(rgb: &[u8], [h, w]: [usize; 2], out: &mut Vec<f32>) {
+    for c in 0..3 {
+        for i in 0..h * w {
+            out.push(f32::from(rgb[i * 3 + c]) / 127.5 - 1.0);
+        }
+    }
+}

@@ -126,6 +126,17 @@ pub fn fit(
         if let Some(bar) = progress {
             bar.set_message(format!("loss {value:.4}"));
             bar.inc(1);
+            // Logs and CI transcripts get a line every 10% where no bar is drawn.
+            if bar.is_hidden() && (step + 1) % (config.steps / 10).max(1) == 0 {
+                let elapsed = start.elapsed().as_secs_f64();
+                let rate = (step + 1) as f64 / elapsed.max(1e-9);
+                eprintln!(
+                    "step {}/{}: loss {value:.4}, {rate:.2} steps/s, eta {:.0} s",
+                    step + 1,
+                    config.steps,
+                    (config.steps - step - 1) as f64 / rate
+                );
+            }
         }
     }
     let wall_secs = start.elapsed().as_secs_f64();

@@ -1,0 +1,221 @@
+//! Closed-loop evaluation of a policy on a benchmark task.
+//!
+//! Action chunking as Diffusion Policy runs it: keep the last To observations (the first one
+//! repeated at reset), sample a T-step chunk, execute its actions To-1 .. To-1+Ta, repeat.
+//! Seeds are disjoint from the ones demonstrations are recorded on.
+
+use burn::prelude::*;
+use indicatif::ProgressBar;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use sp_data::Image;
+use sp_policy::observation::push_chw;
+use sp_policy::{DiffusionPolicy, ObsBatch, PolicyError, ViewFrames};
+use sp_sim::{Env, EnvConfig, Observation, SimError};
+
+/// Evaluation seeds start here; demonstrations use seeds below it.
+pub const EVAL_SEED_BASE: u64 = 1_000_000;
+
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    #[error(transparent)]
+    Policy(#[from] PolicyError),
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct EpisodeResult {
+    pub seed: u64,
+    pub success: bool,
+    pub steps: usize,
+}
+
+/// A rollout's result and the left external frames it saw.
+pub type RecordedRollout = (EpisodeResult, Vec<Image>);
+
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalReport {
+    pub episodes: Vec<EpisodeResult>,
+    pub success_rate: f64,
+    /// Standard error of the success rate, sqrt(p (1 - p) / n).
+    pub stderr: f64,
+    pub wall_secs: f64,
+}
+
+impl EvalReport {
+    pub fn from_episodes(episodes: Vec<EpisodeResult>, wall_secs: f64) -> Self {
+        let n = episodes.len().max(1) as f64;
+        let p = episodes.iter().filter(|e| e.success).count() as f64 / n;
+        Self {
+            episodes,
+            success_rate: p,
+            stderr: (p * (1.0 - p) / n).sqrt(),
+            wall_secs,
+        }
+    }
+}
+
+/// The last To observations of one rollout as a batch of one.
+fn history_batch(history: &[Observation], device: &Device) -> ObsBatch {
+    let to = history.len();
+    let views = history[0].frames.len();
+    let [h, w] = [history[0].frames[0].left.height, history[0].frames[0].left.width];
+    let stack = |pick: &dyn Fn(&Observation) -> &Image| {
+        let mut v = Vec::with_capacity(to * 3 * h * w);
+        for obs in history {
+            push_chw(&pick(obs).rgb, [h, w], &mut v);
+        }
+        Tensor::<5>::from_data(TensorData::new(v, [1, to, 3, h, w]), device)
+    };
+    ObsBatch {
+        views: (0..views)
+            .map(|i| ViewFrames {
+                left: stack(&|o: &Observation| &o.frames[i].left),
+                right: Some(stack(&|o: &Observation| &o.frames[i].right)),
+            })
+            .collect(),
+        state: Tensor::from_data(
+            TensorData::new(
+                history.iter().flat_map(|o| o.state).collect::<Vec<f32>>(),
+                [1, to, history[0].state.len()],
+            ),
+            device,
+        ),
+    }
+}
+
+/// One rollout; returns its result and the left external frames seen.
+pub fn rollout(
+    policy: &DiffusionPolicy,
+    env: &mut Env,
+    seed: u64,
+    rng: &mut ChaCha8Rng,
+    device: &Device,
+) -> Result<RecordedRollout, EvalError> {
+    let config = policy.config();
+    let (to, ta) = (config.obs_steps, config.action_steps);
+    let first = env.observe()?;
+    let mut frames = vec![first.frames[0].left.clone()];
+    let mut history = vec![first; to];
+    let mut steps = 0;
+    loop {
+        let chunk = policy.sample(&history_batch(&history, device), rng)?;
+        let [_, t, da] = chunk.dims();
+        let values = chunk.into_data().try_to_vec::<f32>().unwrap_or_default();
+        for k in (to - 1)..(to - 1 + ta).min(t) {
+            let outcome = env.step(&values[k * da..(k + 1) * da])?;
+            steps += 1;
+            frames.push(outcome.observation.frames[0].left.clone());
+            history.remove(0);
+            history.push(outcome.observation);
+            if outcome.done {
+                return Ok((
+                    EpisodeResult {
+                        seed,
+                        success: outcome.success,
+                        steps,
+                    },
+                    frames,
+                ));
+            }
+        }
+    }
+}
+
+/// `episodes` rollouts on seeds EVAL_SEED_BASE + offset ..; the frames of the first `keep_frames`
+/// episodes are returned for contact sheets.
+pub fn evaluate(
+    policy: &DiffusionPolicy,
+    env_config: &EnvConfig,
+    episodes: usize,
+    seed_offset: u64,
+    keep_frames: usize,
+    progress: Option<&ProgressBar>,
+) -> Result<(EvalReport, Vec<RecordedRollout>), EvalError> {
+    let started = std::time::Instant::now();
+    let device = policy.unet.final_conv.weight.val().device();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed_offset);
+    let mut results = Vec::new();
+    let mut kept = Vec::new();
+    let mut env: Option<Env> = None;
+    for i in 0..episodes {
+        let seed = EVAL_SEED_BASE + seed_offset + i as u64;
+        let mut e = match env.take() {
+            Some(e) => e.reset(seed)?,
+            None => Env::new(env_config, seed)?,
+        };
+        let (result, frames) = rollout(policy, &mut e, seed, &mut rng, &device)?;
+        env = Some(e);
+        if kept.len() < keep_frames {
+            kept.push((result.clone(), frames));
+        }
+        results.push(result);
+        if let Some(bar) = progress {
+            let ok = results.iter().filter(|r| r.success).count();
+            bar.set_message(format!("success {ok}/{}", results.len()));
+            bar.inc(1);
+        }
+    }
+    Ok((
+        EvalReport::from_episodes(results, started.elapsed().as_secs_f64()),
+        kept,
+    ))
+}
+
+/// The expert's success rate on the same seeds (what the policies are measured against).
+pub fn evaluate_expert(
+    env_config: &EnvConfig,
+    episodes: usize,
+    seed_offset: u64,
+) -> Result<EvalReport, EvalError> {
+    let started = std::time::Instant::now();
+    let mut results = Vec::new();
+    let mut env: Option<Env> = None;
+    for i in 0..episodes {
+        let seed = EVAL_SEED_BASE + seed_offset + i as u64;
+        let mut e = match env.take() {
+            Some(e) => e.reset(seed)?,
+            None => Env::new(env_config, seed)?,
+        };
+        let episode = sp_sim::record::expert_episode(&mut e)?;
+        results.push(EpisodeResult {
+            seed,
+            success: episode.is_some(),
+            steps: episode.map_or(e.max_steps(), |ep| ep.frames.len() - 1),
+        });
+        env = Some(e);
+    }
+    Ok(EvalReport::from_episodes(
+        results,
+        started.elapsed().as_secs_f64(),
+    ))
+}
+
+/// Rows of (first, middle, last) left frames per kept episode, framed green on success and red
+/// on failure.
+pub fn rollout_sheet(kept: &[RecordedRollout]) -> Image {
+    let mut tiles = Vec::new();
+    for (result, frames) in kept {
+        let n = frames.len();
+        for &i in &[0, n / 2, n - 1] {
+            let mut tile = frames[i].clone();
+            let colour = if result.success {
+                [40, 200, 60]
+            } else {
+                [220, 40, 40]
+            };
+            let (w, h) = (tile.width, tile.height);
+            for y in 0..h {
+                for x in 0..w {
+                    if x < 2 || y < 2 || x >= w - 2 || y >= h - 2 {
+                        tile.rgb[(y * w + x) * 3..][..3].copy_from_slice(&colour);
+                    }
+                }
+            }
+            tiles.push(sp_sim::sheet::upscale(&tile, 2));
+        }
+    }
+    sp_sim::sheet::contact_sheet(&tiles, 3)
+}
