@@ -23,7 +23,7 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = 100)]
     pub episodes: usize,
     /// Training steps per method.
-    #[arg(long, default_value_t = 600)]
+    #[arg(long, default_value_t = 650)]
     pub steps: usize,
     #[arg(long, default_value_t = 32)]
     pub batch_size: usize,
@@ -91,6 +91,8 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<()> {
             warmup_steps: (args.steps / 10).min(100),
             seed: 0,
             out: dir.clone(),
+            checkpoint_every: 100,
+            resume: false,
         };
         let outcome = train(&train_args, &dataset)?;
         println!(

@@ -16,7 +16,7 @@ use sp_data::sampler::split_episodes;
 use sp_diffusion::UnetPreset;
 use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant};
 use sp_policy::{DiffusionPolicy, PolicyConfig};
-use sp_train::{BatchSource, DatasetSource, FitConfig, fit};
+use sp_train::{BatchSource, Checkpointing, DatasetSource, FitConfig, fit};
 
 use crate::args::kebab;
 
@@ -39,9 +39,15 @@ pub struct TrainArgs {
     pub warmup_steps: usize,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Output folder: checkpoint/, metrics.jsonl, loss.png.
+    /// Output folder: checkpoint/ (EMA policy), state/ (resumable), metrics.jsonl, loss.png.
     #[arg(long)]
     pub out: PathBuf,
+    /// Steps between resumable checkpoints of the whole training state.
+    #[arg(long, default_value_t = 100)]
+    pub checkpoint_every: usize,
+    /// Continue the run in `--out` from its last checkpoint (same step, LR, RNG, optimizer).
+    #[arg(long)]
+    pub resume: bool,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -126,7 +132,12 @@ pub fn train(args: &TrainArgs, dataset: &LeRobotDataset) -> anyhow::Result<Train
     };
     let bar = ProgressBar::new(args.steps as u64);
     bar.set_message(format!("train {:?}", args.variant));
-    let (_, ema, report) = fit(policy, &train_source, &fit_config, Some(&bar))?;
+    let checkpoints = Checkpointing {
+        dir: args.out.clone(),
+        every: args.checkpoint_every,
+        resume: args.resume,
+    };
+    let (_, ema, report) = fit(policy, &train_source, &fit_config, Some(&bar), Some(&checkpoints))?;
     bar.finish();
     let plain = Device::flex();
     let val = if val_source.is_empty() {

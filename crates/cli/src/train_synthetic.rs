@@ -93,7 +93,7 @@ pub fn run(args: TrainSyntheticArgs) -> anyhow::Result<()> {
         ..FitConfig::default()
     };
     let bar = ProgressBar::new(args.steps as u64);
-    let (_, ema, report) = fit(policy, &train, &fit_config, Some(&bar))?;
+    let (_, ema, report) = fit(policy, &train, &fit_config, Some(&bar), None)?;
     bar.finish();
 
     println!(

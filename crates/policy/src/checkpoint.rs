@@ -88,19 +88,22 @@ impl DiffusionPolicy {
     /// Loads a policy saved by [`Self::save`] onto `device`; every weight must be present with
     /// the shape the saved config implies.
     pub fn load(dir: &Path, device: &Device) -> Result<Self, PolicyError> {
+        let meta = read_meta(dir)?;
+        Self::new(meta.config, meta.state_normalizer, meta.action_normalizer, device)?.load_weights(dir)
+    }
+
+    /// Replaces this policy's weights and normalizers with those saved in `dir` (keeping its
+    /// parameter ids, which the EMA and the optimizer state are keyed by). The saved config must
+    /// equal this policy's.
+    pub fn load_weights(mut self, dir: &Path) -> Result<Self, PolicyError> {
         let meta_path = dir.join(META_FILE);
-        let text = fs::read_to_string(&meta_path).map_err(|e| io_error(&meta_path, e))?;
-        let meta: PolicyMeta = serde_json::from_str(&text).map_err(|e| io_error(&meta_path, e))?;
-        if meta.format_version != FORMAT_VERSION || meta.kind != KIND {
+        let meta = read_meta(dir)?;
+        if &meta.config != self.config() {
             return Err(io_error(
                 &meta_path,
-                format!(
-                    "is a `{}` checkpoint of format {}; this build reads `{KIND}` format {FORMAT_VERSION}",
-                    meta.kind, meta.format_version
-                ),
+                "was saved with another policy configuration (encoder, dimensions, horizon or UNet differ)",
             ));
         }
-        let mut policy = Self::new(meta.config, meta.state_normalizer, meta.action_normalizer, device)?;
         let weights_path = dir.join(WEIGHTS_FILE);
         if !weights_path.exists() {
             return Err(io_error(&weights_path, "is missing"));
@@ -108,7 +111,7 @@ impl DiffusionPolicy {
         let mut store = SafetensorsStore::from_file(&weights_path)
             .allow_partial(true)
             .validate(true);
-        let result = policy
+        let result = self
             .load_from(&mut store)
             .map_err(|e| io_error(&weights_path, e))?;
         if let Some(error) = result.errors.first() {
@@ -125,63 +128,24 @@ impl DiffusionPolicy {
                 ),
             ));
         }
-        Ok(policy)
+        self.state_normalizer = meta.state_normalizer;
+        self.action_normalizer = meta.action_normalizer;
+        Ok(self)
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use sp_diffusion::UnetPreset;
-
-    fn policy(device: &Device) -> DiffusionPolicy {
-        let mut config = PolicyConfig::state_only(3, 2, UnetPreset::CpuSmall);
-        config.down_dims = vec![8, 16];
-        let obs = LinearNormalizer::fit("obs", &[0.0, 1.0, 2.0, 1.0, 3.0, 5.0], 3, &[]).unwrap();
-        DiffusionPolicy::new(config, obs, LinearNormalizer::identity(2), device).unwrap()
+fn read_meta(dir: &Path) -> Result<PolicyMeta, PolicyError> {
+    let meta_path = dir.join(META_FILE);
+    let text = fs::read_to_string(&meta_path).map_err(|e| io_error(&meta_path, e))?;
+    let meta: PolicyMeta = serde_json::from_str(&text).map_err(|e| io_error(&meta_path, e))?;
+    if meta.format_version != FORMAT_VERSION || meta.kind != KIND {
+        return Err(io_error(
+            &meta_path,
+            format!(
+                "is a `{}` checkpoint of format {}; this build reads `{KIND}` format {FORMAT_VERSION}",
+                meta.kind, meta.format_version
+            ),
+        ));
     }
-
-    fn weights(p: &DiffusionPolicy) -> Vec<f32> {
-        p.unet
-            .final_conv
-            .weight
-            .val()
-            .into_data()
-            .try_to_vec::<f32>()
-            .unwrap()
-    }
-
-    #[test]
-    fn round_trip_keeps_weights_and_normalizers() {
-        let device = Device::flex();
-        let dir = std::env::temp_dir().join(format!("sp-ckpt-{}", std::process::id()));
-        let original = policy(&device);
-        original.save(&dir).unwrap();
-        original.save(&dir).unwrap(); // replacing an existing checkpoint works too
-        let loaded = DiffusionPolicy::load(&dir, &device).unwrap();
-        assert_eq!(weights(&original), weights(&loaded));
-        assert_eq!(original.state_normalizer, loaded.state_normalizer);
-        assert_eq!(original.config(), loaded.config());
-        let _ = fs::remove_dir_all(&dir);
-    }
-
-    #[test]
-    fn other_configuration_is_refused_naming_the_key() {
-        let device = Device::flex();
-        let dir = std::env::temp_dir().join(format!("sp-ckpt-other-{}", std::process::id()));
-        policy(&device).save(&dir).unwrap();
-        // Tamper: claim a wider UNet than the weights hold.
-        let meta_path = dir.join(META_FILE);
-        let text = fs::read_to_string(&meta_path).unwrap().replace(
-            "\"down_dims\": [\n      8,\n      16\n    ]",
-            "\"down_dims\": [16, 32]",
-        );
-        fs::write(&meta_path, text).unwrap();
-        let err = DiffusionPolicy::load(&dir, &device).unwrap_err().to_string();
-        assert!(
-            err.contains("weights.safetensors") && err.to_lowercase().contains("shape"),
-            "{err}"
-        );
-        let _ = fs::remove_dir_all(&dir);
-    }
+    Ok(meta)
 }

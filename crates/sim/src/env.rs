@@ -183,16 +183,10 @@ impl Env {
         let body = model
             .name_to_id(MjtObjBase::mjOBJ_BODY, "gripper")
             .unwrap_or_else(|| unreachable!("the scene defines the gripper"));
-        let joint = |name: &str| {
-            let j = model
-                .name_to_id(MjtObjBase::mjOBJ_JOINT, name)
-                .unwrap_or_else(|| unreachable!("the scene defines `{name}`"));
-            self.data.qpos()[model.jnt_qposadr()[j] as usize]
-        };
         Pose {
             position: self.data.xpos()[body],
             rotation: matrix_from_xmat(&self.data.xmat()[body]),
-            gripper: joint("finger_left") + joint("finger_right"),
+            gripper: crate::tasks::gripper_opening(&self.data),
         }
         .to_vector()
     }

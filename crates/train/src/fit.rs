@@ -2,6 +2,7 @@
 
 use std::time::Instant;
 
+use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -45,6 +46,64 @@ pub struct FitConfig {
     pub epsilon: f32,
     pub ema: EmaConfig,
     pub seed: u64,
+    /// Stop after this many steps of the schedule (a step budget for this process; `resume`
+    /// continues later). None: run to `steps`.
+    #[serde(default)]
+    pub stop_at: Option<usize>,
+}
+
+/// Where a run keeps its resumable state, and how often it is written.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Checkpointing {
+    /// Holds `state/` (trained weights, EMA weights, optimizer state, step and RNG position),
+    /// replaced atomically at each checkpoint.
+    pub dir: std::path::PathBuf,
+    /// Steps between checkpoints (and one at the end).
+    pub every: usize,
+    /// Continue from `dir/state` if it exists.
+    pub resume: bool,
+}
+
+/// What `state/state.json` records besides the weights.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct RunState {
+    /// Steps done.
+    step: usize,
+    /// Position of the run's RNG stream (ChaCha8 word position), as a decimal string.
+    rng_word_pos: String,
+    ema_step: usize,
+    losses: Vec<f32>,
+    config: FitConfig,
+    /// The policy's parameter ids in visiting order: the optimizer state is keyed by them, so a
+    /// resumed policy takes them over.
+    param_ids: Vec<u64>,
+}
+
+/// Parameter ids of a module in visiting order.
+fn param_ids<M: Module>(module: &M) -> Vec<u64> {
+    struct Ids(Vec<u64>);
+    impl ModuleVisitor for Ids {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            self.0.push(param.id.val());
+        }
+    }
+    let mut ids = Ids(Vec::new());
+    module.visit(&mut ids);
+    ids.0
+}
+
+/// The module with its parameters' ids replaced, in visiting order.
+fn with_param_ids<M: Module>(module: M, ids: &[u64]) -> M {
+    struct SetIds<'a>(std::slice::Iter<'a, u64>);
+    impl ModuleMapper for SetIds<'_> {
+        fn map_float<const D: usize>(&mut self, mut param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+            if let Some(&id) = self.0.next() {
+                param.id = ParamId::from(id);
+            }
+            param
+        }
+    }
+    module.map(&mut SetIds(ids.iter()))
 }
 
 impl Default for FitConfig {
@@ -59,6 +118,7 @@ impl Default for FitConfig {
             epsilon: 1e-8,
             ema: EmaConfig::default(),
             seed: 0,
+            stop_at: None,
         }
     }
 }
@@ -66,19 +126,31 @@ impl Default for FitConfig {
 /// What a run measured.
 #[derive(Debug, Clone, Serialize)]
 pub struct FitReport {
-    /// Loss of every step.
+    /// Loss of every step (those before a resume included).
     pub losses: Vec<f32>,
+    /// Step this process started from (0 unless resumed).
+    pub resumed_from: usize,
     pub wall_secs: f64,
     pub samples_per_sec: f64,
 }
 
+fn state_error(path: &std::path::Path, e: impl std::fmt::Display) -> PolicyError {
+    PolicyError::Checkpoint {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    }
+}
+
 /// Trains `policy` (built on an autodiff device) on `data`; returns the trained weights, their
-/// EMA (on the plain device) and the loss curve. `progress` shows rate and ETA when given.
+/// EMA (on the plain device) and the loss curve. `progress` shows rate and ETA when given. With
+/// `checkpoints`, the whole training state is written every `every` steps and a resumed run
+/// continues exactly (same step, learning rate, RNG stream, optimizer moments and EMA).
 pub fn fit(
     mut policy: DiffusionPolicy,
     data: &dyn BatchSource,
     config: &FitConfig,
     progress: Option<&ProgressBar>,
+    checkpoints: Option<&Checkpointing>,
 ) -> Result<(DiffusionPolicy, EmaModel<DiffusionPolicy>, FitReport), PolicyError> {
     if data.is_empty() {
         return Err(PolicyError::Data {
@@ -100,16 +172,83 @@ pub fn fit(
     };
     let mut ema = EmaModel::new(&policy, config.ema);
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    let mut losses = Vec::with_capacity(config.steps);
+    let mut first_step = 0;
+    if let Some(c) = checkpoints.filter(|c| c.resume && c.dir.join("state").exists()) {
+        let dir = c.dir.join("state");
+        let state_path = dir.join("state.json");
+        let text = std::fs::read_to_string(&state_path).map_err(|e| state_error(&state_path, e))?;
+        let state: RunState = serde_json::from_str(&text).map_err(|e| state_error(&state_path, e))?;
+        if state.config.steps != config.steps
+            || state.config.batch_size != config.batch_size
+            || state.config.seed != config.seed
+            || state.config.lr != config.lr
+        {
+            return Err(state_error(
+                &state_path,
+                "was written by a run with other steps, batch size, seed or learning rate",
+            ));
+        }
+        let loaded = policy.load_weights(&dir.join("policy"))?;
+        if param_ids(&loaded).len() != state.param_ids.len() {
+            return Err(state_error(
+                &state_path,
+                "lists another number of parameters than the policy has",
+            ));
+        }
+        policy = with_param_ids(loaded, &state.param_ids);
+        let ema_model = policy.valid().load_weights(&dir.join("ema"))?;
+        ema = EmaModel::from_parts(ema_model, config.ema, state.ema_step);
+        let optimizer_path = dir.join("optimizer.bpk");
+        optimizer = optimizer
+            .load(&optimizer_path)
+            .map_err(|e| state_error(&optimizer_path, e))?;
+        rng.set_word_pos(
+            state
+                .rng_word_pos
+                .parse::<u128>()
+                .map_err(|e| state_error(&state_path, e))?,
+        );
+        first_step = state.step;
+        losses = state.losses;
+    }
+    let save = |policy: &DiffusionPolicy,
+                ema: &EmaModel<DiffusionPolicy>,
+                optimizer: &dyn Fn(&std::path::Path) -> Result<(), String>,
+                rng: &ChaCha8Rng,
+                step: usize,
+                losses: &[f32]|
+     -> Result<(), PolicyError> {
+        let Some(c) = checkpoints else { return Ok(()) };
+        sp_policy::checkpoint::write_dir_atomically(&c.dir.join("state"), |tmp| {
+            policy.valid().save(&tmp.join("policy"))?;
+            ema.model().save(&tmp.join("ema"))?;
+            let optimizer_path = tmp.join("optimizer.bpk");
+            optimizer(&optimizer_path).map_err(|e| state_error(&optimizer_path, e))?;
+            let state = RunState {
+                step,
+                rng_word_pos: rng.get_word_pos().to_string(),
+                ema_step: ema.optimization_step(),
+                losses: losses.to_vec(),
+                config: config.clone(),
+                param_ids: param_ids(policy),
+            };
+            let state_path = tmp.join("state.json");
+            let json = serde_json::to_string(&state).map_err(|e| state_error(&state_path, e))?;
+            std::fs::write(&state_path, json).map_err(|e| state_error(&state_path, e))
+        })
+    };
     if let Some(bar) = progress {
         bar.set_length(config.steps as u64);
+        bar.set_position(first_step as u64);
         bar.set_style(
             ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} steps {per_sec} eta {eta}")
                 .unwrap_or_else(|_| ProgressStyle::default_bar()),
         );
     }
     let start = Instant::now();
-    let mut losses = Vec::with_capacity(config.steps);
-    for step in 0..config.steps {
+    let last = config.stop_at.unwrap_or(config.steps).min(config.steps);
+    for step in first_step..last {
         let (obs, actions) = data.sample_batch(config.batch_size, &mut rng, &device);
         let loss = policy.loss(&obs, actions, &mut rng)?;
         let value = loss.clone().into_scalar::<f32>();
@@ -129,7 +268,7 @@ pub fn fit(
             // Logs and CI transcripts get a line every 10% where no bar is drawn.
             if bar.is_hidden() && (step + 1) % (config.steps / 10).max(1) == 0 {
                 let elapsed = start.elapsed().as_secs_f64();
-                let rate = (step + 1) as f64 / elapsed.max(1e-9);
+                let rate = (step + 1 - first_step) as f64 / elapsed.max(1e-9);
                 eprintln!(
                     "step {}/{}: loss {value:.4}, {rate:.2} steps/s, eta {:.0} s",
                     step + 1,
@@ -138,11 +277,18 @@ pub fn fit(
                 );
             }
         }
+        if let Some(c) = checkpoints
+            && ((step + 1) % c.every.max(1) == 0 || step + 1 == config.steps)
+        {
+            let write_optimizer = |path: &std::path::Path| optimizer.save(path).map_err(|e| e.to_string());
+            save(&policy, &ema, &write_optimizer, &rng, step + 1, &losses)?;
+        }
     }
     let wall_secs = start.elapsed().as_secs_f64();
     let report = FitReport {
-        samples_per_sec: (config.steps * config.batch_size) as f64 / wall_secs.max(1e-9),
+        samples_per_sec: ((last - first_step) * config.batch_size) as f64 / wall_secs.max(1e-9),
         losses,
+        resumed_from: first_step,
         wall_secs,
     };
     Ok((policy, ema, report))

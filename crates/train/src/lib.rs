@@ -7,6 +7,6 @@ pub mod lr_schedule;
 pub mod synthetic;
 
 pub use dataset::DatasetSource;
-pub use fit::{BatchSource, FitConfig, FitReport, fit};
+pub use fit::{BatchSource, Checkpointing, FitConfig, FitReport, fit};
 pub use lr_schedule::CosineWithWarmup;
 pub use synthetic::SyntheticTrajectories;

@@ -31,7 +31,7 @@ fn loss_falls_and_samples_match_the_data() {
         warmup_steps: 50,
         ..FitConfig::default()
     };
-    let (trained, ema, report) = fit(policy, &data, &fit_config, None).unwrap();
+    let (trained, ema, report) = fit(policy, &data, &fit_config, None, None).unwrap();
     let mean = |s: &[f32]| s.iter().sum::<f32>() / s.len() as f32;
     let (first, last) = (
         mean(&report.losses[1..11]),

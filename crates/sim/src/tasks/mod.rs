@@ -2,12 +2,14 @@
 //! test, a step limit. Object size and distance vary together so that apparent size in one image
 //! does not settle depth.
 
+mod pick_place;
 mod reach;
 
 use mujoco_rs::prelude::*;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+pub use pick_place::PickPlace;
 pub use reach::Reach;
 
 use crate::pose::Pose;
@@ -20,18 +22,22 @@ pub enum TaskKind {
     /// Touch a floating target whose depth along the left camera's ray is random and whose
     /// radius grows with it (the smallest depth-ambiguous task).
     Reach,
+    /// Pick a block (size proportional to its distance from the camera) and put it in a bin.
+    PickPlace,
 }
 
 impl TaskKind {
     pub fn build(self) -> Box<dyn Task> {
         match self {
             Self::Reach => Box::new(Reach::default()),
+            Self::PickPlace => Box::new(PickPlace::default()),
         }
     }
 
     pub fn name(self) -> &'static str {
         match self {
             Self::Reach => "reach",
+            Self::PickPlace => "pick-place",
         }
     }
 }
@@ -63,6 +69,20 @@ pub fn body_position(data: &Data, name: &str) -> Vec3 {
         .name_to_id(MjtObjBase::mjOBJ_BODY, name)
         .unwrap_or_else(|| unreachable!("the scene defines body `{name}`"));
     data.xpos()[id]
+}
+
+/// Position of a one-dof joint (slide: metres).
+pub fn joint_position(data: &Data, name: &str) -> f64 {
+    let model = data.model();
+    let j = model
+        .name_to_id(MjtObjBase::mjOBJ_JOINT, name)
+        .unwrap_or_else(|| unreachable!("the scene defines joint `{name}`"));
+    data.qpos()[model.jnt_qposadr()[j] as usize]
+}
+
+/// Distance between the fingers (metres).
+pub fn gripper_opening(data: &Data) -> f64 {
+    joint_position(data, "finger_left") + joint_position(data, "finger_right")
 }
 
 /// Moves `from` toward `to` by at most `max_step` metres.

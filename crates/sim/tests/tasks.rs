@@ -1,6 +1,6 @@
-//! The `reach` task end to end in MuJoCo: the expert succeeds, the cameras see the target where
-//! the rig's geometry puts it (with the disparity of its depth), and rendered depth agrees with
-//! ray casting.
+//! The benchmark tasks end to end in MuJoCo: the experts succeed (reach, pick-place), the cameras
+//! see the reach target where the rig's geometry puts it (with the disparity of its depth), and
+//! rendered depth agrees with ray casting.
 #![allow(clippy::unwrap_used)] // a failing unwrap is a failing test
 
 use sp_sim::render::ray_depth_and_segmentation;
@@ -98,4 +98,24 @@ fn cameras_see_the_target_with_the_disparity_of_its_depth() {
     );
     assert!(median < 2e-3, "median depth disagreement {median} m");
     assert!(segmentation.iter().any(|&g| g >= 0));
+}
+
+#[test]
+fn the_pick_place_expert_puts_the_block_in_the_bin() {
+    let config = EnvConfig::new(TaskKind::PickPlace);
+    let mut results = Vec::new();
+    for seed in 0..10 {
+        let mut env = Env::new(&config, seed).unwrap();
+        if !env.can_render() {
+            eprintln!("SKIPPED: no EGL renderer on this machine");
+            return;
+        }
+        results.push(expert_episode(&mut env));
+    }
+    let successes = results.iter().filter(|(s, _)| *s).count();
+    eprintln!(
+        "pick-place expert: {successes}/10, steps {:?}",
+        results.iter().map(|r| r.1).collect::<Vec<_>>()
+    );
+    assert!(successes >= 9, "the expert succeeded on {successes}/10 seeds");
 }

@@ -1,0 +1,79 @@
+//! The main job end to end, shortened: `stereopolicy demo --quick` collects, trains both
+//! methods, evaluates them and the expert, prints the table and writes the report.
+#![allow(clippy::unwrap_used)] // a failing unwrap is a failing test
+
+use std::process::Command;
+
+#[test]
+fn quick_demo_writes_a_report_with_every_method() {
+    let out = std::env::temp_dir().join(format!("sp-demo-quick-{}", std::process::id()));
+    let run = Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
+        .args(["demo", "--quick", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    for method in ["expert", "StereoPolicy-DP", "RGB-DP"] {
+        assert!(
+            stdout.contains(&format!("| reach | 8 | {method}")),
+            "{method} missing from\n{stdout}"
+        );
+    }
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(report.contains("StereoPolicy-DP") && report.contains("success.png"));
+    for file in [
+        "success.png",
+        "loss.png",
+        "data/meta/info.json",
+        "stereo/checkpoint/policy.json",
+        "rgb/eval/results.json",
+        "rgb/eval/rollouts.png",
+    ] {
+        assert!(out.join(file).exists(), "{file}");
+    }
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("stereo/eval/results.json")).unwrap())
+            .unwrap();
+    assert_eq!(results["episodes"].as_array().unwrap().len(), 3);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn training_on_a_dataset_without_the_camera_names_it() {
+    let dir = std::env::temp_dir().join(format!("sp-demo-missing-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let collect = Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
+        .args(["collect", "--episodes", "2", "--out"])
+        .arg(dir.join("data"))
+        .output()
+        .unwrap();
+    assert!(
+        collect.status.success(),
+        "{}",
+        String::from_utf8_lossy(&collect.stderr)
+    );
+    // Drop the right camera from info.json: the stereo policy must refuse before training.
+    let info = dir.join("data/meta/info.json");
+    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&info).unwrap()).unwrap();
+    v["features"]
+        .as_object_mut()
+        .unwrap()
+        .remove("observation.images.front_right");
+    std::fs::write(&info, v.to_string()).unwrap();
+    let train = Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
+        .args(["train", "--steps", "1", "--dataset"])
+        .arg(dir.join("data"))
+        .arg("--out")
+        .arg(dir.join("run"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&train.stderr);
+    assert!(!train.status.success());
+    assert!(err.contains("right"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,0 +1,157 @@
+//! `pick-place`: pick a block off the table and put it into a bin (the paper's Banana PnP).
+//!
+//! The block's size grows with its distance from the external camera, so that its apparent size
+//! in one image does not tell how far away it is; the bin's position is random too. The scripted
+//! expert reads both positions from the simulator: above the block, down, close, lift, over the
+//! bin, down, open. Success: the block rests inside the bin and the gripper has let go.
+
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+
+use super::{Layout, Task, body_position, step_toward};
+use crate::pose::{IDENTITY, MAX_OPENING, Pose};
+use crate::rig::{Vec3, norm, sub};
+use crate::{Data, SimError, StereoPair};
+
+/// Inner half-width of the bin and the height of its walls (metres).
+const BIN_HALF: f64 = 0.065;
+const BIN_WALL: f64 = 0.045;
+/// Height the gripper carries the block at.
+const CARRY_Z: f64 = 0.2;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    Above,
+    Descend,
+    Close(usize),
+    Lift,
+    OverBin,
+    Lower,
+    Open(usize),
+    Done,
+}
+
+#[derive(Debug, Clone)]
+pub struct PickPlace {
+    /// Block half-size / distance to the camera.
+    pub angular_size: f64,
+    pub speed: f64,
+    half: f64,
+    bin: Vec3,
+    phase: Phase,
+}
+
+impl Default for PickPlace {
+    fn default() -> Self {
+        Self {
+            angular_size: 0.025,
+            speed: 0.04,
+            half: 0.02,
+            bin: [0.0; 3],
+            phase: Phase::Above,
+        }
+    }
+}
+
+impl Task for PickPlace {
+    fn instruction(&self) -> &'static str {
+        "put the block into the bin"
+    }
+
+    fn max_steps(&self) -> usize {
+        90
+    }
+
+    fn sample(&mut self, rng: &mut ChaCha8Rng, rig: &StereoPair) -> Result<Layout, SimError> {
+        self.phase = Phase::Above;
+        let camera = rig.left.position;
+        for _ in 0..1000 {
+            let block = [rng.random_range(-0.12..0.12), rng.random_range(-0.22..-0.02), 0.0];
+            let bin = [rng.random_range(-0.12..0.12), rng.random_range(0.08..0.22), 0.0];
+            let half = (self.angular_size * norm(sub(block, camera))).clamp(0.012, 0.03);
+            if norm(sub(block, bin)) < BIN_HALF + 0.08 {
+                continue;
+            }
+            self.half = half;
+            self.bin = bin;
+            let [bx, by, _] = block;
+            let [cx, cy, _] = bin;
+            let (h, w, t) = (BIN_WALL / 2.0, BIN_HALF, 0.006);
+            let wall = |name: &str, x: f64, y: f64, sx: f64, sy: f64| {
+                format!(
+                    r#"<geom name="bin_{name}" type="box" pos="{x} {y} {h}" size="{sx} {sy} {h}" material="bin"/>"#
+                )
+            };
+            let objects = format!(
+                r#"<body name="block" pos="{bx} {by} {half}"><freejoint/><geom name="block" type="box" size="{half} {half} {half}" material="block" density="400" friction="1.5 0.01 0.0001" condim="4"/></body>
+  <body name="bin" pos="{cx} {cy} 0">
+    <geom name="bin_floor" type="box" pos="0 0 0.003" size="{ws} {ws} 0.003" material="bin"/>
+    {}{}{}{}
+  </body>"#,
+                wall("n", 0.0, w + t, w + 2.0 * t, t),
+                wall("s", 0.0, -(w + t), w + 2.0 * t, t),
+                wall("e", w + t, 0.0, t, w),
+                wall("w", -(w + t), 0.0, t, w),
+                ws = w + 2.0 * t,
+            );
+            return Ok(Layout {
+                assets: r#"<texture name="block" type="cube" builtin="checker" rgb1="0.9 0.8 0.1" rgb2="0.2 0.5 0.9" width="32" height="32"/>
+  <material name="block" texture="block"/>
+  <texture name="bin" type="2d" builtin="checker" rgb1="0.2 0.6 0.3" rgb2="0.1 0.4 0.2" width="64" height="64"/>
+  <material name="bin" texture="bin" texrepeat="3 3"/>"#
+                    .into(),
+                objects,
+                gripper_start: Pose {
+                    position: [-0.2 + rng.random_range(-0.03..0.03), rng.random_range(-0.03..0.03), 0.25],
+                    rotation: IDENTITY,
+                    gripper: MAX_OPENING,
+                },
+            });
+        }
+        Err(SimError::Placement)
+    }
+
+    fn expert(&mut self, data: &Data, last: &Pose) -> Pose {
+        let block = body_position(data, "block");
+        let at = |p: Vec3, target: Vec3| norm(sub(p, target)) < 0.005;
+        let mut command = *last;
+        let goal = |phase: Phase| -> Vec3 {
+            match phase {
+                Phase::Above => [block[0], block[1], block[2] + 0.1],
+                Phase::Descend | Phase::Close(_) => [block[0], block[1], self.half.max(0.015)],
+                Phase::Lift => [last.position[0], last.position[1], CARRY_Z],
+                Phase::OverBin => [self.bin[0], self.bin[1], CARRY_Z],
+                Phase::Lower | Phase::Open(_) | Phase::Done => [self.bin[0], self.bin[1], 0.09],
+            }
+        };
+        let target = goal(self.phase);
+        command.position = step_toward(last.position, target, self.speed);
+        let arrived = at(command.position, target);
+        self.phase = match self.phase {
+            Phase::Above if arrived => Phase::Descend,
+            Phase::Descend if arrived => Phase::Close(0),
+            Phase::Close(n) if n >= 4 => Phase::Lift,
+            Phase::Close(n) => Phase::Close(n + 1),
+            Phase::Lift if arrived => Phase::OverBin,
+            Phase::OverBin if arrived => Phase::Lower,
+            Phase::Lower if arrived => Phase::Open(0),
+            Phase::Open(n) if n >= 3 => Phase::Done,
+            Phase::Open(n) => Phase::Open(n + 1),
+            p => p,
+        };
+        command.gripper = match self.phase {
+            Phase::Close(_) | Phase::Lift | Phase::OverBin | Phase::Lower => 0.0,
+            _ => MAX_OPENING,
+        };
+        command
+    }
+
+    fn success(&self, data: &Data) -> bool {
+        let block = body_position(data, "block");
+        let inside = (block[0] - self.bin[0]).abs() < BIN_HALF && (block[1] - self.bin[1]).abs() < BIN_HALF;
+        let resting = block[2] < BIN_WALL;
+        // Let go: the fingers are wider apart than the block.
+        let released = super::gripper_opening(data) > 2.0 * self.half + 0.01;
+        inside && resting && released
+    }
+}

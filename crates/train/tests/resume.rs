@@ -1,0 +1,101 @@
+//! A run stopped at any checkpoint and resumed continues exactly: the resumed loss curve equals
+//! the uninterrupted one step for step (same data order, noise, learning rate, optimizer
+//! moments and EMA), and a checkpoint of another configuration is refused.
+#![allow(clippy::unwrap_used)] // a failing unwrap is a failing test
+
+use burn::prelude::*;
+use sp_diffusion::UnetPreset;
+use sp_policy::{DiffusionPolicy, LinearNormalizer, PolicyConfig};
+use sp_train::synthetic::{ACTION_DIM, OBS_DIM};
+use sp_train::{Checkpointing, FitConfig, SyntheticTrajectories, fit};
+
+/// The tests run one at a time: seeding the device's RNG for the initial weights must not
+/// interleave with the other test's draws.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn policy(down: usize) -> DiffusionPolicy {
+    let device = Device::flex().autodiff();
+    device.seed(0);
+    let mut config = PolicyConfig::state_only(OBS_DIM, ACTION_DIM, UnetPreset::CpuSmall);
+    config.down_dims = vec![down, 2 * down];
+    DiffusionPolicy::new(
+        config,
+        LinearNormalizer::identity(OBS_DIM),
+        LinearNormalizer::identity(ACTION_DIM),
+        &device,
+    )
+    .unwrap()
+}
+
+fn config() -> FitConfig {
+    FitConfig {
+        steps: 24,
+        batch_size: 8,
+        lr: 1e-3,
+        warmup_steps: 4,
+        ..FitConfig::default()
+    }
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("sp-resume-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+#[test]
+fn a_resumed_run_continues_the_loss_curve_exactly() {
+    let _serial = SERIAL.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    let data = SyntheticTrajectories::generate(2, 24, 2, 16, 3);
+    let (_, _, straight) = fit(policy(16), &data, &config(), None, None).unwrap();
+
+    let dir = tmp("exact");
+    let checkpoints = Checkpointing {
+        dir: dir.clone(),
+        every: 5,
+        resume: true,
+    };
+    // "Killed" after step 13: the last checkpoint is step 10.
+    let first = FitConfig {
+        stop_at: Some(13),
+        ..config()
+    };
+    let (_, _, killed) = fit(policy(16), &data, &first, None, Some(&checkpoints)).unwrap();
+    assert_eq!(killed.losses.len(), 13);
+    let (_, ema, resumed) = fit(policy(16), &data, &config(), None, Some(&checkpoints)).unwrap();
+    assert_eq!(resumed.resumed_from, 10);
+    assert_eq!(resumed.losses.len(), 24);
+    for (step, (a, b)) in straight.losses.iter().zip(&resumed.losses).enumerate() {
+        assert!(
+            (a - b).abs() <= 1e-5 * a.abs().max(1.0),
+            "step {step}: straight {a}, resumed {b}"
+        );
+    }
+    assert_eq!(ema.optimization_step(), 24);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_checkpoint_of_another_configuration_is_refused() {
+    let _serial = SERIAL.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    let data = SyntheticTrajectories::generate(2, 24, 2, 16, 3);
+    let dir = tmp("other");
+    let checkpoints = Checkpointing {
+        dir: dir.clone(),
+        every: 5,
+        resume: true,
+    };
+    let short = FitConfig {
+        stop_at: Some(5),
+        ..config()
+    };
+    fit(policy(16), &data, &short, None, Some(&checkpoints)).unwrap();
+    let err = fit(policy(8), &data, &config(), None, Some(&checkpoints))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("policy.json") && err.contains("another policy configuration"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
