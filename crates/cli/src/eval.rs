@@ -3,7 +3,6 @@
 use std::path::PathBuf;
 
 use burn::prelude::*;
-use indicatif::ProgressBar;
 use sp_diffusion::SchedulerConfig;
 use sp_eval::{EvalReport, evaluate, rollout_sheet};
 use sp_policy::DiffusionPolicy;
@@ -43,7 +42,6 @@ pub fn eval(args: &EvalArgs, label: &str) -> anyhow::Result<EvalReport> {
         serde_json::to_string_pretty(&report)?,
     )?;
     sp_sim::sheet::write_png(&rollout_sheet(&kept), &args.out.join("rollouts.png"))?;
-    let _ = ProgressBar::hidden();
     Ok(report)
 }
 

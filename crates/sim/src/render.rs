@@ -41,8 +41,9 @@ impl std::fmt::Debug for Cameras {
 fn prefer_mesa() {
     const MESA: &str = "/usr/share/glvnd/egl_vendor.d/50_mesa.json";
     if std::env::var_os("__EGL_VENDOR_LIBRARY_FILENAMES").is_none() && std::path::Path::new(MESA).exists() {
-        // SAFETY-free: set before any EGL call of this process, from the thread creating it.
-        // (std::env::set_var is unsafe in edition 2024 only because of concurrent readers.)
+        // Set before this process's first EGL call. `set_var` is unsafe in edition 2024 because
+        // another thread may read the environment at the same time; renderer creation is the
+        // only reader here and mujoco-rs serialises it.
         #[allow(unsafe_code)]
         unsafe {
             std::env::set_var("__EGL_VENDOR_LIBRARY_FILENAMES", MESA);
