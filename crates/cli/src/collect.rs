@@ -79,11 +79,7 @@ pub fn collect(
                 let mut seed = first_seed + w as u64;
                 let mut env: Option<sp_sim::Env> = None;
                 while !stop.load(std::sync::atomic::Ordering::Relaxed) {
-                    let next = match env.take() {
-                        Some(e) => e.reset(seed),
-                        None => sp_sim::Env::new(config, seed),
-                    };
-                    let episode = next.and_then(|mut e| {
+                    let episode = sp_sim::Env::next(env.take(), config, seed).and_then(|mut e| {
                         let episode = expert_episode(&mut e);
                         env = Some(e);
                         episode

@@ -142,10 +142,7 @@ pub fn evaluate(
     let mut env: Option<Env> = None;
     for i in 0..episodes {
         let seed = EVAL_SEED_BASE + seed_offset + i as u64;
-        let mut e = match env.take() {
-            Some(e) => e.reset(seed)?,
-            None => Env::new(env_config, seed)?,
-        };
+        let mut e = Env::next(env.take(), env_config, seed)?;
         let (result, frames) = rollout(policy, &mut e, seed, &mut rng, &device)?;
         env = Some(e);
         if kept.len() < keep_frames {
@@ -175,10 +172,7 @@ pub fn evaluate_expert(
     let mut env: Option<Env> = None;
     for i in 0..episodes {
         let seed = EVAL_SEED_BASE + seed_offset + i as u64;
-        let mut e = match env.take() {
-            Some(e) => e.reset(seed)?,
-            None => Env::new(env_config, seed)?,
-        };
+        let mut e = Env::next(env.take(), env_config, seed)?;
         let episode = sp_sim::record::expert_episode(&mut e)?;
         results.push(EpisodeResult {
             seed,

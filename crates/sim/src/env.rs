@@ -94,11 +94,10 @@ impl Env {
         Self::build(config, seed, None)
     }
 
-    /// The next episode on `seed`, keeping the renderer (creating an EGL context costs more
-    /// than compiling a scene).
-    pub fn reset(self, seed: u64) -> Result<Self, SimError> {
-        let config = self.config.clone();
-        Self::build(&config, seed, Some(self.cameras))
+    /// The episode on `seed`, keeping the renderer of `previous` when given (creating an EGL
+    /// context costs more than compiling a scene). Loops over many seeds call this.
+    pub fn next(previous: Option<Self>, config: &EnvConfig, seed: u64) -> Result<Self, SimError> {
+        Self::build(config, seed, previous.map(|e| e.cameras))
     }
 
     fn build(config: &EnvConfig, seed: u64, cameras: Option<Cameras>) -> Result<Self, SimError> {

@@ -36,8 +36,6 @@ pub enum SimError {
     Model(String),
     #[error("no camera named `{0}` in the scene")]
     MissingCamera(String),
-    #[error("no body or geom named `{0}` in the scene")]
-    MissingName(String),
     #[error(
         "offscreen rendering is unavailable (EGL not found); install libegl1 libegl-mesa0 libgl1-mesa-dri (tools/setup_mujoco.sh does)"
     )]
