@@ -4,14 +4,12 @@
 //! repeated at reset), sample a T-step chunk, execute its actions To-1 .. To-1+Ta, repeat.
 //! Seeds are disjoint from the ones demonstrations are recorded on.
 
-use burn::prelude::*;
 use indicatif::ProgressBar;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use sp_data::Image;
-use sp_policy::observation::push_chw;
-use sp_policy::{DiffusionPolicy, ObsBatch, PolicyError, ViewFrames};
+use sp_policy::{DiffusionPolicy, ObsHistory, PolicyError, StepInputs, ViewImages};
 use sp_sim::{Env, EnvConfig, Observation, SimError};
 
 /// Evaluation seeds start here; demonstrations use seeds below it.
@@ -57,32 +55,18 @@ impl EvalReport {
     }
 }
 
-/// The last To observations of one rollout as a batch of one.
-fn history_batch(history: &[Observation], device: &Device) -> ObsBatch {
-    let to = history.len();
-    let views = history[0].frames.len();
-    let [h, w] = [history[0].frames[0].left.height, history[0].frames[0].left.width];
-    let stack = |pick: &dyn Fn(&Observation) -> &Image| {
-        let mut v = Vec::with_capacity(to * 3 * h * w);
-        for obs in history {
-            push_chw(&pick(obs).rgb, [h, w], &mut v);
-        }
-        Tensor::<5>::from_data(TensorData::new(v, [1, to, 3, h, w]), device)
-    };
-    ObsBatch {
-        views: (0..views)
-            .map(|i| ViewFrames {
-                left: stack(&|o: &Observation| &o.frames[i].left),
-                right: Some(stack(&|o: &Observation| &o.frames[i].right)),
+/// The policy's inputs at one step of a rollout.
+fn step_inputs(observation: &Observation) -> StepInputs {
+    StepInputs {
+        views: observation
+            .frames
+            .iter()
+            .map(|f| ViewImages {
+                left: f.left.rgb.clone(),
+                right: Some(f.right.rgb.clone()),
             })
             .collect(),
-        state: Tensor::from_data(
-            TensorData::new(
-                history.iter().flat_map(|o| o.state).collect::<Vec<f32>>(),
-                [1, to, history[0].state.len()],
-            ),
-            device,
-        ),
+        state: observation.state.to_vec(),
     }
 }
 
@@ -92,24 +76,18 @@ pub fn rollout(
     env: &mut Env,
     seed: u64,
     rng: &mut ChaCha8Rng,
-    device: &Device,
 ) -> Result<RecordedRollout, EvalError> {
-    let config = policy.config();
-    let (to, ta) = (config.obs_steps, config.action_steps);
     let first = env.observe()?;
     let mut frames = vec![first.frames[0].left.clone()];
-    let mut history = vec![first; to];
+    let mut history = ObsHistory::new(policy.config().obs_steps);
+    history.push(step_inputs(&first));
     let mut steps = 0;
     loop {
-        let chunk = policy.sample(&history_batch(&history, device), rng)?;
-        let [_, t, da] = chunk.dims();
-        let values = chunk.into_data().try_to_vec::<f32>().unwrap_or_default();
-        for k in (to - 1)..(to - 1 + ta).min(t) {
-            let outcome = env.step(&values[k * da..(k + 1) * da])?;
+        for action in policy.act(&history, rng)? {
+            let outcome = env.step(&action)?;
             steps += 1;
             frames.push(outcome.observation.frames[0].left.clone());
-            history.remove(0);
-            history.push(outcome.observation);
+            history.push(step_inputs(&outcome.observation));
             if outcome.done {
                 return Ok((
                     EpisodeResult {
@@ -135,7 +113,6 @@ pub fn evaluate(
     progress: Option<&ProgressBar>,
 ) -> Result<(EvalReport, Vec<RecordedRollout>), EvalError> {
     let started = std::time::Instant::now();
-    let device = policy.unet.final_conv.weight.val().device();
     let mut rng = ChaCha8Rng::seed_from_u64(seed_offset);
     let mut results = Vec::new();
     let mut kept = Vec::new();
@@ -143,7 +120,7 @@ pub fn evaluate(
     for i in 0..episodes {
         let seed = EVAL_SEED_BASE + seed_offset + i as u64;
         let mut e = Env::next(env.take(), env_config, seed)?;
-        let (result, frames) = rollout(policy, &mut e, seed, &mut rng, &device)?;
+        let (result, frames) = rollout(policy, &mut e, seed, &mut rng)?;
         env = Some(e);
         if kept.len() < keep_frames {
             kept.push((result.clone(), frames));

@@ -7,12 +7,14 @@
 pub mod checkpoint;
 pub mod encoder;
 pub mod error;
+pub mod history;
 pub mod normalizer;
 pub mod observation;
 pub mod param_count;
 pub mod policy;
 
 pub use error::PolicyError;
+pub use history::{ObsHistory, StepInputs, ViewImages};
 pub use normalizer::LinearNormalizer;
 pub use observation::{ObsBatch, ViewFrames};
 pub use param_count::{ParamCount, count_params};

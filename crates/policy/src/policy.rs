@@ -15,7 +15,7 @@ use sp_diffusion::{
 };
 
 use crate::encoder::{EncoderConfig, EncoderVariant, ObsEncoder, ObsEncoderModule};
-use crate::{LinearNormalizer, ObsBatch, PolicyError};
+use crate::{LinearNormalizer, ObsBatch, ObsHistory, PolicyError};
 
 /// Everything that defines a policy; saved with its weights.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -198,9 +198,7 @@ impl DiffusionPolicy {
         let [b, to, ds] = obs.state.dims();
         self.check("state (B, To, Ds)", &[b, to, ds], &[b, c.obs_steps, c.state_dim])?;
         if let Some(images) = c.encoder.images() {
-            let need_right = matches!(&c.encoder, EncoderConfig::Stereo(_))
-                || matches!(&c.encoder, EncoderConfig::Rgb(r) if r.right_as_camera);
-            obs.check_views(images.views, images.image_size, need_right)?;
+            obs.check_views(images.views, images.image_size, c.encoder.needs_right_images())?;
         }
         let state = self.state_normalizer.normalize(obs.state.clone());
         let per_step = match &self.encoder {
@@ -241,6 +239,27 @@ impl DiffusionPolicy {
         let cond = self.condition(obs, Some(&mut *rng))?;
         let actions = self.action_normalizer.normalize(actions);
         Ok(denoising_loss(&self.unet, self.scheduler(), actions, cond, rng))
+    }
+
+    /// The device the weights live on.
+    pub fn device(&self) -> Device {
+        self.unet.final_conv.weight.val().device()
+    }
+
+    /// What to do now in one episode: samples a chunk for the history (To steps) and returns its
+    /// Ta executable actions, steps To-1 .. To-1+Ta, as (Ta, Da) rows in data units.
+    pub fn act(&self, history: &ObsHistory, rng: &mut dyn RngCore) -> Result<Vec<Vec<f32>>, PolicyError> {
+        let image_size = self.config.encoder.images().map_or([0, 0], |i| i.image_size);
+        let chunk = self.sample(&history.batch(image_size, &self.device()), rng)?;
+        let [_, t, da] = chunk.dims();
+        let values = chunk.into_data().try_to_vec::<f32>().map_err(|e| PolicyError::Data {
+            field: "sampled actions".into(),
+            reason: format!("{e:?}"),
+        })?;
+        let first = self.config.obs_steps - 1;
+        Ok((first..(first + self.config.action_steps).min(t))
+            .map(|k| values[k * da..(k + 1) * da].to_vec())
+            .collect())
     }
 
     /// Samples a chunk of T actions in data units. obs (B, To, ...) -> (B, T, Da)

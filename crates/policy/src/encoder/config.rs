@@ -184,6 +184,16 @@ impl EncoderConfig {
         }
     }
 
+    /// Whether every view must come with its right image (stereo pairs); monocular encoders
+    /// read the left image only.
+    pub fn needs_right_images(&self) -> bool {
+        match self {
+            Self::StateOnly => false,
+            Self::Stereo(_) => true,
+            Self::Rgb(c) => c.right_as_camera,
+        }
+    }
+
     /// Per-step feature width (all views, without the state).
     pub fn feature_dim(&self) -> usize {
         match self {

@@ -1,0 +1,148 @@
+//! The observation history a policy is conditioned on: the last To control steps of one episode,
+//! as a rig and a robot deliver them (u8 images, float proprio). The simulator's evaluator and the
+//! policy server both keep one per episode (per connection), so both feed the policy alike.
+
+use std::collections::VecDeque;
+
+use burn::prelude::*;
+
+use crate::observation::push_chw;
+use crate::{ObsBatch, ViewFrames};
+
+/// One camera view at one control step: u8 RGB images (H, W, 3), row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ViewImages {
+    pub left: Vec<u8>,
+    /// Absent for monocular cameras.
+    pub right: Option<Vec<u8>>,
+}
+
+/// Everything observed at one control step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepInputs {
+    /// One entry per policy view, in the policy's order.
+    pub views: Vec<ViewImages>,
+    /// (Ds) in data units.
+    pub state: Vec<f32>,
+}
+
+/// The last To steps of one episode, oldest first. The first step of an episode fills the whole
+/// history (Diffusion Policy's padding at reset), so the policy can act from the first frame.
+#[derive(Debug, Clone)]
+pub struct ObsHistory {
+    steps: VecDeque<StepInputs>,
+    obs_steps: usize,
+}
+
+impl ObsHistory {
+    /// An empty history of To = `obs_steps`.
+    pub fn new(obs_steps: usize) -> Self {
+        Self {
+            steps: VecDeque::with_capacity(obs_steps),
+            obs_steps: obs_steps.max(1),
+        }
+    }
+
+    /// Appends a step, dropping the oldest; an empty history is filled with copies of it.
+    pub fn push(&mut self, step: StepInputs) {
+        while self.steps.len() + 1 < self.obs_steps {
+            self.steps.push_back(step.clone());
+        }
+        if self.steps.len() == self.obs_steps {
+            self.steps.pop_front();
+        }
+        self.steps.push_back(step);
+    }
+
+    /// Forgets the episode (a reset).
+    pub fn clear(&mut self) {
+        self.steps.clear();
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.steps.is_empty()
+    }
+
+    pub fn steps(&self) -> impl Iterator<Item = &StepInputs> {
+        self.steps.iter()
+    }
+
+    /// The history as a batch of one: images (1, To, 3, H, W) in [-1, 1], state (1, To, Ds).
+    /// Every image must be `image_size` (H, W) and every step must have the same views.
+    pub fn batch(&self, [h, w]: [usize; 2], device: &Device) -> ObsBatch {
+        let to = self.steps.len();
+        let views = self.steps.front().map_or(0, |s| s.views.len());
+        let stack = |pick: &dyn Fn(&StepInputs) -> &[u8]| {
+            let mut v = Vec::with_capacity(to * 3 * h * w);
+            for step in &self.steps {
+                push_chw(pick(step), [h, w], &mut v);
+            }
+            Tensor::<5>::from_data(TensorData::new(v, [1, to, 3, h, w]), device)
+        };
+        let has_right = |i: usize| self.steps.iter().all(|s| s.views[i].right.is_some());
+        let state_dim = self.steps.front().map_or(0, |s| s.state.len());
+        ObsBatch {
+            views: (0..views)
+                .map(|i| ViewFrames {
+                    left: stack(&|s: &StepInputs| &s.views[i].left),
+                    right: has_right(i)
+                        .then(|| stack(&|s: &StepInputs| s.views[i].right.as_deref().unwrap_or_default())),
+                })
+                .collect(),
+            state: Tensor::from_data(
+                TensorData::new(
+                    self.steps.iter().flat_map(|s| s.state.iter().copied()).collect::<Vec<f32>>(),
+                    [1, to, state_dim],
+                ),
+                device,
+            ),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn step(value: u8) -> StepInputs {
+        StepInputs {
+            views: vec![ViewImages {
+                left: vec![value; 3],
+                right: Some(vec![255 - value; 3]),
+            }],
+            state: vec![f32::from(value)],
+        }
+    }
+
+    #[test]
+    fn first_step_fills_the_history_and_later_steps_shift_it() {
+        let mut history = ObsHistory::new(3);
+        history.push(step(1));
+        let states: Vec<f32> = history.steps().map(|s| s.state[0]).collect();
+        assert_eq!(states, [1.0, 1.0, 1.0]);
+        history.push(step(2));
+        history.push(step(3));
+        history.push(step(4));
+        let states: Vec<f32> = history.steps().map(|s| s.state[0]).collect();
+        assert_eq!(states, [2.0, 3.0, 4.0]);
+        history.clear();
+        history.push(step(9));
+        let states: Vec<f32> = history.steps().map(|s| s.state[0]).collect();
+        assert_eq!(states, [9.0, 9.0, 9.0]);
+    }
+
+    #[test]
+    fn batch_has_the_documented_layout() {
+        let device = Device::flex();
+        let mut history = ObsHistory::new(2);
+        history.push(step(0));
+        history.push(step(255));
+        let batch = history.batch([1, 1], &device);
+        assert_eq!(batch.views[0].left.dims(), [1, 2, 3, 1, 1]);
+        let left = batch.views[0].left.clone().into_data().try_to_vec::<f32>().unwrap_or_default();
+        assert_eq!(left, [-1.0, -1.0, -1.0, 1.0, 1.0, 1.0]);
+        let right = batch.views[0].right.clone().map(|r| r.into_data().try_to_vec::<f32>().unwrap_or_default());
+        assert_eq!(right, Some(vec![1.0, 1.0, 1.0, -1.0, -1.0, -1.0]));
+        assert_eq!(batch.state.dims(), [1, 2, 1]);
+    }
+}

@@ -1,0 +1,287 @@
+//! From an openpi-style observation message to the policy's inputs.
+//!
+//! Keys are matched after flattening nested maps (`{"observation": {"state": x}}` is
+//! `observation.state`) and reading `/` as `.` (`observation/state` is `observation.state`).
+//! For a policy view named `V`:
+//! - `observation.images.V_left` and `observation.images.V_right`: the two images of the pair
+//!   (monocular policies read `_left` only, or `observation.images.V`);
+//! - or `observation.images.V`: one side-by-side frame (H, 2W, 3), split at half width, the left
+//!   eye on the left.
+//!
+//! Images are uint8 (H, W, 3) or (3, H, W), resized bilinearly when they differ from the
+//! training size. `observation.state` is a float or integer vector of Ds values. Optional:
+//! `seed` (integer) fixes the sampling noise of this request; `reset: true` (and nothing else)
+//! starts a new episode, clearing the observation history.
+
+use rmpv::Value;
+use sp_policy::{StepInputs, ViewImages};
+
+use crate::WireError;
+use crate::image::{chw_to_hwc, resize_rgb, split_side_by_side};
+use crate::ndarray::{Dtype, NdArray};
+
+/// The key prefix of camera images.
+pub const IMAGE_PREFIX: &str = "observation.images.";
+/// The key of the proprioceptive state.
+pub const STATE_KEY: &str = "observation.state";
+
+/// What the policy needs from each message.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObservationMapping {
+    /// Policy views by name, in the policy's order.
+    pub cameras: Vec<String>,
+    /// (H, W) of the training images.
+    pub image_size: [usize; 2],
+    /// Whether each view needs its right image.
+    pub stereo: bool,
+    /// Ds.
+    pub state_dim: usize,
+}
+
+/// One decoded client message.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Request {
+    /// Start a new episode.
+    Reset,
+    /// Act on this observation (appended to the connection's history).
+    Infer { step: StepInputs, seed: Option<u64> },
+}
+
+fn leaf<'a>(leaves: &'a [(String, Value)], key: &str) -> Option<&'a Value> {
+    leaves.iter().find(|(k, _)| k == key).map(|(_, v)| v)
+}
+
+/// `(flattened key, value)` of every leaf; encoded arrays are leaves.
+fn flatten(value: &Value, prefix: &str, out: &mut Vec<(String, Value)>) -> Result<(), WireError> {
+    let Value::Map(entries) = value else {
+        out.push((prefix.to_string(), value.clone()));
+        return Ok(());
+    };
+    if !prefix.is_empty() && NdArray::from_value(value, prefix)?.is_some() {
+        out.push((prefix.to_string(), value.clone()));
+        return Ok(());
+    }
+    for (k, v) in entries {
+        let k = match k {
+            Value::String(s) => s.as_str().map(str::to_string),
+            Value::Binary(b) => String::from_utf8(b.clone()).ok(),
+            _ => None,
+        }
+        .ok_or_else(|| WireError::Message(format!("a key under `{prefix}` is not a string: {k}")))?
+        .replace('/', ".");
+        let key = if prefix.is_empty() { k } else { format!("{prefix}.{k}") };
+        flatten(v, &key, out)?;
+    }
+    Ok(())
+}
+
+impl ObservationMapping {
+    /// The request keys a client sends for this policy (the documented pair form).
+    pub fn expected_keys(&self) -> Vec<String> {
+        let mut keys = Vec::new();
+        for camera in &self.cameras {
+            keys.push(format!("{IMAGE_PREFIX}{camera}_left"));
+            if self.stereo {
+                keys.push(format!("{IMAGE_PREFIX}{camera}_right"));
+            }
+        }
+        keys.push(STATE_KEY.to_string());
+        keys
+    }
+
+    /// Decodes one message (a msgpack map) into a request, naming the key of any problem.
+    pub fn parse(&self, message: &Value) -> Result<Request, WireError> {
+        if !matches!(message, Value::Map(_)) {
+            return Err(WireError::Message(format!(
+                "a message must be a msgpack map of observations, got {}",
+                kind(message)
+            )));
+        }
+        let mut leaves = Vec::new();
+        flatten(message, "", &mut leaves)?;
+        let get = |key: &str| leaf(&leaves, key);
+        if get("reset").and_then(Value::as_bool) == Some(true) {
+            return Ok(Request::Reset);
+        }
+        let seed = match get("seed") {
+            None | Some(Value::Nil) => None,
+            Some(v) => Some(v.as_u64().ok_or_else(|| WireError::Key {
+                key: "seed".into(),
+                reason: format!("must be a non-negative integer, got {v}"),
+            })?),
+        };
+        let views = self
+            .cameras
+            .iter()
+            .map(|camera| self.view(camera, &leaves))
+            .collect::<Result<Vec<_>, _>>()?;
+        let state = self.state(get(STATE_KEY))?;
+        Ok(Request::Infer {
+            step: StepInputs { views, state },
+            seed,
+        })
+    }
+
+    fn view(&self, camera: &str, leaves: &[(String, Value)]) -> Result<ViewImages, WireError> {
+        let get = |key: &str| leaf(leaves, key);
+        let (left_key, right_key, pair_key) = (
+            format!("{IMAGE_PREFIX}{camera}_left"),
+            format!("{IMAGE_PREFIX}{camera}_right"),
+            format!("{IMAGE_PREFIX}{camera}"),
+        );
+        if let Some(left) = get(&left_key) {
+            let left = self.image(&left_key, left)?;
+            let right = match (self.stereo, get(&right_key)) {
+                (true, Some(right)) => Some(self.image(&right_key, right)?),
+                (true, None) => {
+                    return Err(WireError::Key {
+                        key: right_key,
+                        reason: format!("is missing: the policy is stereo and `{left_key}` came without it"),
+                    });
+                }
+                (false, _) => None,
+            };
+            return Ok(ViewImages { left, right });
+        }
+        let Some(pair) = get(&pair_key) else {
+            return Err(WireError::Key {
+                key: left_key.clone(),
+                reason: format!(
+                    "is missing (camera `{camera}`; send `{left_key}`{} or a side-by-side `{pair_key}`)",
+                    if self.stereo { format!(" and `{right_key}`") } else { String::new() }
+                ),
+            });
+        };
+        if !self.stereo {
+            return Ok(ViewImages {
+                left: self.image(&pair_key, pair)?,
+                right: None,
+            });
+        }
+        let (pixels, [h, w]) = hwc_image(&pair_key, pair)?;
+        if w % 2 != 0 {
+            return Err(WireError::Key {
+                key: pair_key,
+                reason: format!("is a side-by-side stereo frame of odd width {w}"),
+            });
+        }
+        let (left, right) = split_side_by_side(&pixels, [h, w]);
+        Ok(ViewImages {
+            left: resize_rgb(&left, [h, w / 2], self.image_size),
+            right: Some(resize_rgb(&right, [h, w / 2], self.image_size)),
+        })
+    }
+
+    fn image(&self, key: &str, value: &Value) -> Result<Vec<u8>, WireError> {
+        let (pixels, size) = hwc_image(key, value)?;
+        Ok(resize_rgb(&pixels, size, self.image_size))
+    }
+
+    fn state(&self, value: Option<&Value>) -> Result<Vec<f32>, WireError> {
+        let bad = |reason: String| WireError::Key {
+            key: STATE_KEY.into(),
+            reason,
+        };
+        let value = value.ok_or_else(|| bad(format!("is missing (a vector of {} values)", self.state_dim)))?;
+        let values = match NdArray::from_value(value, STATE_KEY)? {
+            Some(array) => array
+                .to_f32()
+                .ok_or_else(|| bad(format!("has dtype {}; send floats", array.dtype.numpy_str())))?,
+            None => match value {
+                Value::Array(items) => items
+                    .iter()
+                    .map(|v| v.as_f64().map(|x| x as f32))
+                    .collect::<Option<Vec<f32>>>()
+                    .ok_or_else(|| bad("is a list with non-numbers".into()))?,
+                other => return Err(bad(format!("must be an array, got {}", kind(other)))),
+            },
+        };
+        if values.len() != self.state_dim {
+            return Err(bad(format!("has {} values; the policy expects {}", values.len(), self.state_dim)));
+        }
+        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+            return Err(bad(format!("value {i} is not finite ({})", values[i])));
+        }
+        Ok(values)
+    }
+}
+
+/// A uint8 image value as interleaved (H, W, 3) pixels and its size.
+fn hwc_image(key: &str, value: &Value) -> Result<(Vec<u8>, [usize; 2]), WireError> {
+    let bad = |reason: String| WireError::Key {
+        key: key.to_string(),
+        reason,
+    };
+    let array = NdArray::from_value(value, key)?
+        .ok_or_else(|| bad(format!("must be a msgpack-numpy array, got {}", kind(value))))?;
+    if array.dtype != Dtype::U8 {
+        return Err(bad(format!("has dtype {}; images must be uint8 (|u1)", array.dtype.numpy_str())));
+    }
+    match array.shape[..] {
+        [h, w, 3] if h > 0 && w > 0 => Ok((array.data, [h, w])),
+        [3, h, w] if h > 0 && w > 0 => Ok((chw_to_hwc(&array.data, [h, w]), [h, w])),
+        _ => Err(bad(format!(
+            "has shape {:?}; images must be (H, W, 3) or (3, H, W)",
+            array.shape
+        ))),
+    }
+}
+
+fn kind(value: &Value) -> &'static str {
+    match value {
+        Value::Nil => "nil",
+        Value::Boolean(_) => "a boolean",
+        Value::Integer(_) => "an integer",
+        Value::F32(_) | Value::F64(_) => "a float",
+        Value::String(_) => "a string",
+        Value::Binary(_) => "binary",
+        Value::Array(_) => "an array",
+        Value::Map(_) => "a map",
+        Value::Ext(..) => "an extension",
+    }
+}
+
+impl ObservationMapping {
+    /// The mapping for `policy` with its views named `cameras` (in the policy's view order).
+    pub fn for_policy(policy: &sp_policy::DiffusionPolicy, cameras: &[String]) -> Result<Self, WireError> {
+        let config = policy.config();
+        let (views, image_size) = config
+            .encoder
+            .images()
+            .map_or((0, [0, 0]), |i| (i.views, i.image_size));
+        if cameras.len() < views {
+            return Err(WireError::Message(format!(
+                "the policy reads {views} camera views; {} camera names were given ({cameras:?})",
+                cameras.len()
+            )));
+        }
+        Ok(Self {
+            cameras: cameras[..views].to_vec(),
+            image_size,
+            stereo: config.encoder.needs_right_images(),
+            state_dim: config.state_dim,
+        })
+    }
+
+    /// The documented message for one step (pair keys, `observation.state`, optional seed): what
+    /// a client of this policy sends.
+    pub fn message(&self, step: &StepInputs, seed: Option<u64>) -> Value {
+        let [h, w] = self.image_size;
+        let image = |pixels: &[u8]| NdArray::from_u8(vec![h, w, 3], pixels.to_vec()).to_value();
+        let mut map = Vec::new();
+        for (camera, view) in self.cameras.iter().zip(&step.views) {
+            map.push((Value::from(format!("{IMAGE_PREFIX}{camera}_left")), image(&view.left)));
+            if let (true, Some(right)) = (self.stereo, &view.right) {
+                map.push((Value::from(format!("{IMAGE_PREFIX}{camera}_right")), image(right)));
+            }
+        }
+        map.push((
+            Value::from(STATE_KEY),
+            NdArray::from_f32(vec![step.state.len()], &step.state).to_value(),
+        ));
+        if let Some(seed) = seed {
+            map.push((Value::from("seed"), Value::from(seed)));
+        }
+        Value::Map(map)
+    }
+}

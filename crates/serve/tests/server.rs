@@ -1,0 +1,322 @@
+//! The server end to end over loopback: a round trip equals local inference, each kind of bad
+//! input gets its error while other clients keep being served, and concurrent load loses nothing.
+#![allow(clippy::unwrap_used)] // a failing unwrap is a failing test
+
+use std::io::{Read, Write};
+
+use burn::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rmpv::Value;
+use sp_diffusion::{SchedulerConfig, UnetPreset};
+use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant};
+use sp_policy::{DiffusionPolicy, LinearNormalizer, ObsHistory, PolicyConfig, StepInputs, ViewImages};
+use sp_serve::msgpack::encode;
+use sp_serve::{NdArray, ObservationMapping, PolicyClient, ServeError, ServerConfig, spawn};
+
+const SIZE: [usize; 2] = [40, 40];
+
+fn tiny(encoder: EncoderConfig, device: &Device) -> DiffusionPolicy {
+    let mut config = PolicyConfig::new(encoder, 3, 2, UnetPreset::CpuSmall);
+    config.down_dims = vec![16, 32];
+    DiffusionPolicy::new(config, LinearNormalizer::identity(3), LinearNormalizer::identity(2), device)
+        .unwrap()
+        .with_scheduler(SchedulerConfig::ddim(2))
+        .unwrap()
+}
+
+fn stereo_policy() -> DiffusionPolicy {
+    let device = Device::flex();
+    device.seed(5);
+    tiny(EncoderConfig::preset(EncoderVariant::Stereo, EncoderPreset::CpuSmall, 1, SIZE), &device)
+}
+
+fn cameras() -> Vec<String> {
+    vec!["front".into()]
+}
+
+fn config(port_seed: u64) -> ServerConfig {
+    ServerConfig {
+        port: 0,
+        seed: port_seed,
+        ..ServerConfig::default()
+    }
+}
+
+fn random_step(rng: &mut ChaCha8Rng) -> StepInputs {
+    let mut image = || (0..SIZE[0] * SIZE[1] * 3).map(|_| rng.random::<u8>()).collect::<Vec<u8>>();
+    let (left, right) = (image(), image());
+    StepInputs {
+        views: vec![ViewImages {
+            left,
+            right: Some(right),
+        }],
+        state: vec![0.1, -0.2, 0.3],
+    }
+}
+
+fn local(policy: &DiffusionPolicy, history: &ObsHistory, rng: &mut ChaCha8Rng) -> Vec<Vec<f32>> {
+    policy.act(history, rng).unwrap()
+}
+
+fn field<'a>(map: &'a Value, key: &str) -> &'a Value {
+    &map.as_map().unwrap().iter().find(|(k, _)| k.as_str() == Some(key)).unwrap().1
+}
+
+/// (H, W, 3) -> (2H, 2W, 3) by repeating pixels: bilinear halving gives the original back.
+fn upscale2(pixels: &[u8], [h, w]: [usize; 2]) -> Vec<u8> {
+    let mut out = Vec::with_capacity(pixels.len() * 4);
+    for y in 0..2 * h {
+        for x in 0..2 * w {
+            out.extend_from_slice(&pixels[((y / 2) * w + x / 2) * 3..][..3]);
+        }
+    }
+    out
+}
+
+fn set(map: &mut Value, key: &str, value: Value) {
+    let entries = match map {
+        Value::Map(entries) => entries,
+        _ => panic!("not a map"),
+    };
+    entries.retain(|(k, _)| k.as_str() != Some(key));
+    entries.push((Value::from(key), value));
+}
+
+fn remove(map: &mut Value, key: &str) {
+    if let Value::Map(entries) = map {
+        entries.retain(|(k, _)| k.as_str() != Some(key));
+    }
+}
+
+#[test]
+fn a_round_trip_returns_what_the_policy_computes_locally() {
+    let policy = stereo_policy();
+    let reference = policy.clone();
+    let mapping = ObservationMapping::for_policy(&policy, &cameras()).unwrap();
+    let server = spawn(policy, mapping.clone(), config(3)).unwrap();
+    let mut client = PolicyClient::connect(&format!("ws://{}", server.addr), None).unwrap();
+
+    let meta = &client.metadata;
+    assert_eq!(field(meta, "action_dim").as_u64(), Some(2));
+    assert_eq!(field(meta, "action_horizon").as_u64(), Some(8));
+    assert_eq!(field(meta, "variant").as_str(), Some("stereo"));
+    let keys: Vec<&str> = field(meta, "image_keys").as_array().unwrap().iter().filter_map(Value::as_str).collect();
+    assert_eq!(keys, ["observation.images.front_left", "observation.images.front_right"]);
+
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let (a, b, c) = (random_step(&mut rng), random_step(&mut rng), random_step(&mut rng));
+    let mut history = ObsHistory::new(2);
+
+    // No seed: the connection's own noise stream (server seed 3, first connection: stream 0).
+    history.push(a.clone());
+    let mut stream = ChaCha8Rng::seed_from_u64(3);
+    stream.set_stream(0);
+    let reply = client.infer(&mapping.message(&a, None)).unwrap();
+    assert_eq!(reply.actions, local(&reference, &history, &mut stream));
+    assert_eq!(reply.actions.len(), 8);
+
+    // The server keeps the history: the second step sees [a, b].
+    history.push(b.clone());
+    let reply = client.infer(&mapping.message(&b, Some(11))).unwrap();
+    assert_eq!(reply.actions, local(&reference, &history, &mut ChaCha8Rng::seed_from_u64(11)));
+    assert!(reply.infer_ms > 0.0);
+
+    // Reset clears it: the next step fills the history alone.
+    client.reset().unwrap();
+    history.clear();
+    history.push(c.clone());
+    let expected = local(&reference, &history, &mut ChaCha8Rng::seed_from_u64(12));
+    assert_eq!(client.infer(&mapping.message(&c, Some(12))).unwrap().actions, expected);
+
+    // The same observation as one side-by-side frame, and at twice the size (resized back).
+    for (key_images, size) in [(false, SIZE), (true, [2 * SIZE[0], 2 * SIZE[1]])] {
+        client.reset().unwrap();
+        let (left, right) = (&c.views[0].left, c.views[0].right.as_ref().unwrap());
+        let mut message = mapping.message(&c, Some(12));
+        remove(&mut message, "observation.images.front_left");
+        remove(&mut message, "observation.images.front_right");
+        if key_images {
+            let image = |p: &[u8]| NdArray::from_u8(vec![size[0], size[1], 3], upscale2(p, SIZE)).to_value();
+            set(&mut message, "observation/images/front_left", image(left));
+            set(&mut message, "observation/images/front_right", image(right));
+        } else {
+            let mut pair = Vec::new();
+            for y in 0..SIZE[0] {
+                pair.extend_from_slice(&left[y * SIZE[1] * 3..(y + 1) * SIZE[1] * 3]);
+                pair.extend_from_slice(&right[y * SIZE[1] * 3..(y + 1) * SIZE[1] * 3]);
+            }
+            set(
+                &mut message,
+                "observation.images.front",
+                NdArray::from_u8(vec![SIZE[0], 2 * SIZE[1], 3], pair).to_value(),
+            );
+        }
+        assert_eq!(client.infer(&message).unwrap().actions, expected, "resized: {key_images}");
+    }
+}
+
+/// Sends `bytes` on a fresh connection and returns the server's error text.
+fn error_for(url: &str, bytes: Vec<u8>) -> String {
+    let mut client = PolicyClient::connect(url, None).unwrap();
+    client.send_bytes(bytes).unwrap();
+    let error = match client.receive() {
+        Err(ServeError::Server(text)) => text,
+        other => panic!("expected an error frame, got {other:?}"),
+    };
+    // ... and then the connection is closed.
+    assert!(client.receive().is_err());
+    error
+}
+
+
+#[test]
+fn bad_input_gets_an_error_naming_the_key_and_other_clients_are_still_served() {
+    let policy = stereo_policy();
+    let mapping = ObservationMapping::for_policy(&policy, &cameras()).unwrap();
+    let server = spawn(
+        policy,
+        mapping.clone(),
+        ServerConfig {
+            max_message_bytes: 100_000,
+            ..config(0)
+        },
+    )
+    .unwrap();
+    let url = format!("ws://{}", server.addr);
+    let mut good = PolicyClient::connect(&url, None).unwrap();
+    let step = random_step(&mut ChaCha8Rng::seed_from_u64(2));
+    let good_message = mapping.message(&step, Some(1));
+    let expected = good.infer(&good_message).unwrap();
+
+    let with = |key: &str, value: Value| {
+        let mut m = good_message.clone();
+        set(&mut m, key, value);
+        encode(&m)
+    };
+    let without = |keys: &[&str]| {
+        let mut m = good_message.clone();
+        keys.iter().for_each(|k| remove(&mut m, k));
+        encode(&m)
+    };
+    const LEFT: &str = "observation.images.front_left";
+    let cases: Vec<(&str, Vec<u8>, &[&str])> = vec![
+        ("truncated", vec![0x92, 0x01], &["not valid msgpack"]),
+        ("trailing bytes", vec![0x80, 0x01], &["1 bytes follow"]),
+        ("not a map", encode(&Value::Array(vec![Value::from(1)])), &["must be a msgpack map"]),
+        (
+            "float image",
+            with(LEFT, NdArray::from_f32(vec![SIZE[0], SIZE[1], 3], &vec![0.0; SIZE[0] * SIZE[1] * 3]).to_value()),
+            &[LEFT, "uint8"],
+        ),
+        (
+            "four channels",
+            with(LEFT, NdArray::from_u8(vec![SIZE[0], SIZE[1], 4], vec![0; SIZE[0] * SIZE[1] * 4]).to_value()),
+            &[LEFT, "shape"],
+        ),
+        ("missing right", without(&["observation.images.front_right"]), &["observation.images.front_right", "missing"]),
+        ("missing camera", without(&[LEFT, "observation.images.front_right"]), &[LEFT, "camera `front`"]),
+        ("short state", with("observation.state", NdArray::from_f32(vec![2], &[0.0, 1.0]).to_value()), &["observation.state", "2 values"]),
+        ("NaN state", with("observation.state", NdArray::from_f32(vec![3], &[0.0, f32::NAN, 1.0]).to_value()), &["observation.state", "not finite"]),
+        ("bad seed", with("seed", Value::from("seven")), &["seed"]),
+        ("oversize", vec![0u8; 200_000], &["limit is 100000 bytes"]),
+    ];
+    for (name, bytes, needles) in cases {
+        let error = error_for(&url, bytes);
+        for needle in needles {
+            assert!(error.contains(needle), "{name}: `{error}` should mention `{needle}`");
+        }
+        // The well-behaved client is still served, with the same answer.
+        assert_eq!(good.infer(&good_message).unwrap().actions, expected.actions, "after {name}");
+    }
+
+    // A text frame instead of binary msgpack.
+    let (mut socket, _) = tungstenite::connect(url.as_str()).unwrap();
+    let _metadata = socket.read().unwrap();
+    socket.send(tungstenite::Message::text("{}")).unwrap();
+    let reply = socket.read().unwrap();
+    assert!(reply.to_string().contains("binary"), "{reply}");
+
+    // GET /healthz answers 200 on the same port.
+    let mut tcp = std::net::TcpStream::connect(server.addr).unwrap();
+    tcp.write_all(b"GET /healthz HTTP/1.1\r\nHost: localhost\r\n\r\n").unwrap();
+    let mut response = String::new();
+    tcp.read_to_string(&mut response).unwrap();
+    assert!(response.starts_with("HTTP/1.1 200") && response.ends_with("OK"), "{response}");
+    assert_eq!(good.infer(&good_message).unwrap().actions, expected.actions);
+}
+
+#[test]
+fn an_api_key_is_required_when_set() {
+    let policy = stereo_policy();
+    let mapping = ObservationMapping::for_policy(&policy, &cameras()).unwrap();
+    let server = spawn(
+        policy,
+        mapping,
+        ServerConfig {
+            api_key: Some("sesame".into()),
+            ..config(0)
+        },
+    )
+    .unwrap();
+    let url = format!("ws://{}", server.addr);
+    for key in [None, Some("open")] {
+        match PolicyClient::connect(&url, key) {
+            Err(ServeError::Websocket(tungstenite::Error::Http(response))) => {
+                assert_eq!(response.status(), 401, "key {key:?}");
+            }
+            other => panic!("key {key:?} was not refused: {:?}", other.map(|c| c.metadata)),
+        }
+    }
+    assert!(PolicyClient::connect(&url, Some("sesame")).is_ok());
+}
+
+#[test]
+fn eight_concurrent_clients_lose_no_request_and_get_their_own_replies() {
+    let device = Device::flex();
+    device.seed(9);
+    let policy = tiny(EncoderConfig::StateOnly, &device);
+    let mapping = ObservationMapping::for_policy(&policy, &[]).unwrap();
+    const CLIENTS: usize = 8;
+    const REQUESTS: usize = 200;
+    const DISTINCT: usize = 10;
+    // Each client cycles through its own DISTINCT (state, seed) requests.
+    let request = |client: usize, k: usize| StepInputs {
+        views: vec![],
+        state: vec![client as f32, k as f32 / DISTINCT as f32, -1.0],
+    };
+    let seed = |client: usize, k: usize| (client * 1000 + k) as u64;
+    let expected: Vec<Vec<Vec<Vec<f32>>>> = (0..CLIENTS)
+        .map(|c| {
+            (0..DISTINCT)
+                .map(|k| {
+                    let mut history = ObsHistory::new(2);
+                    history.push(request(c, k));
+                    local(&policy, &history, &mut ChaCha8Rng::seed_from_u64(seed(c, k)))
+                })
+                .collect()
+        })
+        .collect();
+    let server = spawn(policy, mapping.clone(), config(0)).unwrap();
+    let url = format!("ws://{}", server.addr);
+    let handles: Vec<_> = (0..CLIENTS)
+        .map(|c| {
+            let (url, mapping, expected) = (url.clone(), mapping.clone(), expected[c].clone());
+            std::thread::spawn(move || {
+                let mut client = PolicyClient::connect(&url, None).unwrap();
+                let mut answered = 0;
+                for i in 0..REQUESTS {
+                    let k = i % DISTINCT;
+                    // A reset before each request: every reply depends on this request only.
+                    client.reset().unwrap();
+                    let reply = client.infer(&mapping.message(&request(c, k), Some(seed(c, k)))).unwrap();
+                    assert_eq!(reply.actions, expected[k], "client {c} request {i}");
+                    answered += 1;
+                }
+                answered
+            })
+        })
+        .collect();
+    let answered: usize = handles.into_iter().map(|h| h.join().unwrap()).sum();
+    assert_eq!(answered, CLIENTS * REQUESTS);
+}

@@ -1,0 +1,52 @@
+//! The wire format against openpi's own encoder: fixtures written by
+//! `tools/golden/make_openpi_wire_fixtures.py` with `openpi_client.msgpack_numpy`.
+#![allow(clippy::unwrap_used)] // a failing unwrap is a failing test
+
+use rmpv::Value;
+use sp_serve::server::reply_map;
+use sp_serve::{Dtype, NdArray, ObservationMapping, Request};
+
+fn fixture(name: &str) -> Vec<u8> {
+    std::fs::read(format!("{}/tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap()
+}
+
+fn field<'a>(map: &'a Value, key: &str) -> &'a Value {
+    &map.as_map().unwrap().iter().find(|(k, _)| k.as_str() == Some(key)).unwrap().1
+}
+
+#[test]
+fn a_python_client_request_decodes_to_the_arrays_it_was_made_from() {
+    let bytes = fixture("openpi_request.msgpack");
+    let message = rmpv::decode::read_value(&mut &bytes[..]).unwrap();
+
+    // Array keys are binary in openpi's layout, and the scalar is an __npgeneric__.
+    let scalar = NdArray::from_value(field(&message, "gripper_scalar"), "gripper_scalar").unwrap().unwrap();
+    assert_eq!((scalar.dtype, scalar.shape.clone(), scalar.to_f32()), (Dtype::F32, vec![], Some(vec![0.25])));
+
+    let mapping = ObservationMapping {
+        cameras: vec!["front".into()],
+        image_size: [4, 6],
+        stereo: true,
+        state_dim: 10,
+    };
+    let Request::Infer { step, seed } = mapping.parse(&message).unwrap() else {
+        panic!("an observation was read as a reset");
+    };
+    assert_eq!(seed, Some(7));
+    let left: Vec<u8> = (0..72).map(|i| i as u8).collect();
+    let right: Vec<u8> = (0..72).map(|i| ((i * 3) % 256) as u8).collect();
+    assert_eq!(step.views[0].left, left, "flat `/` key, (4, 6, 3) uint8");
+    assert_eq!(step.views[0].right.as_ref(), Some(&right), "nested map key");
+    let expected: Vec<f32> = (0..10).map(|i| (-1.0 + 2.0 * i as f64 / 9.0) as f32).collect();
+    assert_eq!(step.state, expected, "float64 state converted to f32");
+}
+
+#[test]
+fn our_reply_is_byte_for_byte_what_openpi_encodes() {
+    let actions: Vec<Vec<f32>> = (0..2)
+        .map(|r| (0..7).map(|c| (r * 7 + c) as f32 / 4.0 - 1.0).collect())
+        .collect();
+    let mut ours = Vec::new();
+    rmpv::encode::write_value(&mut ours, &reply_map(&actions, 12.5, 30.25)).unwrap();
+    assert_eq!(ours, fixture("openpi_reply.msgpack"));
+}
