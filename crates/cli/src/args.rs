@@ -9,6 +9,11 @@ pub fn kebab<T: DeserializeOwned>(s: &str) -> Result<T, String> {
     serde_json::from_value(serde_json::Value::String(s.to_string())).map_err(|e| e.to_string())
 }
 
+/// A sampler by its label (`ddpm`, `ddim-16`).
+pub fn scheduler(s: &str) -> Result<sp_diffusion::SchedulerConfig, String> {
+    sp_diffusion::SchedulerConfig::from_label(s).map_err(|e| e.to_string())
+}
+
 /// The benchmark scene and its cameras (shared by `render`, `collect`, `eval`, `demo`).
 #[derive(clap::Args, Debug, Clone)]
 pub struct SceneArgs {

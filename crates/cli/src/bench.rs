@@ -57,6 +57,19 @@ enum BenchWhat {
         #[arg(long, value_delimiter = ',', default_value = "stereo,rgb,multi-view", value_parser = kebab::<EncoderVariant>)]
         variants: Vec<EncoderVariant>,
     },
+    /// Round-trip latency of `serve` on loopback with 1 and more concurrent clients.
+    Serve {
+        /// A checkpoint to serve; without one, an untrained cpu-small StereoPolicy-DP at 64x64.
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
+        #[arg(long, value_delimiter = ',', default_value = "ddim-8,ddpm-100", value_parser = crate::args::scheduler)]
+        schedulers: Vec<SchedulerConfig>,
+        #[arg(long, value_delimiter = ',', default_value = "1,8")]
+        clients: Vec<usize>,
+        /// Timed requests per client.
+        #[arg(long, default_value_t = 30)]
+        requests: usize,
+    },
 }
 
 /// Median wall time in milliseconds of `repeats` calls after one warm-up.
@@ -75,6 +88,12 @@ fn median_ms(repeats: usize, mut f: impl FnMut()) -> f64 {
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     match args.what {
+        BenchWhat::Serve {
+            checkpoint,
+            schedulers,
+            clients,
+            requests,
+        } => crate::bench_serve::bench_serve(checkpoint, &schedulers, &clients, requests),
         BenchWhat::Unet {
             preset,
             action_dim,

@@ -8,6 +8,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use sp_data::LeRobotDataset;
+use sp_diffusion::SchedulerConfig;
 use sp_eval::evaluate_expert;
 use sp_policy::encoder::{EncoderPreset, EncoderVariant};
 
@@ -104,11 +105,13 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<()> {
             outcome.validation_loss
         );
         let eval_args = EvalArgs {
-            checkpoint: outcome.checkpoint.clone(),
+            checkpoint: Some(outcome.checkpoint.clone()),
+            server: None,
+            api_key: None,
             scene: args.scene.clone(),
             episodes: args.eval_episodes,
             seed: 0,
-            ddim_steps: 16,
+            scheduler: SchedulerConfig::ddim(16),
             out: dir.join("eval"),
         };
         let report = eval(&eval_args, name)?;

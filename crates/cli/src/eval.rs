@@ -4,15 +4,22 @@ use std::path::PathBuf;
 
 use burn::prelude::*;
 use sp_diffusion::SchedulerConfig;
-use sp_eval::{EvalReport, evaluate, rollout_sheet};
+use sp_eval::{Actor, EvalReport, LocalActor, RemoteActor, evaluate, rollout_sheet};
 use sp_policy::DiffusionPolicy;
 
 use crate::args::SceneArgs;
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct EvalArgs {
+    /// A checkpoint folder to evaluate in this process.
+    #[arg(long, required_unless_present = "server", conflicts_with = "server")]
+    pub checkpoint: Option<PathBuf>,
+    /// Or a policy server to drive through the openpi protocol (`ws://127.0.0.1:8000`).
     #[arg(long)]
-    pub checkpoint: PathBuf,
+    pub server: Option<String>,
+    /// The server's API key.
+    #[arg(long, requires = "server")]
+    pub api_key: Option<String>,
     #[command(flatten)]
     pub scene: SceneArgs,
     #[arg(long, default_value_t = 50)]
@@ -20,21 +27,36 @@ pub struct EvalArgs {
     /// Offset of the held-out seeds (from sp_eval::EVAL_SEED_BASE).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// DDIM steps at inference (the policy is trained with DDPM-100).
-    #[arg(long, default_value_t = 16)]
-    pub ddim_steps: usize,
+    /// Sampler at inference, `ddim-N` or `ddpm` (policies are trained with DDPM-100).
+    #[arg(long, default_value = "ddim-16", value_parser = crate::args::scheduler)]
+    pub scheduler: SchedulerConfig,
     /// Output folder: results.json, rollouts.png.
     #[arg(long)]
     pub out: PathBuf,
 }
 
 pub fn eval(args: &EvalArgs, label: &str) -> anyhow::Result<EvalReport> {
-    let device = Device::flex();
-    let policy = DiffusionPolicy::load(&args.checkpoint, &device)?
-        .with_scheduler(SchedulerConfig::ddim(args.ddim_steps))?;
     let env_config = args.scene.env_config(false);
     let bar = crate::collect::progress_bar(args.episodes as u64, &format!("eval {label}"));
-    let (report, kept) = evaluate(&policy, &env_config, args.episodes, args.seed, 4, Some(&bar))?;
+    let policy = match &args.checkpoint {
+        Some(dir) => {
+            Some(DiffusionPolicy::load(dir, &Device::flex())?.with_scheduler(args.scheduler.clone())?)
+        }
+        None => None,
+    };
+    let mut actor: Box<dyn Actor> = match (&policy, &args.server) {
+        (Some(policy), _) => Box::new(LocalActor::new(policy, args.seed)),
+        (None, Some(url)) => Box::new(RemoteActor::connect(url, args.api_key.as_deref())?),
+        (None, None) => anyhow::bail!("give --checkpoint or --server"),
+    };
+    let (report, kept) = evaluate(
+        actor.as_mut(),
+        &env_config,
+        args.episodes,
+        args.seed,
+        4,
+        Some(&bar),
+    )?;
     bar.finish();
     std::fs::create_dir_all(&args.out)?;
     std::fs::write(

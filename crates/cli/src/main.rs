@@ -2,12 +2,14 @@
 
 mod args;
 mod bench;
+mod bench_serve;
 mod collect;
 mod demo;
 mod eval;
 mod inspect;
 mod plot;
 mod render;
+mod serve;
 mod train;
 mod train_synthetic;
 
@@ -40,6 +42,8 @@ enum Command {
     Train(train::TrainArgs),
     /// Closed-loop success rate of a checkpoint on held-out seeds of a benchmark task.
     Eval(eval::EvalArgs),
+    /// Serve a checkpoint over the openpi websocket protocol (robots and simulators connect).
+    Serve(serve::ServeArgs),
     /// Render a benchmark scene's cameras as a contact sheet (left, right, depth, wrist).
     Render(render::RenderArgs),
 }
@@ -54,5 +58,6 @@ fn main() -> anyhow::Result<()> {
         Command::Train(args) => train::run(args),
         Command::Demo(args) => demo::run(args),
         Command::Eval(args) => eval::run(args),
+        Command::Serve(args) => serve::run(args),
     }
 }

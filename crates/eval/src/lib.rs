@@ -5,12 +5,14 @@
 //! Seeds are disjoint from the ones demonstrations are recorded on.
 
 use indicatif::ProgressBar;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use sp_data::Image;
-use sp_policy::{DiffusionPolicy, ObsHistory, PolicyError, StepInputs, ViewImages};
+use sp_policy::{ObsHistory, PolicyError, StepInputs, ViewImages};
 use sp_sim::{Env, EnvConfig, Observation, SimError};
+
+pub mod actor;
+
+pub use actor::{Actor, LocalActor, RemoteActor};
 
 /// Evaluation seeds start here; demonstrations use seeds below it.
 pub const EVAL_SEED_BASE: u64 = 1_000_000;
@@ -21,6 +23,8 @@ pub enum EvalError {
     Sim(#[from] SimError),
     #[error(transparent)]
     Policy(#[from] PolicyError),
+    #[error("policy server: {0}")]
+    Remote(#[from] sp_serve::ServeError),
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -71,19 +75,14 @@ fn step_inputs(observation: &Observation) -> StepInputs {
 }
 
 /// One rollout; returns its result and the left external frames seen.
-pub fn rollout(
-    policy: &DiffusionPolicy,
-    env: &mut Env,
-    seed: u64,
-    rng: &mut ChaCha8Rng,
-) -> Result<RecordedRollout, EvalError> {
+pub fn rollout(actor: &mut dyn Actor, env: &mut Env, seed: u64) -> Result<RecordedRollout, EvalError> {
     let first = env.observe()?;
     let mut frames = vec![first.frames[0].left.clone()];
-    let mut history = ObsHistory::new(policy.config().obs_steps);
+    let mut history = ObsHistory::new(actor.obs_steps());
     history.push(step_inputs(&first));
     let mut steps = 0;
     loop {
-        for action in policy.act(&history, rng)? {
+        for action in actor.act(&history)? {
             let outcome = env.step(&action)?;
             steps += 1;
             frames.push(outcome.observation.frames[0].left.clone());
@@ -105,7 +104,7 @@ pub fn rollout(
 /// `episodes` rollouts on seeds EVAL_SEED_BASE + offset ..; the frames of the first `keep_frames`
 /// episodes are returned for contact sheets.
 pub fn evaluate(
-    policy: &DiffusionPolicy,
+    actor: &mut dyn Actor,
     env_config: &EnvConfig,
     episodes: usize,
     seed_offset: u64,
@@ -113,14 +112,13 @@ pub fn evaluate(
     progress: Option<&ProgressBar>,
 ) -> Result<(EvalReport, Vec<RecordedRollout>), EvalError> {
     let started = std::time::Instant::now();
-    let mut rng = ChaCha8Rng::seed_from_u64(seed_offset);
     let mut results = Vec::new();
     let mut kept = Vec::new();
     let mut env: Option<Env> = None;
     for i in 0..episodes {
         let seed = EVAL_SEED_BASE + seed_offset + i as u64;
         let mut e = Env::next(env.take(), env_config, seed)?;
-        let (result, frames) = rollout(policy, &mut e, seed, &mut rng)?;
+        let (result, frames) = rollout(actor, &mut e, seed)?;
         env = Some(e);
         if kept.len() < keep_frames {
             kept.push((result.clone(), frames));

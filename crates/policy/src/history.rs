@@ -91,7 +91,10 @@ impl ObsHistory {
                 .collect(),
             state: Tensor::from_data(
                 TensorData::new(
-                    self.steps.iter().flat_map(|s| s.state.iter().copied()).collect::<Vec<f32>>(),
+                    self.steps
+                        .iter()
+                        .flat_map(|s| s.state.iter().copied())
+                        .collect::<Vec<f32>>(),
                     [1, to, state_dim],
                 ),
                 device,
@@ -139,9 +142,17 @@ mod tests {
         history.push(step(255));
         let batch = history.batch([1, 1], &device);
         assert_eq!(batch.views[0].left.dims(), [1, 2, 3, 1, 1]);
-        let left = batch.views[0].left.clone().into_data().try_to_vec::<f32>().unwrap_or_default();
+        let left = batch.views[0]
+            .left
+            .clone()
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap_or_default();
         assert_eq!(left, [-1.0, -1.0, -1.0, 1.0, 1.0, 1.0]);
-        let right = batch.views[0].right.clone().map(|r| r.into_data().try_to_vec::<f32>().unwrap_or_default());
+        let right = batch.views[0]
+            .right
+            .clone()
+            .map(|r| r.into_data().try_to_vec::<f32>().unwrap_or_default());
         assert_eq!(right, Some(vec![1.0, 1.0, 1.0, -1.0, -1.0, -1.0]));
         assert_eq!(batch.state.dims(), [1, 2, 1]);
     }

@@ -252,10 +252,13 @@ impl DiffusionPolicy {
         let image_size = self.config.encoder.images().map_or([0, 0], |i| i.image_size);
         let chunk = self.sample(&history.batch(image_size, &self.device()), rng)?;
         let [_, t, da] = chunk.dims();
-        let values = chunk.into_data().try_to_vec::<f32>().map_err(|e| PolicyError::Data {
-            field: "sampled actions".into(),
-            reason: format!("{e:?}"),
-        })?;
+        let values = chunk
+            .into_data()
+            .try_to_vec::<f32>()
+            .map_err(|e| PolicyError::Data {
+                field: "sampled actions".into(),
+                reason: format!("{e:?}"),
+            })?;
         let first = self.config.obs_steps - 1;
         Ok((first..(first + self.config.action_steps).min(t))
             .map(|k| values[k * da..(k + 1) * da].to_vec())

@@ -43,7 +43,11 @@ impl PolicyClient {
         }
         let metadata = match socket.read()? {
             Message::Binary(bytes) => decode(&bytes)?,
-            other => return Err(ServeError::Server(format!("expected the metadata frame, got {other}"))),
+            other => {
+                return Err(ServeError::Server(format!(
+                    "expected the metadata frame, got {other}"
+                )));
+            }
         };
         Ok(Self { socket, metadata })
     }

@@ -9,7 +9,14 @@
 //!   eye on the left.
 //!
 //! Images are uint8 (H, W, 3) or (3, H, W), resized bilinearly when they differ from the
-//! training size. `observation.state` is a float or integer vector of Ds values. Optional:
+//! training size. `observation.state` is a float or integer vector of Ds values.
+//!
+//! History: the policy sees the last To frames. A message with one frame appends it to the
+//! connection's history (send one per control step, or the history skips steps). A message may
+//! instead carry the whole history stacked, images (T, H, W, 3) and state (T, Ds), oldest first:
+//! it replaces the connection's history, which suits clients that ask once per action chunk.
+//!
+//! Optional:
 //! `seed` (integer) fixes the sampling noise of this request; `reset: true` (and nothing else)
 //! starts a new episode, clearing the observation history.
 
@@ -43,8 +50,12 @@ pub struct ObservationMapping {
 pub enum Request {
     /// Start a new episode.
     Reset,
-    /// Act on this observation (appended to the connection's history).
-    Infer { step: StepInputs, seed: Option<u64> },
+    /// Act on this observation. One frame is appended to the connection's history; a stacked
+    /// history (T frames, oldest first) replaces it.
+    Infer {
+        steps: Vec<StepInputs>,
+        seed: Option<u64>,
+    },
 }
 
 fn leaf<'a>(leaves: &'a [(String, Value)], key: &str) -> Option<&'a Value> {
@@ -69,7 +80,11 @@ fn flatten(value: &Value, prefix: &str, out: &mut Vec<(String, Value)>) -> Resul
         }
         .ok_or_else(|| WireError::Message(format!("a key under `{prefix}` is not a string: {k}")))?
         .replace('/', ".");
-        let key = if prefix.is_empty() { k } else { format!("{prefix}.{k}") };
+        let key = if prefix.is_empty() {
+            k
+        } else {
+            format!("{prefix}.{k}")
+        };
         flatten(v, &key, out)?;
     }
     Ok(())
@@ -115,14 +130,33 @@ impl ObservationMapping {
             .iter()
             .map(|camera| self.view(camera, &leaves))
             .collect::<Result<Vec<_>, _>>()?;
-        let state = self.state(get(STATE_KEY))?;
-        Ok(Request::Infer {
-            step: StepInputs { views, state },
-            seed,
-        })
+        let states = self.state(get(STATE_KEY))?;
+        // Every key must carry the same number of frames.
+        let frames = states.len();
+        for (camera, view) in self.cameras.iter().zip(&views) {
+            if view.len() != frames {
+                return Err(WireError::Key {
+                    key: format!("{IMAGE_PREFIX}{camera}"),
+                    reason: format!(
+                        "has {} frames but `{STATE_KEY}` has {frames}; stacked histories need one state per frame",
+                        view.len()
+                    ),
+                });
+            }
+        }
+        let steps = states
+            .into_iter()
+            .enumerate()
+            .map(|(t, state)| StepInputs {
+                views: views.iter().map(|v| v[t].clone()).collect(),
+                state,
+            })
+            .collect();
+        Ok(Request::Infer { steps, seed })
     }
 
-    fn view(&self, camera: &str, leaves: &[(String, Value)]) -> Result<ViewImages, WireError> {
+    /// The frames of one camera view (one, or a stacked history).
+    fn view(&self, camera: &str, leaves: &[(String, Value)]) -> Result<Vec<ViewImages>, WireError> {
         let get = |key: &str| leaf(leaves, key);
         let (left_key, right_key, pair_key) = (
             format!("{IMAGE_PREFIX}{camera}_left"),
@@ -130,84 +164,126 @@ impl ObservationMapping {
             format!("{IMAGE_PREFIX}{camera}"),
         );
         if let Some(left) = get(&left_key) {
-            let left = self.image(&left_key, left)?;
+            let left = self.frames(&left_key, left)?;
             let right = match (self.stereo, get(&right_key)) {
-                (true, Some(right)) => Some(self.image(&right_key, right)?),
+                (true, Some(right)) => self.frames(&right_key, right)?.into_iter().map(Some).collect(),
                 (true, None) => {
                     return Err(WireError::Key {
                         key: right_key,
                         reason: format!("is missing: the policy is stereo and `{left_key}` came without it"),
                     });
                 }
-                (false, _) => None,
+                (false, _) => vec![None; left.len()],
             };
-            return Ok(ViewImages { left, right });
+            if right.len() != left.len() {
+                return Err(WireError::Key {
+                    key: right_key,
+                    reason: format!("has {} frames; `{left_key}` has {}", right.len(), left.len()),
+                });
+            }
+            return Ok(left
+                .into_iter()
+                .zip(right)
+                .map(|(left, right)| ViewImages { left, right })
+                .collect());
         }
         let Some(pair) = get(&pair_key) else {
             return Err(WireError::Key {
                 key: left_key.clone(),
                 reason: format!(
                     "is missing (camera `{camera}`; send `{left_key}`{} or a side-by-side `{pair_key}`)",
-                    if self.stereo { format!(" and `{right_key}`") } else { String::new() }
+                    if self.stereo {
+                        format!(" and `{right_key}`")
+                    } else {
+                        String::new()
+                    }
                 ),
             });
         };
         if !self.stereo {
-            return Ok(ViewImages {
-                left: self.image(&pair_key, pair)?,
-                right: None,
-            });
+            return Ok(self
+                .frames(&pair_key, pair)?
+                .into_iter()
+                .map(|left| ViewImages { left, right: None })
+                .collect());
         }
-        let (pixels, [h, w]) = hwc_image(&pair_key, pair)?;
+        let (frames, [h, w]) = hwc_frames(&pair_key, pair)?;
         if w % 2 != 0 {
             return Err(WireError::Key {
                 key: pair_key,
                 reason: format!("is a side-by-side stereo frame of odd width {w}"),
             });
         }
-        let (left, right) = split_side_by_side(&pixels, [h, w]);
-        Ok(ViewImages {
-            left: resize_rgb(&left, [h, w / 2], self.image_size),
-            right: Some(resize_rgb(&right, [h, w / 2], self.image_size)),
-        })
+        Ok(frames
+            .iter()
+            .map(|pixels| {
+                let (left, right) = split_side_by_side(pixels, [h, w]);
+                ViewImages {
+                    left: resize_rgb(&left, [h, w / 2], self.image_size),
+                    right: Some(resize_rgb(&right, [h, w / 2], self.image_size)),
+                }
+            })
+            .collect())
     }
 
-    fn image(&self, key: &str, value: &Value) -> Result<Vec<u8>, WireError> {
-        let (pixels, size) = hwc_image(key, value)?;
-        Ok(resize_rgb(&pixels, size, self.image_size))
+    /// The frames of an image key, at the training size.
+    fn frames(&self, key: &str, value: &Value) -> Result<Vec<Vec<u8>>, WireError> {
+        let (frames, size) = hwc_frames(key, value)?;
+        Ok(frames
+            .iter()
+            .map(|f| resize_rgb(f, size, self.image_size))
+            .collect())
     }
 
-    fn state(&self, value: Option<&Value>) -> Result<Vec<f32>, WireError> {
+    /// The state of each frame: (Ds) for one, (T, Ds) for a stacked history.
+    fn state(&self, value: Option<&Value>) -> Result<Vec<Vec<f32>>, WireError> {
         let bad = |reason: String| WireError::Key {
             key: STATE_KEY.into(),
             reason,
         };
-        let value = value.ok_or_else(|| bad(format!("is missing (a vector of {} values)", self.state_dim)))?;
-        let values = match NdArray::from_value(value, STATE_KEY)? {
-            Some(array) => array
-                .to_f32()
-                .ok_or_else(|| bad(format!("has dtype {}; send floats", array.dtype.numpy_str())))?,
+        let value =
+            value.ok_or_else(|| bad(format!("is missing (a vector of {} values)", self.state_dim)))?;
+        let (values, frames) = match NdArray::from_value(value, STATE_KEY)? {
+            Some(array) => {
+                let frames = match array.shape[..] {
+                    [_] => 1,
+                    [t, _] => t,
+                    _ => return Err(bad(format!("has shape {:?}; send (Ds) or (T, Ds)", array.shape))),
+                };
+                let values = array
+                    .to_f32()
+                    .ok_or_else(|| bad(format!("has dtype {}; send floats", array.dtype.numpy_str())))?;
+                (values, frames)
+            }
             None => match value {
-                Value::Array(items) => items
-                    .iter()
-                    .map(|v| v.as_f64().map(|x| x as f32))
-                    .collect::<Option<Vec<f32>>>()
-                    .ok_or_else(|| bad("is a list with non-numbers".into()))?,
+                Value::Array(items) => (
+                    items
+                        .iter()
+                        .map(|v| v.as_f64().map(|x| x as f32))
+                        .collect::<Option<Vec<f32>>>()
+                        .ok_or_else(|| bad("is a list with non-numbers".into()))?,
+                    1,
+                ),
                 other => return Err(bad(format!("must be an array, got {}", kind(other)))),
             },
         };
-        if values.len() != self.state_dim {
-            return Err(bad(format!("has {} values; the policy expects {}", values.len(), self.state_dim)));
+        if frames == 0 || values.len() != frames * self.state_dim {
+            return Err(bad(format!(
+                "has {} values; the policy expects {} per frame",
+                values.len(),
+                self.state_dim
+            )));
         }
         if let Some(i) = values.iter().position(|v| !v.is_finite()) {
             return Err(bad(format!("value {i} is not finite ({})", values[i])));
         }
-        Ok(values)
+        Ok(values.chunks(self.state_dim).map(<[f32]>::to_vec).collect())
     }
 }
 
-/// A uint8 image value as interleaved (H, W, 3) pixels and its size.
-fn hwc_image(key: &str, value: &Value) -> Result<(Vec<u8>, [usize; 2]), WireError> {
+/// The frames of a uint8 image value as interleaved (H, W, 3) pixels, and their size. Accepts
+/// (H, W, 3) and (3, H, W) for one frame, (T, H, W, 3) and (T, 3, H, W) for a stacked history.
+fn hwc_frames(key: &str, value: &Value) -> Result<(Vec<Vec<u8>>, [usize; 2]), WireError> {
     let bad = |reason: String| WireError::Key {
         key: key.to_string(),
         reason,
@@ -215,16 +291,36 @@ fn hwc_image(key: &str, value: &Value) -> Result<(Vec<u8>, [usize; 2]), WireErro
     let array = NdArray::from_value(value, key)?
         .ok_or_else(|| bad(format!("must be a msgpack-numpy array, got {}", kind(value))))?;
     if array.dtype != Dtype::U8 {
-        return Err(bad(format!("has dtype {}; images must be uint8 (|u1)", array.dtype.numpy_str())));
+        return Err(bad(format!(
+            "has dtype {}; images must be uint8 (|u1)",
+            array.dtype.numpy_str()
+        )));
     }
-    match array.shape[..] {
-        [h, w, 3] if h > 0 && w > 0 => Ok((array.data, [h, w])),
-        [3, h, w] if h > 0 && w > 0 => Ok((chw_to_hwc(&array.data, [h, w]), [h, w])),
-        _ => Err(bad(format!(
-            "has shape {:?}; images must be (H, W, 3) or (3, H, W)",
-            array.shape
-        ))),
+    let (frames, rest) = match array.shape[..] {
+        [t, a, b, c] => (t, [a, b, c]),
+        [a, b, c] => (1, [a, b, c]),
+        _ => (0, [0; 3]),
+    };
+    let (size, planar) = match rest {
+        [h, w, 3] if h > 0 && w > 0 => ([h, w], false),
+        [3, h, w] if h > 0 && w > 0 => ([h, w], true),
+        _ => {
+            return Err(bad(format!(
+                "has shape {:?}; images must be (H, W, 3) or (3, H, W), optionally stacked (T, ...)",
+                array.shape
+            )));
+        }
+    };
+    if frames == 0 {
+        return Err(bad("has no frames".into()));
     }
+    let frame_len = size[0] * size[1] * 3;
+    let frames = array
+        .data
+        .chunks_exact(frame_len)
+        .map(|f| if planar { chw_to_hwc(f, size) } else { f.to_vec() })
+        .collect();
+    Ok((frames, size))
 }
 
 fn kind(value: &Value) -> &'static str {
@@ -263,21 +359,39 @@ impl ObservationMapping {
         })
     }
 
-    /// The documented message for one step (pair keys, `observation.state`, optional seed): what
-    /// a client of this policy sends.
-    pub fn message(&self, step: &StepInputs, seed: Option<u64>) -> Value {
+    /// The documented message (pair keys, `observation.state`, optional seed) for one frame or,
+    /// with several, a stacked history (T, H, W, 3) / (T, Ds): what a client of this policy sends.
+    pub fn message(&self, steps: &[StepInputs], seed: Option<u64>) -> Value {
         let [h, w] = self.image_size;
-        let image = |pixels: &[u8]| NdArray::from_u8(vec![h, w, 3], pixels.to_vec()).to_value();
+        let stacked = steps.len() != 1;
+        let lead = |dims: &[usize]| -> Vec<usize> {
+            if stacked {
+                [&[steps.len()], dims].concat()
+            } else {
+                dims.to_vec()
+            }
+        };
+        let images = |pick: &dyn Fn(&StepInputs) -> &[u8]| {
+            let pixels = steps.iter().flat_map(|s| pick(s).iter().copied()).collect();
+            NdArray::from_u8(lead(&[h, w, 3]), pixels).to_value()
+        };
         let mut map = Vec::new();
-        for (camera, view) in self.cameras.iter().zip(&step.views) {
-            map.push((Value::from(format!("{IMAGE_PREFIX}{camera}_left")), image(&view.left)));
-            if let (true, Some(right)) = (self.stereo, &view.right) {
-                map.push((Value::from(format!("{IMAGE_PREFIX}{camera}_right")), image(right)));
+        for (i, camera) in self.cameras.iter().enumerate() {
+            map.push((
+                Value::from(format!("{IMAGE_PREFIX}{camera}_left")),
+                images(&|s: &StepInputs| &s.views[i].left),
+            ));
+            if self.stereo {
+                map.push((
+                    Value::from(format!("{IMAGE_PREFIX}{camera}_right")),
+                    images(&|s: &StepInputs| s.views[i].right.as_deref().unwrap_or_default()),
+                ));
             }
         }
+        let state: Vec<f32> = steps.iter().flat_map(|s| s.state.iter().copied()).collect();
         map.push((
             Value::from(STATE_KEY),
-            NdArray::from_f32(vec![step.state.len()], &step.state).to_value(),
+            NdArray::from_f32(lead(&[self.state_dim]), &state).to_value(),
         ));
         if let Some(seed) = seed {
             map.push((Value::from("seed"), Value::from(seed)));

@@ -3,6 +3,7 @@
 use rmpv::Value;
 use sp_policy::DiffusionPolicy;
 
+use crate::WireError;
 use crate::mapping::{ObservationMapping, STATE_KEY};
 
 /// The metadata map: policy name and variant, dimensions, horizon, the scheduler, the request
@@ -12,14 +13,18 @@ pub fn metadata(policy: &DiffusionPolicy, mapping: &ObservationMapping) -> Value
     let s = |v: &str| Value::from(v);
     let n = |v: usize| Value::from(v as u64);
     let [h, w] = mapping.image_size;
-    let scheduler = format!(
-        "{:?}-{}",
-        config.scheduler.kind, config.scheduler.inference_steps
-    )
-    .to_lowercase();
+    let scheduler = config.scheduler.label();
     Value::Map(vec![
         (s("policy"), s("stereopolicy")),
-        (s("variant"), s(&format!("{:?}", policy.variant()).to_lowercase())),
+        (
+            s("variant"),
+            s(serde_json::to_value(policy.variant())
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_string))
+                .unwrap_or_default()
+                .as_str()),
+        ),
+        (s("stereo_pairs"), Value::Boolean(mapping.stereo)),
         (s("action_dim"), n(config.action_dim)),
         (s("action_horizon"), n(config.action_steps)),
         (s("prediction_horizon"), n(config.horizon)),
@@ -43,9 +48,55 @@ pub fn metadata(policy: &DiffusionPolicy, mapping: &ObservationMapping) -> Value
         ),
         (s("image_size"), Value::Array(vec![n(h), n(w)])),
         (s("scheduler"), s(&scheduler)),
-        (
-            s("config"),
-            s(&serde_json::to_string(config).unwrap_or_default()),
-        ),
+        (s("config"), s(&serde_json::to_string(config).unwrap_or_default())),
     ])
+}
+
+/// What a client needs from the metadata: the mapping to write requests with, and To.
+pub fn client_mapping(meta: &Value) -> Result<(ObservationMapping, usize), WireError> {
+    let field = |key: &str| {
+        meta.as_map()
+            .and_then(|m| m.iter().find(|(k, _)| k.as_str() == Some(key)))
+            .map(|(_, v)| v)
+            .ok_or_else(|| WireError::Key {
+                key: key.into(),
+                reason: "is missing from the server's metadata".into(),
+            })
+    };
+    let number = |key: &str| -> Result<usize, WireError> {
+        field(key)?
+            .as_u64()
+            .map(|n| n as usize)
+            .ok_or_else(|| WireError::Key {
+                key: key.into(),
+                reason: "is not a number".into(),
+            })
+    };
+    let list = |key: &str| -> Result<Vec<Value>, WireError> {
+        field(key)?.as_array().cloned().ok_or_else(|| WireError::Key {
+            key: key.into(),
+            reason: "is not a list".into(),
+        })
+    };
+    let cameras = list("cameras")?
+        .iter()
+        .filter_map(|v| v.as_str().map(str::to_string))
+        .collect();
+    let size: Vec<usize> = list("image_size")?
+        .iter()
+        .filter_map(|v| v.as_u64().map(|n| n as usize))
+        .collect();
+    let [h, w] = size[..] else {
+        return Err(WireError::Key {
+            key: "image_size".into(),
+            reason: format!("is {size:?}, expected [H, W]"),
+        });
+    };
+    let mapping = ObservationMapping {
+        cameras,
+        image_size: [h, w],
+        stereo: field("stereo_pairs")?.as_bool().unwrap_or(false),
+        state_dim: number("state_dim")?,
+    };
+    Ok((mapping, number("obs_steps")?))
 }

@@ -213,11 +213,15 @@ impl NdArray {
     pub fn to_f32(&self) -> Option<Vec<f32>> {
         let chunks = self.data.chunks_exact(self.dtype.size());
         Some(match self.dtype {
-            Dtype::F32 => chunks.map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect(),
+            Dtype::F32 => chunks
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect(),
             Dtype::F64 => chunks
                 .map(|c| f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]) as f32)
                 .collect(),
-            Dtype::I32 => chunks.map(|c| i32::from_le_bytes([c[0], c[1], c[2], c[3]]) as f32).collect(),
+            Dtype::I32 => chunks
+                .map(|c| i32::from_le_bytes([c[0], c[1], c[2], c[3]]) as f32)
+                .collect(),
             Dtype::I64 => chunks
                 .map(|c| i64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]) as f32)
                 .collect(),
@@ -261,7 +265,13 @@ mod tests {
             (bin(b"dtype"), Value::from("<f4")),
             (bin(b"shape"), Value::Array(vec![Value::from(2)])),
         ]);
-        let error = NdArray::from_value(&value, "observation.state").map(|_| ()).unwrap_err().to_string();
-        assert!(error.contains("observation.state") && error.contains("needs 8"), "{error}");
+        let error = NdArray::from_value(&value, "observation.state")
+            .map(|_| ())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            error.contains("observation.state") && error.contains("needs 8"),
+            "{error}"
+        );
     }
 }

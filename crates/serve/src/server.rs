@@ -95,7 +95,11 @@ struct Shared {
 }
 
 /// Binds `config.host:config.port` and serves `policy` until the returned handle is dropped.
-pub fn spawn(policy: DiffusionPolicy, mapping: ObservationMapping, config: ServerConfig) -> Result<RunningServer, ServeError> {
+pub fn spawn(
+    policy: DiffusionPolicy,
+    mapping: ObservationMapping,
+    config: ServerConfig,
+) -> Result<RunningServer, ServeError> {
     let meta = msgpack::encode(&metadata(&policy, &mapping));
     let io = |what: String| move |source| ServeError::Io { what, source };
     let runtime = tokio::runtime::Builder::new_multi_thread()
@@ -165,23 +169,30 @@ async fn handle(stream: TcpStream, shared: Arc<Shared>) -> Result<(), ServeError
         return Ok(());
     }
     let api_key = shared.config.api_key.clone();
-    let authorize = move |request: &HttpRequest, response: HttpResponse| -> Result<HttpResponse, ErrorResponse> {
-        let Some(key) = &api_key else {
-            return Ok(response);
+    let authorize =
+        move |request: &HttpRequest, response: HttpResponse| -> Result<HttpResponse, ErrorResponse> {
+            let Some(key) = &api_key else {
+                return Ok(response);
+            };
+            let given = request
+                .headers()
+                .get("authorization")
+                .and_then(|v| v.to_str().ok());
+            if given == Some(format!("Api-Key {key}").as_str()) {
+                return Ok(response);
+            }
+            let mut refusal = ErrorResponse::new(Some(
+                "missing or wrong `Authorization: Api-Key <key>` header".into(),
+            ));
+            *refusal.status_mut() = tungstenite::http::StatusCode::UNAUTHORIZED;
+            Err(refusal)
         };
-        let given = request.headers().get("authorization").and_then(|v| v.to_str().ok());
-        if given == Some(format!("Api-Key {key}").as_str()) {
-            return Ok(response);
-        }
-        let mut refusal = ErrorResponse::new(Some("missing or wrong `Authorization: Api-Key <key>` header".into()));
-        *refusal.status_mut() = tungstenite::http::StatusCode::UNAUTHORIZED;
-        Err(refusal)
-    };
     let limit = shared.config.max_message_bytes;
     let ws_config = WebSocketConfig::default()
         .max_message_size(Some(limit))
         .max_frame_size(Some(limit));
-    let mut socket = tokio_tungstenite::accept_hdr_async_with_config(stream, authorize, Some(ws_config)).await?;
+    let mut socket =
+        tokio_tungstenite::accept_hdr_async_with_config(stream, authorize, Some(ws_config)).await?;
     let connection = shared.connections.fetch_add(1, Ordering::Relaxed);
     let mut rng = ChaCha8Rng::seed_from_u64(shared.config.seed);
     rng.set_stream(connection);
@@ -196,7 +207,12 @@ async fn handle(stream: TcpStream, shared: Arc<Shared>) -> Result<(), ServeError
             Ok(Message::Close(_)) => break,
             Ok(Message::Ping(_) | Message::Pong(_) | Message::Frame(_)) => continue,
             Ok(Message::Text(_)) => {
-                return refuse(&mut socket, CloseCode::Unsupported, "send msgpack maps as binary frames, not text").await;
+                return refuse(
+                    &mut socket,
+                    CloseCode::Unsupported,
+                    "send msgpack maps as binary frames, not text",
+                )
+                .await;
             }
             Err(tungstenite::Error::Capacity(e)) => {
                 let reason = format!("{e} (the server's limit is {limit} bytes; see --max-message-mib)");
@@ -211,8 +227,11 @@ async fn handle(stream: TcpStream, shared: Arc<Shared>) -> Result<(), ServeError
                 history.clear();
                 Value::Map(vec![(Value::from("reset"), Value::Boolean(true))])
             }
-            Ok(Request::Infer { step, seed }) => {
-                history.push(step);
+            Ok(Request::Infer { steps, seed }) => {
+                if steps.len() > 1 {
+                    history.clear();
+                }
+                steps.into_iter().for_each(|step| history.push(step));
                 let request_rng = seed.map(ChaCha8Rng::seed_from_u64);
                 let used = request_rng.unwrap_or_else(|| rng.clone());
                 let (result, advanced) = shared.queue.infer(history.clone(), used).await?;
@@ -221,7 +240,9 @@ async fn handle(stream: TcpStream, shared: Arc<Shared>) -> Result<(), ServeError
                 }
                 match result {
                     Ok(inference) => reply_map(&inference.actions, inference.infer_ms, previous_total_ms),
-                    Err(e) => return refuse(&mut socket, CloseCode::Error, &format!("inference failed: {e}")).await,
+                    Err(e) => {
+                        return refuse(&mut socket, CloseCode::Error, &format!("inference failed: {e}")).await;
+                    }
                 }
             }
         };

@@ -19,16 +19,24 @@ const SIZE: [usize; 2] = [40, 40];
 fn tiny(encoder: EncoderConfig, device: &Device) -> DiffusionPolicy {
     let mut config = PolicyConfig::new(encoder, 3, 2, UnetPreset::CpuSmall);
     config.down_dims = vec![16, 32];
-    DiffusionPolicy::new(config, LinearNormalizer::identity(3), LinearNormalizer::identity(2), device)
-        .unwrap()
-        .with_scheduler(SchedulerConfig::ddim(2))
-        .unwrap()
+    DiffusionPolicy::new(
+        config,
+        LinearNormalizer::identity(3),
+        LinearNormalizer::identity(2),
+        device,
+    )
+    .unwrap()
+    .with_scheduler(SchedulerConfig::ddim(2))
+    .unwrap()
 }
 
 fn stereo_policy() -> DiffusionPolicy {
     let device = Device::flex();
     device.seed(5);
-    tiny(EncoderConfig::preset(EncoderVariant::Stereo, EncoderPreset::CpuSmall, 1, SIZE), &device)
+    tiny(
+        EncoderConfig::preset(EncoderVariant::Stereo, EncoderPreset::CpuSmall, 1, SIZE),
+        &device,
+    )
 }
 
 fn cameras() -> Vec<String> {
@@ -44,7 +52,11 @@ fn config(port_seed: u64) -> ServerConfig {
 }
 
 fn random_step(rng: &mut ChaCha8Rng) -> StepInputs {
-    let mut image = || (0..SIZE[0] * SIZE[1] * 3).map(|_| rng.random::<u8>()).collect::<Vec<u8>>();
+    let mut image = || {
+        (0..SIZE[0] * SIZE[1] * 3)
+            .map(|_| rng.random::<u8>())
+            .collect::<Vec<u8>>()
+    };
     let (left, right) = (image(), image());
     StepInputs {
         views: vec![ViewImages {
@@ -60,7 +72,12 @@ fn local(policy: &DiffusionPolicy, history: &ObsHistory, rng: &mut ChaCha8Rng) -
 }
 
 fn field<'a>(map: &'a Value, key: &str) -> &'a Value {
-    &map.as_map().unwrap().iter().find(|(k, _)| k.as_str() == Some(key)).unwrap().1
+    &map.as_map()
+        .unwrap()
+        .iter()
+        .find(|(k, _)| k.as_str() == Some(key))
+        .unwrap()
+        .1
 }
 
 /// (H, W, 3) -> (2H, 2W, 3) by repeating pixels: bilinear halving gives the original back.
@@ -101,39 +118,75 @@ fn a_round_trip_returns_what_the_policy_computes_locally() {
     assert_eq!(field(meta, "action_dim").as_u64(), Some(2));
     assert_eq!(field(meta, "action_horizon").as_u64(), Some(8));
     assert_eq!(field(meta, "variant").as_str(), Some("stereo"));
-    let keys: Vec<&str> = field(meta, "image_keys").as_array().unwrap().iter().filter_map(Value::as_str).collect();
-    assert_eq!(keys, ["observation.images.front_left", "observation.images.front_right"]);
+    let keys: Vec<&str> = field(meta, "image_keys")
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(Value::as_str)
+        .collect();
+    assert_eq!(
+        keys,
+        ["observation.images.front_left", "observation.images.front_right"]
+    );
 
     let mut rng = ChaCha8Rng::seed_from_u64(1);
-    let (a, b, c) = (random_step(&mut rng), random_step(&mut rng), random_step(&mut rng));
+    let (a, b, c) = (
+        random_step(&mut rng),
+        random_step(&mut rng),
+        random_step(&mut rng),
+    );
     let mut history = ObsHistory::new(2);
 
     // No seed: the connection's own noise stream (server seed 3, first connection: stream 0).
     history.push(a.clone());
     let mut stream = ChaCha8Rng::seed_from_u64(3);
     stream.set_stream(0);
-    let reply = client.infer(&mapping.message(&a, None)).unwrap();
+    let reply = client
+        .infer(&mapping.message(std::slice::from_ref(&a), None))
+        .unwrap();
     assert_eq!(reply.actions, local(&reference, &history, &mut stream));
     assert_eq!(reply.actions.len(), 8);
 
     // The server keeps the history: the second step sees [a, b].
     history.push(b.clone());
-    let reply = client.infer(&mapping.message(&b, Some(11))).unwrap();
-    assert_eq!(reply.actions, local(&reference, &history, &mut ChaCha8Rng::seed_from_u64(11)));
+    let reply = client
+        .infer(&mapping.message(std::slice::from_ref(&b), Some(11)))
+        .unwrap();
+    assert_eq!(
+        reply.actions,
+        local(&reference, &history, &mut ChaCha8Rng::seed_from_u64(11))
+    );
     assert!(reply.infer_ms > 0.0);
+
+    // A stacked history (T, H, W, 3) / (T, Ds) replaces the connection's: [c, a] from scratch.
+    let stacked = mapping.message(&[c.clone(), a.clone()], Some(13));
+    let mut replaced = ObsHistory::new(2);
+    replaced.push(c.clone());
+    replaced.push(a.clone());
+    let reply = client.infer(&stacked).unwrap();
+    assert_eq!(
+        reply.actions,
+        local(&reference, &replaced, &mut ChaCha8Rng::seed_from_u64(13))
+    );
 
     // Reset clears it: the next step fills the history alone.
     client.reset().unwrap();
     history.clear();
     history.push(c.clone());
     let expected = local(&reference, &history, &mut ChaCha8Rng::seed_from_u64(12));
-    assert_eq!(client.infer(&mapping.message(&c, Some(12))).unwrap().actions, expected);
+    assert_eq!(
+        client
+            .infer(&mapping.message(std::slice::from_ref(&c), Some(12)))
+            .unwrap()
+            .actions,
+        expected
+    );
 
     // The same observation as one side-by-side frame, and at twice the size (resized back).
     for (key_images, size) in [(false, SIZE), (true, [2 * SIZE[0], 2 * SIZE[1]])] {
         client.reset().unwrap();
         let (left, right) = (&c.views[0].left, c.views[0].right.as_ref().unwrap());
-        let mut message = mapping.message(&c, Some(12));
+        let mut message = mapping.message(std::slice::from_ref(&c), Some(12));
         remove(&mut message, "observation.images.front_left");
         remove(&mut message, "observation.images.front_right");
         if key_images {
@@ -152,7 +205,11 @@ fn a_round_trip_returns_what_the_policy_computes_locally() {
                 NdArray::from_u8(vec![SIZE[0], 2 * SIZE[1], 3], pair).to_value(),
             );
         }
-        assert_eq!(client.infer(&message).unwrap().actions, expected, "resized: {key_images}");
+        assert_eq!(
+            client.infer(&message).unwrap().actions,
+            expected,
+            "resized: {key_images}"
+        );
     }
 }
 
@@ -168,7 +225,6 @@ fn error_for(url: &str, bytes: Vec<u8>) -> String {
     assert!(client.receive().is_err());
     error
 }
-
 
 #[test]
 fn bad_input_gets_an_error_naming_the_key_and_other_clients_are_still_served() {
@@ -186,7 +242,7 @@ fn bad_input_gets_an_error_naming_the_key_and_other_clients_are_still_served() {
     let url = format!("ws://{}", server.addr);
     let mut good = PolicyClient::connect(&url, None).unwrap();
     let step = random_step(&mut ChaCha8Rng::seed_from_u64(2));
-    let good_message = mapping.message(&step, Some(1));
+    let good_message = mapping.message(std::slice::from_ref(&step), Some(1));
     let expected = good.infer(&good_message).unwrap();
 
     let with = |key: &str, value: Value| {
@@ -203,31 +259,78 @@ fn bad_input_gets_an_error_naming_the_key_and_other_clients_are_still_served() {
     let cases: Vec<(&str, Vec<u8>, &[&str])> = vec![
         ("truncated", vec![0x92, 0x01], &["not valid msgpack"]),
         ("trailing bytes", vec![0x80, 0x01], &["1 bytes follow"]),
-        ("not a map", encode(&Value::Array(vec![Value::from(1)])), &["must be a msgpack map"]),
+        (
+            "not a map",
+            encode(&Value::Array(vec![Value::from(1)])),
+            &["must be a msgpack map"],
+        ),
         (
             "float image",
-            with(LEFT, NdArray::from_f32(vec![SIZE[0], SIZE[1], 3], &vec![0.0; SIZE[0] * SIZE[1] * 3]).to_value()),
+            with(
+                LEFT,
+                NdArray::from_f32(vec![SIZE[0], SIZE[1], 3], &vec![0.0; SIZE[0] * SIZE[1] * 3]).to_value(),
+            ),
             &[LEFT, "uint8"],
         ),
         (
             "four channels",
-            with(LEFT, NdArray::from_u8(vec![SIZE[0], SIZE[1], 4], vec![0; SIZE[0] * SIZE[1] * 4]).to_value()),
+            with(
+                LEFT,
+                NdArray::from_u8(vec![SIZE[0], SIZE[1], 4], vec![0; SIZE[0] * SIZE[1] * 4]).to_value(),
+            ),
             &[LEFT, "shape"],
         ),
-        ("missing right", without(&["observation.images.front_right"]), &["observation.images.front_right", "missing"]),
-        ("missing camera", without(&[LEFT, "observation.images.front_right"]), &[LEFT, "camera `front`"]),
-        ("short state", with("observation.state", NdArray::from_f32(vec![2], &[0.0, 1.0]).to_value()), &["observation.state", "2 values"]),
-        ("NaN state", with("observation.state", NdArray::from_f32(vec![3], &[0.0, f32::NAN, 1.0]).to_value()), &["observation.state", "not finite"]),
+        (
+            "missing right",
+            without(&["observation.images.front_right"]),
+            &["observation.images.front_right", "missing"],
+        ),
+        (
+            "missing camera",
+            without(&[LEFT, "observation.images.front_right"]),
+            &[LEFT, "camera `front`"],
+        ),
+        (
+            "short state",
+            with(
+                "observation.state",
+                NdArray::from_f32(vec![2], &[0.0, 1.0]).to_value(),
+            ),
+            &["observation.state", "2 values"],
+        ),
+        (
+            "NaN state",
+            with(
+                "observation.state",
+                NdArray::from_f32(vec![3], &[0.0, f32::NAN, 1.0]).to_value(),
+            ),
+            &["observation.state", "not finite"],
+        ),
         ("bad seed", with("seed", Value::from("seven")), &["seed"]),
+        (
+            "frames disagree",
+            with(
+                "observation.state",
+                NdArray::from_f32(vec![2, 3], &[0.0; 6]).to_value(),
+            ),
+            &["has 1 frames but `observation.state` has 2"],
+        ),
         ("oversize", vec![0u8; 200_000], &["limit is 100000 bytes"]),
     ];
     for (name, bytes, needles) in cases {
         let error = error_for(&url, bytes);
         for needle in needles {
-            assert!(error.contains(needle), "{name}: `{error}` should mention `{needle}`");
+            assert!(
+                error.contains(needle),
+                "{name}: `{error}` should mention `{needle}`"
+            );
         }
         // The well-behaved client is still served, with the same answer.
-        assert_eq!(good.infer(&good_message).unwrap().actions, expected.actions, "after {name}");
+        assert_eq!(
+            good.infer(&good_message).unwrap().actions,
+            expected.actions,
+            "after {name}"
+        );
     }
 
     // A text frame instead of binary msgpack.
@@ -239,10 +342,14 @@ fn bad_input_gets_an_error_naming_the_key_and_other_clients_are_still_served() {
 
     // GET /healthz answers 200 on the same port.
     let mut tcp = std::net::TcpStream::connect(server.addr).unwrap();
-    tcp.write_all(b"GET /healthz HTTP/1.1\r\nHost: localhost\r\n\r\n").unwrap();
+    tcp.write_all(b"GET /healthz HTTP/1.1\r\nHost: localhost\r\n\r\n")
+        .unwrap();
     let mut response = String::new();
     tcp.read_to_string(&mut response).unwrap();
-    assert!(response.starts_with("HTTP/1.1 200") && response.ends_with("OK"), "{response}");
+    assert!(
+        response.starts_with("HTTP/1.1 200") && response.ends_with("OK"),
+        "{response}"
+    );
     assert_eq!(good.infer(&good_message).unwrap().actions, expected.actions);
 }
 
@@ -309,7 +416,9 @@ fn eight_concurrent_clients_lose_no_request_and_get_their_own_replies() {
                     let k = i % DISTINCT;
                     // A reset before each request: every reply depends on this request only.
                     client.reset().unwrap();
-                    let reply = client.infer(&mapping.message(&request(c, k), Some(seed(c, k)))).unwrap();
+                    let reply = client
+                        .infer(&mapping.message(&[request(c, k)], Some(seed(c, k))))
+                        .unwrap();
                     assert_eq!(reply.actions, expected[k], "client {c} request {i}");
                     answered += 1;
                 }

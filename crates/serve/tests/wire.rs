@@ -11,7 +11,12 @@ fn fixture(name: &str) -> Vec<u8> {
 }
 
 fn field<'a>(map: &'a Value, key: &str) -> &'a Value {
-    &map.as_map().unwrap().iter().find(|(k, _)| k.as_str() == Some(key)).unwrap().1
+    &map.as_map()
+        .unwrap()
+        .iter()
+        .find(|(k, _)| k.as_str() == Some(key))
+        .unwrap()
+        .1
 }
 
 #[test]
@@ -20,8 +25,13 @@ fn a_python_client_request_decodes_to_the_arrays_it_was_made_from() {
     let message = rmpv::decode::read_value(&mut &bytes[..]).unwrap();
 
     // Array keys are binary in openpi's layout, and the scalar is an __npgeneric__.
-    let scalar = NdArray::from_value(field(&message, "gripper_scalar"), "gripper_scalar").unwrap().unwrap();
-    assert_eq!((scalar.dtype, scalar.shape.clone(), scalar.to_f32()), (Dtype::F32, vec![], Some(vec![0.25])));
+    let scalar = NdArray::from_value(field(&message, "gripper_scalar"), "gripper_scalar")
+        .unwrap()
+        .unwrap();
+    assert_eq!(
+        (scalar.dtype, scalar.shape.clone(), scalar.to_f32()),
+        (Dtype::F32, vec![], Some(vec![0.25]))
+    );
 
     let mapping = ObservationMapping {
         cameras: vec!["front".into()],
@@ -29,9 +39,11 @@ fn a_python_client_request_decodes_to_the_arrays_it_was_made_from() {
         stereo: true,
         state_dim: 10,
     };
-    let Request::Infer { step, seed } = mapping.parse(&message).unwrap() else {
+    let Request::Infer { steps, seed } = mapping.parse(&message).unwrap() else {
         panic!("an observation was read as a reset");
     };
+    assert_eq!(steps.len(), 1, "one frame, not a stacked history");
+    let step = &steps[0];
     assert_eq!(seed, Some(7));
     let left: Vec<u8> = (0..72).map(|i| i as u8).collect();
     let right: Vec<u8> = (0..72).map(|i| ((i * 3) % 256) as u8).collect();

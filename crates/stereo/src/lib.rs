@@ -7,10 +7,12 @@
 
 pub mod attention;
 pub mod layer;
+pub mod position;
 pub mod rope;
 pub mod transformer;
 
 pub use attention::Attention;
 pub use layer::StereoLayer;
+pub use position::sincos_2d;
 pub use rope::{Rope2d, grid_positions};
 pub use transformer::{Readout, StereoTransformer, StereoTransformerConfig};

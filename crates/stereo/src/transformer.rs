@@ -34,6 +34,10 @@ pub struct StereoTransformerConfig {
     pub rope_base: f64,
     /// Also rotate self-attention queries and keys.
     pub rope_in_self_attention: bool,
+    /// Add fixed 2D sine-cosine embeddings of the grid position to the tokens of both images
+    /// (see [`crate::position`]); `dim` must then be a multiple of 4.
+    #[serde(default)]
+    pub absolute_positions: bool,
 }
 
 impl StereoTransformerConfig {
@@ -49,6 +53,7 @@ impl StereoTransformerConfig {
             readout: Readout::Cls,
             rope_base: 100.0,
             rope_in_self_attention: false,
+            absolute_positions: false,
         }
     }
 
@@ -122,6 +127,10 @@ impl StereoTransformer {
         // (B, C, h, w) -> (B, h*w, C), row-major tokens
         let tokens = |x: Tensor<4>| self.token_mlp.forward(x.reshape([b, c, h * w]).swap_dims(1, 2));
         let (mut l, mut r) = (tokens(left), tokens(right));
+        if self.config.absolute_positions {
+            let pe = crate::sincos_2d(h, w, self.config.dim, &device).unsqueeze::<3>();
+            (l, r) = (l + pe.clone(), r + pe);
+        }
         let grid = grid_positions(h, w);
         let mut left_positions = grid.clone();
         if let Some(cls) = &self.cls {

@@ -156,6 +156,42 @@ impl SchedulerConfig {
         }
     }
 
+    /// The sampler as people name it: `ddpm-100`, `ddim-16`.
+    pub fn label(&self) -> String {
+        let kind = match self.kind {
+            SchedulerKind::Ddpm => "ddpm",
+            SchedulerKind::Ddim => "ddim",
+        };
+        format!("{kind}-{}", self.inference_steps)
+    }
+
+    /// Reads a [`Self::label`]: `ddpm` (its 100 steps), `ddpm-N` or `ddim-N`, over the default
+    /// training schedule.
+    pub fn from_label(label: &str) -> Result<Self, DiffusionError> {
+        let bad = || {
+            DiffusionError::config(
+                "scheduler",
+                format!("`{label}`: expected ddpm, ddpm-N or ddim-N (e.g. ddim-8)"),
+            )
+        };
+        let (kind, steps) = label.split_once('-').unwrap_or((label, ""));
+        let steps = if steps.is_empty() && kind == "ddpm" {
+            default_train_timesteps()
+        } else {
+            steps.parse().map_err(|_| bad())?
+        };
+        let config = match kind {
+            "ddpm" => Self {
+                inference_steps: steps,
+                ..Self::ddpm()
+            },
+            "ddim" => Self::ddim(steps),
+            _ => return Err(bad()),
+        };
+        config.validate()?;
+        Ok(config)
+    }
+
     /// Refuses settings that cannot run, naming the field.
     pub fn validate(&self) -> Result<(), DiffusionError> {
         if self.num_train_timesteps < 2 {
@@ -282,6 +318,12 @@ mod tests {
 
     #[test]
     fn refuses_bad_inference_steps() {
+        assert_eq!(
+            SchedulerConfig::from_label("ddim-8").unwrap(),
+            SchedulerConfig::ddim(8)
+        );
+        assert_eq!(SchedulerConfig::from_label("ddpm").unwrap().label(), "ddpm-100");
+        assert!(SchedulerConfig::from_label("euler-3").is_err());
         let err = SchedulerConfig::ddim(0).validate().unwrap_err().to_string();
         assert!(err.contains("inference_steps"), "{err}");
         let err = SchedulerConfig::ddim(101).validate().unwrap_err().to_string();

@@ -1,8 +1,8 @@
 """Drive `stereopolicy serve` from Python with openpi's own client, unchanged.
 
-    pip install openpi-client==0.1.2        # brings msgpack, numpy<2, websockets
+    pip install openpi-client==0.1.2 typing_extensions   # 0.1.2 imports typing_extensions without declaring it
     stereopolicy serve --checkpoint out/demo/stereo/checkpoint &
-    python examples/openpi_client.py --port 8000
+    python examples/drive_with_openpi_client.py --port 8000
 
 Request keys (see crates/serve/src/mapping.rs): for each camera view V, either
 `observation/images/V_left` and `observation/images/V_right` (uint8 HxWx3), or one side-by-side
