@@ -57,6 +57,24 @@ enum BenchWhat {
         #[arg(long, value_delimiter = ',', default_value = "stereo,rgb,multi-view", value_parser = kebab::<EncoderVariant>)]
         variants: Vec<EncoderVariant>,
     },
+    /// Inference latency in the paper's setup (2 stereo views of 84x84, batch 1, Da 7):
+    /// encoding, one denoising step, end to end with DDPM-100 / DDIM-16 / DDIM-8.
+    Latency {
+        #[arg(long, value_delimiter = ',', default_value = "rgb,stereo", value_parser = kebab::<EncoderVariant>)]
+        variants: Vec<EncoderVariant>,
+        #[arg(long, default_value = "paper", value_parser = kebab::<EncoderPreset>)]
+        preset: EncoderPreset,
+        #[arg(long, num_args = 2, value_names = ["H", "W"], default_values_t = [84, 84])]
+        image_size: Vec<usize>,
+        #[arg(long, default_value_t = 10)]
+        repeats: usize,
+        /// Python interpreter with torch: also run bench/policy_pytorch.py and print the ratio.
+        #[arg(long)]
+        pytorch: Option<PathBuf>,
+        /// Also write the rows as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// Round-trip latency of `serve` on loopback with 1 and more concurrent clients.
     Serve {
         /// A checkpoint to serve; without one, an untrained cpu-small StereoPolicy-DP at 64x64.
@@ -72,8 +90,8 @@ enum BenchWhat {
     },
 }
 
-/// Median wall time in milliseconds of `repeats` calls after one warm-up.
-fn median_ms(repeats: usize, mut f: impl FnMut()) -> f64 {
+/// (median, p90) wall time in milliseconds of `repeats` calls after one warm-up.
+pub fn timed(repeats: usize, mut f: impl FnMut()) -> (f64, f64) {
     f();
     let mut times: Vec<f64> = (0..repeats.max(1))
         .map(|_| {
@@ -83,11 +101,32 @@ fn median_ms(repeats: usize, mut f: impl FnMut()) -> f64 {
         })
         .collect();
     times.sort_by(f64::total_cmp);
-    times[times.len() / 2]
+    let at = |q: f64| times[((times.len() - 1) as f64 * q).round() as usize];
+    (at(0.5), at(0.9))
+}
+
+/// Median wall time in milliseconds of `repeats` calls after one warm-up.
+fn median_ms(repeats: usize, f: impl FnMut()) -> f64 {
+    timed(repeats, f).0
 }
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     match args.what {
+        BenchWhat::Latency {
+            variants,
+            preset,
+            image_size,
+            repeats,
+            pytorch,
+            json,
+        } => crate::bench_latency::bench_latency(
+            &variants,
+            preset,
+            [image_size[0], image_size[1]],
+            repeats,
+            pytorch,
+            json,
+        ),
         BenchWhat::Serve {
             checkpoint,
             schedulers,
@@ -278,18 +317,32 @@ fn run_pytorch(
     cond_dim: usize,
     repeats: usize,
 ) -> anyhow::Result<Value> {
-    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../bench/unet_pytorch.py");
     let preset = serde_json::to_value(preset)?;
+    let (action_dim, cond_dim, repeats) = (action_dim.to_string(), cond_dim.to_string(), repeats.to_string());
+    run_peer(
+        python,
+        "unet_pytorch.py",
+        &[
+            "--preset",
+            preset.as_str().unwrap_or("cpu-small"),
+            "--action-dim",
+            &action_dim,
+            "--cond-dim",
+            &cond_dim,
+            "--repeats",
+            &repeats,
+        ],
+    )
+}
+
+/// Runs `bench/<script>` with `python` and parses the JSON object on its last output line.
+pub fn run_peer(python: &PathBuf, script: &str, args: &[&str]) -> anyhow::Result<Value> {
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../bench")
+        .join(script);
     let output = Command::new(python)
         .arg(&script)
-        .args(["--preset", preset.as_str().unwrap_or("cpu-small")])
-        .args([
-            "--action-dim",
-            &action_dim.to_string(),
-            "--cond-dim",
-            &cond_dim.to_string(),
-        ])
-        .args(["--repeats", &repeats.to_string()])
+        .args(args)
         .output()
         .with_context(|| format!("running {} {}", python.display(), script.display()))?;
     if !output.status.success() {

@@ -2,6 +2,7 @@
 
 mod args;
 mod bench;
+mod bench_latency;
 mod bench_serve;
 mod collect;
 mod demo;

@@ -211,6 +211,12 @@ impl DiffusionPolicy {
         Ok(per_step.reshape([b, to * width]))
     }
 
+    /// The UNet's global condition for observations in data units, as sampling computes it
+    /// (center crops): obs (B, To, ...) -> (B, To*(F + Ds)). Benchmarks time encoding with it.
+    pub fn global_condition(&self, obs: &ObsBatch) -> Result<Tensor<2>, PolicyError> {
+        self.condition(obs, None)
+    }
+
     /// The encoder variant of this policy.
     pub fn variant(&self) -> EncoderVariant {
         match &self.config.encoder {

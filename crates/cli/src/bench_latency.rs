@@ -1,0 +1,210 @@
+//! `stereopolicy bench latency`: inference latency in the paper's setup (table 4): batch 1,
+//! To 2, T 16, Da 7, one external and one wrist stereo view at 84x84, `paper` presets. Rows:
+//! observation encoding, one denoising step (UNet forward with the FiLM condition cached), and
+//! end to end with DDPM-100, DDIM-16 and DDIM-8; median and p90 after one warm-up. With
+//! `--pytorch PYTHON`, bench/policy_pytorch.py measures the same rows on the same machine and
+//! the table gains the PyTorch column and the ratio.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+
+use crate::bench::{run_peer, timed};
+use burn::prelude::*;
+use burn::tensor::Distribution;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde_json::{Value, json};
+use sp_diffusion::{SchedulerConfig, UnetPreset, standard_normal};
+use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant};
+use sp_policy::{DiffusionPolicy, LinearNormalizer, ObsBatch, PolicyConfig, ViewFrames, count_params};
+
+const STATE_DIM: usize = 10;
+const ACTION_DIM: usize = 7;
+const VIEWS: usize = 2;
+
+fn observation(size: [usize; 2], device: &Device) -> ObsBatch {
+    let image = || {
+        Tensor::<5>::random(
+            [1, 2, 3, size[0], size[1]],
+            Distribution::Uniform(-1.0, 1.0),
+            device,
+        )
+    };
+    ObsBatch {
+        views: (0..VIEWS)
+            .map(|_| ViewFrames {
+                left: image(),
+                right: Some(image()),
+            })
+            .collect(),
+        state: Tensor::random([1, 2, STATE_DIM], Distribution::Uniform(-1.0, 1.0), device),
+    }
+}
+
+/// One row of the table: (key as the PyTorch peer names it, label, median, p90).
+type Row = (String, String, f64, f64);
+
+fn measure(
+    variant: EncoderVariant,
+    preset: EncoderPreset,
+    size: [usize; 2],
+    repeats: usize,
+) -> anyhow::Result<(Vec<Row>, Value)> {
+    let device = Device::flex();
+    let encoder = EncoderConfig::preset(variant, preset, VIEWS, size);
+    let unet_preset = match preset {
+        EncoderPreset::Paper => UnetPreset::Paper,
+        EncoderPreset::CpuSmall => UnetPreset::CpuSmall,
+    };
+    let config = PolicyConfig::new(encoder, STATE_DIM, ACTION_DIM, unet_preset);
+    let policy = DiffusionPolicy::new(
+        config,
+        LinearNormalizer::identity(STATE_DIM),
+        LinearNormalizer::identity(ACTION_DIM),
+        &device,
+    )?;
+    let obs = observation(size, &device);
+    let name = serde_json::to_value(variant)?
+        .as_str()
+        .unwrap_or_default()
+        .to_string();
+    let mut rows = Vec::new();
+    let mut row = |key: &str, label: &str, (median, p90): (f64, f64)| {
+        rows.push((format!("{name}/{key}"), format!("{name}: {label}"), median, p90));
+    };
+    let cond = policy.global_condition(&obs)?;
+    row(
+        "encode",
+        "observation encoding",
+        timed(repeats, || {
+            let _ = policy.global_condition(&obs).map(|c| c.into_data());
+        }),
+    );
+    let cache = policy.unet.prepare_condition(cond);
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let x = standard_normal([1, 16, ACTION_DIM], &device, &mut rng);
+    let t = Tensor::<1>::from_floats([50.0], &device);
+    row(
+        "step",
+        "one denoising step",
+        timed(repeats, || {
+            let _ = policy
+                .unet
+                .forward_cached(x.clone(), t.clone(), &cache)
+                .into_data();
+        }),
+    );
+    for (key, scheduler, n) in [
+        ("ddpm-100", SchedulerConfig::ddpm(), (repeats / 5).max(3)),
+        ("ddim-16", SchedulerConfig::ddim(16), repeats),
+        ("ddim-8", SchedulerConfig::ddim(8), repeats),
+    ] {
+        let sampler = policy.clone().with_scheduler(scheduler)?;
+        row(
+            key,
+            &format!("end to end, {key}"),
+            timed(n, || {
+                let _ = sampler.sample(&obs, &mut rng).map(|a| a.into_data());
+            }),
+        );
+    }
+    let counts = count_params(&policy);
+    Ok((rows, serde_json::to_value(counts)?))
+}
+
+pub fn bench_latency(
+    variants: &[EncoderVariant],
+    preset: EncoderPreset,
+    size: [usize; 2],
+    repeats: usize,
+    pytorch: Option<PathBuf>,
+    json_out: Option<PathBuf>,
+) -> anyhow::Result<()> {
+    println!(
+        "inference latency: batch 1, To 2, T 16, Da {ACTION_DIM}, {VIEWS} stereo views of {}x{}, preset {preset:?}; burn Flex on CPU, {} threads available",
+        size[0],
+        size[1],
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    );
+    let mut rows = Vec::new();
+    let mut params = serde_json::Map::new();
+    for &variant in variants {
+        let (r, p) = measure(variant, preset, size, repeats)?;
+        rows.extend(r);
+        params.insert(
+            serde_json::to_value(variant)?
+                .as_str()
+                .unwrap_or_default()
+                .to_string(),
+            p,
+        );
+    }
+    let reference = match &pytorch {
+        Some(python) => Some(run_pytorch(python, variants, preset, size, repeats)?),
+        None => None,
+    };
+    match &reference {
+        Some(py) => {
+            println!(
+                "| measurement | burn median ms | burn p90 ms | PyTorch median ms | burn / PyTorch |\n|---|---|---|---|---|"
+            );
+            for (key, label, median, p90) in &rows {
+                let theirs = py["ms"][key].as_f64().unwrap_or(f64::NAN);
+                println!(
+                    "| {label} | {median:.1} | {p90:.1} | {theirs:.1} | {:.2} |",
+                    median / theirs
+                );
+            }
+            println!(
+                "(PyTorch {} on {} threads; parameters ours {} / theirs {})",
+                py["torch"],
+                py["threads"],
+                Value::Object(params.clone()),
+                py["params"]
+            );
+        }
+        None => {
+            println!("| measurement | median ms | p90 ms |\n|---|---|---|");
+            for (_, label, median, p90) in &rows {
+                println!("| {label} | {median:.1} | {p90:.1} |");
+            }
+        }
+    }
+    if let Some(path) = json_out {
+        let ours: serde_json::Map<String, Value> = rows
+            .iter()
+            .map(|(k, _, m, p)| (k.clone(), json!({"median_ms": m, "p90_ms": p})))
+            .collect();
+        let report = json!({"burn": ours, "params": params, "pytorch": reference});
+        std::fs::write(&path, serde_json::to_string_pretty(&report)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}
+
+fn run_pytorch(
+    python: &PathBuf,
+    variants: &[EncoderVariant],
+    preset: EncoderPreset,
+    size: [usize; 2],
+    repeats: usize,
+) -> anyhow::Result<Value> {
+    let names: Vec<String> = variants
+        .iter()
+        .filter_map(|v| {
+            serde_json::to_value(v)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_string))
+        })
+        .collect();
+    if preset != EncoderPreset::Paper || size != [84, 84] {
+        bail!("the PyTorch peer measures the paper setup only (--preset paper, 84x84 images)");
+    }
+    let repeats = repeats.to_string();
+    run_peer(
+        python,
+        "policy_pytorch.py",
+        &["latency", "--variants", &names.join(","), "--repeats", &repeats],
+    )
+}
