@@ -241,7 +241,8 @@ async fn handle(stream: TcpStream, shared: Arc<Shared>) -> Result<(), ServeError
                 match result {
                     Ok(inference) => reply_map(&inference.actions, inference.infer_ms, previous_total_ms),
                     Err(e) => {
-                        return refuse(&mut socket, CloseCode::Error, &format!("inference failed: {e}")).await;
+                        return refuse(&mut socket, CloseCode::Error, &format!("inference failed: {e}"))
+                            .await;
                     }
                 }
             }
