@@ -36,13 +36,16 @@ class BasicBlock(nn.Module):
 
 
 class ResNet18(nn.Module):
-    def __init__(self):
+    """torchvision's ResNet18 layout; `base_width` 64 is torchvision's (ours: ResNet18Config)."""
+
+    def __init__(self, base_width=64):
         super().__init__()
-        self.conv1 = nn.Conv2d(3, 64, 7, 2, 3, bias=False)
-        self.bn1 = gn(64)
+        self.conv1 = nn.Conv2d(3, base_width, 7, 2, 3, bias=False)
+        self.bn1 = gn(base_width)
         self.maxpool = nn.MaxPool2d(3, 2, 1)
-        widths = [64, 128, 256, 512]
-        c_in = 64
+        widths = [m * base_width for m in (1, 2, 4, 8)]
+        self.stage_channels = widths
+        c_in = base_width
         for i, c in enumerate(widths):
             stride = 1 if i == 0 else 2
             setattr(self, f"layer{i + 1}", nn.Sequential(BasicBlock(c_in, c, stride), BasicBlock(c, c, 1)))

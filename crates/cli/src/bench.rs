@@ -206,7 +206,7 @@ fn bench_train_step(
         let actions = Tensor::<3>::random([batch, 16, 10], Distribution::Uniform(-1.0, 1.0), &device);
         let params = policy.num_params();
         let mut step = || -> anyhow::Result<()> {
-            let loss = policy.loss(&obs, actions.clone(), &mut rng)?;
+            let loss = policy.loss(&obs, actions.clone(), 1, &mut rng)?;
             let grads = GradientsParams::from_grads(loss.backward(), &policy);
             policy = optimizer.step(1e-4, policy.clone(), grads);
             let _ = policy.unet.final_conv.weight.val().into_data();

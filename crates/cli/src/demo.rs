@@ -28,6 +28,9 @@ pub struct DemoArgs {
     pub steps: usize,
     #[arg(long, default_value_t = 32)]
     pub batch_size: usize,
+    /// Noise draws per observation in each training loss.
+    #[arg(long, default_value_t = 1)]
+    pub noise_samples: usize,
     /// Held-out evaluation episodes per method.
     #[arg(long, default_value_t = 50)]
     pub eval_episodes: usize,
@@ -91,6 +94,7 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<()> {
             lr: 3e-4,
             warmup_steps: (args.steps / 10).min(100),
             seed: 0,
+            noise_samples: args.noise_samples,
             out: dir.clone(),
             checkpoint_every: 100,
             resume: false,

@@ -39,6 +39,9 @@ pub struct TrainArgs {
     pub warmup_steps: usize,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Noise draws per observation in each loss (the encoder runs once per observation).
+    #[arg(long, default_value_t = 1)]
+    pub noise_samples: usize,
     /// Output folder: checkpoint/ (EMA policy), state/ (resumable), metrics.jsonl, loss.png.
     #[arg(long)]
     pub out: PathBuf,
@@ -90,7 +93,7 @@ fn mean_loss(
     let mut total = 0.0;
     for _ in 0..batches {
         let (obs, actions) = source.sample_batch(batch_size, &mut rng, device);
-        total += policy.loss(&obs, actions, &mut rng)?.into_scalar::<f32>();
+        total += policy.loss(&obs, actions, 1, &mut rng)?.into_scalar::<f32>();
     }
     Ok(total / batches.max(1) as f32)
 }
@@ -128,6 +131,7 @@ pub fn train(args: &TrainArgs, dataset: &LeRobotDataset) -> anyhow::Result<Train
         lr: args.lr,
         warmup_steps: args.warmup_steps,
         seed: args.seed,
+        noise_samples: args.noise_samples,
         ..FitConfig::default()
     };
     let bar = ProgressBar::new(args.steps as u64);

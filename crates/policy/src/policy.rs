@@ -230,10 +230,13 @@ impl DiffusionPolicy {
     /// Denoising loss on a batch in data units.
     ///
     /// obs (B, To, ...), actions (B, T, Da) -> scalar (1)
+    /// `noise_samples` K > 1 draws K noise levels per observation (the encoder runs once, the
+    /// UNet on B*K rows): a lower-variance gradient for the encoder at the UNet's cost.
     pub fn loss(
         &self,
         obs: &ObsBatch,
         actions: Tensor<3>,
+        noise_samples: usize,
         rng: &mut dyn RngCore,
     ) -> Result<Tensor<1>, PolicyError> {
         let [b, t, a] = actions.dims();
@@ -244,6 +247,9 @@ impl DiffusionPolicy {
         )?;
         let cond = self.condition(obs, Some(&mut *rng))?;
         let actions = self.action_normalizer.normalize(actions);
+        let k = noise_samples.max(1);
+        // (B, ..) -> (K*B, ..): the batch tiled K times, rows of cond and actions still paired.
+        let (cond, actions) = if k > 1 { (cond.repeat_dim(0, k), actions.repeat_dim(0, k)) } else { (cond, actions) };
         Ok(denoising_loss(&self.unet, self.scheduler(), actions, cond, rng))
     }
 

@@ -56,7 +56,7 @@ fn every_variant_trains_and_samples_through_one_path() {
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let batch = obs(2, &device);
         let actions = Tensor::<3>::random([2, 16, 2], Distribution::Uniform(-1.0, 1.0), &device);
-        let loss = p.loss(&batch, actions, &mut rng).unwrap().into_scalar::<f32>();
+        let loss = p.loss(&batch, actions, 1, &mut rng).unwrap().into_scalar::<f32>();
         assert!(loss.is_finite() && loss > 0.0, "{variant:?}: loss {loss}");
         let chunk = p.sample(&batch, &mut rng).unwrap();
         assert_eq!(chunk.dims(), [2, 16, 2], "{variant:?}");

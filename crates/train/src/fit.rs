@@ -46,10 +46,17 @@ pub struct FitConfig {
     pub epsilon: f32,
     pub ema: EmaConfig,
     pub seed: u64,
+    /// Noise draws per observation in each step's loss (see `DiffusionPolicy::loss`).
+    #[serde(default = "one")]
+    pub noise_samples: usize,
     /// Stop after this many steps of the schedule (a step budget for this process; `resume`
     /// continues later). None: run to `steps`.
     #[serde(default)]
     pub stop_at: Option<usize>,
+}
+
+fn one() -> usize {
+    1
 }
 
 /// Where a run keeps its resumable state, and how often it is written.
@@ -118,6 +125,7 @@ impl Default for FitConfig {
             epsilon: 1e-8,
             ema: EmaConfig::default(),
             seed: 0,
+            noise_samples: 1,
             stop_at: None,
         }
     }
@@ -250,7 +258,7 @@ pub fn fit(
     let last = config.stop_at.unwrap_or(config.steps).min(config.steps);
     for step in first_step..last {
         let (obs, actions) = data.sample_batch(config.batch_size, &mut rng, &device);
-        let loss = policy.loss(&obs, actions, &mut rng)?;
+        let loss = policy.loss(&obs, actions, config.noise_samples, &mut rng)?;
         let value = loss.clone().into_scalar::<f32>();
         if !value.is_finite() {
             return Err(PolicyError::Data {

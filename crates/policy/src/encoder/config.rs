@@ -160,6 +160,7 @@ impl EncoderConfig {
                         dim,
                         heads,
                         readout: Readout::Cls,
+                        absolute_positions: true,
                         ..StereoTransformerConfig::paper(fpn_width)
                     },
                     dino: (preset == EncoderPreset::Paper).then(|| DinoFeaturesConfig::paper(vec![0])),
