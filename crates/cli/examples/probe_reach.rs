@@ -13,7 +13,9 @@ use burn::prelude::*;
 use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sp_policy::ViewFrames;
-use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant, ObsEncoder, ObsEncoderModule, TokenLevel};
+use sp_policy::encoder::{
+    EncoderConfig, EncoderPreset, EncoderVariant, ObsEncoder, ObsEncoderModule, TokenLevel,
+};
 use sp_policy::observation::push_chw;
 use sp_sim::tasks::body_position;
 use sp_sim::{Env, EnvConfig, RigConfig, TaskKind};
@@ -33,7 +35,11 @@ impl Probe {
 }
 
 fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
 }
 fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
@@ -51,12 +57,20 @@ fn frames(config: &EnvConfig, seeds: std::ops::Range<u64>) -> (Vec<f32>, Vec<f32
         size = f.left.height;
         push_chw(&f.left.rgb, [f.left.height, f.left.width], &mut l);
         push_chw(&f.right.rgb, [f.left.height, f.left.width], &mut r);
-        let cam = e.rig().left.clone();
+        let cam = e.rig().left;
         let target = body_position(e.data_mut(), "target");
-        let d = [target[0] - cam.position[0], target[1] - cam.position[1], target[2] - cam.position[2]];
+        let d = [
+            target[0] - cam.position[0],
+            target[1] - cam.position[1],
+            target[2] - cam.position[2],
+        ];
         let forward = cross(cam.y_axis, cam.x_axis);
         let z = dot(d, forward);
-        y.push([((z - config.rig.distance) / 0.2) as f32, (dot(d, cam.x_axis) / z) as f32 * 2.0, (dot(d, cam.y_axis) / z) as f32 * 2.0]);
+        y.push([
+            ((z - config.rig.distance) / 0.2) as f32,
+            (dot(d, cam.x_axis) / z) as f32 * 2.0,
+            (dot(d, cam.y_axis) / z) as f32 * 2.0,
+        ]);
         env = Some(e);
     }
     (l, r, y, size)
@@ -64,12 +78,19 @@ fn frames(config: &EnvConfig, seeds: std::ops::Range<u64>) -> (Vec<f32>, Vec<f32
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let variant = if args.get(1).map(String::as_str) == Some("rgb") { EncoderVariant::Rgb } else { EncoderVariant::Stereo };
+    let variant = if args.get(1).map(String::as_str) == Some("rgb") {
+        EncoderVariant::Rgb
+    } else {
+        EncoderVariant::Stereo
+    };
     let steps: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(300);
     let baseline: f64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(0.06);
     let p2 = args.get(4).map(String::as_str) == Some("p2");
     let config = EnvConfig {
-        rig: RigConfig { baseline, ..RigConfig::default() },
+        rig: RigConfig {
+            baseline,
+            ..RigConfig::default()
+        },
         ..EnvConfig::new(TaskKind::Reach)
     };
     let (tl, tr, ty, size) = frames(&config, 0..512);
@@ -84,14 +105,24 @@ fn main() {
         encoder: ObsEncoderModule::new(&enc, &device).unwrap().unwrap(),
         head: LinearConfig::new(enc.feature_dim(), 3).init(&device),
     };
-    let mut opt = AdamWConfig::new().with_epsilon(1e-8).with_weight_decay(1e-6).init();
+    let mut opt = AdamWConfig::new()
+        .with_epsilon(1e-8)
+        .with_weight_decay(1e-6)
+        .init();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let px = 3 * size * size;
     let batch = |idx: &[usize], l: &[f32], r: &[f32], y: &[[f32; 3]], device: &Device| {
         let n = idx.len();
-        let pick = |v: &[f32]| idx.iter().flat_map(|&i| v[i * px..(i + 1) * px].iter().copied()).collect::<Vec<f32>>();
+        let pick = |v: &[f32]| {
+            idx.iter()
+                .flat_map(|&i| v[i * px..(i + 1) * px].iter().copied())
+                .collect::<Vec<f32>>()
+        };
         let image = |v: Vec<f32>| Tensor::<5>::from_data(TensorData::new(v, [n, 1, 3, size, size]), device);
-        let views = vec![ViewFrames { left: image(pick(l)), right: Some(image(pick(r))) }];
+        let views = vec![ViewFrames {
+            left: image(pick(l)),
+            right: Some(image(pick(r))),
+        }];
         let t: Vec<f32> = idx.iter().flat_map(|&i| y[i]).collect();
         (views, Tensor::<2>::from_data(TensorData::new(t, [n, 3]), device))
     };
@@ -101,17 +132,23 @@ fn main() {
         let (views, t) = batch(&idx, &tl, &tr, &ty, &device);
         let loss = (probe.forward(&views, Some(&mut rng)) - t).powi_scalar(2).mean();
         if step % 50 == 0 {
-            eprintln!("step {step}: loss {:.4} ({:.0} s)", loss.clone().into_scalar::<f32>(), started.elapsed().as_secs_f64());
+            eprintln!(
+                "step {step}: loss {:.4} ({:.0} s)",
+                loss.clone().into_scalar::<f32>(),
+                started.elapsed().as_secs_f64()
+            );
         }
         let grads = GradientsParams::from_grads(loss.backward(), &probe);
         probe = opt.step(3e-4, probe, grads);
     }
     let valid = probe.valid();
     let idx: Vec<usize> = (0..128).collect();
-    let (views, t) = batch(&idx, &el, &er, &ey, &Device::flex());
-    let _ = t;
-    let views: Vec<ViewFrames> = views.into_iter().map(|v| ViewFrames { left: v.left, right: v.right }).collect();
-    let pred = valid.forward(&views, None).into_data().try_to_vec::<f32>().unwrap();
+    let (views, _) = batch(&idx, &el, &er, &ey, &Device::flex());
+    let pred = valid
+        .forward(&views, None)
+        .into_data()
+        .try_to_vec::<f32>()
+        .unwrap();
     let mut mae = [0.0f32; 3];
     let mut inside = 0;
     for i in 0..128 {

@@ -68,6 +68,9 @@ enum BenchWhat {
         image_size: Vec<usize>,
         #[arg(long, default_value_t = 10)]
         repeats: usize,
+        /// End-to-end samplers to time.
+        #[arg(long, value_delimiter = ',', default_value = "ddpm-100,ddim-16,ddim-8", value_parser = crate::args::scheduler)]
+        samplers: Vec<SchedulerConfig>,
         /// Python interpreter with torch: also run bench/policy_pytorch.py and print the ratio.
         #[arg(long)]
         pytorch: Option<PathBuf>,
@@ -117,6 +120,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             preset,
             image_size,
             repeats,
+            samplers,
             pytorch,
             json,
         } => crate::bench_latency::bench_latency(
@@ -124,6 +128,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             preset,
             [image_size[0], image_size[1]],
             repeats,
+            &samplers,
             pytorch,
             json,
         ),

@@ -50,6 +50,7 @@ fn measure(
     preset: EncoderPreset,
     size: [usize; 2],
     repeats: usize,
+    samplers: &[SchedulerConfig],
 ) -> anyhow::Result<(Vec<Row>, Value)> {
     let device = Device::flex();
     let encoder = EncoderConfig::preset(variant, preset, VIEWS, size);
@@ -95,12 +96,16 @@ fn measure(
                 .into_data();
         }),
     );
-    for (key, scheduler, n) in [
-        ("ddpm-100", SchedulerConfig::ddpm(), (repeats / 5).max(3)),
-        ("ddim-16", SchedulerConfig::ddim(16), repeats),
-        ("ddim-8", SchedulerConfig::ddim(8), repeats),
-    ] {
-        let sampler = policy.clone().with_scheduler(scheduler)?;
+    for scheduler in samplers {
+        let key = scheduler.label();
+        // Long samplers get fewer repeats.
+        let n = if scheduler.inference_steps > 20 {
+            (repeats / 5).max(3)
+        } else {
+            repeats
+        };
+        let key = key.as_str();
+        let sampler = policy.clone().with_scheduler(scheduler.clone())?;
         row(
             key,
             &format!("end to end, {key}"),
@@ -118,6 +123,7 @@ pub fn bench_latency(
     preset: EncoderPreset,
     size: [usize; 2],
     repeats: usize,
+    samplers: &[SchedulerConfig],
     pytorch: Option<PathBuf>,
     json_out: Option<PathBuf>,
 ) -> anyhow::Result<()> {
@@ -127,49 +133,49 @@ pub fn bench_latency(
         size[1],
         std::thread::available_parallelism().map_or(1, |n| n.get())
     );
+    // The peer runs first, so our rows print as they are measured, beside its numbers.
+    let reference = match &pytorch {
+        Some(python) => Some(run_pytorch(python, variants, preset, size, repeats, samplers)?),
+        None => None,
+    };
+    match &reference {
+        Some(py) => println!(
+            "(PyTorch {} on {} threads)\n| measurement | burn median ms | burn p90 ms | PyTorch median ms | burn / PyTorch |\n|---|---|---|---|---|",
+            py["torch"], py["threads"]
+        ),
+        None => println!("| measurement | median ms | p90 ms |\n|---|---|---|"),
+    }
     let mut rows = Vec::new();
     let mut params = serde_json::Map::new();
     for &variant in variants {
-        let (r, p) = measure(variant, preset, size, repeats)?;
-        rows.extend(r);
+        let (measured, counts) = measure(variant, preset, size, repeats, samplers)?;
+        for (key, label, median, p90) in &measured {
+            match &reference {
+                Some(py) => {
+                    let theirs = py["ms"][key].as_f64().unwrap_or(f64::NAN);
+                    println!(
+                        "| {label} | {median:.1} | {p90:.1} | {theirs:.1} | {:.2} |",
+                        median / theirs
+                    );
+                }
+                None => println!("| {label} | {median:.1} | {p90:.1} |"),
+            }
+        }
+        rows.extend(measured);
         params.insert(
             serde_json::to_value(variant)?
                 .as_str()
                 .unwrap_or_default()
                 .to_string(),
-            p,
+            counts,
         );
     }
-    let reference = match &pytorch {
-        Some(python) => Some(run_pytorch(python, variants, preset, size, repeats)?),
-        None => None,
-    };
-    match &reference {
-        Some(py) => {
-            println!(
-                "| measurement | burn median ms | burn p90 ms | PyTorch median ms | burn / PyTorch |\n|---|---|---|---|---|"
-            );
-            for (key, label, median, p90) in &rows {
-                let theirs = py["ms"][key].as_f64().unwrap_or(f64::NAN);
-                println!(
-                    "| {label} | {median:.1} | {p90:.1} | {theirs:.1} | {:.2} |",
-                    median / theirs
-                );
-            }
-            println!(
-                "(PyTorch {} on {} threads; parameters ours {} / theirs {})",
-                py["torch"],
-                py["threads"],
-                Value::Object(params.clone()),
-                py["params"]
-            );
-        }
-        None => {
-            println!("| measurement | median ms | p90 ms |\n|---|---|---|");
-            for (_, label, median, p90) in &rows {
-                println!("| {label} | {median:.1} | {p90:.1} |");
-            }
-        }
+    if let Some(py) = &reference {
+        println!(
+            "parameters: ours {} / PyTorch {}",
+            Value::Object(params.clone()),
+            py["params"]
+        );
     }
     if let Some(path) = json_out {
         let ours: serde_json::Map<String, Value> = rows
@@ -189,6 +195,7 @@ fn run_pytorch(
     preset: EncoderPreset,
     size: [usize; 2],
     repeats: usize,
+    samplers: &[SchedulerConfig],
 ) -> anyhow::Result<Value> {
     let names: Vec<String> = variants
         .iter()
@@ -202,9 +209,21 @@ fn run_pytorch(
         bail!("the PyTorch peer measures the paper setup only (--preset paper, 84x84 images)");
     }
     let repeats = repeats.to_string();
+    let rows: Vec<String> = ["encode".to_string(), "step".to_string()]
+        .into_iter()
+        .chain(samplers.iter().map(SchedulerConfig::label))
+        .collect();
     run_peer(
         python,
         "policy_pytorch.py",
-        &["latency", "--variants", &names.join(","), "--repeats", &repeats],
+        &[
+            "latency",
+            "--variants",
+            &names.join(","),
+            "--repeats",
+            &repeats,
+            "--rows",
+            &rows.join(","),
+        ],
     )
 }

@@ -249,7 +249,11 @@ impl DiffusionPolicy {
         let actions = self.action_normalizer.normalize(actions);
         let k = noise_samples.max(1);
         // (B, ..) -> (K*B, ..): the batch tiled K times, rows of cond and actions still paired.
-        let (cond, actions) = if k > 1 { (cond.repeat_dim(0, k), actions.repeat_dim(0, k)) } else { (cond, actions) };
+        let (cond, actions) = if k > 1 {
+            (cond.repeat_dim(0, k), actions.repeat_dim(0, k))
+        } else {
+            (cond, actions)
+        };
         Ok(denoising_loss(&self.unet, self.scheduler(), actions, cond, rng))
     }
 
