@@ -30,7 +30,11 @@ impl Conv1dBlock {
     }
 
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        mish(self.norm.forward(self.conv.forward(x)))
+        let [_, _, k] = self.conv.weight.dims();
+        mish(
+            self.norm
+                .forward(super::conv_gemm::conv1d_same(&self.conv, x, k / 2)),
+        )
     }
 }
 

@@ -9,6 +9,7 @@
 
 mod blocks;
 mod config;
+mod conv_gemm;
 mod import;
 mod model;
 mod step_embedding;
