@@ -96,12 +96,7 @@ impl PolicyClient {
 
 /// `actions` (n, Da) and `server_timing.infer_ms` of a reply map.
 pub fn parse_reply(reply: &Value) -> Result<Reply, ServeError> {
-    let field = |name: &str| {
-        reply
-            .as_map()
-            .and_then(|m| m.iter().find(|(k, _)| k.as_str() == Some(name)))
-            .map(|(_, v)| v)
-    };
+    let field = |name: &str| crate::msgpack::get(reply, name);
     let missing = |key: &str| WireError::Key {
         key: key.into(),
         reason: "is missing from the reply".into(),
@@ -123,9 +118,8 @@ pub fn parse_reply(reply: &Value) -> Result<Reply, ServeError> {
         }
     };
     let infer_ms = field("server_timing")
-        .and_then(Value::as_map)
-        .and_then(|m| m.iter().find(|(k, _)| k.as_str() == Some("infer_ms")))
-        .and_then(|(_, v)| v.as_f64())
+        .and_then(|timing| crate::msgpack::get(timing, "infer_ms"))
+        .and_then(Value::as_f64)
         .unwrap_or(f64::NAN);
     Ok(Reply {
         actions: values.chunks(da).map(<[f32]>::to_vec).collect(),

@@ -55,13 +55,10 @@ pub fn metadata(policy: &DiffusionPolicy, mapping: &ObservationMapping) -> Value
 /// What a client needs from the metadata: the mapping to write requests with, and To.
 pub fn client_mapping(meta: &Value) -> Result<(ObservationMapping, usize), WireError> {
     let field = |key: &str| {
-        meta.as_map()
-            .and_then(|m| m.iter().find(|(k, _)| k.as_str() == Some(key)))
-            .map(|(_, v)| v)
-            .ok_or_else(|| WireError::Key {
-                key: key.into(),
-                reason: "is missing from the server's metadata".into(),
-            })
+        crate::msgpack::get(meta, key).ok_or_else(|| WireError::Key {
+            key: key.into(),
+            reason: "is missing from the server's metadata".into(),
+        })
     };
     let number = |key: &str| -> Result<usize, WireError> {
         field(key)?

@@ -23,3 +23,11 @@ pub fn encode(value: &Value) -> Vec<u8> {
     let _ = rmpv::encode::write_value(&mut bytes, value);
     bytes
 }
+
+/// The value under string key `key` of a msgpack map (`None` for a missing key or a non-map).
+pub fn get<'a>(map: &'a Value, key: &str) -> Option<&'a Value> {
+    map.as_map()?
+        .iter()
+        .find(|(k, _)| k.as_str() == Some(key))
+        .map(|(_, v)| v)
+}

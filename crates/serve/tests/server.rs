@@ -72,12 +72,7 @@ fn local(policy: &DiffusionPolicy, history: &ObsHistory, rng: &mut ChaCha8Rng) -
 }
 
 fn field<'a>(map: &'a Value, key: &str) -> &'a Value {
-    &map.as_map()
-        .unwrap()
-        .iter()
-        .find(|(k, _)| k.as_str() == Some(key))
-        .unwrap()
-        .1
+    sp_serve::msgpack::get(map, key).unwrap()
 }
 
 /// (H, W, 3) -> (2H, 2W, 3) by repeating pixels: bilinear halving gives the original back.

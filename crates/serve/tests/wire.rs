@@ -11,12 +11,7 @@ fn fixture(name: &str) -> Vec<u8> {
 }
 
 fn field<'a>(map: &'a Value, key: &str) -> &'a Value {
-    &map.as_map()
-        .unwrap()
-        .iter()
-        .find(|(k, _)| k.as_str() == Some(key))
-        .unwrap()
-        .1
+    sp_serve::msgpack::get(map, key).unwrap()
 }
 
 #[test]
