@@ -8,7 +8,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use sp_data::LeRobotDataset;
-use sp_diffusion::SchedulerConfig;
+use sp_diffusion::{PredictionType, SchedulerConfig};
 use sp_eval::evaluate_expert;
 use sp_policy::encoder::{EncoderPreset, EncoderVariant};
 
@@ -31,6 +31,9 @@ pub struct DemoArgs {
     /// Noise draws per observation in each training loss.
     #[arg(long, default_value_t = 1)]
     pub noise_samples: usize,
+    /// What the UNet predicts: `epsilon` or `sample` (see `train --prediction`).
+    #[arg(long, default_value = "epsilon", value_parser = crate::args::kebab::<PredictionType>)]
+    pub prediction: PredictionType,
     /// Held-out evaluation episodes per method.
     #[arg(long, default_value_t = 50)]
     pub eval_episodes: usize,
@@ -95,6 +98,7 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<()> {
             warmup_steps: (args.steps / 10).min(100),
             seed: 0,
             noise_samples: args.noise_samples,
+            prediction: args.prediction,
             out: dir.clone(),
             checkpoint_every: 100,
             resume: false,

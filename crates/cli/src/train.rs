@@ -13,7 +13,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use sp_data::LeRobotDataset;
 use sp_data::sampler::split_episodes;
-use sp_diffusion::UnetPreset;
+use sp_diffusion::{PredictionType, UnetPreset};
 use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant};
 use sp_policy::{DiffusionPolicy, PolicyConfig};
 use sp_train::{BatchSource, Checkpointing, DatasetSource, FitConfig, fit};
@@ -42,6 +42,10 @@ pub struct TrainArgs {
     /// Noise draws per observation in each loss (the encoder runs once per observation).
     #[arg(long, default_value_t = 1)]
     pub noise_samples: usize,
+    /// What the UNet is trained to predict: `epsilon` (the added noise, Diffusion Policy's
+    /// default) or `sample` (the clean action chunk).
+    #[arg(long, default_value = "epsilon", value_parser = kebab::<PredictionType>)]
+    pub prediction: PredictionType,
     /// Output folder: checkpoint/ (EMA policy), state/ (resumable), metrics.jsonl, loss.png.
     #[arg(long)]
     pub out: PathBuf,
@@ -108,7 +112,8 @@ pub fn train(args: &TrainArgs, dataset: &LeRobotDataset) -> anyhow::Result<Train
         .size;
     let encoder = EncoderConfig::preset(args.variant, args.preset, views.len(), [h, w]);
     let (ds, da) = (dataset.spec.state_names.len(), dataset.spec.action_names.len());
-    let config = PolicyConfig::new(encoder, ds, da, UnetPreset::CpuSmall);
+    let mut config = PolicyConfig::new(encoder, ds, da, UnetPreset::CpuSmall);
+    config.scheduler.prediction_type = args.prediction;
     let (train_eps, val_eps) = split_episodes(dataset.episodes.len(), 0.1);
     let source = |eps: &[usize]| {
         DatasetSource::new(

@@ -154,21 +154,17 @@ impl DiffusionPolicy {
         &self.config
     }
 
-    /// The same weights sampled with another scheduler (e.g. DDIM with fewer steps), which must
-    /// share the training schedule.
-    pub fn with_scheduler(mut self, scheduler: SchedulerConfig) -> Result<Self, PolicyError> {
-        let trained = &self.config.scheduler;
-        if scheduler.num_train_timesteps != trained.num_train_timesteps
-            || scheduler.beta_schedule != trained.beta_schedule
-            || scheduler.prediction_type != trained.prediction_type
-        {
-            return Err(PolicyError::Data {
-                field: "scheduler".into(),
-                reason:
-                    "must keep the training schedule (num_train_timesteps, beta_schedule, prediction_type)"
-                        .into(),
-            });
-        }
+    /// The same weights sampled by another sampler (e.g. DDIM with fewer steps): `sampler`
+    /// gives the kind, the inference steps and eta; the training schedule (timesteps, betas,
+    /// prediction type, clipping) stays the model's, so a label such as `ddim-16` fits any
+    /// checkpoint.
+    pub fn with_scheduler(mut self, sampler: SchedulerConfig) -> Result<Self, PolicyError> {
+        let scheduler = SchedulerConfig {
+            kind: sampler.kind,
+            inference_steps: sampler.inference_steps,
+            eta: sampler.eta,
+            ..self.config.scheduler.clone()
+        };
         self.scheduler = Arc::from(scheduler.build()?);
         self.config.scheduler = scheduler;
         Ok(self)
