@@ -545,6 +545,25 @@ def latency(a, device):
                       "params": params, "ms": ms, "p90_ms": p90}))
 
 
+def reset_peak_rss():
+    """Linux: resets this process's peak RSS (VmHWM) to its current RSS, as crates/cli/src/memory.rs."""
+    try:
+        pathlib.Path("/proc/self/clear_refs").write_text("5")
+    except OSError:
+        pass
+
+
+def peak_rss_mib():
+    """VmHWM of this process in MiB, or None off Linux."""
+    try:
+        for line in pathlib.Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        return None
+    return None
+
+
 def train(a, device):
     """bench.rs bench_train_step: UNet cpu-small, Ds 10, Da 10, To 2, T 16, AdamW (0.9, 0.999),
     eps 1e-8, weight decay 1e-6, lr 1e-4; random crops; one warm-up, median of the repeats."""
@@ -552,7 +571,7 @@ def train(a, device):
     b, size, state_dim, action_dim = a.batch_size, a.image_size, 10, 10
     gen = torch.Generator().manual_seed(0)
     train_sched = DDPMScheduler(num_train_timesteps=100, beta_schedule="squaredcos_cap_v2", prediction_type="epsilon")
-    params, ms, rows = {}, {}, []
+    params, ms, rows, phases, peak = {}, {}, [], {}, {}
     for variant in a.variants:
         torch.manual_seed(0)
         policy = Policy(variant, a.preset, a.views, size, state_dim, action_dim, "cpu-small").to(device).train()
@@ -565,11 +584,28 @@ def train(a, device):
         actions = torch.rand(b, HORIZON, action_dim, device=device) * 2 - 1
 
         def step():
+            """(forward, backward, optimizer) milliseconds, each phase synchronised."""
+            t0 = time.perf_counter()
             opt.zero_grad(set_to_none=True)
-            policy.loss(obs, state, actions, gen, train_sched).backward()
+            loss = policy.loss(obs, state, actions, gen, train_sched)
+            loss.item()
+            t1 = time.perf_counter()
+            loss.backward()
+            sync()
+            t2 = time.perf_counter()
             opt.step()
+            sync()
+            t3 = time.perf_counter()
+            return [(t1 - t0) * 1e3, (t2 - t1) * 1e3, (t3 - t2) * 1e3]
 
-        med, _ = timed(a.repeats, step, sync)
+        reset_peak_rss()
+        step()  # warm-up
+        samples = [step() for _ in range(max(a.repeats, 1))]
+        med_of = lambda f: sorted(f(s) for s in samples)[len(samples) // 2]
+        phases[variant] = {"forward": med_of(lambda s: s[0]), "backward": med_of(lambda s: s[1]),
+                           "optimizer": med_of(lambda s: s[2]), "step": med_of(sum)}
+        peak[variant] = peak_rss_mib()
+        med = phases[variant]["step"]
         ms[variant] = med
         total = params[variant]["trainable"] + params[variant]["frozen"]
         rows.append((variant, total, med, b / (med / 1e3)))
@@ -582,7 +618,8 @@ def train(a, device):
         print(f"| {variant} | {total} | {med:.0f} | {sps:.1f} |")
     print_params(params, a.compare, lambda v, p: (a.preset, a.views, size, "cpu-small", action_dim, p["global_cond_dim"]))
     print(json.dumps({"torch": torch.__version__, "threads": torch.get_num_threads(), "device": str(device),
-                      "ms": ms, "samples_per_s": {v: sps for v, _, _, sps in rows}, "params": params}))
+                      "ms": ms, "samples_per_s": {v: sps for v, _, _, sps in rows}, "params": params,
+                      "phases_ms": phases, "peak_rss_mib": peak}))
 
 
 def main():

@@ -9,6 +9,15 @@ pub fn kebab<T: DeserializeOwned>(s: &str) -> Result<T, String> {
     serde_json::from_value(serde_json::Value::String(s.to_string())).map_err(|e| e.to_string())
 }
 
+/// The kebab-case name serde gives a unit variant (`multi-view`, `cpu-small`): the inverse of
+/// [`kebab`].
+pub fn kebab_name<T: serde::Serialize>(value: &T) -> String {
+    serde_json::to_value(value)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_string))
+        .unwrap_or_default()
+}
+
 /// A sampler by its label (`ddpm`, `ddim-16`).
 pub fn scheduler(s: &str) -> Result<sp_diffusion::SchedulerConfig, String> {
     sp_diffusion::SchedulerConfig::from_label(s).map_err(|e| e.to_string())

@@ -7,7 +7,6 @@ use std::time::Instant;
 
 use crate::args::kebab;
 use anyhow::{Context, bail};
-use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
 use burn::tensor::Distribution;
 use clap::{Args, Subcommand};
@@ -15,8 +14,8 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::Value;
 use sp_diffusion::{SchedulerConfig, UnetConfig, UnetPreset, sample_chunk, standard_normal};
-use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant};
-use sp_policy::{DiffusionPolicy, LinearNormalizer, ObsBatch, PolicyConfig, ViewFrames};
+use sp_policy::encoder::{EncoderPreset, EncoderVariant};
+use sp_policy::{ObsBatch, ViewFrames};
 
 #[derive(Args)]
 pub struct BenchArgs {
@@ -56,6 +55,9 @@ enum BenchWhat {
         /// Encoder variants to time (comma-separated).
         #[arg(long, value_delimiter = ',', default_value = "stereo,rgb,multi-view", value_parser = kebab::<EncoderVariant>)]
         variants: Vec<EncoderVariant>,
+        /// Python interpreter with torch: also run bench/policy_pytorch.py and print the ratio.
+        #[arg(long)]
+        pytorch: Option<PathBuf>,
     },
     /// Inference latency in the paper's setup (2 stereo views of 84x84, batch 1, Da 7):
     /// encoding, one denoising step, end to end with DDPM-100 / DDIM-16 / DDIM-8.
@@ -152,81 +154,32 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             views,
             repeats,
             variants,
-        } => bench_train_step(
+            pytorch,
+        } => crate::bench_train::bench_train_step(
             preset,
             batch_size,
             [image_size[0], image_size[1]],
             views,
             repeats,
             &variants,
+            pytorch,
         ),
     }
 }
 
-/// Whole-policy training steps (cpu-small UNet head, state 10, Da 10, To 2, T 16).
-fn bench_train_step(
-    preset: EncoderPreset,
-    batch: usize,
-    size: [usize; 2],
-    views: usize,
-    repeats: usize,
-    variants: &[EncoderVariant],
-) -> anyhow::Result<()> {
-    let device = Device::flex().autodiff();
-    let mut rng = ChaCha8Rng::seed_from_u64(0);
-    println!(
-        "training step, batch {batch}, {views} view(s) of {}x{} stereo pairs x To 2, encoder preset {preset:?}, UNet cpu-small",
-        size[0], size[1]
-    );
-    println!("| encoder | parameters | step ms (median of {repeats}) | samples/s |\n|---|---|---|---|");
-    for &variant in variants {
-        let encoder = EncoderConfig::preset(variant, preset, views, size);
-        let config = PolicyConfig::new(encoder, 10, 10, UnetPreset::CpuSmall);
-        let mut policy = DiffusionPolicy::new(
-            config,
-            LinearNormalizer::identity(10),
-            LinearNormalizer::identity(10),
-            &device,
-        )?;
-        let mut optimizer = AdamWConfig::new()
-            .with_epsilon(1e-8)
-            .with_weight_decay(1e-6)
-            .init();
-        let image = || {
-            Tensor::<5>::random(
-                [batch, 2, 3, size[0], size[1]],
-                Distribution::Uniform(-1.0, 1.0),
-                &device,
-            )
-        };
-        let obs = ObsBatch {
-            views: (0..views)
-                .map(|_| ViewFrames {
-                    left: image(),
-                    right: Some(image()),
-                })
-                .collect(),
-            state: Tensor::random([batch, 2, 10], Distribution::Uniform(-1.0, 1.0), &device),
-        };
-        let actions = Tensor::<3>::random([batch, 16, 10], Distribution::Uniform(-1.0, 1.0), &device);
-        let params = policy.num_params();
-        let mut step = || -> anyhow::Result<()> {
-            let loss = policy.loss(&obs, actions.clone(), 1, &mut rng)?;
-            let grads = GradientsParams::from_grads(loss.backward(), &policy);
-            policy = optimizer.step(1e-4, policy.clone(), grads);
-            let _ = policy.unet.final_conv.weight.val().into_data();
-            Ok(())
-        };
-        step()?; // warm-up, and the only place an error can surface
-        let ms = median_ms(repeats, || {
-            let _ = step();
-        });
-        println!(
-            "| {variant:?} | {params} | {ms:.0} | {:.1} |",
-            batch as f64 / (ms / 1e3)
-        );
+/// Random observations: `views` stereo pairs (B, To 2, 3, H, W) in [-1, 1] and states
+/// (B, To 2, Ds), the input every bench feeds the policy.
+pub fn random_observation(batch: usize, views: usize, state_dim: usize, size: [usize; 2], device: &Device) -> ObsBatch {
+    let image = || Tensor::<5>::random([batch, 2, 3, size[0], size[1]], Distribution::Uniform(-1.0, 1.0), device);
+    ObsBatch {
+        views: (0..views)
+            .map(|_| ViewFrames {
+                left: image(),
+                right: Some(image()),
+            })
+            .collect(),
+        state: Tensor::random([batch, 2, state_dim], Distribution::Uniform(-1.0, 1.0), device),
     }
-    Ok(())
 }
 
 fn bench_unet(

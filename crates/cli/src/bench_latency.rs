@@ -9,38 +9,19 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 
-use crate::bench::{run_peer, timed};
+use crate::args::kebab_name;
+use crate::bench::{random_observation, run_peer, timed};
 use burn::prelude::*;
-use burn::tensor::Distribution;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::{Value, json};
 use sp_diffusion::{SchedulerConfig, UnetPreset, standard_normal};
 use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant};
-use sp_policy::{DiffusionPolicy, LinearNormalizer, ObsBatch, PolicyConfig, ViewFrames, count_params};
+use sp_policy::{DiffusionPolicy, LinearNormalizer, PolicyConfig, count_params};
 
 const STATE_DIM: usize = 10;
 const ACTION_DIM: usize = 7;
 const VIEWS: usize = 2;
-
-fn observation(size: [usize; 2], device: &Device) -> ObsBatch {
-    let image = || {
-        Tensor::<5>::random(
-            [1, 2, 3, size[0], size[1]],
-            Distribution::Uniform(-1.0, 1.0),
-            device,
-        )
-    };
-    ObsBatch {
-        views: (0..VIEWS)
-            .map(|_| ViewFrames {
-                left: image(),
-                right: Some(image()),
-            })
-            .collect(),
-        state: Tensor::random([1, 2, STATE_DIM], Distribution::Uniform(-1.0, 1.0), device),
-    }
-}
 
 /// One row of the table: (key as the PyTorch peer names it, label, median, p90).
 type Row = (String, String, f64, f64);
@@ -65,11 +46,8 @@ fn measure(
         LinearNormalizer::identity(ACTION_DIM),
         &device,
     )?;
-    let obs = observation(size, &device);
-    let name = serde_json::to_value(variant)?
-        .as_str()
-        .unwrap_or_default()
-        .to_string();
+    let obs = random_observation(1, VIEWS, STATE_DIM, size, &device);
+    let name = kebab_name(&variant);
     let mut rows = Vec::new();
     let mut row = |key: &str, label: &str, (median, p90): (f64, f64)| {
         rows.push((format!("{name}/{key}"), format!("{name}: {label}"), median, p90));
@@ -163,10 +141,7 @@ pub fn bench_latency(
         }
         rows.extend(measured);
         params.insert(
-            serde_json::to_value(variant)?
-                .as_str()
-                .unwrap_or_default()
-                .to_string(),
+            kebab_name(&variant),
             counts,
         );
     }
@@ -197,14 +172,7 @@ fn run_pytorch(
     repeats: usize,
     samplers: &[SchedulerConfig],
 ) -> anyhow::Result<Value> {
-    let names: Vec<String> = variants
-        .iter()
-        .filter_map(|v| {
-            serde_json::to_value(v)
-                .ok()
-                .and_then(|v| v.as_str().map(str::to_string))
-        })
-        .collect();
+    let names: Vec<String> = variants.iter().map(kebab_name).collect();
     if preset != EncoderPreset::Paper || size != [84, 84] {
         bail!("the PyTorch peer measures the paper setup only (--preset paper, 84x84 images)");
     }

@@ -32,7 +32,7 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = 1)]
     pub noise_samples: usize,
     /// What the UNet predicts: `epsilon` or `sample` (see `train --prediction`).
-    #[arg(long, default_value = "epsilon", value_parser = crate::args::kebab::<PredictionType>)]
+    #[arg(long, default_value = "sample", value_parser = crate::args::kebab::<PredictionType>)]
     pub prediction: PredictionType,
     /// Held-out evaluation episodes per method.
     #[arg(long, default_value_t = 50)]

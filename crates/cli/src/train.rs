@@ -42,9 +42,10 @@ pub struct TrainArgs {
     /// Noise draws per observation in each loss (the encoder runs once per observation).
     #[arg(long, default_value_t = 1)]
     pub noise_samples: usize,
-    /// What the UNet is trained to predict: `epsilon` (the added noise, Diffusion Policy's
-    /// default) or `sample` (the clean action chunk).
-    #[arg(long, default_value = "epsilon", value_parser = kebab::<PredictionType>)]
+    /// What the UNet is trained to predict: `sample` (the clean action chunk) or `epsilon` (the
+    /// added noise, Diffusion Policy's default). At CPU budgets sample learns to use the
+    /// observation far sooner: stereo cpu-small on `reach` after 650 steps, 76% vs 16%.
+    #[arg(long, default_value = "sample", value_parser = kebab::<PredictionType>)]
     pub prediction: PredictionType,
     /// Output folder: checkpoint/ (EMA policy), state/ (resumable), metrics.jsonl, loss.png.
     #[arg(long)]

@@ -7,6 +7,7 @@
 //! - [`render`]: EGL rendering (RGB, depth) and ray-cast depth/segmentation.
 //! - [`tasks`]: what to do, how an expert does it, when it succeeded.
 //! - [`env`]: reset from a seed, step with an action, observe.
+//! - [`point_cloud`]: depth back-projected to the world, fused, cropped, farthest-point sampled.
 //! - [`record`]: expert episodes and the dataset spec (LeRobot keys, calibration).
 
 use std::sync::Arc;
@@ -14,6 +15,7 @@ use std::sync::Arc;
 use mujoco_rs::prelude::{MjData, MjModel};
 
 pub mod env;
+pub mod point_cloud;
 pub mod pose;
 pub mod record;
 pub mod render;

@@ -119,3 +119,51 @@ fn the_pick_place_expert_puts_the_block_in_the_bin() {
     );
     assert!(successes >= 9, "the expert succeeded on {successes}/10 seeds");
 }
+
+/// Pearson correlation of two equally long series.
+fn correlation(a: &[f64], b: &[f64]) -> f64 {
+    let mean = |x: &[f64]| x.iter().sum::<f64>() / x.len() as f64;
+    let (ma, mb) = (mean(a), mean(b));
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for (x, y) in a.iter().zip(b) {
+        sab += (x - ma) * (y - mb);
+        saa += (x - ma) * (x - ma);
+        sbb += (y - mb) * (y - mb);
+    }
+    sab / (saa * sbb).sqrt()
+}
+
+#[test]
+fn the_reach_target_looks_the_same_at_every_depth_in_the_left_image() {
+    use rand::SeedableRng;
+    use sp_sim::tasks::{Reach, Task};
+    let rig = sp_sim::StereoPair::external(&config().rig);
+    let k = rig.intrinsics;
+    let mut reach = Reach::default();
+    let (mut us, mut vs, mut sizes, mut depths, mut disparity_errors) = (vec![], vec![], vec![], vec![], vec![]);
+    for seed in 0..2000 {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        reach.sample(&mut rng, &rig).unwrap();
+        let (centre, radius) = reach.target();
+        let [u, v, z] = rig.left.project(&k, centre);
+        let [ur, _, _] = rig.right.project(&k, centre);
+        us.push(u);
+        vs.push(v);
+        sizes.push(k.fx * radius / z);
+        depths.push(z);
+        disparity_errors.push(((u - ur) - k.disparity(rig.baseline, z)).abs());
+    }
+    let (cu, cv) = (correlation(&us, &depths), correlation(&vs, &depths));
+    let (min_size, max_size) = sizes.iter().fold((f64::MAX, f64::MIN), |(a, b), &s| (a.min(s), b.max(s)));
+    let (min_z, max_z) = depths.iter().fold((f64::MAX, f64::MIN), |(a, b), &s| (a.min(s), b.max(s)));
+    let worst_disparity = disparity_errors.iter().cloned().fold(0.0, f64::max);
+    eprintln!(
+        "2000 seeds: corr(u, depth) {cu:+.3}, corr(v, depth) {cv:+.3}; apparent radius {min_size:.3}..{max_size:.3} px; \
+         depth {min_z:.3}..{max_z:.3} m; disparity vs f*b/z worst {worst_disparity:.2e} px"
+    );
+    // With 2000 independent seeds a true correlation of 0 gives |r| < 0.07 at 3 standard errors.
+    assert!(cu.abs() < 0.07 && cv.abs() < 0.07, "the image position predicts depth: {cu} {cv}");
+    assert!(max_size - min_size < 1e-6, "apparent size varies with depth");
+    assert!(max_z - min_z > 0.3, "depths span {min_z}..{max_z}");
+    assert!(worst_disparity < 1e-9, "disparity determines depth");
+}

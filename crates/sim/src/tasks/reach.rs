@@ -40,6 +40,13 @@ impl Default for Reach {
 /// Where the tool centre point starts (above the robot's side of the table).
 const HOME: Vec3 = [-0.2, 0.0, 0.25];
 
+impl Reach {
+    /// The target's centre (world) and radius, as the last `sample` placed it.
+    pub fn target(&self) -> (Vec3, f64) {
+        (self.target, self.radius)
+    }
+}
+
 impl Task for Reach {
     fn instruction(&self) -> &'static str {
         "touch the red ball with the fingertips"
@@ -52,14 +59,29 @@ impl Task for Reach {
     fn sample(&mut self, rng: &mut ChaCha8Rng, rig: &StereoPair) -> Result<Layout, SimError> {
         let k = rig.intrinsics;
         let rig_distance = crate::rig::norm(sub(crate::rig::WORKSPACE_CENTRE, rig.left.position));
+        let near = rig_distance - self.depth_range;
+        let far = rig_distance + self.depth_range;
         for _ in 0..1000 {
             let u = rng.random_range(0.2..0.8) * k.width as f64;
             let v = rng.random_range(0.25..0.75) * k.height as f64;
-            let depth = rig_distance + rng.random_range(-self.depth_range..self.depth_range);
-            let point = add(rig.left.position, scale(rig.left.ray(&k, u, v), depth));
-            let radius = self.angular_radius * depth;
-            let reachable = point[2] > radius + 0.03 && point[0].abs() < 0.45 && point[1].abs() < 0.35;
-            if reachable && norm(sub(point, HOME)) > 2.0 * radius {
+            let ray = rig.left.ray(&k, u, v);
+            let at = |depth: f64| add(rig.left.position, scale(ray, depth));
+            // A pixel is used only if its whole ray segment is reachable, so that the depth drawn
+            // next is independent of where the target appears (rejecting by depth would leak a
+            // monocular prior: low pixels could only be near). Reachability is linear in depth
+            // along the ray, so the two ends decide it; clearance from HOME is checked densely.
+            let reachable = |depth: f64| {
+                let [x, y, z] = at(depth);
+                z > self.angular_radius * depth + 0.03 && x.abs() < 0.45 && y.abs() < 0.35
+            };
+            let clear = (0..=16).all(|i| {
+                let depth = near + (far - near) * i as f64 / 16.0;
+                norm(sub(at(depth), HOME)) > 2.0 * self.angular_radius * depth
+            });
+            if reachable(near) && reachable(far) && clear {
+                let depth = rng.random_range(near..far);
+                let point = at(depth);
+                let radius = self.angular_radius * depth;
                 self.target = point;
                 self.radius = radius;
                 let [x, y, z] = point;

@@ -1,0 +1,162 @@
+//! `stereopolicy bench train-step`: one optimisation step of the whole policy (loss, backward,
+//! AdamW) per encoder variant, split into its three phases, with samples/s and the peak resident
+//! memory of the step. With `--pytorch PYTHON`, bench/policy_pytorch.py measures the same rows on
+//! the same machine and the table gains the PyTorch column and the ratio.
+//!
+//! Setup: UNet cpu-small, Ds 10, Da 10, To 2, T 16, AdamW lr 1e-4, random images in [-1, 1].
+
+use std::path::PathBuf;
+
+use burn::optim::{AdamWConfig, GradientsParams};
+use burn::prelude::*;
+use burn::tensor::Distribution;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde_json::Value;
+use sp_diffusion::UnetPreset;
+use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant};
+use sp_policy::{DiffusionPolicy, LinearNormalizer, PolicyConfig};
+
+use crate::bench::{random_observation, run_peer};
+use crate::memory::PeakRss;
+
+const STATE_DIM: usize = 10;
+const ACTION_DIM: usize = 10;
+const PHASES: [&str; 4] = ["forward", "backward", "optimizer", "step"];
+
+/// Median milliseconds of each phase and of the whole step, and the peak RSS in MiB.
+struct Measured {
+    params: usize,
+    ms: [f64; 4],
+    peak_mib: Option<f64>,
+}
+
+fn measure(
+    variant: EncoderVariant,
+    preset: EncoderPreset,
+    batch: usize,
+    size: [usize; 2],
+    views: usize,
+    repeats: usize,
+) -> anyhow::Result<Measured> {
+    let device = Device::flex().autodiff();
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let encoder = EncoderConfig::preset(variant, preset, views, size);
+    let config = PolicyConfig::new(encoder, STATE_DIM, ACTION_DIM, UnetPreset::CpuSmall);
+    let mut policy = DiffusionPolicy::new(
+        config,
+        LinearNormalizer::identity(STATE_DIM),
+        LinearNormalizer::identity(ACTION_DIM),
+        &device,
+    )?;
+    let mut optimizer = AdamWConfig::new()
+        .with_epsilon(1e-8)
+        .with_weight_decay(1e-6)
+        .init();
+    let obs = random_observation(batch, views, STATE_DIM, size, &device);
+    let actions = Tensor::<3>::random(
+        [batch, 16, ACTION_DIM],
+        Distribution::Uniform(-1.0, 1.0),
+        &device,
+    );
+    let params = policy.num_params();
+    let peak = PeakRss::reset();
+    // (forward, backward, optimizer) milliseconds of one step; each phase ends on a value read
+    // back so that no work spills into the next.
+    let mut step = || -> anyhow::Result<[f64; 3]> {
+        let start = std::time::Instant::now();
+        let loss = policy.loss(&obs, actions.clone(), 1, &mut rng)?;
+        let _ = loss.clone().into_scalar::<f32>();
+        let forward = start.elapsed();
+        let grads = GradientsParams::from_grads(loss.backward(), &policy);
+        let backward = start.elapsed();
+        policy = optimizer.step(1e-4, policy.clone(), grads);
+        let _ = policy.unet.final_conv.weight.val().into_data();
+        let total = start.elapsed();
+        let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
+        Ok([ms(forward), ms(backward - forward), ms(total - backward)])
+    };
+    step()?; // warm-up, and the only place an error can surface
+    let samples: Vec<[f64; 3]> = (0..repeats.max(1)).map(|_| step()).collect::<Result<_, _>>()?;
+    let median = |f: &dyn Fn(&[f64; 3]) -> f64| {
+        let mut v: Vec<f64> = samples.iter().map(f).collect();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    Ok(Measured {
+        params,
+        ms: [
+            median(&|s| s[0]),
+            median(&|s| s[1]),
+            median(&|s| s[2]),
+            median(&|s| s.iter().sum()),
+        ],
+        peak_mib: peak.and_then(|p| p.peak_mib()),
+    })
+}
+
+pub fn bench_train_step(
+    preset: EncoderPreset,
+    batch: usize,
+    size: [usize; 2],
+    views: usize,
+    repeats: usize,
+    variants: &[EncoderVariant],
+    pytorch: Option<PathBuf>,
+) -> anyhow::Result<()> {
+    let names: Vec<String> = variants.iter().map(|v| crate::args::kebab_name(v)).collect();
+    // The peer runs first so that our rows print as they are measured.
+    let reference = match &pytorch {
+        Some(python) => {
+            let preset = crate::args::kebab_name(&preset);
+            let (batch, repeats) = (batch.to_string(), repeats.to_string());
+            let (h, w) = (size[0].to_string(), size[1].to_string());
+            let views = views.to_string();
+            let args = [
+                "train", "--variants", &names.join(","), "--preset", &preset, "--batch-size", &batch,
+                "--image-size", &h, &w, "--views", &views, "--repeats", &repeats,
+            ];
+            Some(run_peer(python, "policy_pytorch.py", &args)?)
+        }
+        None => None,
+    };
+    println!(
+        "training step, batch {batch}, {views} view(s) of {}x{} stereo pairs x To 2, encoder preset {preset:?}, UNet cpu-small; median of {repeats}",
+        size[0], size[1]
+    );
+    match &reference {
+        Some(py) => println!(
+            "PyTorch {} with {} threads in the same run; ratio = ours / PyTorch (below 1: we are faster)\n\
+             | encoder | phase | ours ms | PyTorch ms | ratio |\n|---|---|---|---|---|",
+            py["torch"], py["threads"]
+        ),
+        None => println!("| encoder | phase | ms |\n|---|---|---|"),
+    }
+    let mut summary = Vec::new();
+    for (variant, name) in variants.iter().zip(&names) {
+        let m = measure(*variant, preset, batch, size, views, repeats)?;
+        for (phase, ms) in PHASES.iter().zip(m.ms) {
+            match reference.as_ref().and_then(|py| py["phases_ms"][name][phase].as_f64()) {
+                Some(theirs) => println!("| {name} | {phase} | {ms:.0} | {theirs:.0} | {:.2} |", ms / theirs),
+                None => println!("| {name} | {phase} | {ms:.0} |"),
+            }
+        }
+        let peer = |key: &str| reference.as_ref().map_or(Value::Null, |py| py[key][name].clone());
+        summary.push((name.clone(), m, peer("samples_per_s"), peer("peak_rss_mib"), peer("params")));
+    }
+    println!("\n| encoder | parameters (ours / PyTorch) | samples/s (ours / PyTorch) | peak RSS MiB (ours / PyTorch) |\n|---|---|---|---|");
+    for (name, m, sps, rss, params) in summary {
+        let theirs_params = params["trainable"].as_u64().zip(params["frozen"].as_u64()).map(|(a, b)| a + b);
+        let or_dash = |v: Option<String>| v.unwrap_or_else(|| "-".into());
+        println!(
+            "| {name} | {} / {} | {:.1} / {} | {} / {} |",
+            m.params,
+            or_dash(theirs_params.map(|p| p.to_string())),
+            batch as f64 / (m.ms[3] / 1e3),
+            or_dash(sps.as_f64().map(|s| format!("{s:.1}"))),
+            or_dash(m.peak_mib.map(|p| format!("{p:.0}"))),
+            or_dash(rss.as_f64().map(|p| format!("{p:.0}"))),
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,72 @@
+//! Depth back-projected to the world lands on the geometry that was rendered: pixels of the
+//! `reach` target, seen by the external and the wrist camera, lie on the sphere's surface.
+#![allow(clippy::unwrap_used)] // a failing unwrap is a failing test
+
+use mujoco_rs::prelude::MjtObjBase;
+use sp_sim::point_cloud::{Bounds, DepthView, back_project, camera_pose, fused_cloud};
+use sp_sim::render::ray_depth_and_segmentation;
+use sp_sim::rig::{norm, sub};
+use sp_sim::tasks::body_position;
+use sp_sim::{Env, EnvConfig, TaskKind};
+
+#[test]
+fn target_pixels_back_project_onto_the_target_sphere() {
+    let mut config = EnvConfig::new(TaskKind::Reach);
+    config.depth = true;
+    config.wrist = true;
+    let mut env = Env::new(&config, 3).unwrap();
+    if !env.can_render() {
+        eprintln!("SKIPPED: no EGL renderer on this machine");
+        return;
+    }
+    let obs = env.observe().unwrap();
+    let rig = *env.rig();
+    let k = rig.intrinsics;
+    let data = env.data_mut();
+    let centre = body_position(data, "target");
+    let geom = data.model().name_to_id(MjtObjBase::mjOBJ_GEOM, "target").unwrap() as i32;
+    let radius = data.model().geom_size()[geom as usize][0];
+
+    // The model's camera pose is the rig's.
+    let front = camera_pose(data, "front_left").unwrap();
+    for (a, b) in [(front.position, rig.left.position), (front.x_axis, rig.left.x_axis), (front.y_axis, rig.left.y_axis)] {
+        assert!(norm(sub(a, b)) < 1e-6, "camera pose {a:?} vs rig {b:?}");
+    }
+
+    let (_, segmentation) = ray_depth_and_segmentation(data, &rig);
+    let depth = obs.frames[0].depth.as_ref().unwrap();
+    let mut errors: Vec<f64> = segmentation
+        .iter()
+        .enumerate()
+        .filter(|(_, g)| **g == geom)
+        .map(|(i, _)| {
+            let (u, v) = ((i % k.width) as f64 + 0.5, (i / k.width) as f64 + 0.5);
+            let p = back_project(&front, &k, u, v, depth[i] as f64);
+            (norm(sub(p, centre)) - radius).abs()
+        })
+        .collect();
+    errors.sort_by(f64::total_cmp);
+    assert!(errors.len() > 10, "the target covers {} pixels", errors.len());
+    let median = errors[errors.len() / 2];
+    eprintln!(
+        "front: {} target pixels, distance to the sphere surface median {:.2} mm, p90 {:.2} mm",
+        errors.len(),
+        median * 1e3,
+        errors[errors.len() * 9 / 10] * 1e3
+    );
+    assert!(median < 0.005, "median {median} m off the surface");
+
+    // Fused with the wrist view (whose pose comes from the simulation state): every point is in
+    // the workspace, and the cloud has the asked-for size.
+    let wrist = camera_pose(data, "wrist_left").unwrap();
+    let views = [
+        DepthView { depth, intrinsics: k, pose: front },
+        DepthView { depth: obs.frames[1].depth.as_ref().unwrap(), intrinsics: k, pose: wrist },
+    ];
+    let cloud = fused_cloud(&views, &Bounds::WORKSPACE, 512);
+    assert_eq!(cloud.len(), 512);
+    assert!(cloud.iter().all(|p| Bounds::WORKSPACE.contains(*p)));
+    let near_target = cloud.iter().filter(|p| (norm(sub(**p, centre)) - radius).abs() < 0.005).count();
+    eprintln!("fused cloud: 512 points, {near_target} on the target sphere");
+    assert!(near_target > 0, "the fused cloud misses the target");
+}
