@@ -188,10 +188,12 @@ fn write_report(args: &DemoArgs, results: &[MethodResult], table: &str, wall: f6
         &out.join("success.png"),
     )?;
     let mut md = format!(
-        "# StereoPolicy demo: {task}\n\n{table}\nTotal wall time: {:.1} min on this machine. Command: `stereopolicy demo --task {task} --episodes {} --steps {} --eval-episodes {}`.\n\n",
+        "# StereoPolicy demo: {task}\n\n{table}\nTotal wall time: {:.1} min on this machine. Command: `stereopolicy demo --task {task} --episodes {} --steps {} --batch-size {} --prediction {} --eval-episodes {}`. Both policies: cpu-small presets, AdamW lr 3e-4, EMA, DDIM-16 at evaluation.\n\n",
         wall / 60.0,
         args.episodes,
         args.steps,
+        args.batch_size,
+        crate::args::kebab_name(&args.prediction),
         args.eval_episodes,
         task = args.scene.task.name()
     );

@@ -1,4 +1,4 @@
-//! The benchmark tasks end to end in MuJoCo: the experts succeed (reach, pick-place), the cameras
+//! The benchmark tasks end to end in MuJoCo: the experts succeed (reach, pick-place, insert), the cameras
 //! see the reach target where the rig's geometry puts it (with the disparity of its depth), and
 //! rendered depth agrees with ray casting.
 #![allow(clippy::unwrap_used)] // a failing unwrap is a failing test
@@ -100,11 +100,11 @@ fn cameras_see_the_target_with_the_disparity_of_its_depth() {
     assert!(segmentation.iter().any(|&g| g >= 0));
 }
 
-#[test]
-fn the_pick_place_expert_puts_the_block_in_the_bin() {
-    let config = EnvConfig::new(TaskKind::PickPlace);
+/// The scripted expert of `task` over seeds 0..50: at least 95% must succeed (the rate is printed).
+fn expert_succeeds_on_95_percent_of_50_seeds(task: TaskKind) {
+    let config = EnvConfig::new(task);
     let mut results = Vec::new();
-    for seed in 0..10 {
+    for seed in 0..50 {
         let mut env = Env::new(&config, seed).unwrap();
         if !env.can_render() {
             eprintln!("SKIPPED: no EGL renderer on this machine");
@@ -112,12 +112,27 @@ fn the_pick_place_expert_puts_the_block_in_the_bin() {
         }
         results.push(expert_episode(&mut env));
     }
-    let successes = results.iter().filter(|(s, _)| *s).count();
+    let failed: Vec<usize> = (0..50).filter(|&s| !results[s].0).collect();
+    let mut steps: Vec<usize> = results.iter().filter(|r| r.0).map(|r| r.1).collect();
+    steps.sort_unstable();
     eprintln!(
-        "pick-place expert: {successes}/10, steps {:?}",
-        results.iter().map(|r| r.1).collect::<Vec<_>>()
+        "{} expert: {}/50 succeed, median {} steps (limit {}); failed seeds {failed:?}",
+        task.name(),
+        50 - failed.len(),
+        steps.get(steps.len() / 2).copied().unwrap_or(0),
+        task.build().max_steps()
     );
-    assert!(successes >= 9, "the expert succeeded on {successes}/10 seeds");
+    assert!(failed.len() <= 2, "the {} expert failed on seeds {failed:?}", task.name());
+}
+
+#[test]
+fn the_pick_place_expert_puts_the_block_in_the_bin() {
+    expert_succeeds_on_95_percent_of_50_seeds(TaskKind::PickPlace);
+}
+
+#[test]
+fn the_insert_expert_puts_the_tile_into_the_slot() {
+    expert_succeeds_on_95_percent_of_50_seeds(TaskKind::Insert);
 }
 
 /// Pearson correlation of two equally long series.

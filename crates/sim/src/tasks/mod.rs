@@ -2,6 +2,7 @@
 //! test, a step limit. Object size and distance vary together so that apparent size in one image
 //! does not settle depth.
 
+mod insert;
 mod pick_place;
 mod reach;
 
@@ -9,6 +10,7 @@ use mujoco_rs::prelude::*;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+pub use insert::Insert;
 pub use pick_place::PickPlace;
 pub use reach::Reach;
 
@@ -24,6 +26,9 @@ pub enum TaskKind {
     Reach,
     /// Pick a block (size proportional to its distance from the camera) and put it in a bin.
     PickPlace,
+    /// Pick a standing tile (size proportional to its distance) and insert it into a slot with
+    /// 5 mm clearance.
+    Insert,
 }
 
 impl TaskKind {
@@ -31,6 +36,7 @@ impl TaskKind {
         match self {
             Self::Reach => Box::new(Reach::default()),
             Self::PickPlace => Box::new(PickPlace::default()),
+            Self::Insert => Box::new(Insert::default()),
         }
     }
 
@@ -38,6 +44,7 @@ impl TaskKind {
         match self {
             Self::Reach => "reach",
             Self::PickPlace => "pick-place",
+            Self::Insert => "insert",
         }
     }
 }
@@ -71,6 +78,15 @@ pub fn body_position(data: &Data, name: &str) -> Vec3 {
     data.xpos()[id]
 }
 
+/// Cosine between a body's z axis and the world's: 1 when upright.
+pub fn body_up(data: &Data, name: &str) -> f64 {
+    let id = data
+        .model()
+        .name_to_id(MjtObjBase::mjOBJ_BODY, name)
+        .unwrap_or_else(|| unreachable!("the scene defines body `{name}`"));
+    data.xmat()[id][8]
+}
+
 /// Position of a one-dof joint (slide: metres).
 pub fn joint_position(data: &Data, name: &str) -> f64 {
     let model = data.model();
@@ -78,6 +94,16 @@ pub fn joint_position(data: &Data, name: &str) -> f64 {
         .name_to_id(MjtObjBase::mjOBJ_JOINT, name)
         .unwrap_or_else(|| unreachable!("the scene defines joint `{name}`"));
     data.qpos()[model.jnt_qposadr()[j] as usize]
+}
+
+/// Linear speed of the gripper (metres per second), from its free joint.
+pub fn gripper_speed(data: &Data) -> f64 {
+    let model = data.model();
+    let j = model
+        .name_to_id(MjtObjBase::mjOBJ_JOINT, "gripper_free")
+        .unwrap_or_else(|| unreachable!("the scene defines joint `gripper_free`"));
+    let at = model.jnt_dofadr()[j] as usize;
+    crate::rig::norm([data.qvel()[at], data.qvel()[at + 1], data.qvel()[at + 2]])
 }
 
 /// Distance between the fingers (metres).

@@ -3,7 +3,8 @@
 //! The target sits on the left camera's ray through a random pixel, at a random z-depth within
 //! +-`depth_range` of the rig's distance, with a radius proportional to that depth, so that in the
 //! left image it looks the same at every depth: only stereo (or motion of the gripper relative to
-//! it) tells how far away it is. It does not collide; success is the tool centre point inside it.
+//! it) tells how far away it is. It does not collide; success is the tool centre point stopped
+//! inside it.
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -36,6 +37,10 @@ impl Default for Reach {
         }
     }
 }
+
+/// A touch: the gripper slower than this (m/s; 5 mm per control step at 10 Hz, a tenth of the
+/// expert's speed).
+const MAX_TOUCH_SPEED: f64 = 0.05;
 
 /// Where the tool centre point starts (above the robot's side of the table).
 const HOME: Vec3 = [-0.2, 0.0, 0.25];
@@ -115,7 +120,10 @@ impl Task for Reach {
         }
     }
 
+    /// The tool centre point is inside the target and the gripper has stopped there: passing
+    /// through on the way (a sweep along the line of sight, which needs no depth) is not a touch.
     fn success(&self, data: &Data) -> bool {
         norm(sub(body_position(data, "gripper"), self.target)) < self.radius
+            && super::gripper_speed(data) < MAX_TOUCH_SPEED
     }
 }

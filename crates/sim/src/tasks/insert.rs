@@ -1,0 +1,185 @@
+//! `insert`: pick up a flat tile standing on the table and insert it upright into a slot (the
+//! paper's Toast Insert).
+//!
+//! The tile's size grows with its distance from the external camera, so that its apparent size
+//! in one image does not tell how far away it is; the slot's position is random too, and its
+//! clearance (5 mm a side) asks for the slot's depth to about that. The fingers close across the
+//! tile's thin side (world y). The scripted expert reads the tile and the slot from the
+//! simulator: above the tile, down, close, lift, over the slot (correcting for where the tile sits
+//! in the grasp), down until the tile's lower half is in the slot, open. Success: the tile stands
+//! in the slot, below its rim, and the gripper has let go.
+
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+
+use super::{Layout, Task, body_position, step_toward};
+use crate::pose::{IDENTITY, MAX_OPENING, Pose};
+use crate::rig::{Vec3, norm, sub};
+use crate::{Data, SimError, StereoPair};
+
+/// Clearance between the tile and each long wall of the slot (metres).
+const CLEARANCE: f64 = 0.005;
+/// Height of the slot's walls.
+const WALL_HEIGHT: f64 = 0.025;
+/// Wall thickness.
+const WALL: f64 = 0.008;
+/// Height the gripper carries the tile at.
+const CARRY_Z: f64 = 0.2;
+/// The fingertips hold the tile this far below its top.
+const GRASP_DEPTH: f64 = 0.022;
+/// Fingertips sit this far below the gripper's origin.
+const FINGERTIP: f64 = 0.005;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    Above,
+    Descend,
+    Close(usize),
+    Lift,
+    OverSlot,
+    Lower,
+    Open(usize),
+    Done,
+}
+
+#[derive(Debug, Clone)]
+pub struct Insert {
+    /// Tile half-width / distance to the camera.
+    pub angular_size: f64,
+    pub speed: f64,
+    /// Tile half-sizes (x: width, y: thickness, z: height).
+    half: Vec3,
+    slot: Vec3,
+    /// Tile position minus gripper position, measured while lifting.
+    offset: Vec3,
+    phase: Phase,
+}
+
+impl Default for Insert {
+    fn default() -> Self {
+        Self {
+            angular_size: 0.035,
+            speed: 0.04,
+            half: [0.03, 0.008, 0.03],
+            slot: [0.0; 3],
+            offset: [0.0; 3],
+            phase: Phase::Above,
+        }
+    }
+}
+
+impl Insert {
+    /// Inner half-sizes of the slot (x, y).
+    fn slot_inner(&self) -> [f64; 2] {
+        [self.half[0] + 0.012, self.half[1] + CLEARANCE]
+    }
+}
+
+impl Task for Insert {
+    fn instruction(&self) -> &'static str {
+        "insert the tile into the slot"
+    }
+
+    fn max_steps(&self) -> usize {
+        100
+    }
+
+    fn sample(&mut self, rng: &mut ChaCha8Rng, rig: &StereoPair) -> Result<Layout, SimError> {
+        self.phase = Phase::Above;
+        let camera = rig.left.position;
+        for _ in 0..1000 {
+            let tile = [rng.random_range(-0.12..0.12), rng.random_range(-0.22..-0.04), 0.0];
+            let slot = [rng.random_range(-0.12..0.12), rng.random_range(0.06..0.22), 0.0];
+            if norm(sub(tile, slot)) < 0.16 {
+                continue;
+            }
+            let width = (self.angular_size * norm(sub(tile, camera))).clamp(0.022, 0.04);
+            self.half = [width, 0.008, width];
+            self.slot = slot;
+            let [hx, hy, hz] = self.half;
+            let [ix, iy] = self.slot_inner();
+            let (tx, ty) = (tile[0], tile[1]);
+            let (sx, sy) = (slot[0], slot[1]);
+            let h = WALL_HEIGHT / 2.0;
+            let wall = |name: &str, x: f64, y: f64, wx: f64, wy: f64| {
+                format!(r#"<geom name="slot_{name}" type="box" pos="{x} {y} {h}" size="{wx} {wy} {h}" material="slot"/>"#)
+            };
+            let objects = format!(
+                r#"<body name="tile" pos="{tx} {ty} {hz}"><freejoint/><geom name="tile" type="box" size="{hx} {hy} {hz}" material="tile" density="300" friction="1.5 0.01 0.0001" condim="4"/></body>
+  <body name="slot" pos="{sx} {sy} 0">
+    {}{}{}{}
+  </body>"#,
+                wall("n", 0.0, iy + WALL, ix + 2.0 * WALL, WALL),
+                wall("s", 0.0, -(iy + WALL), ix + 2.0 * WALL, WALL),
+                wall("e", ix + WALL, 0.0, WALL, iy),
+                wall("w", -(ix + WALL), 0.0, WALL, iy),
+            );
+            return Ok(Layout {
+                assets: r#"<texture name="tile" type="cube" builtin="checker" rgb1="0.85 0.55 0.2" rgb2="0.95 0.9 0.75" width="32" height="32"/>
+  <material name="tile" texture="tile"/>
+  <texture name="slot" type="2d" builtin="checker" rgb1="0.25 0.3 0.65" rgb2="0.15 0.18 0.45" width="64" height="64"/>
+  <material name="slot" texture="slot" texrepeat="3 3"/>"#
+                    .into(),
+                objects,
+                gripper_start: Pose {
+                    position: [-0.2 + rng.random_range(-0.03..0.03), rng.random_range(-0.03..0.03), 0.25],
+                    rotation: IDENTITY,
+                    gripper: MAX_OPENING,
+                },
+            });
+        }
+        Err(SimError::Placement)
+    }
+
+    fn expert(&mut self, data: &Data, last: &Pose) -> Pose {
+        let tile = body_position(data, "tile");
+        let top = 2.0 * self.half[2];
+        // Gripper origin height holding the tile GRASP_DEPTH below its top.
+        let grasp_z = top - GRASP_DEPTH + FINGERTIP;
+        let mut command = *last;
+        let target = match self.phase {
+            Phase::Above => [tile[0], tile[1], top + 0.08],
+            Phase::Descend | Phase::Close(_) => [tile[0], tile[1], grasp_z],
+            Phase::Lift => [last.position[0], last.position[1], CARRY_Z],
+            Phase::OverSlot => [self.slot[0] - self.offset[0], self.slot[1] - self.offset[1], CARRY_Z],
+            // The tile's bottom a centimetre above the table, inside the slot.
+            Phase::Lower | Phase::Open(_) | Phase::Done => [
+                self.slot[0] - self.offset[0],
+                self.slot[1] - self.offset[1],
+                self.half[2] + 0.01 - self.offset[2],
+            ],
+        };
+        command.position = step_toward(last.position, target, self.speed);
+        let arrived = norm(sub(command.position, target)) < 0.003;
+        self.phase = match self.phase {
+            Phase::Above if arrived => Phase::Descend,
+            Phase::Descend if arrived => Phase::Close(0),
+            Phase::Close(n) if n >= 4 => Phase::Lift,
+            Phase::Close(n) => Phase::Close(n + 1),
+            Phase::Lift => {
+                self.offset = sub(tile, body_position(data, "gripper"));
+                if arrived { Phase::OverSlot } else { Phase::Lift }
+            }
+            Phase::OverSlot if arrived => Phase::Lower,
+            Phase::Lower if arrived => Phase::Open(0),
+            Phase::Open(n) if n >= 3 => Phase::Done,
+            Phase::Open(n) => Phase::Open(n + 1),
+            p => p,
+        };
+        command.gripper = match self.phase {
+            Phase::Close(_) | Phase::Lift | Phase::OverSlot | Phase::Lower => 0.0,
+            _ => MAX_OPENING,
+        };
+        command
+    }
+
+    fn success(&self, data: &Data) -> bool {
+        let tile = body_position(data, "tile");
+        let [ix, iy] = self.slot_inner();
+        let inside = (tile[0] - self.slot[0]).abs() < ix && (tile[1] - self.slot[1]).abs() < iy;
+        let seated = tile[2] - self.half[2] < WALL_HEIGHT / 2.0;
+        let upright = super::body_up(data, "tile") > 0.85;
+        let released = super::gripper_opening(data) > 2.0 * self.half[1] + 0.01;
+        inside && seated && upright && released
+    }
+}
