@@ -3,8 +3,9 @@
 //!
 //! The tile's size grows with its distance from the external camera, so that its apparent size
 //! in one image does not tell how far away it is; the slot's position is random too, and its
-//! clearance (5 mm a side) asks for the slot's depth to about that. The fingers close across the
-//! tile's thin side (world y). The scripted expert reads the tile and the slot from the
+//! clearance (5 mm a side, along world x, which is depth for the front camera) asks for the
+//! slot's position to about that. The gripper is turned 90 degrees so that its fingers close
+//! across the tile's thin side (world x). The scripted expert reads the tile and the slot from the
 //! simulator: above the tile, down, close, lift, over the slot (correcting for where the tile sits
 //! in the grasp), down until the tile's lower half is in the slot, open. Success: the tile stands
 //! in the slot, below its rim, and the gripper has let go.
@@ -13,7 +14,7 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use super::{Layout, Task, body_position, step_toward};
-use crate::pose::{IDENTITY, MAX_OPENING, Pose};
+use crate::pose::{MAX_OPENING, Mat3, Pose};
 use crate::rig::{Vec3, norm, sub};
 use crate::{Data, SimError, StereoPair};
 
@@ -25,8 +26,12 @@ const WALL_HEIGHT: f64 = 0.025;
 const WALL: f64 = 0.008;
 /// Height the gripper carries the tile at.
 const CARRY_Z: f64 = 0.2;
-/// The fingertips hold the tile this far below its top.
-const GRASP_DEPTH: f64 = 0.022;
+/// The fingertips hold the tile this far above its centre (a grasp over its upper half).
+const GRASP_ABOVE_CENTRE: f64 = 0.005;
+/// The gripper turned 90 degrees about z, so that its fingers close along world x: carrying the
+/// tile along y then pushes it across the fingers' faces (held by friction) rather than along
+/// the closing axis (held only by the finger servos, which yield).
+const YAW_90: Mat3 = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]];
 /// Fingertips sit this far below the gripper's origin.
 const FINGERTIP: f64 = 0.005;
 
@@ -34,6 +39,8 @@ const FINGERTIP: f64 = 0.005;
 enum Phase {
     Above,
     Descend,
+    /// Open, at rest around the tile, so the fingers do not close while the hand still moves.
+    Settle(usize),
     Close(usize),
     Lift,
     OverSlot,
@@ -47,7 +54,7 @@ pub struct Insert {
     /// Tile half-width / distance to the camera.
     pub angular_size: f64,
     pub speed: f64,
-    /// Tile half-sizes (x: width, y: thickness, z: height).
+    /// Tile half-sizes (x: thickness, y: width, z: height).
     half: Vec3,
     slot: Vec3,
     /// Tile position minus gripper position, measured while lifting.
@@ -60,7 +67,7 @@ impl Default for Insert {
         Self {
             angular_size: 0.035,
             speed: 0.04,
-            half: [0.03, 0.008, 0.03],
+            half: [0.008, 0.03, 0.03],
             slot: [0.0; 3],
             offset: [0.0; 3],
             phase: Phase::Above,
@@ -69,9 +76,9 @@ impl Default for Insert {
 }
 
 impl Insert {
-    /// Inner half-sizes of the slot (x, y).
+    /// Inner half-sizes of the slot (x: across, with the clearance; y: along).
     fn slot_inner(&self) -> [f64; 2] {
-        [self.half[0] + 0.012, self.half[1] + CLEARANCE]
+        [self.half[0] + CLEARANCE, self.half[1] + 0.012]
     }
 }
 
@@ -94,7 +101,7 @@ impl Task for Insert {
                 continue;
             }
             let width = (self.angular_size * norm(sub(tile, camera))).clamp(0.022, 0.04);
-            self.half = [width, 0.008, width];
+            self.half = [0.008, width, width];
             self.slot = slot;
             let [hx, hy, hz] = self.half;
             let [ix, iy] = self.slot_inner();
@@ -109,10 +116,10 @@ impl Task for Insert {
   <body name="slot" pos="{sx} {sy} 0">
     {}{}{}{}
   </body>"#,
-                wall("n", 0.0, iy + WALL, ix + 2.0 * WALL, WALL),
-                wall("s", 0.0, -(iy + WALL), ix + 2.0 * WALL, WALL),
-                wall("e", ix + WALL, 0.0, WALL, iy),
-                wall("w", -(ix + WALL), 0.0, WALL, iy),
+                wall("e", ix + WALL, 0.0, WALL, iy + 2.0 * WALL),
+                wall("w", -(ix + WALL), 0.0, WALL, iy + 2.0 * WALL),
+                wall("n", 0.0, iy + WALL, ix, WALL),
+                wall("s", 0.0, -(iy + WALL), ix, WALL),
             );
             return Ok(Layout {
                 assets: r#"<texture name="tile" type="cube" builtin="checker" rgb1="0.85 0.55 0.2" rgb2="0.95 0.9 0.75" width="32" height="32"/>
@@ -123,7 +130,7 @@ impl Task for Insert {
                 objects,
                 gripper_start: Pose {
                     position: [-0.2 + rng.random_range(-0.03..0.03), rng.random_range(-0.03..0.03), 0.25],
-                    rotation: IDENTITY,
+                    rotation: YAW_90,
                     gripper: MAX_OPENING,
                 },
             });
@@ -134,12 +141,12 @@ impl Task for Insert {
     fn expert(&mut self, data: &Data, last: &Pose) -> Pose {
         let tile = body_position(data, "tile");
         let top = 2.0 * self.half[2];
-        // Gripper origin height holding the tile GRASP_DEPTH below its top.
-        let grasp_z = top - GRASP_DEPTH + FINGERTIP;
+        // Gripper origin height with the fingertips just above the tile's centre.
+        let grasp_z = self.half[2] + GRASP_ABOVE_CENTRE + FINGERTIP;
         let mut command = *last;
         let target = match self.phase {
             Phase::Above => [tile[0], tile[1], top + 0.08],
-            Phase::Descend | Phase::Close(_) => [tile[0], tile[1], grasp_z],
+            Phase::Descend | Phase::Settle(_) | Phase::Close(_) => [tile[0], tile[1], grasp_z],
             Phase::Lift => [last.position[0], last.position[1], CARRY_Z],
             Phase::OverSlot => [self.slot[0] - self.offset[0], self.slot[1] - self.offset[1], CARRY_Z],
             // The tile's bottom a centimetre above the table, inside the slot.
@@ -153,7 +160,9 @@ impl Task for Insert {
         let arrived = norm(sub(command.position, target)) < 0.003;
         self.phase = match self.phase {
             Phase::Above if arrived => Phase::Descend,
-            Phase::Descend if arrived => Phase::Close(0),
+            Phase::Descend if arrived => Phase::Settle(0),
+            Phase::Settle(n) if n >= 1 => Phase::Close(0),
+            Phase::Settle(n) => Phase::Settle(n + 1),
             Phase::Close(n) if n >= 4 => Phase::Lift,
             Phase::Close(n) => Phase::Close(n + 1),
             Phase::Lift => {
@@ -179,7 +188,7 @@ impl Task for Insert {
         let inside = (tile[0] - self.slot[0]).abs() < ix && (tile[1] - self.slot[1]).abs() < iy;
         let seated = tile[2] - self.half[2] < WALL_HEIGHT / 2.0;
         let upright = super::body_up(data, "tile") > 0.85;
-        let released = super::gripper_opening(data) > 2.0 * self.half[1] + 0.01;
+        let released = super::gripper_opening(data) > 2.0 * self.half[0] + 0.01;
         inside && seated && upright && released
     }
 }
