@@ -13,7 +13,7 @@
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::{Layout, Task, body_position, step_toward};
+use super::{Layout, Task, body_position, pick_start, step_toward, walls};
 use crate::pose::{MAX_OPENING, Mat3, Pose};
 use crate::rig::{Vec3, norm, sub};
 use crate::{Data, SimError, StereoPair};
@@ -104,22 +104,14 @@ impl Task for Insert {
             self.half = [0.008, width, width];
             self.slot = slot;
             let [hx, hy, hz] = self.half;
-            let [ix, iy] = self.slot_inner();
             let (tx, ty) = (tile[0], tile[1]);
             let (sx, sy) = (slot[0], slot[1]);
-            let h = WALL_HEIGHT / 2.0;
-            let wall = |name: &str, x: f64, y: f64, wx: f64, wy: f64| {
-                format!(r#"<geom name="slot_{name}" type="box" pos="{x} {y} {h}" size="{wx} {wy} {h}" material="slot"/>"#)
-            };
             let objects = format!(
                 r#"<body name="tile" pos="{tx} {ty} {hz}"><freejoint/><geom name="tile" type="box" size="{hx} {hy} {hz}" material="tile" density="300" friction="1.5 0.01 0.0001" condim="4"/></body>
   <body name="slot" pos="{sx} {sy} 0">
-    {}{}{}{}
+    {}
   </body>"#,
-                wall("e", ix + WALL, 0.0, WALL, iy + 2.0 * WALL),
-                wall("w", -(ix + WALL), 0.0, WALL, iy + 2.0 * WALL),
-                wall("n", 0.0, iy + WALL, ix, WALL),
-                wall("s", 0.0, -(iy + WALL), ix, WALL),
+                walls("slot", self.slot_inner(), WALL, WALL_HEIGHT, "slot"),
             );
             return Ok(Layout {
                 assets: r#"<texture name="tile" type="cube" builtin="checker" rgb1="0.85 0.55 0.2" rgb2="0.95 0.9 0.75" width="32" height="32"/>
@@ -128,11 +120,7 @@ impl Task for Insert {
   <material name="slot" texture="slot" texrepeat="3 3"/>"#
                     .into(),
                 objects,
-                gripper_start: Pose {
-                    position: [-0.2 + rng.random_range(-0.03..0.03), rng.random_range(-0.03..0.03), 0.25],
-                    rotation: YAW_90,
-                    gripper: MAX_OPENING,
-                },
+                gripper_start: pick_start(rng, YAW_90),
             });
         }
         Err(SimError::Placement)

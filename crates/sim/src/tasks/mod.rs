@@ -111,6 +111,34 @@ pub fn gripper_opening(data: &Data) -> f64 {
     joint_position(data, "finger_left") + joint_position(data, "finger_right")
 }
 
+/// Four box walls (geoms named `<name>_n/s/e/w`) standing on z = 0 around an inner rectangle
+/// of half-sizes `inner` (x, y) centred on the body's origin: a bin or a slot.
+pub fn walls(name: &str, inner: [f64; 2], thickness: f64, height: f64, material: &str) -> String {
+    let [ix, iy] = inner;
+    let (t, h) = (thickness, height / 2.0);
+    [
+        ("n", 0.0, iy + t, ix + 2.0 * t, t),
+        ("s", 0.0, -(iy + t), ix + 2.0 * t, t),
+        ("e", ix + t, 0.0, t, iy),
+        ("w", -(ix + t), 0.0, t, iy),
+    ]
+    .iter()
+    .map(|(side, x, y, sx, sy)| {
+        format!(r#"<geom name="{name}_{side}" type="box" pos="{x} {y} {h}" size="{sx} {sy} {h}" material="{material}"/>"#)
+    })
+    .collect()
+}
+
+/// Where the pick tasks start the open gripper: above the robot's side of the table, jittered.
+pub fn pick_start(rng: &mut ChaCha8Rng, rotation: crate::pose::Mat3) -> Pose {
+    use rand::Rng;
+    Pose {
+        position: [-0.2 + rng.random_range(-0.03..0.03), rng.random_range(-0.03..0.03), 0.25],
+        rotation,
+        gripper: crate::pose::MAX_OPENING,
+    }
+}
+
 /// Moves `from` toward `to` by at most `max_step` metres.
 pub fn step_toward(from: Vec3, to: Vec3, max_step: f64) -> Vec3 {
     let d = crate::rig::sub(to, from);

@@ -8,7 +8,7 @@
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::{Layout, Task, body_position, step_toward};
+use super::{Layout, Task, body_position, pick_start, step_toward, walls};
 use crate::pose::{IDENTITY, MAX_OPENING, Pose};
 use crate::rig::{Vec3, norm, sub};
 use crate::{Data, SimError, StereoPair};
@@ -76,22 +76,14 @@ impl Task for PickPlace {
             self.bin = bin;
             let [bx, by, _] = block;
             let [cx, cy, _] = bin;
-            let (h, w, t) = (BIN_WALL / 2.0, BIN_HALF, 0.006);
-            let wall = |name: &str, x: f64, y: f64, sx: f64, sy: f64| {
-                format!(
-                    r#"<geom name="bin_{name}" type="box" pos="{x} {y} {h}" size="{sx} {sy} {h}" material="bin"/>"#
-                )
-            };
+            let (w, t) = (BIN_HALF, 0.006);
             let objects = format!(
                 r#"<body name="block" pos="{bx} {by} {half}"><freejoint/><geom name="block" type="box" size="{half} {half} {half}" material="block" density="400" friction="1.5 0.01 0.0001" condim="4"/></body>
   <body name="bin" pos="{cx} {cy} 0">
     <geom name="bin_floor" type="box" pos="0 0 0.003" size="{ws} {ws} 0.003" material="bin"/>
-    {}{}{}{}
+    {}
   </body>"#,
-                wall("n", 0.0, w + t, w + 2.0 * t, t),
-                wall("s", 0.0, -(w + t), w + 2.0 * t, t),
-                wall("e", w + t, 0.0, t, w),
-                wall("w", -(w + t), 0.0, t, w),
+                walls("bin", [w, w], t, BIN_WALL, "bin"),
                 ws = w + 2.0 * t,
             );
             return Ok(Layout {
@@ -101,11 +93,7 @@ impl Task for PickPlace {
   <material name="bin" texture="bin" texrepeat="3 3"/>"#
                     .into(),
                 objects,
-                gripper_start: Pose {
-                    position: [-0.2 + rng.random_range(-0.03..0.03), rng.random_range(-0.03..0.03), 0.25],
-                    rotation: IDENTITY,
-                    gripper: MAX_OPENING,
-                },
+                gripper_start: pick_start(rng, IDENTITY),
             });
         }
         Err(SimError::Placement)
