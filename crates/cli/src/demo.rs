@@ -49,6 +49,8 @@ struct MethodResult {
     train: Option<TrainOutcome>,
     success: f64,
     stderr: f64,
+    /// Success within the first chunk (Ta steps): from the first observation alone.
+    first_chunk: f64,
 }
 
 pub fn run(mut args: DemoArgs) -> anyhow::Result<()> {
@@ -82,6 +84,7 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<()> {
         train: None,
         success: expert.success_rate,
         stderr: expert.stderr,
+        first_chunk: expert.success_within(sp_policy::DEFAULT_ACTION_STEPS),
     }];
     for (variant, name) in [
         (EncoderVariant::Stereo, "StereoPolicy-DP"),
@@ -133,6 +136,7 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<()> {
             train: Some(outcome),
             success: report.success_rate,
             stderr: report.stderr,
+            first_chunk: report.success_within(sp_policy::DEFAULT_ACTION_STEPS),
         });
     }
     let wall = started.elapsed().as_secs_f64();
@@ -148,7 +152,7 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<()> {
 
 fn table(task: &str, demos: usize, results: &[MethodResult]) -> String {
     let mut t = String::from(
-        "| task | demos | method | success | +- stderr | train time |\n|---|---|---|---|---|---|\n",
+        "| task | demos | method | success | +- stderr | within the first chunk | train time |\n|---|---|---|---|---|---|---|\n",
     );
     for r in results {
         let time = r
@@ -157,10 +161,11 @@ fn table(task: &str, demos: usize, results: &[MethodResult]) -> String {
             .map_or("-".to_string(), |o| format!("{:.1} min", o.wall_secs / 60.0));
         let _ = writeln!(
             t,
-            "| {task} | {demos} | {} | {:.1}% | {:.1} | {time} |",
+            "| {task} | {demos} | {} | {:.1}% | {:.1} | {:.1}% | {time} |",
             r.name,
             100.0 * r.success,
-            100.0 * r.stderr
+            100.0 * r.stderr,
+            100.0 * r.first_chunk
         );
     }
     t

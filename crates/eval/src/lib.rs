@@ -57,6 +57,13 @@ impl EvalReport {
             wall_secs,
         }
     }
+
+    /// Share of episodes that succeeded within `steps` control steps. With `steps` = Ta (one
+    /// chunk) it is what the first observation alone achieved, before any feedback.
+    pub fn success_within(&self, steps: usize) -> f64 {
+        let n = self.episodes.len().max(1) as f64;
+        self.episodes.iter().filter(|e| e.success && e.steps <= steps).count() as f64 / n
+    }
 }
 
 /// The policy's inputs at one step of a rollout.

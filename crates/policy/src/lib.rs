@@ -18,4 +18,4 @@ pub use history::{ObsHistory, StepInputs, ViewImages};
 pub use normalizer::LinearNormalizer;
 pub use observation::{ObsBatch, ViewFrames};
 pub use param_count::{ParamCount, count_params};
-pub use policy::{DiffusionPolicy, PolicyConfig};
+pub use policy::{DEFAULT_ACTION_STEPS, DiffusionPolicy, PolicyConfig};

@@ -17,6 +17,9 @@ use sp_diffusion::{
 use crate::encoder::{EncoderConfig, EncoderVariant, ObsEncoder, ObsEncoderModule};
 use crate::{LinearNormalizer, ObsBatch, ObsHistory, PolicyError};
 
+/// Ta of Diffusion Policy's recipe (and of every preset here): actions executed per chunk.
+pub const DEFAULT_ACTION_STEPS: usize = 8;
+
 /// Everything that defines a policy; saved with its weights.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PolicyConfig {
@@ -45,7 +48,7 @@ impl PolicyConfig {
             action_dim,
             obs_steps: 2,
             horizon: 16,
-            action_steps: 8,
+            action_steps: DEFAULT_ACTION_STEPS,
             down_dims: preset.down_dims(),
             scheduler: SchedulerConfig::ddpm(),
         }
