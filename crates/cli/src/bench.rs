@@ -169,8 +169,20 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
 
 /// Random observations: `views` stereo pairs (B, To 2, 3, H, W) in [-1, 1] and states
 /// (B, To 2, Ds), the input every bench feeds the policy.
-pub fn random_observation(batch: usize, views: usize, state_dim: usize, size: [usize; 2], device: &Device) -> ObsBatch {
-    let image = || Tensor::<5>::random([batch, 2, 3, size[0], size[1]], Distribution::Uniform(-1.0, 1.0), device);
+pub fn random_observation(
+    batch: usize,
+    views: usize,
+    state_dim: usize,
+    size: [usize; 2],
+    device: &Device,
+) -> ObsBatch {
+    let image = || {
+        Tensor::<5>::random(
+            [batch, 2, 3, size[0], size[1]],
+            Distribution::Uniform(-1.0, 1.0),
+            device,
+        )
+    };
     ObsBatch {
         views: (0..views)
             .map(|_| ViewFrames {

@@ -140,10 +140,7 @@ pub fn bench_latency(
             }
         }
         rows.extend(measured);
-        params.insert(
-            kebab_name(&variant),
-            counts,
-        );
+        params.insert(kebab_name(&variant), counts);
     }
     if let Some(py) = &reference {
         println!(

@@ -54,11 +54,7 @@ fn measure(
         .with_weight_decay(1e-6)
         .init();
     let obs = random_observation(batch, views, STATE_DIM, size, &device);
-    let actions = Tensor::<3>::random(
-        [batch, 16, ACTION_DIM],
-        Distribution::Uniform(-1.0, 1.0),
-        &device,
-    );
+    let actions = Tensor::<3>::random([batch, 16, ACTION_DIM], Distribution::Uniform(-1.0, 1.0), &device);
     let params = policy.num_params();
     let peak = PeakRss::reset();
     // (forward, backward, optimizer) milliseconds of one step; each phase ends on a value read
@@ -113,8 +109,20 @@ pub fn bench_train_step(
             let (h, w) = (size[0].to_string(), size[1].to_string());
             let views = views.to_string();
             let args = [
-                "train", "--variants", &names.join(","), "--preset", &preset, "--batch-size", &batch,
-                "--image-size", &h, &w, "--views", &views, "--repeats", &repeats,
+                "train",
+                "--variants",
+                &names.join(","),
+                "--preset",
+                &preset,
+                "--batch-size",
+                &batch,
+                "--image-size",
+                &h,
+                &w,
+                "--views",
+                &views,
+                "--repeats",
+                &repeats,
             ];
             Some(run_peer(python, "policy_pytorch.py", &args)?)
         }
@@ -136,17 +144,34 @@ pub fn bench_train_step(
     for (variant, name) in variants.iter().zip(&names) {
         let m = measure(*variant, preset, batch, size, views, repeats)?;
         for (phase, ms) in PHASES.iter().zip(m.ms) {
-            match reference.as_ref().and_then(|py| py["phases_ms"][name][phase].as_f64()) {
-                Some(theirs) => println!("| {name} | {phase} | {ms:.0} | {theirs:.0} | {:.2} |", ms / theirs),
+            match reference
+                .as_ref()
+                .and_then(|py| py["phases_ms"][name][phase].as_f64())
+            {
+                Some(theirs) => println!(
+                    "| {name} | {phase} | {ms:.0} | {theirs:.0} | {:.2} |",
+                    ms / theirs
+                ),
                 None => println!("| {name} | {phase} | {ms:.0} |"),
             }
         }
         let peer = |key: &str| reference.as_ref().map_or(Value::Null, |py| py[key][name].clone());
-        summary.push((name.clone(), m, peer("samples_per_s"), peer("peak_rss_mib"), peer("params")));
+        summary.push((
+            name.clone(),
+            m,
+            peer("samples_per_s"),
+            peer("peak_rss_mib"),
+            peer("params"),
+        ));
     }
-    println!("\n| encoder | parameters (ours / PyTorch) | samples/s (ours / PyTorch) | peak RSS MiB (ours / PyTorch) |\n|---|---|---|---|");
+    println!(
+        "\n| encoder | parameters (ours / PyTorch) | samples/s (ours / PyTorch) | peak RSS MiB (ours / PyTorch) |\n|---|---|---|---|"
+    );
     for (name, m, sps, rss, params) in summary {
-        let theirs_params = params["trainable"].as_u64().zip(params["frozen"].as_u64()).map(|(a, b)| a + b);
+        let theirs_params = params["trainable"]
+            .as_u64()
+            .zip(params["frozen"].as_u64())
+            .map(|(a, b)| a + b);
         let or_dash = |v: Option<String>| v.unwrap_or_else(|| "-".into());
         println!(
             "| {name} | {} / {} | {:.1} / {} | {} / {} |",

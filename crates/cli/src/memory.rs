@@ -8,7 +8,9 @@ pub struct PeakRss(());
 impl PeakRss {
     /// Resets the high-water mark; None where /proc does not allow it (not Linux).
     pub fn reset() -> Option<Self> {
-        std::fs::write("/proc/self/clear_refs", "5").ok().map(|_| Self(()))
+        std::fs::write("/proc/self/clear_refs", "5")
+            .ok()
+            .map(|_| Self(()))
     }
 
     /// The highest RSS since the reset, in MiB.

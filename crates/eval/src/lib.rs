@@ -62,7 +62,11 @@ impl EvalReport {
     /// chunk) it is what the first observation alone achieved, before any feedback.
     pub fn success_within(&self, steps: usize) -> f64 {
         let n = self.episodes.len().max(1) as f64;
-        self.episodes.iter().filter(|e| e.success && e.steps <= steps).count() as f64 / n
+        self.episodes
+            .iter()
+            .filter(|e| e.success && e.steps <= steps)
+            .count() as f64
+            / n
     }
 }
 

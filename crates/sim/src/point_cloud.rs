@@ -120,7 +120,12 @@ mod tests {
         let picked = farthest_point_sample(&line, 10);
         let radius = line
             .iter()
-            .map(|p| picked.iter().map(|q| norm(sub(*p, *q))).fold(f64::INFINITY, f64::min))
+            .map(|p| {
+                picked
+                    .iter()
+                    .map(|q| norm(sub(*p, *q)))
+                    .fold(f64::INFINITY, f64::min)
+            })
             .fold(0.0, f64::max);
         // Greedy picks 0, 1, 1/2, 1/4, 3/4 and four eighths: radius 1/16 (optimal 1/18).
         assert!((radius - 0.0625).abs() < 2e-3, "covering radius {radius}");

@@ -29,7 +29,11 @@ fn target_pixels_back_project_onto_the_target_sphere() {
 
     // The model's camera pose is the rig's.
     let front = camera_pose(data, "front_left").unwrap();
-    for (a, b) in [(front.position, rig.left.position), (front.x_axis, rig.left.x_axis), (front.y_axis, rig.left.y_axis)] {
+    for (a, b) in [
+        (front.position, rig.left.position),
+        (front.x_axis, rig.left.x_axis),
+        (front.y_axis, rig.left.y_axis),
+    ] {
         assert!(norm(sub(a, b)) < 1e-6, "camera pose {a:?} vs rig {b:?}");
     }
 
@@ -60,13 +64,24 @@ fn target_pixels_back_project_onto_the_target_sphere() {
     // the workspace, and the cloud has the asked-for size.
     let wrist = camera_pose(data, "wrist_left").unwrap();
     let views = [
-        DepthView { depth, intrinsics: k, pose: front },
-        DepthView { depth: obs.frames[1].depth.as_ref().unwrap(), intrinsics: k, pose: wrist },
+        DepthView {
+            depth,
+            intrinsics: k,
+            pose: front,
+        },
+        DepthView {
+            depth: obs.frames[1].depth.as_ref().unwrap(),
+            intrinsics: k,
+            pose: wrist,
+        },
     ];
     let cloud = fused_cloud(&views, &Bounds::WORKSPACE, 512);
     assert_eq!(cloud.len(), 512);
     assert!(cloud.iter().all(|p| Bounds::WORKSPACE.contains(*p)));
-    let near_target = cloud.iter().filter(|p| (norm(sub(**p, centre)) - radius).abs() < 0.005).count();
+    let near_target = cloud
+        .iter()
+        .filter(|p| (norm(sub(**p, centre)) - radius).abs() < 0.005)
+        .count();
     eprintln!("fused cloud: 512 points, {near_target} on the target sphere");
     assert!(near_target > 0, "the fused cloud misses the target");
 }

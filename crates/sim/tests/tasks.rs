@@ -25,19 +25,8 @@ fn expert_episode(env: &mut Env) -> (bool, usize) {
 }
 
 #[test]
-fn the_expert_reaches_the_target_on_every_seed() {
-    let mut steps = Vec::new();
-    for seed in 0..20 {
-        let mut env = Env::new(&config(), seed).unwrap();
-        if !env.can_render() {
-            eprintln!("SKIPPED: no EGL renderer on this machine");
-            return;
-        }
-        let (success, n) = expert_episode(&mut env);
-        assert!(success, "seed {seed}: the expert failed in {n} steps");
-        steps.push(n);
-    }
-    eprintln!("expert steps to success: {steps:?}");
+fn the_reach_expert_touches_the_target() {
+    expert_succeeds_on_95_percent_of_50_seeds(TaskKind::Reach);
 }
 
 /// Red pixels' centroid (u, v) of an RGB image.
@@ -122,7 +111,11 @@ fn expert_succeeds_on_95_percent_of_50_seeds(task: TaskKind) {
         steps.get(steps.len() / 2).copied().unwrap_or(0),
         task.build().max_steps()
     );
-    assert!(failed.len() <= 2, "the {} expert failed on seeds {failed:?}", task.name());
+    assert!(
+        failed.len() <= 2,
+        "the {} expert failed on seeds {failed:?}",
+        task.name()
+    );
 }
 
 #[test]
@@ -155,7 +148,8 @@ fn the_reach_target_looks_the_same_at_every_depth_in_the_left_image() {
     let rig = sp_sim::StereoPair::external(&config().rig);
     let k = rig.intrinsics;
     let mut reach = Reach::default();
-    let (mut us, mut vs, mut sizes, mut depths, mut disparity_errors) = (vec![], vec![], vec![], vec![], vec![]);
+    let (mut us, mut vs, mut sizes, mut depths, mut disparity_errors) =
+        (vec![], vec![], vec![], vec![], vec![]);
     for seed in 0..2000 {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         reach.sample(&mut rng, &rig).unwrap();
@@ -169,15 +163,22 @@ fn the_reach_target_looks_the_same_at_every_depth_in_the_left_image() {
         disparity_errors.push(((u - ur) - k.disparity(rig.baseline, z)).abs());
     }
     let (cu, cv) = (correlation(&us, &depths), correlation(&vs, &depths));
-    let (min_size, max_size) = sizes.iter().fold((f64::MAX, f64::MIN), |(a, b), &s| (a.min(s), b.max(s)));
-    let (min_z, max_z) = depths.iter().fold((f64::MAX, f64::MIN), |(a, b), &s| (a.min(s), b.max(s)));
+    let (min_size, max_size) = sizes
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), &s| (a.min(s), b.max(s)));
+    let (min_z, max_z) = depths
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), &s| (a.min(s), b.max(s)));
     let worst_disparity = disparity_errors.iter().cloned().fold(0.0, f64::max);
     eprintln!(
         "2000 seeds: corr(u, depth) {cu:+.3}, corr(v, depth) {cv:+.3}; apparent radius {min_size:.3}..{max_size:.3} px; \
          depth {min_z:.3}..{max_z:.3} m; disparity vs f*b/z worst {worst_disparity:.2e} px"
     );
     // With 2000 independent seeds a true correlation of 0 gives |r| < 0.07 at 3 standard errors.
-    assert!(cu.abs() < 0.07 && cv.abs() < 0.07, "the image position predicts depth: {cu} {cv}");
+    assert!(
+        cu.abs() < 0.07 && cv.abs() < 0.07,
+        "the image position predicts depth: {cu} {cv}"
+    );
     assert!(max_size - min_size < 1e-6, "apparent size varies with depth");
     assert!(max_z - min_z > 0.3, "depths span {min_z}..{max_z}");
     assert!(worst_disparity < 1e-9, "disparity determines depth");

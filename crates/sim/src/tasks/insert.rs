@@ -136,7 +136,11 @@ impl Task for Insert {
             Phase::Above => [tile[0], tile[1], top + 0.08],
             Phase::Descend | Phase::Settle(_) | Phase::Close(_) => [tile[0], tile[1], grasp_z],
             Phase::Lift => [last.position[0], last.position[1], CARRY_Z],
-            Phase::OverSlot => [self.slot[0] - self.offset[0], self.slot[1] - self.offset[1], CARRY_Z],
+            Phase::OverSlot => [
+                self.slot[0] - self.offset[0],
+                self.slot[1] - self.offset[1],
+                CARRY_Z,
+            ],
             // The tile's bottom a centimetre above the table, inside the slot.
             Phase::Lower | Phase::Open(_) | Phase::Done => [
                 self.slot[0] - self.offset[0],

@@ -133,7 +133,11 @@ pub fn walls(name: &str, inner: [f64; 2], thickness: f64, height: f64, material:
 pub fn pick_start(rng: &mut ChaCha8Rng, rotation: crate::pose::Mat3) -> Pose {
     use rand::Rng;
     Pose {
-        position: [-0.2 + rng.random_range(-0.03..0.03), rng.random_range(-0.03..0.03), 0.25],
+        position: [
+            -0.2 + rng.random_range(-0.03..0.03),
+            rng.random_range(-0.03..0.03),
+            0.25,
+        ],
         rotation,
         gripper: crate::pose::MAX_OPENING,
     }
