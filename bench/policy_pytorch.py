@@ -546,11 +546,13 @@ def latency(a, device):
 
 
 def reset_peak_rss():
-    """Linux: resets this process's peak RSS (VmHWM) to its current RSS, as crates/cli/src/memory.rs."""
+    """Linux: resets this process's peak RSS (VmHWM) to its current RSS, as crates/cli/src/memory.rs.
+    False where /proc does not allow it (then no peak is reported)."""
     try:
         pathlib.Path("/proc/self/clear_refs").write_text("5")
+        return True
     except OSError:
-        pass
+        return False
 
 
 def peak_rss_mib():
@@ -565,7 +567,7 @@ def peak_rss_mib():
 
 
 def train(a, device):
-    """bench.rs bench_train_step: UNet cpu-small, Ds 10, Da 10, To 2, T 16, AdamW (0.9, 0.999),
+    """bench_train.rs bench_train_step: UNet cpu-small, Ds 10, Da 10, To 2, T 16, AdamW (0.9, 0.999),
     eps 1e-8, weight decay 1e-6, lr 1e-4; random crops; one warm-up, median of the repeats."""
     sync = make_sync(device)
     b, size, state_dim, action_dim = a.batch_size, a.image_size, 10, 10
@@ -598,13 +600,13 @@ def train(a, device):
             t3 = time.perf_counter()
             return [(t1 - t0) * 1e3, (t2 - t1) * 1e3, (t3 - t2) * 1e3]
 
-        reset_peak_rss()
+        can_reset = reset_peak_rss()
         step()  # warm-up
         samples = [step() for _ in range(max(a.repeats, 1))]
         med_of = lambda f: sorted(f(s) for s in samples)[len(samples) // 2]
         phases[variant] = {"forward": med_of(lambda s: s[0]), "backward": med_of(lambda s: s[1]),
                            "optimizer": med_of(lambda s: s[2]), "step": med_of(sum)}
-        peak[variant] = peak_rss_mib()
+        peak[variant] = peak_rss_mib() if can_reset else None
         med = phases[variant]["step"]
         ms[variant] = med
         total = params[variant]["trainable"] + params[variant]["frozen"]

@@ -287,14 +287,14 @@ fn run_pytorch(
     cond_dim: usize,
     repeats: usize,
 ) -> anyhow::Result<Value> {
-    let preset = serde_json::to_value(preset)?;
+    let preset = crate::args::kebab_name(&preset);
     let (action_dim, cond_dim, repeats) = (action_dim.to_string(), cond_dim.to_string(), repeats.to_string());
     run_peer(
         python,
         "unet_pytorch.py",
         &[
             "--preset",
-            preset.as_str().unwrap_or("cpu-small"),
+            &preset,
             "--action-dim",
             &action_dim,
             "--cond-dim",

@@ -17,6 +17,7 @@ use sp_diffusion::UnetPreset;
 use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant};
 use sp_policy::{DiffusionPolicy, LinearNormalizer, PolicyConfig};
 
+use crate::args::kebab_name;
 use crate::bench::{random_observation, run_peer};
 use crate::memory::PeakRss;
 
@@ -100,11 +101,11 @@ pub fn bench_train_step(
     variants: &[EncoderVariant],
     pytorch: Option<PathBuf>,
 ) -> anyhow::Result<()> {
-    let names: Vec<String> = variants.iter().map(|v| crate::args::kebab_name(v)).collect();
+    let names: Vec<String> = variants.iter().map(kebab_name).collect();
     // The peer runs first so that our rows print as they are measured.
     let reference = match &pytorch {
         Some(python) => {
-            let preset = crate::args::kebab_name(&preset);
+            let preset = kebab_name(&preset);
             let (batch, repeats) = (batch.to_string(), repeats.to_string());
             let (h, w) = (size[0].to_string(), size[1].to_string());
             let views = views.to_string();

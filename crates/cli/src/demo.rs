@@ -49,8 +49,9 @@ struct MethodResult {
     train: Option<TrainOutcome>,
     success: f64,
     stderr: f64,
-    /// Success within the first chunk (Ta steps): from the first observation alone.
-    first_chunk: f64,
+    /// Policies: success within the first chunk (Ta steps), from the first observation alone.
+    /// None for the expert, which acts closed loop at every step.
+    first_chunk: Option<f64>,
 }
 
 pub fn run(mut args: DemoArgs) -> anyhow::Result<()> {
@@ -84,7 +85,7 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<()> {
         train: None,
         success: expert.success_rate,
         stderr: expert.stderr,
-        first_chunk: expert.success_within(sp_policy::DEFAULT_ACTION_STEPS),
+        first_chunk: None,
     }];
     for (variant, name) in [
         (EncoderVariant::Stereo, "StereoPolicy-DP"),
@@ -136,7 +137,7 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<()> {
             train: Some(outcome),
             success: report.success_rate,
             stderr: report.stderr,
-            first_chunk: report.success_within(sp_policy::DEFAULT_ACTION_STEPS),
+            first_chunk: Some(report.success_within(sp_policy::DEFAULT_ACTION_STEPS)),
         });
     }
     let wall = started.elapsed().as_secs_f64();
@@ -161,11 +162,12 @@ fn table(task: &str, demos: usize, results: &[MethodResult]) -> String {
             .map_or("-".to_string(), |o| format!("{:.1} min", o.wall_secs / 60.0));
         let _ = writeln!(
             t,
-            "| {task} | {demos} | {} | {:.1}% | {:.1} | {:.1}% | {time} |",
+            "| {task} | {demos} | {} | {:.1}% | {:.1} | {} | {time} |",
             r.name,
             100.0 * r.success,
             100.0 * r.stderr,
-            100.0 * r.first_chunk
+            r.first_chunk
+                .map_or("-".to_string(), |f| format!("{:.1}%", 100.0 * f))
         );
     }
     t

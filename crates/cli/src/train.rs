@@ -44,7 +44,8 @@ pub struct TrainArgs {
     pub noise_samples: usize,
     /// What the UNet is trained to predict: `sample` (the clean action chunk) or `epsilon` (the
     /// added noise, Diffusion Policy's default). At CPU budgets sample learns to use the
-    /// observation far sooner: stereo cpu-small on `reach` after 650 steps, 76% vs 16%.
+    /// observation far sooner: stereo cpu-small on `reach` (session 3's data) after 650 steps,
+    /// 76% vs 16%.
     #[arg(long, default_value = "sample", value_parser = kebab::<PredictionType>)]
     pub prediction: PredictionType,
     /// Output folder: checkpoint/ (EMA policy), state/ (resumable), metrics.jsonl, loss.png.

@@ -103,10 +103,7 @@ pub fn run(args: TrainSyntheticArgs) -> anyhow::Result<()> {
     let mut rows = Vec::new();
     let train_subset: Vec<usize> = (0..train.len()).step_by((train.len() / 256).max(1)).collect();
     let held_out_all: Vec<usize> = (0..held_out.len()).collect();
-    let ddim = SchedulerConfig {
-        prediction_type: args.prediction,
-        ..SchedulerConfig::ddim(16)
-    };
+    let ddim = SchedulerConfig::ddim(16);
     for (split, data, indices) in [
         ("train", &train, &train_subset),
         ("held-out", &held_out, &held_out_all),

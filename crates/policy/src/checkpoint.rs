@@ -101,7 +101,7 @@ impl DiffusionPolicy {
         if &meta.config != self.config() {
             return Err(io_error(
                 &meta_path,
-                "was saved with another policy configuration (encoder, dimensions, horizon or UNet differ)",
+                "was saved with another policy configuration (encoder, dimensions, horizon, UNet or training schedule differ)",
             ));
         }
         let weights_path = dir.join(WEIGHTS_FILE);

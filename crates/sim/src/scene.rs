@@ -31,7 +31,8 @@ pub fn wrist_pair(intrinsics: Intrinsics) -> StereoPair {
     let centre = CameraPose {
         position: [0.0, 0.07, 0.16],
         x_axis: [1.0, 0.0, 0.0],
-        y_axis: [0.0, 0.96, -0.27],
+        // Unit length, as MuJoCo normalises `xyaxes`: the calibration must be the camera it renders.
+        y_axis: crate::rig::normalize([0.0, 0.96, -0.27]),
     };
     StereoPair::around(centre, WRIST_BASELINE, intrinsics)
 }

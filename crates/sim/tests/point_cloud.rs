@@ -1,5 +1,7 @@
 //! Depth back-projected to the world lands on the geometry that was rendered: pixels of the
-//! `reach` target, seen by the external and the wrist camera, lie on the sphere's surface.
+//! `reach` target seen by the external camera lie on the sphere's surface; the wrist camera's
+//! pose read from the simulation is the gripper's pose composed with the wrist rig; the fused
+//! cloud stays in the workspace.
 #![allow(clippy::unwrap_used)] // a failing unwrap is a failing test
 
 use mujoco_rs::prelude::MjtObjBase;
@@ -60,9 +62,36 @@ fn target_pixels_back_project_onto_the_target_sphere() {
     );
     assert!(median < 0.005, "median {median} m off the surface");
 
-    // Fused with the wrist view (whose pose comes from the simulation state): every point is in
-    // the workspace, and the cloud has the asked-for size.
+    // The wrist camera's pose from the simulation = the gripper's pose o the wrist rig's left
+    // camera in the gripper frame.
     let wrist = camera_pose(data, "wrist_left").unwrap();
+    let gripper = data
+        .model()
+        .name_to_id(MjtObjBase::mjOBJ_BODY, "gripper")
+        .unwrap();
+    let (t, m) = (data.xpos()[gripper], data.xmat()[gripper]);
+    let rotate = |v: [f64; 3]| {
+        [
+            m[0] * v[0] + m[1] * v[1] + m[2] * v[2],
+            m[3] * v[0] + m[4] * v[1] + m[5] * v[2],
+            m[6] * v[0] + m[7] * v[1] + m[8] * v[2],
+        ]
+    };
+    let local = sp_sim::scene::wrist_pair(k).left;
+    let expected_position = sp_sim::rig::add(t, rotate(local.position));
+    for (a, b) in [
+        (wrist.position, expected_position),
+        (wrist.x_axis, rotate(local.x_axis)),
+        (wrist.y_axis, rotate(local.y_axis)),
+    ] {
+        assert!(
+            norm(sub(a, b)) < 1e-4,
+            "wrist camera {a:?} vs gripper o rig {b:?}"
+        );
+    }
+
+    // Fused with the wrist view: every point is in the workspace, and the cloud has the
+    // asked-for size.
     let views = [
         DepthView {
             depth,

@@ -3,12 +3,13 @@
 //!
 //! The tile's size grows with its distance from the external camera, so that its apparent size
 //! in one image does not tell how far away it is; the slot's position is random too, and its
-//! clearance (5 mm a side, along world x, which is depth for the front camera) asks for the
+//! clearance (5 mm a side, along world x, roughly the viewing direction of the `frontview` rigs) asks for the
 //! slot's position to about that. The gripper is turned 90 degrees so that its fingers close
 //! across the tile's thin side (world x). The scripted expert reads the tile and the slot from the
-//! simulator: above the tile, down, close, lift, over the slot (correcting for where the tile sits
-//! in the grasp), down until the tile's lower half is in the slot, open. Success: the tile stands
-//! in the slot, below its rim, and the gripper has let go.
+//! simulator: above the tile, down, settle, close, lift, over the slot (correcting for where the
+//! tile sits in the grasp), down until the tile's bottom is 1 cm above the table (1.5 cm inside
+//! the walls), open. Success: the tile stands upright in the slot with its bottom below half the
+//! wall height, and the gripper has let go.
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;

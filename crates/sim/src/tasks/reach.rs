@@ -11,7 +11,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::{Layout, Task, body_position, step_toward};
 use crate::pose::{IDENTITY, MAX_OPENING, Pose};
-use crate::rig::{Vec3, add, norm, scale, sub};
+use crate::rig::{Vec3, add, dot, norm, scale, sub};
 use crate::{Data, SimError, StereoPair};
 
 #[derive(Debug, Clone)]
@@ -74,15 +74,18 @@ impl Task for Reach {
             // A pixel is used only if its whole ray segment is reachable, so that the depth drawn
             // next is independent of where the target appears (rejecting by depth would leak a
             // monocular prior: low pixels could only be near). Reachability is linear in depth
-            // along the ray, so the two ends decide it; clearance from HOME is checked densely.
+            // along the ray, so the two ends decide it. Clearance from HOME, |o + r d - HOME| >
+            // 2 a d, is g(d) = A d^2 + B d + C > 0 with A = |r|^2 - 4 a^2 > 0: its minimum on the
+            // segment decides it.
             let reachable = |depth: f64| {
                 let [x, y, z] = at(depth);
                 z > self.angular_radius * depth + 0.03 && x.abs() < 0.45 && y.abs() < 0.35
             };
-            let clear = (0..=16).all(|i| {
-                let depth = near + (far - near) * i as f64 / 16.0;
-                norm(sub(at(depth), HOME)) > 2.0 * self.angular_radius * depth
-            });
+            let offset = sub(rig.left.position, HOME);
+            let a = 2.0 * self.angular_radius;
+            let (qa, qb, qc) = (dot(ray, ray) - a * a, 2.0 * dot(offset, ray), dot(offset, offset));
+            let closest = (-qb / (2.0 * qa)).clamp(near, far);
+            let clear = qa * closest * closest + qb * closest + qc > 0.0;
             if reachable(near) && reachable(far) && clear {
                 let depth = rng.random_range(near..far);
                 let point = at(depth);
