@@ -129,14 +129,17 @@ pub fn walls(name: &str, inner: [f64; 2], thickness: f64, height: f64, material:
     .collect()
 }
 
-/// Where the pick tasks start the open gripper: above the robot's side of the table, jittered.
+/// Where the gripper starts, before jitter: above the robot's side of the table.
+pub const HOME: Vec3 = [-0.2, 0.0, 0.25];
+
+/// Where the pick tasks start the open gripper: HOME jittered by up to 3 cm in x and y.
 pub fn pick_start(rng: &mut ChaCha8Rng, rotation: crate::pose::Mat3) -> Pose {
     use rand::Rng;
     Pose {
         position: [
-            -0.2 + rng.random_range(-0.03..0.03),
-            rng.random_range(-0.03..0.03),
-            0.25,
+            HOME[0] + rng.random_range(-0.03..0.03),
+            HOME[1] + rng.random_range(-0.03..0.03),
+            HOME[2],
         ],
         rotation,
         gripper: crate::pose::MAX_OPENING,

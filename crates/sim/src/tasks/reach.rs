@@ -9,7 +9,7 @@
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::{Layout, Task, body_position, step_toward};
+use super::{HOME, Layout, Task, body_position, step_toward};
 use crate::pose::{IDENTITY, MAX_OPENING, Pose};
 use crate::rig::{Vec3, add, dot, norm, scale, sub};
 use crate::{Data, SimError, StereoPair};
@@ -41,9 +41,6 @@ impl Default for Reach {
 /// A touch: the gripper slower than this (m/s; 5 mm per control step at 10 Hz, a tenth of the
 /// expert's speed).
 const MAX_TOUCH_SPEED: f64 = 0.05;
-
-/// Where the tool centre point starts (above the robot's side of the table).
-const HOME: Vec3 = [-0.2, 0.0, 0.25];
 
 impl Reach {
     /// The target's centre (world) and radius, as the last `sample` placed it.
