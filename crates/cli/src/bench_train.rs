@@ -55,11 +55,16 @@ fn measure(
         .with_weight_decay(1e-6)
         .init();
     let obs = random_observation(batch, views, STATE_DIM, size, &device);
-    let actions = Tensor::<3>::random([batch, 16, ACTION_DIM], Distribution::Uniform(-1.0, 1.0), &device);
+    let actions = Tensor::<3>::random(
+        [batch, policy.config().horizon, ACTION_DIM],
+        Distribution::Uniform(-1.0, 1.0),
+        &device,
+    );
     let params = policy.num_params();
     let peak = PeakRss::reset();
-    // (forward, backward, optimizer) milliseconds of one step; each phase ends on a value read
-    // back so that no work spills into the next.
+    // (forward, backward, optimizer) milliseconds of one step. burn Flex runs eagerly, so
+    // `backward()` has computed every gradient when it returns; the forward and the optimizer
+    // phases end on a value read back all the same.
     let mut step = || -> anyhow::Result<[f64; 3]> {
         let start = std::time::Instant::now();
         let loss = policy.loss(&obs, actions.clone(), 1, &mut rng)?;
