@@ -2,10 +2,10 @@
 //! through each camera's intrinsics into the world frame, fused across views, cropped to the
 //! workspace and farthest-point sampled to a fixed count.
 
-use crate::rig::{CameraPose, Intrinsics, Vec3, add, norm, scale, sub};
+use crate::rig::{CameraPose, Intrinsics, Vec3, add, dot, scale, sub};
 use mujoco_rs::prelude::MjtObjBase;
 
-use crate::Data;
+use crate::{Data, SimError};
 
 /// One depth image and the camera that took it.
 pub struct DepthView<'a> {
@@ -54,12 +54,15 @@ pub fn view_points(view: &DepthView, max_depth: f32) -> Vec<Vec3> {
         .collect()
 }
 
+/// Depths beyond this (metres) are background (the sky box, the floor far below).
+pub const MAX_DEPTH: f32 = 10.0;
+
 /// The views' points fused in the world frame, cropped to `bounds`, farthest-point sampled to
 /// `count` points (fewer if fewer survive the crop).
 pub fn fused_cloud(views: &[DepthView], bounds: &Bounds, count: usize) -> Vec<Vec3> {
     let points: Vec<Vec3> = views
         .iter()
-        .flat_map(|v| view_points(v, 10.0))
+        .flat_map(|v| view_points(v, MAX_DEPTH))
         .filter(|p| bounds.contains(*p))
         .collect();
     farthest_point_sample(&points, count)
@@ -72,6 +75,7 @@ pub fn farthest_point_sample(points: &[Vec3], count: usize) -> Vec<Vec3> {
         return points.to_vec();
     }
     let mut chosen = Vec::with_capacity(count);
+    // Squared distances: the order is the same and no square root is needed.
     let mut nearest = vec![f64::INFINITY; points.len()];
     let mut next = 0;
     for _ in 0..count {
@@ -79,7 +83,7 @@ pub fn farthest_point_sample(points: &[Vec3], count: usize) -> Vec<Vec3> {
         let last = points[next];
         let mut farthest = (0, -1.0);
         for (i, p) in points.iter().enumerate() {
-            let d = norm(sub(*p, last));
+            let d = dot(sub(*p, last), sub(*p, last));
             if d < nearest[i] {
                 nearest[i] = d;
             }
@@ -94,10 +98,13 @@ pub fn farthest_point_sample(points: &[Vec3], count: usize) -> Vec<Vec3> {
 
 /// The world pose of the model camera `name` in the current state (a wrist camera moves with the
 /// gripper). MuJoCo cameras look down their -z axis with +y up, as [`CameraPose`].
-pub fn camera_pose(data: &Data, name: &str) -> Option<CameraPose> {
-    let id = data.model().name_to_id(MjtObjBase::mjOBJ_CAMERA, name)?;
+pub fn camera_pose(data: &Data, name: &str) -> Result<CameraPose, SimError> {
+    let id = data
+        .model()
+        .name_to_id(MjtObjBase::mjOBJ_CAMERA, name)
+        .ok_or_else(|| SimError::MissingCamera(name.to_string()))?;
     let m = data.cam_xmat()[id];
-    Some(CameraPose {
+    Ok(CameraPose {
         position: data.cam_xpos()[id],
         x_axis: [m[0], m[3], m[6]],
         y_axis: [m[1], m[4], m[7]],
@@ -107,6 +114,7 @@ pub fn camera_pose(data: &Data, name: &str) -> Option<CameraPose> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::rig::norm;
 
     #[test]
     fn farthest_point_sampling_spreads_over_clusters() {
