@@ -183,3 +183,52 @@ fn the_reach_target_looks_the_same_at_every_depth_in_the_left_image() {
     assert!(max_z - min_z > 0.3, "depths span {min_z}..{max_z}");
     assert!(worst_disparity < 1e-9, "disparity determines depth");
 }
+
+/// Hash of every state and image (both views, left and right) over `steps` expert steps.
+fn episode_hash(task: TaskKind, seed: u64, steps: usize) -> Option<u64> {
+    use std::hash::{Hash, Hasher};
+    let mut config = EnvConfig::new(task);
+    config.wrist = true;
+    let mut env = Env::new(&config, seed).unwrap();
+    if !env.can_render() {
+        return None;
+    }
+    let mut hasher = std::collections::hash_map::DefaultHasher::new();
+    for _ in 0..steps {
+        let obs = env.observe().unwrap();
+        obs.state.iter().for_each(|v| v.to_bits().hash(&mut hasher));
+        for frame in &obs.frames {
+            frame.left.rgb.hash(&mut hasher);
+            frame.right.rgb.hash(&mut hasher);
+        }
+        let action = env.expert_action();
+        env.step(&action).unwrap();
+    }
+    Some(hasher.finish())
+}
+
+#[test]
+fn the_same_seed_gives_the_same_states_and_images() {
+    for task in [TaskKind::Reach, TaskKind::PickPlace, TaskKind::Insert] {
+        let Some(first) = episode_hash(task, 7, 12) else {
+            eprintln!("SKIPPED: no EGL renderer on this machine");
+            return;
+        };
+        assert_eq!(
+            Some(first),
+            episode_hash(task, 7, 12),
+            "{}: seed 7 twice",
+            task.name()
+        );
+        assert_ne!(
+            Some(first),
+            episode_hash(task, 8, 12),
+            "{}: seeds 7 and 8",
+            task.name()
+        );
+        eprintln!(
+            "{}: seed 7 hashes to {first:016x} twice; seed 8 differs",
+            task.name()
+        );
+    }
+}
