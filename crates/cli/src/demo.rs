@@ -44,6 +44,10 @@ pub struct DemoArgs {
     pub quick: bool,
 }
 
+/// The demo's recipe, the same for every method.
+const LEARNING_RATE: f64 = 3e-4;
+const EVAL_DDIM_STEPS: usize = 16;
+
 struct MethodResult {
     name: &'static str,
     train: Option<TrainOutcome>,
@@ -98,7 +102,7 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<()> {
             preset: EncoderPreset::CpuSmall,
             steps: args.steps,
             batch_size: args.batch_size,
-            lr: 3e-4,
+            lr: LEARNING_RATE,
             warmup_steps: (args.steps / 10).min(100),
             seed: 0,
             noise_samples: args.noise_samples,
@@ -123,7 +127,7 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<()> {
             scene: args.scene.clone(),
             episodes: args.eval_episodes,
             seed: 0,
-            scheduler: SchedulerConfig::ddim(16),
+            scheduler: SchedulerConfig::ddim(EVAL_DDIM_STEPS),
             out: dir.join("eval"),
         };
         let report = eval(&eval_args, name)?;
@@ -195,7 +199,7 @@ fn write_report(args: &DemoArgs, results: &[MethodResult], table: &str, wall: f6
         &out.join("success.png"),
     )?;
     let mut md = format!(
-        "# StereoPolicy demo: {task}\n\n{table}\nTotal wall time: {:.1} min on this machine. Command: `stereopolicy demo --task {task} --episodes {} --steps {} --batch-size {} --prediction {} --eval-episodes {}`. Both policies: cpu-small presets, AdamW lr 3e-4, EMA, DDIM-16 at evaluation.\n\n",
+        "# StereoPolicy demo: {task}\n\n{table}\nTotal wall time: {:.1} min on this machine. Command: `stereopolicy demo --task {task} --episodes {} --steps {} --batch-size {} --prediction {} --eval-episodes {}`. Both policies: cpu-small presets, AdamW lr {LEARNING_RATE:e}, EMA, DDIM-{EVAL_DDIM_STEPS} at evaluation.\n\n",
         wall / 60.0,
         args.episodes,
         args.steps,
