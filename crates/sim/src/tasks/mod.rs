@@ -69,40 +69,34 @@ pub trait Task: Send {
     fn success(&self, data: &Data) -> bool;
 }
 
+/// Id of a model object the scene is known to define (bodies and joints of the gripper and of
+/// the task's objects).
+fn scene_id(data: &Data, kind: MjtObjBase, name: &str) -> usize {
+    data.model()
+        .name_to_id(kind, name)
+        .unwrap_or_else(|| unreachable!("the scene defines {kind:?} `{name}`"))
+}
+
 /// World position of a body.
 pub fn body_position(data: &Data, name: &str) -> Vec3 {
-    let id = data
-        .model()
-        .name_to_id(MjtObjBase::mjOBJ_BODY, name)
-        .unwrap_or_else(|| unreachable!("the scene defines body `{name}`"));
-    data.xpos()[id]
+    data.xpos()[scene_id(data, MjtObjBase::mjOBJ_BODY, name)]
 }
 
 /// Cosine between a body's z axis and the world's: 1 when upright.
 pub fn body_up(data: &Data, name: &str) -> f64 {
-    let id = data
-        .model()
-        .name_to_id(MjtObjBase::mjOBJ_BODY, name)
-        .unwrap_or_else(|| unreachable!("the scene defines body `{name}`"));
-    data.xmat()[id][8]
+    data.xmat()[scene_id(data, MjtObjBase::mjOBJ_BODY, name)][8]
 }
 
 /// Position of a one-dof joint (slide: metres).
 pub fn joint_position(data: &Data, name: &str) -> f64 {
-    let model = data.model();
-    let j = model
-        .name_to_id(MjtObjBase::mjOBJ_JOINT, name)
-        .unwrap_or_else(|| unreachable!("the scene defines joint `{name}`"));
-    data.qpos()[model.jnt_qposadr()[j] as usize]
+    let j = scene_id(data, MjtObjBase::mjOBJ_JOINT, name);
+    data.qpos()[data.model().jnt_qposadr()[j] as usize]
 }
 
 /// Linear speed of the gripper (metres per second), from its free joint.
 pub fn gripper_speed(data: &Data) -> f64 {
-    let model = data.model();
-    let j = model
-        .name_to_id(MjtObjBase::mjOBJ_JOINT, "gripper_free")
-        .unwrap_or_else(|| unreachable!("the scene defines joint `gripper_free`"));
-    let at = model.jnt_dofadr()[j] as usize;
+    let j = scene_id(data, MjtObjBase::mjOBJ_JOINT, "gripper_free");
+    let at = data.model().jnt_dofadr()[j] as usize;
     crate::rig::norm([data.qvel()[at], data.qvel()[at + 1], data.qvel()[at + 2]])
 }
 
