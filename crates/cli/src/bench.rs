@@ -15,7 +15,7 @@ use rand_chacha::ChaCha8Rng;
 use serde_json::Value;
 use sp_diffusion::{SchedulerConfig, UnetConfig, UnetPreset, sample_chunk, standard_normal};
 use sp_policy::encoder::{EncoderPreset, EncoderVariant};
-use sp_policy::{ObsBatch, ViewFrames};
+use sp_policy::{DiffusionPolicy, LinearNormalizer, ObsBatch, PolicyConfig, ViewFrames};
 
 #[derive(Args)]
 pub struct BenchArgs {
@@ -165,6 +165,18 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             pytorch,
         ),
     }
+}
+
+/// A freshly initialised policy for `config` with identity normalizers (benches feed it data
+/// already in [-1, 1]).
+pub fn untrained_policy(config: PolicyConfig, device: &Device) -> anyhow::Result<DiffusionPolicy> {
+    let (ds, da) = (config.state_dim, config.action_dim);
+    Ok(DiffusionPolicy::new(
+        config,
+        LinearNormalizer::identity(ds),
+        LinearNormalizer::identity(da),
+        device,
+    )?)
 }
 
 /// Random observations: `views` stereo pairs (B, To 2, 3, H, W) in [-1, 1] and states

@@ -10,14 +10,14 @@ use std::path::PathBuf;
 use anyhow::{Context, bail};
 
 use crate::args::kebab_name;
-use crate::bench::{random_observation, run_peer, timed};
+use crate::bench::{random_observation, run_peer, timed, untrained_policy};
 use burn::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::{Value, json};
 use sp_diffusion::{SchedulerConfig, UnetPreset, standard_normal};
 use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant};
-use sp_policy::{DiffusionPolicy, LinearNormalizer, PolicyConfig, count_params};
+use sp_policy::{PolicyConfig, count_params};
 
 const STATE_DIM: usize = 10;
 const ACTION_DIM: usize = 7;
@@ -40,12 +40,7 @@ fn measure(
         EncoderPreset::CpuSmall => UnetPreset::CpuSmall,
     };
     let config = PolicyConfig::new(encoder, STATE_DIM, ACTION_DIM, unet_preset);
-    let policy = DiffusionPolicy::new(
-        config,
-        LinearNormalizer::identity(STATE_DIM),
-        LinearNormalizer::identity(ACTION_DIM),
-        &device,
-    )?;
+    let policy = untrained_policy(config, &device)?;
     let obs = random_observation(1, VIEWS, STATE_DIM, size, &device);
     let name = kebab_name(&variant);
     let mut rows = Vec::new();

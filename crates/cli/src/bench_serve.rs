@@ -9,7 +9,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sp_diffusion::{SchedulerConfig, UnetPreset};
 use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant};
-use sp_policy::{DiffusionPolicy, LinearNormalizer, PolicyConfig, StepInputs, ViewImages};
+use sp_policy::{DiffusionPolicy, PolicyConfig, StepInputs, ViewImages};
 use sp_serve::{ObservationMapping, PolicyClient, ServerConfig};
 use sp_sim::scene::{EXTERNAL_VIEW, WRIST_VIEW};
 
@@ -26,12 +26,7 @@ fn policy(checkpoint: Option<&PathBuf>, device: &Device) -> anyhow::Result<(Diff
     }
     let encoder = EncoderConfig::preset(EncoderVariant::Stereo, EncoderPreset::CpuSmall, 1, [64, 64]);
     let config = PolicyConfig::new(encoder, 10, 10, UnetPreset::CpuSmall);
-    let policy = DiffusionPolicy::new(
-        config,
-        LinearNormalizer::identity(10),
-        LinearNormalizer::identity(10),
-        device,
-    )?;
+    let policy = crate::bench::untrained_policy(config, device)?;
     Ok((
         policy,
         "untrained cpu-small StereoPolicy-DP, 1 view of 64x64".into(),

@@ -14,11 +14,11 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::Value;
 use sp_diffusion::UnetPreset;
+use sp_policy::PolicyConfig;
 use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant};
-use sp_policy::{DiffusionPolicy, LinearNormalizer, PolicyConfig};
 
 use crate::args::kebab_name;
-use crate::bench::{random_observation, run_peer};
+use crate::bench::{random_observation, run_peer, untrained_policy};
 use crate::memory::PeakRss;
 
 const STATE_DIM: usize = 10;
@@ -44,12 +44,7 @@ fn measure(
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let encoder = EncoderConfig::preset(variant, preset, views, size);
     let config = PolicyConfig::new(encoder, STATE_DIM, ACTION_DIM, UnetPreset::CpuSmall);
-    let mut policy = DiffusionPolicy::new(
-        config,
-        LinearNormalizer::identity(STATE_DIM),
-        LinearNormalizer::identity(ACTION_DIM),
-        &device,
-    )?;
+    let mut policy = untrained_policy(config, &device)?;
     let mut optimizer = AdamWConfig::new()
         .with_epsilon(1e-8)
         .with_weight_decay(1e-6)
