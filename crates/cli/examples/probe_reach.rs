@@ -3,7 +3,7 @@
 //! (depth z, and x/z, y/z) by MSE, then prints held-out errors per component and the fraction
 //! of depth errors inside the target radius (what success needs).
 //!
-//!     cargo run --release -p stereopolicy --example probe_reach -- stereo 300 [baseline] [p2]
+//!     cargo run --release -p stereopolicy --example probe_reach -- stereo 300 [baseline] [p2|p3] [train seeds]
 #![allow(clippy::unwrap_used)]
 
 use burn::module::Module;
@@ -86,6 +86,8 @@ fn main() {
     let steps: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(300);
     let baseline: f64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(0.06);
     let p2 = args.get(4).map(String::as_str) == Some("p2");
+    // Distinct training scenes (the demo records one per demonstration).
+    let train_seeds: u64 = args.get(5).and_then(|s| s.parse().ok()).unwrap_or(512);
     let config = EnvConfig {
         rig: RigConfig {
             baseline,
@@ -93,7 +95,7 @@ fn main() {
         },
         ..EnvConfig::new(TaskKind::Reach)
     };
-    let (tl, tr, ty, size) = frames(&config, 0..512);
+    let (tl, tr, ty, size) = frames(&config, 0..train_seeds);
     let (el, er, ey, _) = frames(&config, 1_000_000..1_000_128);
     let device = Device::flex().autodiff();
     device.seed(0);
@@ -128,7 +130,9 @@ fn main() {
     };
     let started = std::time::Instant::now();
     for step in 0..steps {
-        let idx: Vec<usize> = (0..32).map(|_| (rng.next_u32() % 512) as usize).collect();
+        let idx: Vec<usize> = (0..32)
+            .map(|_| (rng.next_u32() as u64 % train_seeds) as usize)
+            .collect();
         let (views, t) = batch(&idx, &tl, &tr, &ty, &device);
         let loss = (probe.forward(&views, Some(&mut rng)) - t).powi_scalar(2).mean();
         if step % 50 == 0 {
@@ -163,7 +167,7 @@ fn main() {
     }
     // Predicting the mean depth: MAE 0.5 in normalised z.
     println!(
-        "{variant:?} baseline {baseline} p2 {p2}, {steps} steps: held-out MAE z {:.3} (chance 0.5), x/z {:.3}, y/z {:.3}; depth inside radius {}/128",
+        "{variant:?} baseline {baseline} p2 {p2}, {train_seeds} training scenes, {steps} steps: held-out MAE z {:.3} (chance 0.5), x/z {:.3}, y/z {:.3}; depth inside radius {}/128",
         mae[0], mae[1], mae[2], inside
     );
 }

@@ -1,4 +1,4 @@
-//! The benchmark tasks end to end in MuJoCo: the experts succeed (reach, pick-place, insert), the cameras
+//! The benchmark tasks end to end in MuJoCo: the experts succeed (reach, pick-place, insert, hang), the cameras
 //! see the reach target where the rig's geometry puts it (with the disparity of its depth), and
 //! rendered depth agrees with ray casting.
 #![allow(clippy::unwrap_used)] // a failing unwrap is a failing test
@@ -128,6 +128,11 @@ fn the_insert_expert_puts_the_tile_into_the_slot() {
     expert_succeeds_on_95_percent_of_50_seeds(TaskKind::Insert);
 }
 
+#[test]
+fn the_hang_expert_hangs_the_ring_on_the_peg() {
+    expert_succeeds_on_95_percent_of_50_seeds(TaskKind::Hang);
+}
+
 /// Pearson correlation of two equally long series.
 fn correlation(a: &[f64], b: &[f64]) -> f64 {
     let mean = |x: &[f64]| x.iter().sum::<f64>() / x.len() as f64;
@@ -209,7 +214,12 @@ fn episode_hash(task: TaskKind, seed: u64, steps: usize) -> Option<u64> {
 
 #[test]
 fn the_same_seed_gives_the_same_states_and_images() {
-    for task in [TaskKind::Reach, TaskKind::PickPlace, TaskKind::Insert] {
+    for task in [
+        TaskKind::Reach,
+        TaskKind::PickPlace,
+        TaskKind::Insert,
+        TaskKind::Hang,
+    ] {
         let Some(first) = episode_hash(task, 7, 12) else {
             eprintln!("SKIPPED: no EGL renderer on this machine");
             return;

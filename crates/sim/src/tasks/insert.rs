@@ -32,7 +32,7 @@ const GRASP_ABOVE_CENTRE: f64 = 0.005;
 /// The gripper turned 90 degrees about z, so that its fingers close along world x: carrying the
 /// tile along y then pushes it across the fingers' faces (held by friction) rather than along
 /// the closing axis (held only by the finger servos, which yield).
-const YAW_90: Mat3 = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]];
+pub(super) const YAW_90: Mat3 = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]];
 /// Fingertips sit this far below the gripper's origin.
 const FINGERTIP: f64 = 0.005;
 

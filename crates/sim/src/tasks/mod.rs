@@ -2,6 +2,7 @@
 //! test, a step limit. Object size and distance vary together so that apparent size in one image
 //! does not settle depth.
 
+mod hang;
 mod insert;
 mod pick_place;
 mod reach;
@@ -10,6 +11,7 @@ use mujoco_rs::prelude::*;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+pub use hang::Hang;
 pub use insert::Insert;
 pub use pick_place::PickPlace;
 pub use reach::Reach;
@@ -29,6 +31,9 @@ pub enum TaskKind {
     /// Pick a standing tile (size proportional to its distance) and insert it into a slot with
     /// 5 mm clearance.
     Insert,
+    /// Pick a ring off the table by its rim and hang it on a peg (both sized with their
+    /// distance); the peg must be located to about 2 cm.
+    Hang,
 }
 
 impl TaskKind {
@@ -37,6 +42,7 @@ impl TaskKind {
             Self::Reach => Box::new(Reach::default()),
             Self::PickPlace => Box::new(PickPlace::default()),
             Self::Insert => Box::new(Insert::default()),
+            Self::Hang => Box::new(Hang::default()),
         }
     }
 
@@ -45,6 +51,7 @@ impl TaskKind {
             Self::Reach => "reach",
             Self::PickPlace => "pick-place",
             Self::Insert => "insert",
+            Self::Hang => "hang",
         }
     }
 }
