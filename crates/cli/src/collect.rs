@@ -29,6 +29,10 @@ pub struct CollectArgs {
     /// Parallel simulation workers (each renders on its own EGL context).
     #[arg(long, default_value_t = 2)]
     pub workers: usize,
+    /// Also record the left camera's depth of each view (`observation.depth.<view>_left`,
+    /// 16-bit PNG millimetres), for depth and point-cloud baselines.
+    #[arg(long)]
+    pub depth: bool,
 }
 
 /// What a collection produced.
@@ -133,7 +137,7 @@ pub fn collect(
 }
 
 pub fn run(args: CollectArgs) -> anyhow::Result<()> {
-    let config = args.scene.env_config(false);
+    let config = args.scene.env_config(args.depth);
     let c = collect(&config, args.episodes, args.seed, args.workers, &args.out)?;
     println!(
         "{}: {} episodes, {} frames of task {} ({} seeds tried: expert success {:.0}%), {:.1} s ({:.0} frames/s)",

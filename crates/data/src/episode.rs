@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::Image;
+use crate::{DepthImage, Image};
 
 /// Stereo calibration of one camera of a rectified pair (stored in the feature's `info`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -23,7 +23,7 @@ pub struct StereoCalibration {
 /// One camera stream of a dataset.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CameraSpec {
-    /// Feature key, `observation.images.<view>_<side>`.
+    /// Feature key, `observation.images.<view>_<side>` (or `observation.depth.<view>_left`).
     pub key: String,
     /// (H, W).
     pub size: [usize; 2],
@@ -36,6 +36,8 @@ pub struct DatasetSpec {
     pub fps: u32,
     pub robot_type: String,
     pub cameras: Vec<CameraSpec>,
+    /// Depth streams, `observation.depth.<view>_left` (empty unless recorded with depth).
+    pub depth_cameras: Vec<CameraSpec>,
     pub state_names: Vec<String>,
     pub action_names: Vec<String>,
 }
@@ -45,6 +47,8 @@ pub struct DatasetSpec {
 pub struct Frame {
     /// One image per camera of the spec, in its order.
     pub images: Vec<Image>,
+    /// One depth map per depth camera of the spec, in its order.
+    pub depths: Vec<DepthImage>,
     pub state: Vec<f32>,
     pub action: Vec<f32>,
     /// Seconds from the episode's start.

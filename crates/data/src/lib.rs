@@ -7,6 +7,7 @@
 //! - [`stats`]: per-feature statistics (stats.json) and the normaliser ranges.
 //! - [`sampler`]: (T, To)-windows over episodes with edge padding, split by episode.
 
+pub mod depth;
 pub mod episode;
 pub mod error;
 pub mod image;
@@ -14,6 +15,7 @@ pub mod lerobot;
 pub mod sampler;
 pub mod stats;
 
+pub use depth::DepthImage;
 pub use episode::{CameraSpec, DatasetSpec, Episode, Frame, StereoCalibration};
 pub use error::DataError;
 pub use image::Image;

@@ -61,63 +61,75 @@ impl FeatureStats {
     }
 }
 
-/// Per-channel statistics of images in [0, 1] (LeRobot stores them with shape (3, 1, 1)).
+/// Per-channel statistics of an image stream, stored with shape (C, 1, 1) as LeRobot does: RGB
+/// in [0, 1], depth in metres (pixels without a return left out).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ImageStats {
-    pub min: [[[f64; 1]; 1]; 3],
-    pub max: [[[f64; 1]; 1]; 3],
-    pub mean: [[[f64; 1]; 1]; 3],
-    pub std: [[[f64; 1]; 1]; 3],
+    pub min: Vec<[[f64; 1]; 1]>,
+    pub max: Vec<[[f64; 1]; 1]>,
+    pub mean: Vec<[[f64; 1]; 1]>,
+    pub std: Vec<[[f64; 1]; 1]>,
     pub count: Vec<u64>,
 }
 
-/// Running per-channel sums of images.
+/// Running per-channel sums of an image stream.
 #[derive(Debug, Clone)]
 pub struct ImageStatsAccumulator {
-    sum: [f64; 3],
-    sq: [f64; 3],
-    lo: [u8; 3],
-    hi: [u8; 3],
-    pixels: u64,
+    sum: Vec<f64>,
+    sq: Vec<f64>,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    samples: Vec<u64>,
     images: u64,
 }
 
-impl Default for ImageStatsAccumulator {
-    fn default() -> Self {
+impl ImageStatsAccumulator {
+    pub fn new(channels: usize) -> Self {
         Self {
-            sum: [0.0; 3],
-            sq: [0.0; 3],
-            lo: [255; 3],
-            hi: [0; 3],
-            pixels: 0,
+            sum: vec![0.0; channels],
+            sq: vec![0.0; channels],
+            lo: vec![f64::INFINITY; channels],
+            hi: vec![f64::NEG_INFINITY; channels],
+            samples: vec![0; channels],
             images: 0,
         }
     }
-}
 
-impl ImageStatsAccumulator {
+    fn push(&mut self, c: usize, v: f64) {
+        self.sum[c] += v;
+        self.sq[c] += v * v;
+        self.lo[c] = self.lo[c].min(v);
+        self.hi[c] = self.hi[c].max(v);
+        self.samples[c] += 1;
+    }
+
+    /// An RGB image (3 channels), scaled to [0, 1].
     pub fn add(&mut self, image: &crate::Image) {
         self.images += 1;
         for p in image.rgb.chunks_exact(3) {
-            for c in 0..3 {
-                let v = f64::from(p[c]);
-                self.sum[c] += v;
-                self.sq[c] += v * v;
-                self.lo[c] = self.lo[c].min(p[c]);
-                self.hi[c] = self.hi[c].max(p[c]);
+            for (c, &v) in p.iter().enumerate() {
+                self.push(c, f64::from(v) / 255.0);
             }
-            self.pixels += 1;
+        }
+    }
+
+    /// A depth map (1 channel), in metres.
+    pub fn add_depth(&mut self, depth: &crate::DepthImage) {
+        self.images += 1;
+        for m in depth.metres().flatten() {
+            self.push(0, m);
         }
     }
 
     pub fn finish(&self) -> ImageStats {
-        let n = self.pixels.max(1) as f64;
-        let wrap = |f: &dyn Fn(usize) -> f64| [[[f(0)]], [[f(1)]], [[f(2)]]];
+        let per = |f: &dyn Fn(usize) -> f64| (0..self.sum.len()).map(|c| [[f(c)]]).collect();
+        let n = |c: usize| self.samples[c].max(1) as f64;
+        let seen = |c: usize, v: f64| if self.samples[c] == 0 { 0.0 } else { v };
         ImageStats {
-            min: wrap(&|c| f64::from(self.lo[c]) / 255.0),
-            max: wrap(&|c| f64::from(self.hi[c]) / 255.0),
-            mean: wrap(&|c| self.sum[c] / n / 255.0),
-            std: wrap(&|c| ((self.sq[c] / n - (self.sum[c] / n).powi(2)).max(0.0)).sqrt() / 255.0),
+            min: per(&|c| seen(c, self.lo[c])),
+            max: per(&|c| seen(c, self.hi[c])),
+            mean: per(&|c| self.sum[c] / n(c)),
+            std: per(&|c| ((self.sq[c] / n(c) - (self.sum[c] / n(c)).powi(2)).max(0.0)).sqrt()),
             count: vec![self.images],
         }
     }

@@ -4,8 +4,11 @@
 use std::path::Path;
 
 use sp_data::{
-    CameraSpec, DatasetSpec, Episode, Frame, Image, LeRobotDataset, LeRobotWriter, StereoCalibration,
+    CameraSpec, DatasetSpec, DepthImage, Episode, Frame, Image, LeRobotDataset, LeRobotWriter,
+    StereoCalibration,
 };
+
+const DEPTH_KEY: &str = "observation.depth.front_left";
 
 fn spec() -> DatasetSpec {
     let calibration = |side: &str, pair: &str| StereoCalibration {
@@ -37,6 +40,11 @@ fn spec() -> DatasetSpec {
                 calibration: Some(calibration("right", &l)),
             },
         ],
+        depth_cameras: vec![CameraSpec {
+            key: DEPTH_KEY.into(),
+            size: [24, 32],
+            calibration: Some(calibration("left", &r)),
+        }],
         state_names: vec!["a".into(), "b".into(), "c".into()],
         action_names: vec!["x".into(), "y".into()],
     }
@@ -57,6 +65,14 @@ fn episode(seed: usize, len: usize) -> Episode {
         frames: (0..len)
             .map(|t| Frame {
                 images: vec![image(seed * 100 + t), image(seed * 100 + t + 50)],
+                // Millimetres 0 (no return) .. 1999, different in every frame.
+                depths: vec![DepthImage {
+                    width: 32,
+                    height: 24,
+                    millimetres: (0..24 * 32)
+                        .map(|i| ((i * 13 + seed * 7 + t) % 2000) as u16)
+                        .collect(),
+                }],
                 state: vec![seed as f32, t as f32, 0.5],
                 action: vec![t as f32 * 0.1, -(seed as f32)],
                 timestamp: t as f32 / 10.0,
@@ -109,12 +125,28 @@ fn a_written_dataset_reads_back_identically() {
             .len(),
         3
     );
-    // Only the asked cameras, in the asked order.
+    // Depth: one channel, in metres, with its unit recorded beside the calibration.
+    assert_eq!(stats[DEPTH_KEY]["mean"].as_array().unwrap().len(), 1);
+    assert_eq!(stats[DEPTH_KEY]["max"][0][0][0].as_f64().unwrap(), 1.999);
+    assert_eq!(stats[DEPTH_KEY]["min"][0][0][0].as_f64().unwrap(), 0.001);
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(root.join("meta/info.json")).unwrap()).unwrap();
+    let depth = &info["features"][DEPTH_KEY];
+    assert_eq!(depth["shape"], serde_json::json!([24, 32, 1]));
+    assert_eq!(depth["dtype"], "image");
+    assert_eq!(depth["info"]["depth"]["unit"], "mm");
+    // Only the asked cameras, in the asked order (and no depth unless asked).
     let (l, r) = LeRobotDataset::stereo_keys("front");
     let right_only = LeRobotDataset::open(&root, Some(std::slice::from_ref(&r))).unwrap();
     assert_eq!(
         right_only.episodes[1].frames[2].images[0],
         episodes[1].frames[2].images[1]
+    );
+    assert!(right_only.spec.depth_cameras.is_empty() && right_only.episodes[1].frames[2].depths.is_empty());
+    let depth_only = LeRobotDataset::open(&root, Some(&[DEPTH_KEY.into()])).unwrap();
+    assert_eq!(
+        depth_only.episodes[2].frames[3].depths,
+        episodes[2].frames[3].depths
     );
     let err = LeRobotDataset::open(&root, Some(&[l, "observation.images.wrist_left".into()]))
         .unwrap_err()
@@ -140,6 +172,10 @@ fn bad_episodes_are_refused_before_anything_is_written() {
     small.frames[0].images[1].width = 16;
     let err = w.add_episode(&small).unwrap_err().to_string();
     assert!(err.contains("front_right"), "{err}");
+    let mut no_depth = episode(0, 3);
+    no_depth.frames[1].depths.clear();
+    let err = w.add_episode(&no_depth).unwrap_err().to_string();
+    assert!(err.contains("0 depth maps for 1 depth cameras"), "{err}");
     let mut missing = episode(0, 3);
     missing.frames[2].images.pop();
     assert!(

@@ -1,6 +1,6 @@
 //! Expert demonstrations as dataset episodes, and the dataset spec of an env configuration.
 
-use sp_data::{CameraSpec, DatasetSpec, Episode, Frame, StereoCalibration};
+use sp_data::{CameraSpec, DatasetSpec, DepthImage, Episode, Frame, StereoCalibration};
 
 use crate::pose::POSE_NAMES;
 use crate::scene::wrist_pair;
@@ -23,30 +23,46 @@ fn calibration(view: &str, side: &str, pair: &StereoPair) -> StereoCalibration {
     }
 }
 
-/// Cameras (left, right per view), state and action names, fps of datasets recorded with `config`.
+/// `observation.depth.<view>_left`
+pub fn depth_key(view: &str) -> String {
+    format!("{}{view}_left", sp_data::lerobot::DEPTH_PREFIX)
+}
+
+/// Cameras (left, right per view), depth streams (the left camera of each view, when `config`
+/// renders depth), state and action names, fps of datasets recorded with `config`.
 pub fn dataset_spec(config: &EnvConfig) -> DatasetSpec {
     let external = StereoPair::external(&config.rig);
-    let cameras = config
-        .views()
-        .into_iter()
-        .flat_map(|view| {
-            let pair = if view == crate::scene::WRIST_VIEW {
-                wrist_pair(external.intrinsics)
-            } else {
-                external
-            };
-            ["left", "right"].map(|side| CameraSpec {
-                key: camera_key(view, side),
-                size: config.rig.image_size,
-                calibration: Some(calibration(view, side, &pair)),
-            })
-        })
+    let pair = |view: &str| {
+        if view == crate::scene::WRIST_VIEW {
+            wrist_pair(external.intrinsics)
+        } else {
+            external
+        }
+    };
+    let camera = |key: String, view: &str, side: &str| CameraSpec {
+        key,
+        size: config.rig.image_size,
+        calibration: Some(calibration(view, side, &pair(view))),
+    };
+    let views = config.views();
+    let cameras = views
+        .iter()
+        .flat_map(|view| ["left", "right"].map(|side| camera(camera_key(view, side), view, side)))
         .collect();
+    let depth_cameras = if config.depth {
+        views
+            .iter()
+            .map(|view| camera(depth_key(view), view, "left"))
+            .collect()
+    } else {
+        Vec::new()
+    };
     let names = |prefix: &str| POSE_NAMES.iter().map(|n| format!("{prefix}{n}")).collect();
     DatasetSpec {
         fps: config.control_hz.round() as u32,
         robot_type: "stereopolicy-floating-gripper".into(),
         cameras,
+        depth_cameras,
         state_names: names("ee_"),
         action_names: names("target_"),
     }
@@ -64,6 +80,14 @@ pub fn expert_episode(env: &mut Env) -> Result<Option<Episode>, SimError> {
             .frames
             .iter()
             .flat_map(|f| [f.left.clone(), f.right.clone()])
+            .collect(),
+        depths: obs
+            .frames
+            .iter()
+            .filter_map(|f| {
+                let d = f.depth.as_ref()?;
+                Some(DepthImage::from_metres(f.left.width, f.left.height, d))
+            })
             .collect(),
         state: obs.state.to_vec(),
         action: action.to_vec(),

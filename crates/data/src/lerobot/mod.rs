@@ -17,5 +17,5 @@ mod schema;
 mod writer;
 
 pub use reader::LeRobotDataset;
-pub use schema::{CODEBASE_VERSION, IMAGE_PREFIX, Info};
+pub use schema::{CODEBASE_VERSION, DEPTH_PREFIX, IMAGE_PREFIX, Info};
 pub use writer::LeRobotWriter;

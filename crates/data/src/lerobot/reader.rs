@@ -9,8 +9,10 @@ use arrow_array::{Array, ArrayRef, RecordBatch};
 use arrow_schema::DataType;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
-use super::schema::{ACTION, CODEBASE_VERSION, IMAGE_PREFIX, Info, STATE, cameras, vector_names};
-use crate::{DataError, DatasetSpec, Episode, Frame, Image};
+use super::schema::{
+    ACTION, CODEBASE_VERSION, IMAGE_PREFIX, Info, STATE, cameras, depth_cameras, vector_names,
+};
+use crate::{DataError, DatasetSpec, DepthImage, Episode, Frame, Image};
 
 /// A dataset read into memory.
 #[derive(Debug, Clone)]
@@ -90,8 +92,38 @@ fn floats(column: &ArrayRef, path: &Path, key: &str) -> Result<Vec<f32>, DataErr
     }
 }
 
+/// What the cells of a PNG image column decode to.
+trait PngCell: Sized {
+    fn decode(bytes: &[u8]) -> Result<Self, String>;
+    /// (H, W).
+    fn size(&self) -> [usize; 2];
+}
+
+impl PngCell for Image {
+    fn decode(bytes: &[u8]) -> Result<Self, String> {
+        Image::decode_png(bytes)
+    }
+    fn size(&self) -> [usize; 2] {
+        [self.height, self.width]
+    }
+}
+
+impl PngCell for DepthImage {
+    fn decode(bytes: &[u8]) -> Result<Self, String> {
+        DepthImage::decode_png(bytes)
+    }
+    fn size(&self) -> [usize; 2] {
+        [self.height, self.width]
+    }
+}
+
 /// PNG images of an image column (`struct {bytes, path}` or plain binary), decoded and sized.
-fn images(column: &ArrayRef, size: [usize; 2], path: &Path, key: &str) -> Result<Vec<Image>, DataError> {
+fn pngs<T: PngCell>(
+    column: &ArrayRef,
+    size: [usize; 2],
+    path: &Path,
+    key: &str,
+) -> Result<Vec<T>, DataError> {
     let bad = |reason: String| DataError::key(path, key, reason);
     let bytes = match column.data_type() {
         DataType::Struct(_) => column
@@ -116,11 +148,12 @@ fn images(column: &ArrayRef, size: [usize; 2], path: &Path, key: &str) -> Result
                     "row {i} has no image bytes (external image paths are not supported)"
                 ))
             })?;
-            let image = Image::decode_png(cell).map_err(|e| bad(format!("row {i}: {e}")))?;
-            if [image.height, image.width] != size {
+            let image = T::decode(cell).map_err(|e| bad(format!("row {i}: {e}")))?;
+            let [h, w] = image.size();
+            if [h, w] != size {
                 return Err(bad(format!(
-                    "row {i} is {}x{}, info.json says {}x{}",
-                    image.height, image.width, size[0], size[1]
+                    "row {i} is {h}x{w}, info.json says {}x{}",
+                    size[0], size[1]
                 )));
             }
             Ok(image)
@@ -157,7 +190,8 @@ fn data_files(root: &Path) -> Result<Vec<PathBuf>, DataError> {
 }
 
 impl LeRobotDataset {
-    /// Reads `root`. With `cameras`, only those image keys are read and each must exist.
+    /// Reads `root`. With `cameras`, only those image and depth keys are read (in that order)
+    /// and each must exist; without, every stream is.
     pub fn open(root: &Path, wanted_cameras: Option<&[String]>) -> Result<Self, DataError> {
         let info_path = root.join("meta/info.json");
         let text = std::fs::read_to_string(&info_path).map_err(DataError::io(&info_path))?;
@@ -174,10 +208,15 @@ impl LeRobotDataset {
             ));
         }
         let mut all_cameras = cameras(&info.features).map_err(|e| DataError::format(&info_path, e))?;
+        let mut all_depths = depth_cameras(&info.features).map_err(|e| DataError::format(&info_path, e))?;
         if let Some(wanted) = wanted_cameras {
             for key in wanted {
-                if !all_cameras.iter().any(|c| &c.key == key) {
-                    let have: Vec<&str> = all_cameras.iter().map(|c| c.key.as_str()).collect();
+                if !all_cameras.iter().chain(&all_depths).any(|c| &c.key == key) {
+                    let have: Vec<&str> = all_cameras
+                        .iter()
+                        .chain(&all_depths)
+                        .map(|c| c.key.as_str())
+                        .collect();
                     return Err(DataError::key(
                         &info_path,
                         key,
@@ -185,8 +224,10 @@ impl LeRobotDataset {
                     ));
                 }
             }
-            all_cameras.retain(|c| wanted.contains(&c.key));
-            all_cameras.sort_by_key(|c| wanted.iter().position(|w| *w == c.key));
+            for streams in [&mut all_cameras, &mut all_depths] {
+                streams.retain(|c| wanted.contains(&c.key));
+                streams.sort_by_key(|c| wanted.iter().position(|w| *w == c.key));
+            }
         }
         let names =
             |key: &str| vector_names(&info.features, key).map_err(|e| DataError::key(&info_path, key, e));
@@ -194,6 +235,7 @@ impl LeRobotDataset {
             fps: info.fps,
             robot_type: info.robot_type.clone().unwrap_or_default(),
             cameras: all_cameras,
+            depth_cameras: all_depths,
             state_names: names(STATE)?,
             action_names: names(ACTION)?,
         };
@@ -227,7 +269,16 @@ impl LeRobotDataset {
                     .cameras
                     .iter()
                     .map(|c| {
-                        images(column(&batch, &path, &c.key)?, c.size, &path, &c.key).map(Vec::into_iter)
+                        pngs::<Image>(column(&batch, &path, &c.key)?, c.size, &path, &c.key)
+                            .map(Vec::into_iter)
+                    })
+                    .collect::<Result<Vec<_>, _>>()?;
+                let mut depth_images = spec
+                    .depth_cameras
+                    .iter()
+                    .map(|c| {
+                        pngs::<DepthImage>(column(&batch, &path, &c.key)?, c.size, &path, &c.key)
+                            .map(Vec::into_iter)
                     })
                     .collect::<Result<Vec<_>, _>>()?;
                 for (row, ((state, action), timestamp)) in
@@ -249,9 +300,14 @@ impl LeRobotDataset {
                         .iter_mut()
                         .map(|it| it.next().unwrap_or_else(|| unreachable!("one image per row")))
                         .collect();
+                    let depths = depth_images
+                        .iter_mut()
+                        .map(|it| it.next().unwrap_or_else(|| unreachable!("one depth map per row")))
+                        .collect();
                     if let Some(e) = episodes.last_mut() {
                         e.frames.push(Frame {
                             images,
+                            depths,
                             state,
                             action,
                             timestamp,

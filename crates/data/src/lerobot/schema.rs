@@ -9,6 +9,8 @@ use crate::{CameraSpec, DatasetSpec};
 
 pub const CODEBASE_VERSION: &str = "v3.0";
 pub const IMAGE_PREFIX: &str = "observation.images.";
+/// Depth streams: 16-bit PNG images of millimetres, shape [H, W, 1].
+pub const DEPTH_PREFIX: &str = "observation.depth.";
 pub const STATE: &str = "observation.state";
 pub const ACTION: &str = "action";
 pub const DATA_PATH: &str = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet";
@@ -57,15 +59,30 @@ fn scalar(dtype: &str) -> Value {
 /// The `features` of info.json for a spec.
 pub fn features(spec: &DatasetSpec) -> BTreeMap<String, Value> {
     let mut f = BTreeMap::new();
-    for camera in &spec.cameras {
+    let streams = spec
+        .cameras
+        .iter()
+        .map(|c| (c, 3))
+        .chain(spec.depth_cameras.iter().map(|c| (c, 1)));
+    for (camera, channels) in streams {
         let [h, w] = camera.size;
         let mut feature = json!({
             "dtype": "image",
-            "shape": [h, w, 3],
+            "shape": [h, w, channels],
             "names": ["height", "width", "channels"],
         });
+        let mut info = serde_json::Map::new();
         if let Some(c) = &camera.calibration {
-            feature["info"] = json!({ "stereo": c });
+            info.insert("stereo".into(), json!(c));
+        }
+        if channels == 1 {
+            info.insert(
+                "depth".into(),
+                json!({"unit": "mm", "scale_m": crate::depth::DEPTH_SCALE_M, "no_return": 0}),
+            );
+        }
+        if !info.is_empty() {
+            feature["info"] = Value::Object(info);
         }
         f.insert(camera.key.clone(), feature);
     }
@@ -79,12 +96,26 @@ pub fn features(spec: &DatasetSpec) -> BTreeMap<String, Value> {
     f
 }
 
-/// Camera specs (image features, sorted by key) of an info.json's features.
+/// Camera specs (RGB image features, sorted by key) of an info.json's features.
 pub fn cameras(features: &BTreeMap<String, Value>) -> Result<Vec<CameraSpec>, String> {
+    streams(features, IMAGE_PREFIX, 3)
+}
+
+/// Depth stream specs (sorted by key) of an info.json's features.
+pub fn depth_cameras(features: &BTreeMap<String, Value>) -> Result<Vec<CameraSpec>, String> {
+    streams(features, DEPTH_PREFIX, 1)
+}
+
+/// Image features under `prefix` with `channels` channels.
+fn streams(
+    features: &BTreeMap<String, Value>,
+    prefix: &str,
+    channels: usize,
+) -> Result<Vec<CameraSpec>, String> {
     let mut cameras = Vec::new();
     for (key, feature) in features {
         let dtype = feature["dtype"].as_str().unwrap_or_default();
-        if !(key.starts_with(IMAGE_PREFIX) && (dtype == "image" || dtype == "video")) {
+        if !(key.starts_with(prefix) && (dtype == "image" || dtype == "video")) {
             continue;
         }
         if dtype == "video" {
@@ -97,8 +128,8 @@ pub fn cameras(features: &BTreeMap<String, Value>) -> Result<Vec<CameraSpec>, St
         let [h, w, c] = shape[..] else {
             return Err(format!("`{key}`.shape {shape:?} is not [H, W, C]"));
         };
-        if c != 3 {
-            return Err(format!("`{key}` has {c} channels, expected 3"));
+        if c != channels {
+            return Err(format!("`{key}` has {c} channels, expected {channels}"));
         }
         let calibration = match feature.get("info").and_then(|i| i.get("stereo")) {
             Some(s) => {

@@ -37,11 +37,13 @@ pub struct LeRobotWriter {
     total_frames: usize,
     states: Vec<f32>,
     actions: Vec<f32>,
+    /// One per camera, then one per depth camera.
     image_stats: Vec<ImageStatsAccumulator>,
 }
 
 #[derive(Debug, Default)]
 struct Rows {
+    /// PNG bytes per camera, then per depth camera.
     images: Vec<Vec<Vec<u8>>>,
     image_bytes: usize,
     state: Vec<f32>,
@@ -139,15 +141,18 @@ impl LeRobotWriter {
             std::fs::remove_dir_all(&staging).map_err(DataError::io(&staging))?;
         }
         std::fs::create_dir_all(staging.join("meta")).map_err(DataError::io(&staging))?;
-        let cameras = spec.cameras.len();
+        let image_stats = (spec.cameras.iter().map(|_| 3))
+            .chain(spec.depth_cameras.iter().map(|_| 1))
+            .map(ImageStatsAccumulator::new)
+            .collect();
         Ok(Self {
             out: out.to_path_buf(),
             staging,
             rows: Rows {
-                images: vec![Vec::new(); cameras],
+                images: vec![Vec::new(); spec.cameras.len() + spec.depth_cameras.len()],
                 ..Rows::default()
             },
-            image_stats: vec![ImageStatsAccumulator::default(); cameras],
+            image_stats,
             spec,
             tasks: Vec::new(),
             file_index: 0,
@@ -158,7 +163,8 @@ impl LeRobotWriter {
         })
     }
 
-    /// Checks an episode against the spec: camera count and sizes, vector widths, finite values.
+    /// Checks an episode against the spec: camera and depth counts and sizes, vector widths,
+    /// finite values.
     fn check(&self, episode: &Episode) -> Result<(), DataError> {
         let bad = |reason: String| DataError::Invalid(format!("episode {}: {reason}", self.episodes.len()));
         if episode.frames.is_empty() {
@@ -179,6 +185,23 @@ impl LeRobotWriter {
                     return Err(bad(format!(
                         "frame {t}: `{}` is {}x{}, expected {:?}",
                         camera.key, image.height, image.width, camera.size
+                    )));
+                }
+            }
+            if frame.depths.len() != self.spec.depth_cameras.len() {
+                return Err(bad(format!(
+                    "frame {t} has {} depth maps for {} depth cameras",
+                    frame.depths.len(),
+                    self.spec.depth_cameras.len()
+                )));
+            }
+            for (depth, camera) in frame.depths.iter().zip(&self.spec.depth_cameras) {
+                if [depth.height, depth.width] != camera.size
+                    || depth.millimetres.len() != depth.height * depth.width
+                {
+                    return Err(bad(format!(
+                        "frame {t}: `{}` is {}x{}, expected {:?}",
+                        camera.key, depth.height, depth.width, camera.size
                     )));
                 }
             }
@@ -222,6 +245,13 @@ impl LeRobotWriter {
                 self.rows.images[c].push(png);
                 self.image_stats[c].add(image);
             }
+            let cameras = self.spec.cameras.len();
+            for (d, depth) in frame.depths.iter().enumerate() {
+                let png = depth.encode_png();
+                self.rows.image_bytes += png.len();
+                self.rows.images[cameras + d].push(png);
+                self.image_stats[cameras + d].add_depth(depth);
+            }
             self.rows.state.extend(&frame.state);
             self.rows.action.extend(&frame.action);
             self.states.extend(&frame.state);
@@ -250,11 +280,11 @@ impl LeRobotWriter {
         if self.rows.index.is_empty() {
             return Ok(());
         }
-        let cameras = self.spec.cameras.len();
+        let streams = self.spec.cameras.len() + self.spec.depth_cameras.len();
         let rows = std::mem::replace(
             &mut self.rows,
             Rows {
-                images: vec![Vec::new(); cameras],
+                images: vec![Vec::new(); streams],
                 ..Rows::default()
             },
         );
@@ -262,6 +292,7 @@ impl LeRobotWriter {
             .spec
             .cameras
             .iter()
+            .chain(&self.spec.depth_cameras)
             .zip(rows.images)
             .map(|(camera, pngs)| (camera.key.clone(), image_column(pngs)))
             .collect();
@@ -352,7 +383,8 @@ impl LeRobotWriter {
             ACTION.to_string(),
             to_json(vectors(&self.actions, self.spec.action_names.len())),
         );
-        for (camera, acc) in self.spec.cameras.iter().zip(&self.image_stats) {
+        let streams = self.spec.cameras.iter().chain(&self.spec.depth_cameras);
+        for (camera, acc) in streams.zip(&self.image_stats) {
             stats.insert(camera.key.clone(), to_json(serde_json::to_value(acc.finish())));
         }
         write_json(
