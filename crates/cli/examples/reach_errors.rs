@@ -1,7 +1,8 @@
 //! Diagnostic: where does a `reach` policy's first chunk end, relative to the target? For each
-//! held-out seed, samples one chunk from the first observation and compares the last executed
-//! command (step To-1+Ta-1) with the target in the left camera's frame: depth error (along z)
-//! and lateral error (in the image plane at the target's depth), both in target radii. A policy
+//! held-out seed, samples one chunk from the first observation and compares its last action
+//! (step T-1: where the policy means to end up; the expert arrives within the chunk) with the
+//! target in the left camera's frame: depth error (along the optical axis) and lateral error
+//! (across it), both in target radii. A policy
 //! that reads depth has small depth errors; a depth-blind one has depth errors spread over the
 //! +-0.2 m interval and small lateral ones.
 //!
@@ -50,8 +51,12 @@ fn main() {
                 .collect(),
             state: obs.state.to_vec(),
         });
-        let actions = policy.act(&history, &mut rng).unwrap();
-        let last = actions.last().unwrap();
+        let chunk = policy
+            .sample(&history.batch([64, 64], &Device::flex()), &mut rng)
+            .unwrap();
+        let [_, t, da] = chunk.dims();
+        let values = chunk.into_data().try_to_vec::<f32>().unwrap();
+        let last = &values[(t - 1) * da..t * da];
         let command = [last[0] as f64, last[1] as f64, last[2] as f64];
         let target = body_position(e.data_mut(), "target");
         let cam = e.rig().left;
@@ -72,7 +77,7 @@ fn main() {
     let n = episodes as usize;
     let within = |v: &[f64]| v.iter().filter(|&&x| x < 1.0).count();
     println!(
-        "{}: {n} seeds; last command of the first chunk inside the target {inside}/{n}; \
+        "{}: {n} seeds; last action of the first chunk inside the target {inside}/{n}; \
          |depth error| median {:.2} radii ({} within 1), lateral error median {:.2} radii ({} within 1); \
          signed depth error mean {:+.2} radii",
         dir.display(),

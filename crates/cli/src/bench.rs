@@ -80,6 +80,19 @@ enum BenchWhat {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// Benchmark simulation speed per task: env steps/s and rendered stereo pairs/s, one worker.
+    Sim {
+        #[arg(long, value_delimiter = ',', default_value = "reach,pick-place,insert,hang", value_parser = kebab::<sp_sim::TaskKind>)]
+        tasks: Vec<sp_sim::TaskKind>,
+        #[arg(long, num_args = 2, value_names = ["H", "W"], default_values_t = [64, 64])]
+        image_size: Vec<usize>,
+        /// Add the wrist stereo camera as a second view.
+        #[arg(long)]
+        wrist: bool,
+        /// Seconds per measurement.
+        #[arg(long, default_value_t = 5.0)]
+        seconds: f64,
+    },
     /// Round-trip latency of `serve` on loopback with 1 and more concurrent clients.
     Serve {
         /// A checkpoint to serve; without one, an untrained cpu-small StereoPolicy-DP at 64x64.
@@ -134,6 +147,12 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             pytorch,
             json,
         ),
+        BenchWhat::Sim {
+            tasks,
+            image_size,
+            wrist,
+            seconds,
+        } => crate::bench_sim::bench_sim(&tasks, [image_size[0], image_size[1]], wrist, seconds),
         BenchWhat::Serve {
             checkpoint,
             schedulers,

@@ -4,6 +4,7 @@ mod args;
 mod bench;
 mod bench_latency;
 mod bench_serve;
+mod bench_sim;
 mod bench_train;
 mod collect;
 mod demo;

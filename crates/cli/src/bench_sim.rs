@@ -1,0 +1,73 @@
+//! `stereopolicy bench sim`: how fast the built-in benchmark runs on this machine, per task. Env
+//! steps (physics for one control step plus both images of every view) and rendered stereo pairs
+//! (observe() alone) per second, one worker; `collect` runs one per core.
+
+use std::time::Instant;
+
+use sp_sim::{Env, EnvConfig, RigConfig, TaskKind};
+
+/// Rate of `f` over `seconds` of wall time (at least one call), in calls per second.
+fn rate(seconds: f64, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<f64> {
+    let start = Instant::now();
+    let mut calls = 0u64;
+    while calls == 0 || start.elapsed().as_secs_f64() < seconds {
+        f()?;
+        calls += 1;
+    }
+    Ok(calls as f64 / start.elapsed().as_secs_f64())
+}
+
+pub fn bench_sim(
+    tasks: &[TaskKind],
+    image_size: [usize; 2],
+    wrist: bool,
+    seconds: f64,
+) -> anyhow::Result<()> {
+    let env_config = |task: TaskKind| EnvConfig {
+        rig: RigConfig {
+            image_size,
+            ..RigConfig::default()
+        },
+        wrist,
+        ..EnvConfig::new(task)
+    };
+    let [h, w] = image_size;
+    println!(
+        "benchmark simulation: one worker, {h}x{w} images, views {:?}, expert actions, {seconds} s per measurement",
+        env_config(TaskKind::Reach).views()
+    );
+    println!(
+        "| task | env steps/s (physics + render) | stereo pairs/s (render only) | new episodes/s (compile + settle) |"
+    );
+    println!("|---|---|---|---|");
+    for &task in tasks {
+        let config = env_config(task);
+        let mut env = Env::new(&config, 0)?;
+        if !env.can_render() {
+            anyhow::bail!("no EGL renderer on this machine: the benchmark renders every step");
+        }
+        // Steps are timed alone: a finished episode is replaced outside the clock.
+        let (mut seed, mut stepping, mut steps) = (0, 0.0, 0u64);
+        while steps == 0 || stepping < seconds {
+            let action = env.expert_action();
+            let start = Instant::now();
+            let done = env.step(&action)?.done;
+            stepping += start.elapsed().as_secs_f64();
+            steps += 1;
+            if done {
+                seed += 1;
+                env = Env::new(&config, seed)?;
+            }
+        }
+        let steps = steps as f64 / stepping;
+        let views = config.views().len() as f64;
+        let pairs = views * rate(seconds, || Ok(env.observe().map(drop)?))?;
+        let resets = rate(seconds, || {
+            seed += 1;
+            env = Env::new(&config, seed)?;
+            Ok(())
+        })?;
+        println!("| {} | {steps:.0} | {pairs:.0} | {resets:.1} |", task.name());
+    }
+    Ok(())
+}
