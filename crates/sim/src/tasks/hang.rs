@@ -1,15 +1,18 @@
 //! `hang`: pick up a ring lying on the table by its rim and hang it on a peg (the paper's Cup
 //! Hang; robosuite's peg-and-ring assembly).
 //!
-//! The ring (16 capsules around a circle) and the peg are each sized with their distance from
-//! the external camera, so that apparent size in one image does not tell how far away they are;
-//! the peg's position is random, and the ring's hole leaves 2-3.5 cm around it, so the peg must
-//! be located in depth to about that. The scripted expert reads the ring and the peg from the
-//! simulator: above the rim point nearest the robot, down (the fingers turned to close along x), settle, close across the tube, lift,
-//! over the peg (carried across the fingers' closing axis, so the ring's inertia pushes along the
-//! fingers' faces rather than against a finger's servo; correcting for where the ring sits in the grasp), down until the ring is 3 cm
-//! below the peg's top, open. Success: the peg passes through the ring, the ring has dropped to
-//! the lower half of the peg, and the gripper has let go.
+//! The ring (16 capsules around a circle, light enough for the fingers' grip to hold it level)
+//! and the peg are each sized with their distance from the external camera, so that apparent
+//! size in one image does not tell how far away they are; the peg's position is random, and the
+//! ring's hole leaves 2-3.5 cm around it, so the peg must be located in depth to about that.
+//!
+//! The scripted expert reads the ring and the peg from the simulator: above the rim point
+//! nearest the robot, with the fingers turned to close along x; down, settle, close across the
+//! tube, lift; over the peg (carried along y, across the closing axis, so the ring's inertia
+//! pushes along the fingers' faces rather than against one finger's servo), correcting for where
+//! the ring sits in the grasp; down until the ring is 3 cm below the peg's top; open. Success:
+//! the peg passes through the ring, the ring has dropped to the lower half of the peg, and the
+//! gripper has let go.
 
 use std::f64::consts::PI;
 
