@@ -7,10 +7,14 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::Context;
+use burn::prelude::Device;
 use sp_data::LeRobotDataset;
 use sp_diffusion::{PredictionType, SchedulerConfig};
+use sp_eval::aim::{median_abs, reach_aim_errors};
 use sp_eval::evaluate_expert;
+use sp_policy::DiffusionPolicy;
 use sp_policy::encoder::{EncoderPreset, EncoderVariant};
+use sp_sim::TaskKind;
 
 use crate::args::SceneArgs;
 use crate::eval::{EvalArgs, eval};
@@ -56,6 +60,9 @@ struct MethodResult {
     /// Policies: success within the first chunk (Ta steps), from the first observation alone.
     /// None for the expert, which acts closed loop at every step.
     first_chunk: Option<f64>,
+    /// Policies on `reach`: median depth error of the first chunk's aim, in target radii
+    /// (`sp_eval::aim`; about 2 when depth-blind).
+    aim_depth: Option<f64>,
 }
 
 pub fn run(mut args: DemoArgs) -> anyhow::Result<()> {
@@ -90,6 +97,7 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<()> {
         success: expert.success_rate,
         stderr: expert.stderr,
         first_chunk: None,
+        aim_depth: None,
     }];
     for (variant, name) in [
         (EncoderVariant::Stereo, "StereoPolicy-DP"),
@@ -136,12 +144,22 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<()> {
             100.0 * report.success_rate,
             100.0 * report.stderr
         );
+        let aim_depth = if args.scene.task == TaskKind::Reach {
+            let policy = DiffusionPolicy::load(&outcome.checkpoint, &Device::flex())?
+                .with_scheduler(SchedulerConfig::ddim(EVAL_DDIM_STEPS))?;
+            let errors = reach_aim_errors(&policy, &env_config, args.eval_episodes, 0)?;
+            std::fs::write(dir.join("eval/aim.json"), serde_json::to_string_pretty(&errors)?)?;
+            Some(median_abs(errors.iter().map(|e| e.depth)))
+        } else {
+            None
+        };
         results.push(MethodResult {
             name,
             train: Some(outcome),
             success: report.success_rate,
             stderr: report.stderr,
             first_chunk: Some(report.success_within(sp_policy::DEFAULT_ACTION_STEPS)),
+            aim_depth,
         });
     }
     let wall = started.elapsed().as_secs_f64();
@@ -157,7 +175,7 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<()> {
 
 fn table(task: &str, demos: usize, results: &[MethodResult]) -> String {
     let mut t = String::from(
-        "| task | demos | method | success | +- stderr | within the first chunk | train time |\n|---|---|---|---|---|---|---|\n",
+        "| task | demos | method | success | +- stderr | within the first chunk | first-chunk depth error (radii) | train time |\n|---|---|---|---|---|---|---|---|\n",
     );
     for r in results {
         let time = r
@@ -166,12 +184,13 @@ fn table(task: &str, demos: usize, results: &[MethodResult]) -> String {
             .map_or("-".to_string(), |o| format!("{:.1} min", o.wall_secs / 60.0));
         let _ = writeln!(
             t,
-            "| {task} | {demos} | {} | {:.1}% | {:.1} | {} | {time} |",
+            "| {task} | {demos} | {} | {:.1}% | {:.1} | {} | {} | {time} |",
             r.name,
             100.0 * r.success,
             100.0 * r.stderr,
             r.first_chunk
-                .map_or("-".to_string(), |f| format!("{:.1}%", 100.0 * f))
+                .map_or("-".to_string(), |f| format!("{:.1}%", 100.0 * f)),
+            r.aim_depth.map_or("-".to_string(), |d| format!("{d:.2}"))
         );
     }
     t
@@ -208,6 +227,9 @@ fn write_report(args: &DemoArgs, results: &[MethodResult], table: &str, wall: f6
         args.eval_episodes,
         task = args.scene.task.name()
     );
+    if args.scene.task == TaskKind::Reach {
+        md.push_str("First-chunk depth error: where the chunk sampled from the first observation aims (its last action), along the left camera's optical axis, median over the held-out seeds in target radii; a depth-blind policy scores about 2 on this rig. Per seed in `<method>/eval/aim.json`.\n\n");
+    }
     md.push_str("![success rates: expert (grey), StereoPolicy-DP (blue), RGB-DP (orange); bars are +- one standard error](success.png)\n\n");
     md.push_str("![training loss (log scale): StereoPolicy-DP (blue), RGB-DP (orange)](loss.png)\n\n");
     for r in results.iter().filter(|r| r.train.is_some()) {

@@ -33,6 +33,7 @@ fn quick_demo_writes_a_report_with_every_method() {
         "stereo/checkpoint/policy.json",
         "rgb/eval/results.json",
         "rgb/eval/rollouts.png",
+        "stereo/eval/aim.json",
     ] {
         assert!(out.join(file).exists(), "{file}");
     }
@@ -40,6 +41,16 @@ fn quick_demo_writes_a_report_with_every_method() {
         serde_json::from_str(&std::fs::read_to_string(out.join("stereo/eval/results.json")).unwrap())
             .unwrap();
     assert_eq!(results["episodes"].as_array().unwrap().len(), 3);
+    // Where each policy's first chunk aims on `reach`, one row per held-out seed, finite.
+    let aim: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("rgb/eval/aim.json")).unwrap()).unwrap();
+    let aim = aim.as_array().unwrap();
+    assert_eq!(aim.len(), 3);
+    assert!(
+        aim.iter()
+            .all(|e| e["depth"].as_f64().unwrap().is_finite() && e["lateral"].as_f64().unwrap() >= 0.0)
+    );
+    assert!(report.contains("First-chunk depth error"));
     let _ = std::fs::remove_dir_all(&out);
 }
 

@@ -11,6 +11,7 @@ use sp_policy::{ObsHistory, PolicyError, StepInputs, ViewImages};
 use sp_sim::{Env, EnvConfig, Observation, SimError};
 
 pub mod actor;
+pub mod aim;
 
 pub use actor::{Actor, LocalActor, RemoteActor};
 
@@ -25,6 +26,8 @@ pub enum EvalError {
     Policy(#[from] PolicyError),
     #[error("policy server: {0}")]
     Remote(#[from] sp_serve::ServeError),
+    #[error("{0}")]
+    Unsupported(String),
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -71,7 +74,7 @@ impl EvalReport {
 }
 
 /// The policy's inputs at one step of a rollout.
-fn step_inputs(observation: &Observation) -> StepInputs {
+pub(crate) fn step_inputs(observation: &Observation) -> StepInputs {
     StepInputs {
         views: observation
             .frames

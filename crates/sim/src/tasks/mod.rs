@@ -89,6 +89,11 @@ pub fn body_position(data: &Data, name: &str) -> Vec3 {
     data.xpos()[scene_id(data, MjtObjBase::mjOBJ_BODY, name)]
 }
 
+/// Radius of a sphere (or the first size of any geom).
+pub fn geom_radius(data: &Data, name: &str) -> f64 {
+    data.model().geom_size()[scene_id(data, MjtObjBase::mjOBJ_GEOM, name)][0]
+}
+
 /// Cosine between a body's z axis and the world's: 1 when upright.
 pub fn body_up(data: &Data, name: &str) -> f64 {
     data.xmat()[scene_id(data, MjtObjBase::mjOBJ_BODY, name)][8]
