@@ -36,18 +36,34 @@ impl std::fmt::Debug for Cameras {
     }
 }
 
+/// Held while an EGL context is created or destroyed: workers and parallel tests open and close
+/// renderers at the same time, and neither Mesa's context setup nor its teardown is promised to
+/// be safe against the other. Rendering itself runs unlocked.
+static CONTEXT_LIFECYCLE: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// Points EGL at Mesa unless the user chose a vendor, so pixels are the same on machines with
-/// and without a GPU.
+/// and without a GPU. Runs once, before this process's first EGL call.
 fn prefer_mesa() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
     const MESA: &str = "/usr/share/glvnd/egl_vendor.d/50_mesa.json";
-    if std::env::var_os("__EGL_VENDOR_LIBRARY_FILENAMES").is_none() && std::path::Path::new(MESA).exists() {
-        // Set before this process's first EGL call. `set_var` is unsafe in edition 2024 because
-        // another thread may read the environment at the same time; renderer creation is the
-        // only reader here and mujoco-rs serialises it.
-        #[allow(unsafe_code)]
-        unsafe {
-            std::env::set_var("__EGL_VENDOR_LIBRARY_FILENAMES", MESA);
+    ONCE.call_once(|| {
+        if std::env::var_os("__EGL_VENDOR_LIBRARY_FILENAMES").is_none() && std::path::Path::new(MESA).exists()
+        {
+            // `set_var` is unsafe in edition 2024 because another thread may read the
+            // environment at the same time. Every renderer is created after this `call_once`
+            // returns, so no EGL or Mesa code (which reads the environment) runs yet.
+            #[allow(unsafe_code)]
+            unsafe {
+                std::env::set_var("__EGL_VENDOR_LIBRARY_FILENAMES", MESA);
+            }
         }
+    });
+}
+
+impl Drop for Cameras {
+    fn drop(&mut self) {
+        let _lifecycle = CONTEXT_LIFECYCLE.lock().unwrap_or_else(|p| p.into_inner());
+        drop(self.renderer.take());
     }
 }
 
@@ -65,13 +81,16 @@ impl Cameras {
             .map(|v| Ok((id(format!("{v}_left"))?, id(format!("{v}_right"))?)))
             .collect::<Result<Vec<_>, SimError>>()?;
         prefer_mesa();
-        let renderer = MjRenderer::builder()
-            .width(size[1] as u32)
-            .height(size[0] as u32)
-            .rgb(true)
-            .depth(depth)
-            .build(model)
-            .ok();
+        let renderer = {
+            let _lifecycle = CONTEXT_LIFECYCLE.lock().unwrap_or_else(|p| p.into_inner());
+            MjRenderer::builder()
+                .width(size[1] as u32)
+                .height(size[0] as u32)
+                .rgb(true)
+                .depth(depth)
+                .build(model)
+                .ok()
+        };
         Ok(Self {
             renderer,
             ids,

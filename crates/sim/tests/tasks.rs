@@ -93,13 +93,15 @@ fn cameras_see_the_target_with_the_disparity_of_its_depth() {
 fn expert_succeeds_on_95_percent_of_50_seeds(task: TaskKind) {
     let config = EnvConfig::new(task);
     let mut results = Vec::new();
+    let mut env: Option<Env> = None;
     for seed in 0..50 {
-        let mut env = Env::new(&config, seed).unwrap();
-        if !env.can_render() {
+        let mut e = Env::next(env.take(), &config, seed).unwrap();
+        if !e.can_render() {
             eprintln!("SKIPPED: no EGL renderer on this machine");
             return;
         }
-        results.push(expert_episode(&mut env));
+        results.push(expert_episode(&mut e));
+        env = Some(e);
     }
     let failed: Vec<usize> = (0..50).filter(|&s| !results[s].0).collect();
     let mut steps: Vec<usize> = results.iter().filter(|r| r.0).map(|r| r.1).collect();
