@@ -36,10 +36,12 @@ impl std::fmt::Debug for Cameras {
     }
 }
 
-/// Held while an EGL context is created or destroyed: workers and parallel tests open and close
-/// renderers at the same time, and neither Mesa's context setup nor its teardown is promised to
-/// be safe against the other. Rendering itself runs unlocked.
-static CONTEXT_LIFECYCLE: std::sync::Mutex<()> = std::sync::Mutex::new(());
+/// Written while a GL context is created or destroyed, read while one renders. Creating a
+/// MuJoCo render context (re)loads process-wide GL function pointers, so a thread rendering at
+/// that moment can call through a half-loaded table: the sim tests, which open renderers while
+/// others render, died with SIGSEGV about one run in four without this. Renderers still render
+/// in parallel with each other.
+static GL: std::sync::RwLock<()> = std::sync::RwLock::new(());
 
 /// Points EGL at Mesa unless the user chose a vendor, so pixels are the same on machines with
 /// and without a GPU. Runs once, before this process's first EGL call.
@@ -62,7 +64,7 @@ fn prefer_mesa() {
 
 impl Drop for Cameras {
     fn drop(&mut self) {
-        let _lifecycle = CONTEXT_LIFECYCLE.lock().unwrap_or_else(|p| p.into_inner());
+        let _destroying = GL.write().unwrap_or_else(|p| p.into_inner());
         drop(self.renderer.take());
     }
 }
@@ -82,7 +84,7 @@ impl Cameras {
             .collect::<Result<Vec<_>, SimError>>()?;
         prefer_mesa();
         let renderer = {
-            let _lifecycle = CONTEXT_LIFECYCLE.lock().unwrap_or_else(|p| p.into_inner());
+            let _creating = GL.write().unwrap_or_else(|p| p.into_inner());
             MjRenderer::builder()
                 .width(size[1] as u32)
                 .height(size[0] as u32)
@@ -106,6 +108,7 @@ impl Cameras {
 
     /// Every view's pair at the data's current state.
     pub fn render(&mut self, data: &mut Data) -> Result<Vec<StereoFrame>, SimError> {
+        let _rendering = GL.read().unwrap_or_else(|p| p.into_inner());
         let renderer = self.renderer.as_mut().ok_or(SimError::NoRenderer)?;
         let [h, w] = self.size;
         let mut shoot = |camera: usize, depth: bool| -> Result<(Image, Option<Vec<f32>>), SimError> {
