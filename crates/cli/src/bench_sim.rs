@@ -56,15 +56,17 @@ pub fn bench_sim(
             steps += 1;
             if done {
                 seed += 1;
-                env = Env::new(&config, seed)?;
+                env = Env::next(Some(env), &config, seed)?;
             }
         }
         let steps = steps as f64 / stepping;
         let views = config.views().len() as f64;
         let pairs = views * rate(seconds, || Ok(env.observe().map(drop)?))?;
+        // As `collect` and `eval` reset: a new scene, the renderer kept.
+        let mut slot = Some(env);
         let resets = rate(seconds, || {
             seed += 1;
-            env = Env::new(&config, seed)?;
+            slot = Some(Env::next(slot.take(), &config, seed)?);
             Ok(())
         })?;
         println!("| {} | {steps:.0} | {pairs:.0} | {resets:.1} |", task.name());
