@@ -43,22 +43,14 @@ impl DepthImage {
 
     /// 16-bit greyscale PNG bytes.
     pub fn encode_png(&self) -> Vec<u8> {
-        let mut bytes = Vec::new();
-        {
-            let mut encoder = png::Encoder::new(&mut bytes, self.width as u32, self.height as u32);
-            encoder.set_color(png::ColorType::Grayscale);
-            encoder.set_depth(png::BitDepth::Sixteen);
-            encoder.set_compression(png::Compression::Fast);
-            let mut writer = encoder
-                .write_header()
-                .unwrap_or_else(|e| unreachable!("in-memory PNG header: {e}"));
-            // PNG stores 16-bit samples big-endian.
-            let data: Vec<u8> = self.millimetres.iter().flat_map(|v| v.to_be_bytes()).collect();
-            writer
-                .write_image_data(&data)
-                .unwrap_or_else(|e| unreachable!("in-memory PNG data of the right length: {e}"));
-        }
-        bytes
+        // PNG stores 16-bit samples big-endian.
+        let data: Vec<u8> = self.millimetres.iter().flat_map(|v| v.to_be_bytes()).collect();
+        crate::image::encode_png(
+            [self.width, self.height],
+            png::ColorType::Grayscale,
+            png::BitDepth::Sixteen,
+            &data,
+        )
     }
 
     /// Decodes a 16-bit greyscale PNG; anything else is refused (an 8-bit image is not depth).

@@ -11,20 +11,12 @@ pub struct Image {
 impl Image {
     /// PNG bytes.
     pub fn encode_png(&self) -> Vec<u8> {
-        let mut bytes = Vec::new();
-        {
-            let mut encoder = png::Encoder::new(&mut bytes, self.width as u32, self.height as u32);
-            encoder.set_color(png::ColorType::Rgb);
-            encoder.set_depth(png::BitDepth::Eight);
-            encoder.set_compression(png::Compression::Fast);
-            let mut writer = encoder
-                .write_header()
-                .unwrap_or_else(|e| unreachable!("in-memory PNG header: {e}"));
-            writer
-                .write_image_data(&self.rgb)
-                .unwrap_or_else(|e| unreachable!("in-memory PNG data of the right length: {e}"));
-        }
-        bytes
+        encode_png(
+            [self.width, self.height],
+            png::ColorType::Rgb,
+            png::BitDepth::Eight,
+            &self.rgb,
+        )
     }
 
     /// Decodes 8-bit RGB or RGBA PNG bytes (alpha dropped).
@@ -55,6 +47,29 @@ impl Image {
             rgb,
         })
     }
+}
+
+/// PNG bytes of `data` (samples row-major, 16-bit ones big-endian), fast compression.
+pub(crate) fn encode_png(
+    [width, height]: [usize; 2],
+    color: png::ColorType,
+    depth: png::BitDepth,
+    data: &[u8],
+) -> Vec<u8> {
+    let mut bytes = Vec::new();
+    {
+        let mut encoder = png::Encoder::new(&mut bytes, width as u32, height as u32);
+        encoder.set_color(color);
+        encoder.set_depth(depth);
+        encoder.set_compression(png::Compression::Fast);
+        let mut writer = encoder
+            .write_header()
+            .unwrap_or_else(|e| unreachable!("in-memory PNG header: {e}"));
+        writer
+            .write_image_data(data)
+            .unwrap_or_else(|e| unreachable!("in-memory PNG data of the right length: {e}"));
+    }
+    bytes
 }
 
 #[cfg(test)]
