@@ -55,6 +55,9 @@ enum BenchWhat {
         /// Encoder variants to time (comma-separated).
         #[arg(long, value_delimiter = ',', default_value = "stereo,rgb,multi-view", value_parser = kebab::<EncoderVariant>)]
         variants: Vec<EncoderVariant>,
+        /// Data-parallel workers sharing the batch, as `train --workers` (1: one thread).
+        #[arg(long, default_value_t = 1)]
+        workers: usize,
         /// Python interpreter with torch: also run bench/policy_pytorch.py and print the ratio.
         #[arg(long)]
         pytorch: Option<PathBuf>,
@@ -173,6 +176,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             views,
             repeats,
             variants,
+            workers,
             pytorch,
         } => crate::bench_train::bench_train_step(
             preset,
@@ -181,6 +185,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             views,
             repeats,
             &variants,
+            workers,
             pytorch,
         ),
     }

@@ -3,6 +3,10 @@
 //! memory of the step. With `--pytorch PYTHON`, bench/policy_pytorch.py measures the same rows on
 //! the same machine and the table gains the PyTorch column and the ratio.
 //!
+//! With `--workers N` (N > 1) the step runs data-parallel as `train --workers N` does
+//! (`sp_train::data_parallel`): forward and backward then overlap across the shards and are timed
+//! as one phase.
+//!
 //! Setup: UNet cpu-small, Ds 10, Da 10, To 2, T 16, AdamW lr 1e-4, random images in [-1, 1].
 
 use std::path::PathBuf;
@@ -14,8 +18,10 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::Value;
 use sp_diffusion::UnetPreset;
-use sp_policy::PolicyConfig;
 use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant};
+use sp_policy::{ObsBatch, PolicyConfig, ViewFrames};
+use sp_train::BatchSource;
+use sp_train::data_parallel::sharded_gradients;
 
 use crate::args::kebab_name;
 use crate::bench::{random_observation, run_peer, untrained_policy};
@@ -24,6 +30,37 @@ use crate::memory::PeakRss;
 const STATE_DIM: usize = 10;
 const ACTION_DIM: usize = 10;
 const PHASES: [&str; 4] = ["forward", "backward", "optimizer", "step"];
+
+/// One fixed batch served as a dataset: `batch(indices)` picks its rows.
+struct FixedBatch {
+    obs: ObsBatch,
+    actions: Tensor<3>,
+}
+
+impl BatchSource for FixedBatch {
+    fn len(&self) -> usize {
+        self.obs.batch_size()
+    }
+
+    fn batch(&self, indices: &[usize], device: &Device) -> (ObsBatch, Tensor<3>) {
+        let rows: Vec<i64> = indices.iter().map(|&i| i as i64).collect();
+        let rows = Tensor::<1, Int>::from_ints(rows.as_slice(), device);
+        let pick5 = |t: &Tensor<5>| t.clone().select(0, rows.clone());
+        let obs = ObsBatch {
+            views: self
+                .obs
+                .views
+                .iter()
+                .map(|v| ViewFrames {
+                    left: pick5(&v.left),
+                    right: v.right.as_ref().map(pick5),
+                })
+                .collect(),
+            state: self.obs.state.clone().select(0, rows.clone()),
+        };
+        (obs, self.actions.clone().select(0, rows))
+    }
+}
 
 /// Median milliseconds of each phase and of the whole step, and the peak RSS in MiB.
 struct Measured {
@@ -39,6 +76,7 @@ fn measure(
     size: [usize; 2],
     views: usize,
     repeats: usize,
+    workers: usize,
 ) -> anyhow::Result<Measured> {
     let device = Device::flex().autodiff();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
@@ -60,12 +98,19 @@ fn measure(
     // (forward, backward, optimizer) milliseconds of one step. burn Flex runs eagerly, so
     // `backward()` has computed every gradient when it returns; the forward and the optimizer
     // phases end on a value read back all the same.
+    let source = FixedBatch { obs, actions };
+    let all_rows: Vec<usize> = (0..batch).collect();
     let mut step = || -> anyhow::Result<[f64; 3]> {
         let start = std::time::Instant::now();
-        let loss = policy.loss(&obs, actions.clone(), 1, &mut rng)?;
-        let _ = loss.clone().into_scalar::<f32>();
-        let forward = start.elapsed();
-        let grads = GradientsParams::from_grads(loss.backward(), &policy);
+        let (forward, grads) = if workers > 1 {
+            let (_, grads) = sharded_gradients(&policy, &source, &all_rows, workers, 1, &mut rng)?;
+            (std::time::Duration::ZERO, grads)
+        } else {
+            let loss = policy.loss(&source.obs, source.actions.clone(), 1, &mut rng)?;
+            let _ = loss.clone().into_scalar::<f32>();
+            let forward = start.elapsed();
+            (forward, GradientsParams::from_grads(loss.backward(), &policy))
+        };
         let backward = start.elapsed();
         policy = optimizer.step(1e-4, policy.clone(), grads);
         let _ = policy.unet.final_conv.weight.val().into_data();
@@ -99,6 +144,7 @@ pub fn bench_train_step(
     views: usize,
     repeats: usize,
     variants: &[EncoderVariant],
+    workers: usize,
     pytorch: Option<PathBuf>,
 ) -> anyhow::Result<()> {
     let names: Vec<String> = variants.iter().map(kebab_name).collect();
@@ -130,7 +176,7 @@ pub fn bench_train_step(
         None => None,
     };
     println!(
-        "training step, batch {batch}, {views} view(s) of {}x{} stereo pairs x To 2, encoder preset {preset:?}, UNet cpu-small; median of {repeats}",
+        "training step, batch {batch}, {views} view(s) of {}x{} stereo pairs x To 2, encoder preset {preset:?}, UNet cpu-small, {workers} worker(s); median of {repeats}",
         size[0], size[1]
     );
     match &reference {
@@ -143,12 +189,21 @@ pub fn bench_train_step(
     }
     let mut summary = Vec::new();
     for (variant, name) in variants.iter().zip(&names) {
-        let m = measure(*variant, preset, batch, size, views, repeats)?;
+        let m = measure(*variant, preset, batch, size, views, repeats, workers)?;
         for (phase, ms) in PHASES.iter().zip(m.ms) {
-            match reference
-                .as_ref()
-                .and_then(|py| py["phases_ms"][name][phase].as_f64())
-            {
+            // Data-parallel shards overlap forward and backward: one "backward" row holds both.
+            let phase = match (workers > 1, *phase) {
+                (true, "forward") => continue,
+                (true, "backward") => "forward + backward",
+                (_, phase) => phase,
+            };
+            match reference.as_ref().and_then(|py| match phase {
+                "forward + backward" => Some(
+                    py["phases_ms"][name]["forward"].as_f64()?
+                        + py["phases_ms"][name]["backward"].as_f64()?,
+                ),
+                _ => py["phases_ms"][name][phase].as_f64(),
+            }) {
                 Some(theirs) => println!(
                     "| {name} | {phase} | {ms:.0} | {theirs:.0} | {:.2} |",
                     ms / theirs

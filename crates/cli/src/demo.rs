@@ -17,7 +17,7 @@ use sp_policy::encoder::{EncoderPreset, EncoderVariant};
 use sp_sim::TaskKind;
 
 use crate::args::SceneArgs;
-use crate::eval::{EvalArgs, eval};
+use crate::eval::{EVAL_DDIM_STEPS, EvalArgs, eval};
 use crate::train::{TrainArgs, TrainOutcome, train};
 
 #[derive(clap::Args, Debug)]
@@ -50,7 +50,6 @@ pub struct DemoArgs {
 
 /// The demo's recipe, the same for every method.
 const LEARNING_RATE: f64 = 3e-4;
-const EVAL_DDIM_STEPS: usize = 16;
 
 struct MethodResult {
     name: &'static str,
@@ -114,10 +113,14 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<()> {
             warmup_steps: (args.steps / 10).min(100),
             seed: 0,
             noise_samples: args.noise_samples,
+            workers: None,
             prediction: args.prediction,
             out: dir.clone(),
             checkpoint_every: 100,
             resume: false,
+            eval_every: 0,
+            eval_episodes: 0,
+            scene: args.scene.clone(),
         };
         let outcome = train(&train_args, &dataset)?;
         println!(

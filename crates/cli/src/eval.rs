@@ -9,6 +9,9 @@ use sp_policy::DiffusionPolicy;
 
 use crate::args::SceneArgs;
 
+/// DDIM steps of the sampler policies are evaluated with (`--scheduler`'s default).
+pub const EVAL_DDIM_STEPS: usize = 16;
+
 #[derive(clap::Args, Debug, Clone)]
 pub struct EvalArgs {
     /// A checkpoint folder to evaluate in this process.

@@ -11,6 +11,7 @@ mod demo;
 mod eval;
 mod inspect;
 mod memory;
+mod periodic_eval;
 mod plot;
 mod render;
 mod serve;

@@ -16,9 +16,10 @@ use sp_data::sampler::split_episodes;
 use sp_diffusion::{PredictionType, UnetPreset};
 use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant};
 use sp_policy::{DiffusionPolicy, PolicyConfig};
-use sp_train::{BatchSource, Checkpointing, DatasetSource, FitConfig, fit};
+use sp_train::{BatchSource, Checkpointing, DatasetSource, FitConfig, FitHooks, fit};
 
-use crate::args::kebab;
+use crate::args::{SceneArgs, kebab};
+use crate::periodic_eval::PeriodicEval;
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct TrainArgs {
@@ -39,6 +40,11 @@ pub struct TrainArgs {
     pub warmup_steps: usize,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Threads sharing each step's batch (data parallelism; Flex alone keeps about one core
+    /// busy). Default: this machine's cores, at most the batch size. The random streams depend
+    /// on it, so give it to repeat a run exactly elsewhere.
+    #[arg(long)]
+    pub workers: Option<usize>,
     /// Noise draws per observation in each loss (the encoder runs once per observation).
     #[arg(long, default_value_t = 1)]
     pub noise_samples: usize,
@@ -57,6 +63,16 @@ pub struct TrainArgs {
     /// Continue the run in `--out` from its last checkpoint (same step, LR, RNG, optimizer).
     #[arg(long)]
     pub resume: bool,
+    /// Closed-loop evaluation of the EMA policy every N steps, on the benchmark scene the scene
+    /// flags give (its task must be the dataset's), on the held-out seeds `eval` uses; rows go
+    /// to evals.jsonl and the curve to evals.png. 0: never.
+    #[arg(long, default_value_t = 0)]
+    pub eval_every: usize,
+    /// Episodes of each periodic evaluation.
+    #[arg(long, default_value_t = 20)]
+    pub eval_episodes: usize,
+    #[command(flatten)]
+    pub scene: SceneArgs,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -85,6 +101,13 @@ pub fn dataset_views(dataset: &LeRobotDataset) -> Vec<String> {
                 .map(str::to_string)
         })
         .collect()
+}
+
+/// One worker per core, at most one per sample.
+pub fn default_workers(batch_size: usize) -> usize {
+    std::thread::available_parallelism()
+        .map_or(1, usize::from)
+        .clamp(1, batch_size.max(1))
 }
 
 /// Mean denoising loss of `policy` over `batches` fixed batches of `source`.
@@ -139,6 +162,7 @@ pub fn train(args: &TrainArgs, dataset: &LeRobotDataset) -> anyhow::Result<Train
         warmup_steps: args.warmup_steps,
         seed: args.seed,
         noise_samples: args.noise_samples,
+        workers: args.workers.unwrap_or_else(|| default_workers(args.batch_size)),
         ..FitConfig::default()
     };
     let bar = ProgressBar::new(args.steps as u64);
@@ -148,7 +172,22 @@ pub fn train(args: &TrainArgs, dataset: &LeRobotDataset) -> anyhow::Result<Train
         every: args.checkpoint_every,
         resume: args.resume,
     };
-    let (_, ema, report) = fit(policy, &train_source, &fit_config, Some(&bar), Some(&checkpoints))?;
+    let mut periodic = match args.eval_every {
+        0 => None,
+        _ => Some(PeriodicEval::new(
+            dataset,
+            &args.scene,
+            args.eval_episodes,
+            &args.out,
+            &bar,
+        )?),
+    };
+    let hooks = FitHooks {
+        progress: Some(&bar),
+        checkpoints: Some(&checkpoints),
+        periodic: periodic.as_mut().map(|p| p.hook(args.eval_every)),
+    };
+    let (_, ema, report) = fit(policy, &train_source, &fit_config, hooks)?;
     bar.finish();
     let plain = Device::flex();
     let val = if val_source.is_empty() {

@@ -17,7 +17,7 @@ use serde_json::json;
 use sp_diffusion::{PredictionType, SchedulerConfig, UnetPreset};
 use sp_policy::{DiffusionPolicy, LinearNormalizer, PolicyConfig};
 use sp_train::synthetic::{ACTION_DIM, OBS_DIM};
-use sp_train::{BatchSource, FitConfig, SyntheticTrajectories, fit};
+use sp_train::{BatchSource, FitConfig, FitHooks, SyntheticTrajectories, fit};
 
 use crate::plot::ascii_log_curve;
 
@@ -93,7 +93,15 @@ pub fn run(args: TrainSyntheticArgs) -> anyhow::Result<()> {
         ..FitConfig::default()
     };
     let bar = ProgressBar::new(args.steps as u64);
-    let (_, ema, report) = fit(policy, &train, &fit_config, Some(&bar), None)?;
+    let (_, ema, report) = fit(
+        policy,
+        &train,
+        &fit_config,
+        FitHooks {
+            progress: Some(&bar),
+            ..FitHooks::default()
+        },
+    )?;
     bar.finish();
 
     println!(

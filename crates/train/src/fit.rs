@@ -14,9 +14,11 @@ use sp_diffusion::{EmaConfig, EmaModel};
 use sp_policy::{DiffusionPolicy, ObsBatch, PolicyError};
 
 use crate::CosineWithWarmup;
+use crate::data_parallel::sharded_gradients;
 
-/// Where training batches come from: any dataset, sampled with the trainer's RNG.
-pub trait BatchSource {
+/// Where training batches come from: any dataset, sampled with the trainer's RNG. Shared by the
+/// data-parallel workers, so `Sync`.
+pub trait BatchSource: Sync {
     /// Number of training windows.
     fn len(&self) -> usize;
 
@@ -27,9 +29,14 @@ pub trait BatchSource {
     /// The windows at `indices`: observations and action chunks (B, T, Da) in data units.
     fn batch(&self, indices: &[usize], device: &Device) -> (ObsBatch, Tensor<3>);
 
+    /// `size` window indices drawn uniformly with replacement.
+    fn sample_indices(&self, size: usize, rng: &mut dyn RngCore) -> Vec<usize> {
+        (0..size).map(|_| rng.random_range(0..self.len())).collect()
+    }
+
     /// A batch of `size` windows drawn uniformly with replacement.
     fn sample_batch(&self, size: usize, rng: &mut dyn RngCore, device: &Device) -> (ObsBatch, Tensor<3>) {
-        let indices: Vec<usize> = (0..size).map(|_| rng.random_range(0..self.len())).collect();
+        let indices = self.sample_indices(size, rng);
         self.batch(&indices, device)
     }
 }
@@ -49,6 +56,10 @@ pub struct FitConfig {
     /// Noise draws per observation in each step's loss (see `DiffusionPolicy::loss`).
     #[serde(default = "one")]
     pub noise_samples: usize,
+    /// Threads that share each step's batch (`data_parallel`). 1 runs the step on this thread;
+    /// more give each shard its own random stream, so the run depends on this number.
+    #[serde(default = "one")]
+    pub workers: usize,
     /// Stop after this many steps of the schedule (a step budget for this process; `resume`
     /// continues later). None: run to `steps`.
     #[serde(default)]
@@ -69,6 +80,23 @@ pub struct Checkpointing {
     pub every: usize,
     /// Continue from `dir/state` if it exists.
     pub resume: bool,
+}
+
+/// Something run on the EMA policy (on the plain device) every `every` steps, such as a
+/// closed-loop evaluation on the benchmark; it gets the number of steps done.
+pub struct Periodic<'a> {
+    pub every: usize,
+    pub run: Box<dyn FnMut(usize, &DiffusionPolicy) -> Result<(), PolicyError> + 'a>,
+}
+
+/// What a run does besides training; all optional (`FitHooks::default()`: none).
+#[derive(Default)]
+pub struct FitHooks<'a> {
+    /// A bar that shows loss, rate and ETA.
+    pub progress: Option<&'a ProgressBar>,
+    /// Resumable checkpoints of the whole training state.
+    pub checkpoints: Option<&'a Checkpointing>,
+    pub periodic: Option<Periodic<'a>>,
 }
 
 /// What `state/state.json` records besides the weights.
@@ -126,6 +154,7 @@ impl Default for FitConfig {
             ema: EmaConfig::default(),
             seed: 0,
             noise_samples: 1,
+            workers: 1,
             stop_at: None,
         }
     }
@@ -150,15 +179,14 @@ fn state_error(path: &std::path::Path, e: impl std::fmt::Display) -> PolicyError
 }
 
 /// Trains `policy` (built on an autodiff device) on `data`; returns the trained weights, their
-/// EMA (on the plain device) and the loss curve. `progress` shows rate and ETA when given. With
-/// `checkpoints`, the whole training state is written every `every` steps and a resumed run
-/// continues exactly (same step, learning rate, RNG stream, optimizer moments and EMA).
+/// EMA (on the plain device) and the loss curve. With `hooks.checkpoints`, the whole training
+/// state is written every `every` steps and a resumed run continues exactly (same step, learning
+/// rate, RNG stream, optimizer moments and EMA).
 pub fn fit(
     mut policy: DiffusionPolicy,
     data: &dyn BatchSource,
     config: &FitConfig,
-    progress: Option<&ProgressBar>,
-    checkpoints: Option<&Checkpointing>,
+    hooks: FitHooks<'_>,
 ) -> Result<(DiffusionPolicy, EmaModel<DiffusionPolicy>, FitReport), PolicyError> {
     if data.is_empty() {
         return Err(PolicyError::Data {
@@ -166,6 +194,11 @@ pub fn fit(
             reason: "has no training windows".into(),
         });
     }
+    let FitHooks {
+        progress,
+        checkpoints,
+        mut periodic,
+    } = hooks;
     let device = policy.unet.final_conv.weight.val().device();
     let mut optimizer = AdamWConfig::new()
         .with_beta_1(config.betas.0)
@@ -191,10 +224,11 @@ pub fn fit(
             || state.config.batch_size != config.batch_size
             || state.config.seed != config.seed
             || state.config.lr != config.lr
+            || state.config.workers != config.workers
         {
             return Err(state_error(
                 &state_path,
-                "was written by a run with other steps, batch size, seed or learning rate",
+                "was written by a run with other steps, batch size, seed, learning rate or workers",
             ));
         }
         let loaded = policy.load_weights(&dir.join("policy"))?;
@@ -257,16 +291,28 @@ pub fn fit(
     let start = Instant::now();
     let last = config.stop_at.unwrap_or(config.steps).min(config.steps);
     for step in first_step..last {
-        let (obs, actions) = data.sample_batch(config.batch_size, &mut rng, &device);
-        let loss = policy.loss(&obs, actions, config.noise_samples, &mut rng)?;
-        let value = loss.clone().into_scalar::<f32>();
+        let (value, grads) = if config.workers > 1 {
+            let indices = data.sample_indices(config.batch_size, &mut rng);
+            sharded_gradients(
+                &policy,
+                data,
+                &indices,
+                config.workers,
+                config.noise_samples,
+                &mut rng,
+            )?
+        } else {
+            let (obs, actions) = data.sample_batch(config.batch_size, &mut rng, &device);
+            let loss = policy.loss(&obs, actions, config.noise_samples, &mut rng)?;
+            let value = loss.clone().into_scalar::<f32>();
+            (value, GradientsParams::from_grads(loss.backward(), &policy))
+        };
         if !value.is_finite() {
             return Err(PolicyError::Data {
                 field: "loss".into(),
                 reason: format!("became {value} at step {step}"),
             });
         }
-        let grads = GradientsParams::from_grads(loss.backward(), &policy);
         policy = optimizer.step(schedule.lr(step), policy, grads);
         ema.update(&policy);
         losses.push(value);
@@ -290,6 +336,11 @@ pub fn fit(
         {
             let write_optimizer = |path: &std::path::Path| optimizer.save(path).map_err(|e| e.to_string());
             save(&policy, &ema, &write_optimizer, &rng, step + 1, &losses)?;
+        }
+        if let Some(p) = periodic.as_mut()
+            && (step + 1) % p.every.max(1) == 0
+        {
+            (p.run)(step + 1, ema.model())?;
         }
     }
     let wall_secs = start.elapsed().as_secs_f64();

@@ -11,7 +11,7 @@ use rand_chacha::ChaCha8Rng;
 use sp_diffusion::UnetPreset;
 use sp_policy::{DiffusionPolicy, LinearNormalizer, PolicyConfig};
 use sp_train::synthetic::{ACTION_DIM, OBS_DIM};
-use sp_train::{BatchSource, FitConfig, SyntheticTrajectories, fit};
+use sp_train::{BatchSource, FitConfig, FitHooks, SyntheticTrajectories, fit};
 
 #[test]
 fn loss_falls_and_samples_match_the_data() {
@@ -31,7 +31,7 @@ fn loss_falls_and_samples_match_the_data() {
         warmup_steps: 50,
         ..FitConfig::default()
     };
-    let (trained, ema, report) = fit(policy, &data, &fit_config, None, None).unwrap();
+    let (trained, ema, report) = fit(policy, &data, &fit_config, FitHooks::default()).unwrap();
     let mean = |s: &[f32]| s.iter().sum::<f32>() / s.len() as f32;
     let (first, last) = (
         mean(&report.losses[1..11]),

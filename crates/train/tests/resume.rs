@@ -7,7 +7,7 @@ use burn::prelude::*;
 use sp_diffusion::UnetPreset;
 use sp_policy::{DiffusionPolicy, LinearNormalizer, PolicyConfig};
 use sp_train::synthetic::{ACTION_DIM, OBS_DIM};
-use sp_train::{Checkpointing, FitConfig, SyntheticTrajectories, fit};
+use sp_train::{Checkpointing, FitConfig, FitHooks, SyntheticTrajectories, fit};
 
 /// The tests run one at a time: seeding the device's RNG for the initial weights must not
 /// interleave with the other test's draws.
@@ -37,6 +37,17 @@ fn config() -> FitConfig {
     }
 }
 
+fn with_workers(workers: usize) -> FitConfig {
+    FitConfig { workers, ..config() }
+}
+
+fn hooks(checkpoints: &Checkpointing) -> FitHooks<'_> {
+    FitHooks {
+        checkpoints: Some(checkpoints),
+        ..FitHooks::default()
+    }
+}
+
 fn tmp(name: &str) -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!("sp-resume-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -45,11 +56,20 @@ fn tmp(name: &str) -> std::path::PathBuf {
 
 #[test]
 fn a_resumed_run_continues_the_loss_curve_exactly() {
+    resumes_exactly(1);
+}
+
+#[test]
+fn a_resumed_data_parallel_run_continues_the_loss_curve_exactly() {
+    resumes_exactly(2);
+}
+
+fn resumes_exactly(workers: usize) {
     let _serial = SERIAL.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     let data = SyntheticTrajectories::generate(2, 24, 2, 16, 3);
-    let (_, _, straight) = fit(policy(16), &data, &config(), None, None).unwrap();
+    let (_, _, straight) = fit(policy(16), &data, &with_workers(workers), FitHooks::default()).unwrap();
 
-    let dir = tmp("exact");
+    let dir = tmp(&format!("exact-{workers}"));
     let checkpoints = Checkpointing {
         dir: dir.clone(),
         every: 5,
@@ -58,11 +78,12 @@ fn a_resumed_run_continues_the_loss_curve_exactly() {
     // "Killed" after step 13: the last checkpoint is step 10.
     let first = FitConfig {
         stop_at: Some(13),
-        ..config()
+        ..with_workers(workers)
     };
-    let (_, _, killed) = fit(policy(16), &data, &first, None, Some(&checkpoints)).unwrap();
+    let (_, _, killed) = fit(policy(16), &data, &first, hooks(&checkpoints)).unwrap();
     assert_eq!(killed.losses.len(), 13);
-    let (_, ema, resumed) = fit(policy(16), &data, &config(), None, Some(&checkpoints)).unwrap();
+    let resume = with_workers(workers);
+    let (_, ema, resumed) = fit(policy(16), &data, &resume, hooks(&checkpoints)).unwrap();
     assert_eq!(resumed.resumed_from, 10);
     assert_eq!(resumed.losses.len(), 24);
     for (step, (a, b)) in straight.losses.iter().zip(&resumed.losses).enumerate() {
@@ -89,8 +110,8 @@ fn a_checkpoint_of_another_configuration_is_refused() {
         stop_at: Some(5),
         ..config()
     };
-    fit(policy(16), &data, &short, None, Some(&checkpoints)).unwrap();
-    let err = fit(policy(8), &data, &config(), None, Some(&checkpoints))
+    fit(policy(16), &data, &short, hooks(&checkpoints)).unwrap();
+    let err = fit(policy(8), &data, &config(), hooks(&checkpoints))
         .unwrap_err()
         .to_string();
     assert!(

@@ -1,0 +1,152 @@
+//! `train --eval-every N`: closed-loop success of the EMA policy while it trains, on the held-out
+//! seeds `eval` uses, written to evals.jsonl (a row per evaluation) and evals.png (a bar per
+//! evaluation, in step order, with its standard error).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use indicatif::ProgressBar;
+use serde::{Deserialize, Serialize};
+use sp_data::LeRobotDataset;
+use sp_diffusion::SchedulerConfig;
+use sp_eval::{LocalActor, evaluate};
+use sp_policy::{DiffusionPolicy, PolicyError};
+use sp_sim::EnvConfig;
+use sp_train::Periodic;
+
+use crate::args::SceneArgs;
+use crate::eval::EVAL_DDIM_STEPS;
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct EvalRow {
+    step: usize,
+    success_rate: f64,
+    stderr: f64,
+    episodes: usize,
+}
+
+pub struct PeriodicEval<'a> {
+    env_config: EnvConfig,
+    episodes: usize,
+    out: PathBuf,
+    bar: &'a ProgressBar,
+    /// Evaluations so far (those before a resume included), in step order.
+    rows: Vec<EvalRow>,
+}
+
+impl<'a> PeriodicEval<'a> {
+    /// Checks that `scene` is the benchmark `dataset` was recorded on (task, views, image size)
+    /// and takes over the rows a killed run left in `out/evals.jsonl`.
+    pub fn new(
+        dataset: &LeRobotDataset,
+        scene: &SceneArgs,
+        episodes: usize,
+        out: &Path,
+        bar: &'a ProgressBar,
+    ) -> anyhow::Result<Self> {
+        let env_config = scene.env_config(false);
+        let instruction = scene.task.build().instruction();
+        if let Some(recorded) = dataset
+            .episodes
+            .iter()
+            .map(|e| &e.task)
+            .find(|t| *t != instruction)
+        {
+            bail!(
+                "{}: recorded on task {recorded:?}, but --task {} is {instruction:?}; \
+                 --eval-every evaluates on the scene the scene flags give",
+                dataset.root.display(),
+                scene.task.name()
+            );
+        }
+        let views: Vec<String> = env_config.views().iter().map(|v| v.to_string()).collect();
+        let recorded = crate::train::dataset_views(dataset);
+        if views != recorded {
+            bail!(
+                "{}: has views {recorded:?}, the scene flags give {views:?} (--wrist?)",
+                dataset.root.display()
+            );
+        }
+        if let Some(camera) = dataset.spec.cameras.first()
+            && camera.size != env_config.rig.image_size
+        {
+            bail!(
+                "{}: camera {} is {:?}, --image-size gives {:?}",
+                dataset.root.display(),
+                camera.key,
+                camera.size,
+                env_config.rig.image_size
+            );
+        }
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        let path = out.join("evals.jsonl");
+        let rows = match std::fs::read_to_string(&path) {
+            Ok(text) => text
+                .lines()
+                .map(serde_json::from_str)
+                .collect::<Result<Vec<EvalRow>, _>>()
+                .with_context(|| format!("reading {}", path.display()))?,
+            Err(_) => Vec::new(),
+        };
+        Ok(Self {
+            env_config,
+            episodes,
+            out: out.to_path_buf(),
+            bar,
+            rows,
+        })
+    }
+
+    /// The hook `fit` calls every `every` steps.
+    pub fn hook(&mut self, every: usize) -> Periodic<'_> {
+        Periodic {
+            every,
+            run: Box::new(move |step, policy| {
+                self.evaluate(step, policy).map_err(|e| PolicyError::Data {
+                    field: "periodic evaluation".into(),
+                    reason: format!("{e:#}"),
+                })
+            }),
+        }
+    }
+
+    fn evaluate(&mut self, step: usize, policy: &DiffusionPolicy) -> anyhow::Result<()> {
+        let policy = policy
+            .clone()
+            .with_scheduler(SchedulerConfig::ddim(EVAL_DDIM_STEPS))?;
+        let mut actor = LocalActor::new(&policy, 0);
+        let (report, _) = evaluate(&mut actor, &self.env_config, self.episodes, 0, 0, None)?;
+        // A resumed run evaluates again the steps it redoes.
+        self.rows.retain(|r| r.step < step);
+        self.rows.push(EvalRow {
+            step,
+            success_rate: report.success_rate,
+            stderr: report.stderr,
+            episodes: report.episodes.len(),
+        });
+        self.bar.println(format!(
+            "step {step}: success {:.0}% +- {:.0} on {} held-out episodes ({:.0} s)",
+            100.0 * report.success_rate,
+            100.0 * report.stderr,
+            report.episodes.len(),
+            report.wall_secs
+        ));
+        let mut jsonl = String::new();
+        for row in &self.rows {
+            jsonl.push_str(&serde_json::to_string(row)?);
+            jsonl.push('\n');
+        }
+        let path = self.out.join("evals.jsonl");
+        let tmp = path.with_extension("jsonl.partial");
+        std::fs::write(&tmp, jsonl).with_context(|| format!("writing {}", tmp.display()))?;
+        std::fs::rename(&tmp, &path).with_context(|| format!("writing {}", path.display()))?;
+        let bars: Vec<(f64, f64, [u8; 3])> = self
+            .rows
+            .iter()
+            .map(|r| (r.success_rate, r.stderr, [30, 90, 200]))
+            .collect();
+        let plot = crate::plot::png_bars(&bars, [200, 60 + 40 * bars.len()]);
+        sp_sim::sheet::write_png(&plot, &self.out.join("evals.png"))?;
+        Ok(())
+    }
+}
