@@ -66,42 +66,126 @@ impl StereoLayer {
         }
     }
 
+    /// Self-attention of `rows` of `x` (its first `rows.end` tokens' queries) over all of x.
+    ///
+    /// x (B, N, d), positions N -> (B, |rows|, d)
+    fn attend_self(
+        &self,
+        x: Tensor<3>,
+        positions: &[[usize; 2]],
+        rows: std::ops::Range<usize>,
+        rope: LayerRope<'_>,
+    ) -> Tensor<3> {
+        let [b, n, d] = x.dims();
+        let h = self.norm_self.forward(x.clone());
+        let (query, x) = if rows == (0..n) {
+            (h.clone(), x)
+        } else {
+            (
+                h.clone().slice([0..b, rows.clone(), 0..d]),
+                x.slice([0..b, rows.clone(), 0..d]),
+            )
+        };
+        let r = rope.in_self_attention.then_some(RopeInputs {
+            rope: rope.rope,
+            query_positions: &positions[rows],
+            key_positions: positions,
+        });
+        x + self.self_attn.forward(query, h, r)
+    }
+
+    /// Cross-attention of x's tokens to the other image's, then the MLP.
+    ///
+    /// x (B, Nx, d), other (B, No, d) -> (B, Nx, d)
+    fn attend_other_and_feed(
+        &self,
+        x: Tensor<3>,
+        other: Tensor<3>,
+        own: &[[usize; 2]],
+        theirs: &[[usize; 2]],
+        rope: LayerRope<'_>,
+    ) -> Tensor<3> {
+        let q = self.norm_cross.forward(x.clone());
+        let kv = self.norm_other.forward(other);
+        let r = RopeInputs {
+            rope: rope.rope,
+            query_positions: own,
+            key_positions: theirs,
+        };
+        let x = x + self.cross_attn.forward(q, kv, Some(r));
+        x.clone() + self.mlp.forward(self.norm_mlp.forward(x))
+    }
+
     /// left (B, Nl, d), right (B, Nr, d) -> same shapes.
     pub fn forward(&self, left: Tensor<3>, right: Tensor<3>, rope: LayerRope<'_>) -> (Tensor<3>, Tensor<3>) {
-        let self_rope = |positions| {
-            rope.in_self_attention.then_some(RopeInputs {
-                rope: rope.rope,
-                query_positions: positions,
-                key_positions: positions,
-            })
-        };
-        let attend_self = |x: Tensor<3>, positions| {
-            let h = self.norm_self.forward(x.clone());
-            x + self.self_attn.forward(h.clone(), h, self_rope(positions))
-        };
-        let left = attend_self(left, rope.left_positions);
-        let right = attend_self(right, rope.right_positions);
-
+        let (nl, nr) = (left.dims()[1], right.dims()[1]);
+        let left = self.attend_self(left, rope.left_positions, 0..nl, rope);
+        let right = self.attend_self(right, rope.right_positions, 0..nr, rope);
         // Both directions read the streams as they were before this block.
-        let attend_other = |x: Tensor<3>, other: Tensor<3>, own, theirs| {
-            let q = self.norm_cross.forward(x.clone());
-            let kv = self.norm_other.forward(other);
-            let r = RopeInputs {
-                rope: rope.rope,
-                query_positions: own,
-                key_positions: theirs,
-            };
-            x + self.cross_attn.forward(q, kv, Some(r))
-        };
-        let new_left = attend_other(
+        let new_left = self.attend_other_and_feed(
             left.clone(),
             right.clone(),
             rope.left_positions,
             rope.right_positions,
+            rope,
         );
-        let new_right = attend_other(right, left, rope.right_positions, rope.left_positions);
+        let new_right =
+            self.attend_other_and_feed(right, left, rope.right_positions, rope.left_positions, rope);
+        (new_left, new_right)
+    }
 
-        let feed = |x: Tensor<3>| x.clone() + self.mlp.forward(self.norm_mlp.forward(x));
-        (feed(new_left), feed(new_right))
+    /// What `forward` gives for the left stream's first token (the CLS readout of a last layer),
+    /// without computing the rest: its self-attention and cross-attention queries only, no right
+    /// stream beyond its self-attention (the cross-attention's keys), the MLP on one token.
+    ///
+    /// left (B, Nl, d), right (B, Nr, d) -> (B, 1, d)
+    pub fn forward_first_left(&self, left: Tensor<3>, right: Tensor<3>, rope: LayerRope<'_>) -> Tensor<3> {
+        let nr = right.dims()[1];
+        let first = self.attend_self(left, rope.left_positions, 0..1, rope);
+        let right = self.attend_self(right, rope.right_positions, 0..nr, rope);
+        self.attend_other_and_feed(
+            first,
+            right,
+            &rope.left_positions[..1],
+            rope.right_positions,
+            rope,
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Rope2d;
+    use burn::tensor::Distribution;
+
+    #[test]
+    fn the_first_left_token_alone_matches_the_full_layer() {
+        let device = Device::flex();
+        let layer = StereoLayer::new(32, 4, 2, &device);
+        let rope = Rope2d::new(8, 3, 100.0, &device);
+        let grid: Vec<[usize; 2]> = (0..2).flat_map(|y| (0..3).map(move |x| [y, x])).collect();
+        let mut left_positions = grid.clone();
+        left_positions.insert(0, [0, 0]);
+        let left = Tensor::<3>::random([2, 7, 32], Distribution::Normal(0.0, 1.0), &device);
+        let right = Tensor::<3>::random([2, 6, 32], Distribution::Normal(0.0, 1.0), &device);
+        for in_self_attention in [false, true] {
+            let rope = LayerRope {
+                rope: &rope,
+                left_positions: &left_positions,
+                right_positions: &grid,
+                in_self_attention,
+            };
+            let (full, _) = layer.forward(left.clone(), right.clone(), rope);
+            let first = layer.forward_first_left(left.clone(), right.clone(), rope);
+            let error = (full.slice([0..2, 0..1, 0..32]) - first)
+                .abs()
+                .max()
+                .into_scalar::<f32>();
+            assert!(
+                error < 1e-5,
+                "RoPE in self-attention {in_self_attention}: {error}"
+            );
+        }
     }
 }

@@ -146,16 +146,30 @@ impl StereoTransformer {
             right_positions: &grid,
             in_self_attention: self.config.rope_in_self_attention,
         };
-        for layer in &self.layers {
-            (l, r) = layer.forward(l, r, layer_rope);
-        }
-        let (l, r) = (self.norm.forward(l), self.norm.forward(r));
         let d = self.config.dim;
         let pooled = match self.config.readout {
-            // (B, Nl, d) -> (B, d)
-            Readout::Cls => l.slice([0..b, 0..1, 0..d]).reshape([b, d]),
-            // (B, Nl + Nr, d) -> (B, d)
-            Readout::Mean => Tensor::cat(vec![l, r], 1).mean_dim(1).reshape([b, d]),
+            Readout::Cls => {
+                // Only the CLS token leaves the last layer: it runs on that token alone.
+                let (last, before) = self
+                    .layers
+                    .split_last()
+                    .unwrap_or_else(|| unreachable!("validated: layers >= 1"));
+                for layer in before {
+                    (l, r) = layer.forward(l, r, layer_rope);
+                }
+                // (B, 1, d) -> (B, d)
+                self.norm
+                    .forward(last.forward_first_left(l, r, layer_rope))
+                    .reshape([b, d])
+            }
+            Readout::Mean => {
+                for layer in &self.layers {
+                    (l, r) = layer.forward(l, r, layer_rope);
+                }
+                let (l, r) = (self.norm.forward(l), self.norm.forward(r));
+                // (B, Nl + Nr, d) -> (B, d)
+                Tensor::cat(vec![l, r], 1).mean_dim(1).reshape([b, d])
+            }
         };
         self.head.forward(pooled)
     }
