@@ -24,13 +24,16 @@ use crate::train::{TrainArgs, TrainOutcome, train};
 pub struct DemoArgs {
     #[command(flatten)]
     pub scene: SceneArgs,
-    /// Expert demonstrations to record.
-    #[arg(long, default_value_t = 100)]
+    /// Expert demonstrations to record (1000 on `reach` take 20 s).
+    #[arg(long, default_value_t = 1000)]
     pub episodes: usize,
-    /// Training steps per method.
-    #[arg(long, default_value_t = 650)]
+    /// Training steps per method. Stereo reads depth only after about 1500 steps of batch 16
+    /// on `reach` (success 40% / 80% / 95% on 20 held-out seeds at 500 / 1000 / 1500).
+    #[arg(long, default_value_t = 2000)]
     pub steps: usize,
-    #[arg(long, default_value_t = 32)]
+    /// 16: at the same samples per second, twice the updates of batch 32 (1200 steps of 32
+    /// reached 86%, 2000 of 16 96%, in the same time).
+    #[arg(long, default_value_t = 16)]
     pub batch_size: usize,
     /// Noise draws per observation in each training loss.
     #[arg(long, default_value_t = 1)]

@@ -124,13 +124,19 @@ impl<'a> PeriodicEval<'a> {
             stderr: report.stderr,
             episodes: report.episodes.len(),
         });
-        self.bar.println(format!(
+        let line = format!(
             "step {step}: success {:.0}% +- {:.0} on {} held-out episodes ({:.0} s)",
             100.0 * report.success_rate,
             100.0 * report.stderr,
             report.episodes.len(),
             report.wall_secs
-        ));
+        );
+        // A hidden bar (no terminal: logs, CI) prints nothing, the line goes to stderr then.
+        if self.bar.is_hidden() {
+            eprintln!("{line}");
+        } else {
+            self.bar.println(line);
+        }
         let mut jsonl = String::new();
         for row in &self.rows {
             jsonl.push_str(&serde_json::to_string(row)?);

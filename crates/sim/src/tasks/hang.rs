@@ -20,7 +20,8 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use super::insert::YAW_90;
-use super::{Layout, Task, body_position, pick_start, step_toward};
+use super::pick_script::{CARRY_Z, PickPhase, PickScript, PickTargets};
+use super::{Layout, Task, body_position, pick_start};
 use crate::pose::Pose;
 use crate::rig::{Vec3, norm, sub};
 use crate::{Data, SimError, StereoPair};
@@ -29,8 +30,6 @@ use crate::{Data, SimError, StereoPair};
 const SEGMENTS: usize = 16;
 /// Radius of the ring's tube (metres).
 const TUBE: f64 = 0.006;
-/// Height the gripper carries the ring at (its bottom then clears the tallest peg).
-const CARRY_Z: f64 = 0.2;
 /// The ring is released this far below the peg's top.
 const RELEASE_BELOW_TOP: f64 = 0.03;
 /// Fingertips sit this far below the gripper's origin.
@@ -42,25 +41,19 @@ const GRASP_OPENING: f64 = 0.035;
 /// inside the ring does not push against the peg.
 const RELEASE_OPENING: f64 = 0.024;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Phase {
-    Above,
-    Descend,
-    /// Open, at rest around the tube, so the fingers do not close while the hand still moves.
-    Settle(usize),
-    Close(usize),
-    Lift,
-    OverPeg,
-    Lower,
-    Open(usize),
-    Done,
-}
+/// The expert settles 2 steps around the rim before closing; arrivals within 3 mm.
+const SCRIPT: PickScript = PickScript {
+    settle_steps: 2,
+    tolerance: 0.003,
+    speed: 0.04,
+    grasp_opening: GRASP_OPENING,
+    release_opening: RELEASE_OPENING,
+};
 
 #[derive(Debug, Clone)]
 pub struct Hang {
     /// Ring radius / distance to the camera.
     pub angular_size: f64,
-    pub speed: f64,
     /// Ring radius (centre of the tube).
     radius: f64,
     /// Peg: base position, radius, height.
@@ -69,20 +62,19 @@ pub struct Hang {
     peg_height: f64,
     /// Ring centre minus gripper position, measured while lifting.
     offset: Vec3,
-    phase: Phase,
+    phase: PickPhase,
 }
 
 impl Default for Hang {
     fn default() -> Self {
         Self {
             angular_size: 0.045,
-            speed: 0.04,
             radius: 0.035,
             peg: [0.0; 3],
             peg_radius: 0.008,
             peg_height: 0.1,
             offset: [0.0; 3],
-            phase: Phase::Above,
+            phase: PickPhase::Above,
         }
     }
 }
@@ -114,7 +106,7 @@ impl Task for Hang {
     }
 
     fn sample(&mut self, rng: &mut ChaCha8Rng, rig: &StereoPair) -> Result<Layout, SimError> {
-        self.phase = Phase::Above;
+        self.phase = PickPhase::Above;
         let camera = rig.left.position;
         for _ in 0..1000 {
             let ring = [rng.random_range(-0.12..0.12), rng.random_range(-0.2..-0.06), 0.0];
@@ -154,6 +146,10 @@ impl Task for Hang {
 
     fn expert(&mut self, data: &Data, last: &Pose) -> Pose {
         let ring = body_position(data, "ring");
+        if self.phase == PickPhase::Lift {
+            // Where the ring hangs in the grasp, for carrying it over the peg.
+            self.offset = sub(ring, body_position(data, "gripper"));
+        }
         // The rim's point nearest the robot (-x): a capsule's middle, whose tube runs along y
         // there, so the fingers (turned to close along x) close across it.
         let rim = [
@@ -164,41 +160,13 @@ impl Task for Hang {
         // Gripper origin height with the fingertips 2 mm above the table.
         let grasp_z = FINGERTIP + 0.002;
         let over_peg = |z: f64| [self.peg[0] - self.offset[0], self.peg[1] - self.offset[1], z];
-        let mut command = *last;
-        let target = match self.phase {
-            Phase::Above => [rim[0], rim[1], 0.08],
-            Phase::Descend | Phase::Settle(_) | Phase::Close(_) => [rim[0], rim[1], grasp_z],
-            Phase::Lift => [last.position[0], last.position[1], CARRY_Z],
-            Phase::OverPeg => over_peg(CARRY_Z),
-            Phase::Lower | Phase::Open(_) | Phase::Done => {
-                over_peg(self.peg_height - RELEASE_BELOW_TOP - self.offset[2])
-            }
+        let targets = PickTargets {
+            above: [rim[0], rim[1], 0.08],
+            grasp: [rim[0], rim[1], grasp_z],
+            over_goal: over_peg(CARRY_Z),
+            release: over_peg(self.peg_height - RELEASE_BELOW_TOP - self.offset[2]),
         };
-        command.position = step_toward(last.position, target, self.speed);
-        let arrived = norm(sub(command.position, target)) < 0.003;
-        self.phase = match self.phase {
-            Phase::Above if arrived => Phase::Descend,
-            Phase::Descend if arrived => Phase::Settle(0),
-            Phase::Settle(n) if n >= 1 => Phase::Close(0),
-            Phase::Settle(n) => Phase::Settle(n + 1),
-            Phase::Close(n) if n >= 4 => Phase::Lift,
-            Phase::Close(n) => Phase::Close(n + 1),
-            Phase::Lift => {
-                self.offset = sub(ring, body_position(data, "gripper"));
-                if arrived { Phase::OverPeg } else { Phase::Lift }
-            }
-            Phase::OverPeg if arrived => Phase::Lower,
-            Phase::Lower if arrived => Phase::Open(0),
-            Phase::Open(n) if n >= 3 => Phase::Done,
-            Phase::Open(n) => Phase::Open(n + 1),
-            p => p,
-        };
-        command.gripper = match self.phase {
-            Phase::Close(_) | Phase::Lift | Phase::OverPeg | Phase::Lower => 0.0,
-            Phase::Open(_) | Phase::Done => RELEASE_OPENING,
-            _ => GRASP_OPENING,
-        };
-        command
+        SCRIPT.step(&mut self.phase, &targets, last)
     }
 
     fn success(&self, data: &Data) -> bool {

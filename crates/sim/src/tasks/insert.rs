@@ -14,7 +14,8 @@
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::{Layout, Task, body_position, pick_start, step_toward, walls};
+use super::pick_script::{CARRY_Z, PickPhase, PickScript, PickTargets};
+use super::{Layout, Task, body_position, pick_start, walls};
 use crate::pose::{MAX_OPENING, Mat3, Pose};
 use crate::rig::{Vec3, norm, sub};
 use crate::{Data, SimError, StereoPair};
@@ -25,8 +26,6 @@ const CLEARANCE: f64 = 0.005;
 const WALL_HEIGHT: f64 = 0.025;
 /// Wall thickness.
 const WALL: f64 = 0.008;
-/// Height the gripper carries the tile at.
-const CARRY_Z: f64 = 0.2;
 /// The fingertips hold the tile this far above its centre (a grasp over its upper half).
 const GRASP_ABOVE_CENTRE: f64 = 0.005;
 /// The gripper turned 90 degrees about z, so that its fingers close along world x: carrying the
@@ -36,42 +35,35 @@ pub(super) const YAW_90: Mat3 = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1
 /// Fingertips sit this far below the gripper's origin.
 const FINGERTIP: f64 = 0.005;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Phase {
-    Above,
-    Descend,
-    /// Open, at rest around the tile, so the fingers do not close while the hand still moves.
-    Settle(usize),
-    Close(usize),
-    Lift,
-    OverSlot,
-    Lower,
-    Open(usize),
-    Done,
-}
+/// The expert settles 2 steps around the tile before closing; arrivals within 3 mm.
+const SCRIPT: PickScript = PickScript {
+    settle_steps: 2,
+    tolerance: 0.003,
+    speed: 0.04,
+    grasp_opening: MAX_OPENING,
+    release_opening: MAX_OPENING,
+};
 
 #[derive(Debug, Clone)]
 pub struct Insert {
     /// Tile half-width / distance to the camera.
     pub angular_size: f64,
-    pub speed: f64,
     /// Tile half-sizes (x: thickness, y: width, z: height).
     half: Vec3,
     slot: Vec3,
     /// Tile position minus gripper position, measured while lifting.
     offset: Vec3,
-    phase: Phase,
+    phase: PickPhase,
 }
 
 impl Default for Insert {
     fn default() -> Self {
         Self {
             angular_size: 0.035,
-            speed: 0.04,
             half: [0.008, 0.03, 0.03],
             slot: [0.0; 3],
             offset: [0.0; 3],
-            phase: Phase::Above,
+            phase: PickPhase::Above,
         }
     }
 }
@@ -93,7 +85,7 @@ impl Task for Insert {
     }
 
     fn sample(&mut self, rng: &mut ChaCha8Rng, rig: &StereoPair) -> Result<Layout, SimError> {
-        self.phase = Phase::Above;
+        self.phase = PickPhase::Above;
         let camera = rig.left.position;
         for _ in 0..1000 {
             let tile = [rng.random_range(-0.12..0.12), rng.random_range(-0.22..-0.04), 0.0];
@@ -129,50 +121,22 @@ impl Task for Insert {
 
     fn expert(&mut self, data: &Data, last: &Pose) -> Pose {
         let tile = body_position(data, "tile");
+        if self.phase == PickPhase::Lift {
+            // Where the tile sits in the grasp, for carrying it over the slot.
+            self.offset = sub(tile, body_position(data, "gripper"));
+        }
         let top = 2.0 * self.half[2];
         // Gripper origin height with the fingertips just above the tile's centre.
         let grasp_z = self.half[2] + GRASP_ABOVE_CENTRE + FINGERTIP;
-        let mut command = *last;
-        let target = match self.phase {
-            Phase::Above => [tile[0], tile[1], top + 0.08],
-            Phase::Descend | Phase::Settle(_) | Phase::Close(_) => [tile[0], tile[1], grasp_z],
-            Phase::Lift => [last.position[0], last.position[1], CARRY_Z],
-            Phase::OverSlot => [
-                self.slot[0] - self.offset[0],
-                self.slot[1] - self.offset[1],
-                CARRY_Z,
-            ],
+        let over_slot = |z: f64| [self.slot[0] - self.offset[0], self.slot[1] - self.offset[1], z];
+        let targets = PickTargets {
+            above: [tile[0], tile[1], top + 0.08],
+            grasp: [tile[0], tile[1], grasp_z],
+            over_goal: over_slot(CARRY_Z),
             // The tile's bottom a centimetre above the table, inside the slot.
-            Phase::Lower | Phase::Open(_) | Phase::Done => [
-                self.slot[0] - self.offset[0],
-                self.slot[1] - self.offset[1],
-                self.half[2] + 0.01 - self.offset[2],
-            ],
+            release: over_slot(self.half[2] + 0.01 - self.offset[2]),
         };
-        command.position = step_toward(last.position, target, self.speed);
-        let arrived = norm(sub(command.position, target)) < 0.003;
-        self.phase = match self.phase {
-            Phase::Above if arrived => Phase::Descend,
-            Phase::Descend if arrived => Phase::Settle(0),
-            Phase::Settle(n) if n >= 1 => Phase::Close(0),
-            Phase::Settle(n) => Phase::Settle(n + 1),
-            Phase::Close(n) if n >= 4 => Phase::Lift,
-            Phase::Close(n) => Phase::Close(n + 1),
-            Phase::Lift => {
-                self.offset = sub(tile, body_position(data, "gripper"));
-                if arrived { Phase::OverSlot } else { Phase::Lift }
-            }
-            Phase::OverSlot if arrived => Phase::Lower,
-            Phase::Lower if arrived => Phase::Open(0),
-            Phase::Open(n) if n >= 3 => Phase::Done,
-            Phase::Open(n) => Phase::Open(n + 1),
-            p => p,
-        };
-        command.gripper = match self.phase {
-            Phase::Close(_) | Phase::Lift | Phase::OverSlot | Phase::Lower => 0.0,
-            _ => MAX_OPENING,
-        };
-        command
+        SCRIPT.step(&mut self.phase, &targets, last)
     }
 
     fn success(&self, data: &Data) -> bool {

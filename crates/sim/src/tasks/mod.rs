@@ -5,6 +5,7 @@
 mod hang;
 mod insert;
 mod pick_place;
+mod pick_script;
 mod reach;
 
 use mujoco_rs::prelude::*;

@@ -8,7 +8,8 @@
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::{Layout, Task, body_position, pick_start, step_toward, walls};
+use super::pick_script::{CARRY_Z, PickPhase, PickScript, PickTargets};
+use super::{Layout, Task, body_position, pick_start, walls};
 use crate::pose::{IDENTITY, MAX_OPENING, Pose};
 use crate::rig::{Vec3, norm, sub};
 use crate::{Data, SimError, StereoPair};
@@ -16,39 +17,31 @@ use crate::{Data, SimError, StereoPair};
 /// Inner half-width of the bin and the height of its walls (metres).
 const BIN_HALF: f64 = 0.065;
 const BIN_WALL: f64 = 0.045;
-/// Height the gripper carries the block at.
-const CARRY_Z: f64 = 0.2;
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Phase {
-    Above,
-    Descend,
-    Close(usize),
-    Lift,
-    OverBin,
-    Lower,
-    Open(usize),
-    Done,
-}
+/// The expert closes on arrival at the block, within 5 mm.
+const SCRIPT: PickScript = PickScript {
+    settle_steps: 0,
+    tolerance: 0.005,
+    speed: 0.04,
+    grasp_opening: MAX_OPENING,
+    release_opening: MAX_OPENING,
+};
 
 #[derive(Debug, Clone)]
 pub struct PickPlace {
     /// Block half-size / distance to the camera.
     pub angular_size: f64,
-    pub speed: f64,
     half: f64,
     bin: Vec3,
-    phase: Phase,
+    phase: PickPhase,
 }
 
 impl Default for PickPlace {
     fn default() -> Self {
         Self {
             angular_size: 0.025,
-            speed: 0.04,
             half: 0.02,
             bin: [0.0; 3],
-            phase: Phase::Above,
+            phase: PickPhase::Above,
         }
     }
 }
@@ -63,7 +56,7 @@ impl Task for PickPlace {
     }
 
     fn sample(&mut self, rng: &mut ChaCha8Rng, rig: &StereoPair) -> Result<Layout, SimError> {
-        self.phase = Phase::Above;
+        self.phase = PickPhase::Above;
         let camera = rig.left.position;
         for _ in 0..1000 {
             let block = [rng.random_range(-0.12..0.12), rng.random_range(-0.22..-0.02), 0.0];
@@ -101,37 +94,14 @@ impl Task for PickPlace {
 
     fn expert(&mut self, data: &Data, last: &Pose) -> Pose {
         let block = body_position(data, "block");
-        let at = |p: Vec3, target: Vec3| norm(sub(p, target)) < 0.005;
-        let mut command = *last;
-        let goal = |phase: Phase| -> Vec3 {
-            match phase {
-                Phase::Above => [block[0], block[1], block[2] + 0.1],
-                Phase::Descend | Phase::Close(_) => [block[0], block[1], self.half.max(0.015)],
-                Phase::Lift => [last.position[0], last.position[1], CARRY_Z],
-                Phase::OverBin => [self.bin[0], self.bin[1], CARRY_Z],
-                Phase::Lower | Phase::Open(_) | Phase::Done => [self.bin[0], self.bin[1], 0.09],
-            }
+        let release = [self.bin[0], self.bin[1], 0.09];
+        let targets = PickTargets {
+            above: [block[0], block[1], block[2] + 0.1],
+            grasp: [block[0], block[1], self.half.max(0.015)],
+            over_goal: [self.bin[0], self.bin[1], CARRY_Z],
+            release,
         };
-        let target = goal(self.phase);
-        command.position = step_toward(last.position, target, self.speed);
-        let arrived = at(command.position, target);
-        self.phase = match self.phase {
-            Phase::Above if arrived => Phase::Descend,
-            Phase::Descend if arrived => Phase::Close(0),
-            Phase::Close(n) if n >= 4 => Phase::Lift,
-            Phase::Close(n) => Phase::Close(n + 1),
-            Phase::Lift if arrived => Phase::OverBin,
-            Phase::OverBin if arrived => Phase::Lower,
-            Phase::Lower if arrived => Phase::Open(0),
-            Phase::Open(n) if n >= 3 => Phase::Done,
-            Phase::Open(n) => Phase::Open(n + 1),
-            p => p,
-        };
-        command.gripper = match self.phase {
-            Phase::Close(_) | Phase::Lift | Phase::OverBin | Phase::Lower => 0.0,
-            _ => MAX_OPENING,
-        };
-        command
+        SCRIPT.step(&mut self.phase, &targets, last)
     }
 
     fn success(&self, data: &Data) -> bool {
