@@ -82,11 +82,14 @@ pub struct Checkpointing {
     pub resume: bool,
 }
 
+/// What `Periodic` runs: steps done, the EMA policy.
+pub type PeriodicRun<'a> = Box<dyn FnMut(usize, &DiffusionPolicy) -> Result<(), PolicyError> + 'a>;
+
 /// Something run on the EMA policy (on the plain device) every `every` steps, such as a
 /// closed-loop evaluation on the benchmark; it gets the number of steps done.
 pub struct Periodic<'a> {
     pub every: usize,
-    pub run: Box<dyn FnMut(usize, &DiffusionPolicy) -> Result<(), PolicyError> + 'a>,
+    pub run: PeriodicRun<'a>,
 }
 
 /// What a run does besides training; all optional (`FitHooks::default()`: none).
