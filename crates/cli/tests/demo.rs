@@ -88,3 +88,53 @@ fn training_on_a_dataset_without_the_camera_names_it() {
     assert!(err.contains("right"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn training_evaluates_on_the_benchmark_every_n_steps_and_refuses_another_task() {
+    let dir = std::env::temp_dir().join(format!("sp-demo-periodic-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let collect = Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
+        .args(["collect", "--episodes", "3", "--out"])
+        .arg(dir.join("data"))
+        .output()
+        .unwrap();
+    assert!(
+        collect.status.success(),
+        "{}",
+        String::from_utf8_lossy(&collect.stderr)
+    );
+    let train = |out: &str, extra: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
+            .args(["train", "--variant", "rgb", "--steps", "4", "--batch-size", "4"])
+            .args(["--eval-every", "2", "--eval-episodes", "1", "--dataset"])
+            .arg(dir.join("data"))
+            .arg("--out")
+            .arg(dir.join(out))
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let run = train("run", &[]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let rows: Vec<serde_json::Value> = std::fs::read_to_string(dir.join("run/evals.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let steps: Vec<u64> = rows.iter().map(|r| r["step"].as_u64().unwrap()).collect();
+    assert_eq!(steps, [2, 4]);
+    assert!(
+        rows.iter()
+            .all(|r| r["episodes"] == 1 && r["success_rate"].as_f64().unwrap() <= 1.0)
+    );
+    assert!(dir.join("run/evals.png").exists());
+
+    let wrong = train("wrong", &["--task", "pick-place"]);
+    let err = String::from_utf8_lossy(&wrong.stderr);
+    assert!(!wrong.status.success());
+    assert!(
+        err.contains("recorded on task") && err.contains("--task pick-place"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
