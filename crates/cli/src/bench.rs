@@ -58,6 +58,9 @@ enum BenchWhat {
         /// Data-parallel workers sharing the batch, as `train --workers` (1: one thread).
         #[arg(long, default_value_t = 1)]
         workers: usize,
+        /// Also write the rows (and the PyTorch peer's) as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
         /// Python interpreter with torch: also run bench/policy_pytorch.py and print the ratio.
         #[arg(long)]
         pytorch: Option<PathBuf>,
@@ -177,16 +180,20 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             repeats,
             variants,
             workers,
+            json,
             pytorch,
         } => crate::bench_train::bench_train_step(
-            preset,
-            batch_size,
-            [image_size[0], image_size[1]],
-            views,
-            repeats,
+            crate::bench_train::TrainStepSetup {
+                preset,
+                batch: batch_size,
+                size: [image_size[0], image_size[1]],
+                views,
+                repeats,
+                workers,
+            },
             &variants,
-            workers,
             pytorch,
+            json,
         ),
     }
 }

@@ -11,6 +11,8 @@
 
 use std::path::PathBuf;
 
+use anyhow::Context;
+
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
 use burn::tensor::Distribution;
@@ -137,16 +139,31 @@ fn measure(
     })
 }
 
+/// What one `bench train-step` run measures, for every variant.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct TrainStepSetup {
+    pub preset: EncoderPreset,
+    pub batch: usize,
+    pub size: [usize; 2],
+    pub views: usize,
+    pub repeats: usize,
+    pub workers: usize,
+}
+
 pub fn bench_train_step(
-    preset: EncoderPreset,
-    batch: usize,
-    size: [usize; 2],
-    views: usize,
-    repeats: usize,
+    setup: TrainStepSetup,
     variants: &[EncoderVariant],
-    workers: usize,
     pytorch: Option<PathBuf>,
+    json_out: Option<PathBuf>,
 ) -> anyhow::Result<()> {
+    let TrainStepSetup {
+        preset,
+        batch,
+        size,
+        views,
+        repeats,
+        workers,
+    } = setup;
     let names: Vec<String> = variants.iter().map(kebab_name).collect();
     // The peer runs first so that our rows print as they are measured.
     let reference = match &pytorch {
@@ -188,8 +205,10 @@ pub fn bench_train_step(
         None => println!("| encoder | phase | ms |\n|---|---|---|"),
     }
     let mut summary = Vec::new();
+    let mut ours = serde_json::Map::new();
     for (variant, name) in variants.iter().zip(&names) {
         let m = measure(*variant, preset, batch, size, views, repeats, workers)?;
+        let mut phases = serde_json::Map::new();
         for (phase, ms) in PHASES.iter().zip(m.ms) {
             // Data-parallel shards overlap forward and backward: one "backward" row holds both.
             let phase = match (workers > 1, *phase) {
@@ -197,6 +216,7 @@ pub fn bench_train_step(
                 (true, "backward") => "forward + backward",
                 (_, phase) => phase,
             };
+            phases.insert(phase.to_string(), ms.into());
             match reference.as_ref().and_then(|py| match phase {
                 "forward + backward" => Some(
                     py["phases_ms"][name]["forward"].as_f64()?
@@ -211,6 +231,15 @@ pub fn bench_train_step(
                 None => println!("| {name} | {phase} | {ms:.0} |"),
             }
         }
+        ours.insert(
+            name.clone(),
+            serde_json::json!({
+                "phases_ms": phases,
+                "samples_per_s": batch as f64 / (m.ms[3] / 1e3),
+                "peak_rss_mib": m.peak_mib,
+                "params": m.params,
+            }),
+        );
         let peer = |key: &str| reference.as_ref().map_or(Value::Null, |py| py[key][name].clone());
         summary.push((
             name.clone(),
@@ -238,6 +267,11 @@ pub fn bench_train_step(
             or_dash(m.peak_mib.map(|p| format!("{p:.0}"))),
             or_dash(rss.as_f64().map(|p| format!("{p:.0}"))),
         );
+    }
+    if let Some(path) = json_out {
+        let report = serde_json::json!({"setup": setup, "burn": ours, "pytorch": reference});
+        std::fs::write(&path, serde_json::to_string_pretty(&report)?)
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
 }

@@ -41,7 +41,7 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Threads sharing each step's batch (data parallelism; Flex alone keeps about one core
-    /// busy). Default: this machine's cores, at most the batch size. The random streams depend
+    /// busy). Default: this machine's cores, with at least 4 samples each. The random streams depend
     /// on it, so give it to repeat a run exactly elsewhere.
     #[arg(long)]
     pub workers: Option<usize>,
@@ -103,11 +103,11 @@ pub fn dataset_views(dataset: &LeRobotDataset) -> Vec<String> {
         .collect()
 }
 
-/// One worker per core, at most one per sample.
+/// One worker per core, each with at least 4 samples of the batch (smaller shards starve the
+/// GEMMs: more workers than that buy nothing on a many-core machine).
 pub fn default_workers(batch_size: usize) -> usize {
-    std::thread::available_parallelism()
-        .map_or(1, usize::from)
-        .clamp(1, batch_size.max(1))
+    let cores = std::thread::available_parallelism().map_or(1, usize::from);
+    cores.clamp(1, (batch_size / 4).max(1))
 }
 
 /// Mean denoising loss of `policy` over `batches` fixed batches of `source`.
