@@ -103,8 +103,9 @@ pub fn dataset_views(dataset: &LeRobotDataset) -> Vec<String> {
         .collect()
 }
 
-/// One worker per core, each with at least 4 samples of the batch (smaller shards starve the
-/// GEMMs: more workers than that buy nothing on a many-core machine).
+/// One worker per core, each with at least 4 samples of the batch: on a many-core machine
+/// shards of one or two samples would leave each GEMM a handful of rows (not measured here,
+/// where 2 cores give 2 workers for any batch of 8 or more).
 pub fn default_workers(batch_size: usize) -> usize {
     let cores = std::thread::available_parallelism().map_or(1, usize::from);
     cores.clamp(1, (batch_size / 4).max(1))
