@@ -16,7 +16,7 @@ pub fn conv1d_same(conv: &Conv1d, x: Tensor<3>, pad: usize) -> Tensor<3> {
     let [c_out, _, k] = weight.dims();
     let device = x.device();
     let padded = if pad > 0 {
-        let zeros = Tensor::<3>::zeros([b, c, pad], &device);
+        let zeros = Tensor::<3>::zeros([b, c, pad], &device).cast(x.dtype());
         Tensor::cat(vec![zeros.clone(), x, zeros], 2)
     } else {
         x

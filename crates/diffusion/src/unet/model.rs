@@ -244,3 +244,41 @@ impl ConditionalUnet1D {
         }
     }
 }
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)] // a failing unwrap is a failing test
+mod tests {
+    use burn::module::{Module, ModuleMapper, Param};
+    use burn::prelude::*;
+    use burn::tensor::{DType, Distribution};
+
+    use crate::UnetConfig;
+
+    struct ToF16;
+    impl ModuleMapper for ToF16 {
+        fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+            param.map(|t| t.cast(DType::F16))
+        }
+    }
+
+    /// No f32 constant hides inside the forward pass: with f16 weights and inputs the UNet
+    /// computes in f16, close to its f32 output (half precision for GPU backends; on the CPU
+    /// it is slower, see the `half_precision` example).
+    #[test]
+    fn runs_in_f16_close_to_f32() {
+        let device = Device::flex();
+        device.seed(1);
+        let mut config = UnetConfig::cpu_small(3, 8);
+        config.down_dims = vec![16, 32];
+        let unet = config.init(&device).unwrap();
+        let x = Tensor::<3>::random([2, 16, 3], Distribution::Normal(0.0, 1.0), &device);
+        let t = Tensor::<1>::from_floats([3.0, 90.0], &device);
+        let cond = Tensor::<2>::random([2, 8], Distribution::Normal(0.0, 1.0), &device);
+        let exact = unet.forward(x.clone(), t.clone(), cond.clone());
+        let half = unet.map(&mut ToF16);
+        let out = half.forward(x.cast(DType::F16), t.cast(DType::F16), cond.cast(DType::F16));
+        assert_eq!(out.dtype(), DType::F16);
+        let error = (out.cast(DType::F32) - exact).abs().max().into_scalar::<f32>();
+        assert!(error < 0.02, "max abs error {error}");
+    }
+}
