@@ -54,12 +54,12 @@ fn quick_demo_writes_a_report_with_every_method() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
-#[test]
-fn training_on_a_dataset_without_the_camera_names_it() {
-    let dir = std::env::temp_dir().join(format!("sp-demo-missing-{}", std::process::id()));
+/// A fresh folder holding `dir/data`, a `reach` dataset of `episodes` expert episodes.
+fn collected(name: &str, episodes: usize) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("sp-demo-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let collect = Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
-        .args(["collect", "--episodes", "2", "--out"])
+        .args(["collect", "--episodes", &episodes.to_string(), "--out"])
         .arg(dir.join("data"))
         .output()
         .unwrap();
@@ -68,6 +68,12 @@ fn training_on_a_dataset_without_the_camera_names_it() {
         "{}",
         String::from_utf8_lossy(&collect.stderr)
     );
+    dir
+}
+
+#[test]
+fn training_on_a_dataset_without_the_camera_names_it() {
+    let dir = collected("missing", 2);
     // Drop the right camera from info.json: the stereo policy must refuse before training.
     let info = dir.join("data/meta/info.json");
     let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&info).unwrap()).unwrap();
@@ -91,18 +97,7 @@ fn training_on_a_dataset_without_the_camera_names_it() {
 
 #[test]
 fn training_evaluates_on_the_benchmark_every_n_steps_and_refuses_another_task() {
-    let dir = std::env::temp_dir().join(format!("sp-demo-periodic-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let collect = Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
-        .args(["collect", "--episodes", "3", "--out"])
-        .arg(dir.join("data"))
-        .output()
-        .unwrap();
-    assert!(
-        collect.status.success(),
-        "{}",
-        String::from_utf8_lossy(&collect.stderr)
-    );
+    let dir = collected("periodic", 3);
     let train = |out: &str, extra: &[&str]| {
         Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
             .args(["train", "--variant", "rgb", "--steps", "4", "--batch-size", "4"])
