@@ -10,6 +10,7 @@ mod collect;
 mod demo;
 mod eval;
 mod inspect;
+mod jsonl;
 mod memory;
 mod periodic_eval;
 mod plot;

@@ -137,15 +137,7 @@ impl<'a> PeriodicEval<'a> {
         } else {
             self.bar.println(line);
         }
-        let mut jsonl = String::new();
-        for row in &self.rows {
-            jsonl.push_str(&serde_json::to_string(row)?);
-            jsonl.push('\n');
-        }
-        let path = self.out.join("evals.jsonl");
-        let tmp = path.with_extension("jsonl.partial");
-        std::fs::write(&tmp, jsonl).with_context(|| format!("writing {}", tmp.display()))?;
-        std::fs::rename(&tmp, &path).with_context(|| format!("writing {}", path.display()))?;
+        crate::jsonl::write_atomically(&self.out.join("evals.jsonl"), &self.rows)?;
         let bars: Vec<(f64, f64, [u8; 3])> = self
             .rows
             .iter()

@@ -2,7 +2,6 @@
 //! encoder variant. Writes the EMA policy as a checkpoint, metrics as JSONL, the loss curve as
 //! PNG.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
@@ -224,19 +223,11 @@ fn write_metrics(path: &Path, losses: &[f32], config: &FitConfig) -> anyhow::Res
         warmup_steps: config.warmup_steps,
         total_steps: config.steps,
     };
-    let tmp = path.with_extension("jsonl.partial");
-    let mut file = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
-    for (step, loss) in losses.iter().enumerate() {
-        writeln!(
-            file,
-            "{}",
-            serde_json::json!({"step": step, "loss": loss, "lr": schedule.lr(step)})
-        )?;
-    }
-    file.flush()?;
-    drop(file);
-    std::fs::rename(&tmp, path)?;
-    Ok(())
+    let rows = losses
+        .iter()
+        .enumerate()
+        .map(|(step, loss)| serde_json::json!({"step": step, "loss": loss, "lr": schedule.lr(step)}));
+    crate::jsonl::write_atomically(path, rows)
 }
 
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {

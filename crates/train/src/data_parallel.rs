@@ -1,7 +1,7 @@
 //! One training step's gradient computed on several threads (data parallelism on one device).
 //!
 //! burn's Flex backend keeps about one core busy on these small models, so the batch is split
-//! into `workers` shards: each thread loads its shard, runs the loss and its backward pass through
+//! into `workers` shards: each task loads its shard, runs the loss and its backward pass through
 //! its own replica of the policy (the same weights as fresh autodiff leaves, so the graphs stay
 //! apart), and the gradients are summed. Each shard's loss is weighted by its share of the batch,
 //! so the sum is the gradient of the full batch's mean loss, as one thread would compute it.
@@ -67,7 +67,8 @@ pub fn sharded_gradients(
     let batch = indices.len() as f32;
     // The shards run as tasks of burn Flex's own rayon pool: the GEMMs they start are then
     // work-stolen by idle pool threads instead of queueing behind a blocked outside thread
-    // (measured: 1.36x with plain threads on 2 cores, where the pool gets near 2x).
+    // (measured on 2 cores, stereo batch 32: 1.36x one thread's samples/s with plain threads,
+    // 1.6x with the pool).
     let shard_gradients = |(range, seed): (&Range<usize>, u64)| {
         let (model, shard) = (replica(policy), &indices[range.clone()]);
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
