@@ -66,7 +66,7 @@ impl StereoLayer {
         }
     }
 
-    /// Self-attention of `rows` of `x` (its first `rows.end` tokens' queries) over all of x.
+    /// Self-attention of the tokens of `x` in `rows` (their queries) over all of x.
     ///
     /// x (B, N, d), positions N -> (B, |rows|, d)
     fn attend_self(

@@ -305,6 +305,8 @@ pub fn fit(
                 &mut rng,
             )?
         } else {
+            // On this thread, from the run's own stream (not a shard seed drawn from it): one
+            // worker keeps the random stream, and the resumable states, of runs before workers.
             let (obs, actions) = data.sample_batch(config.batch_size, &mut rng, &device);
             let loss = policy.loss(&obs, actions, config.noise_samples, &mut rng)?;
             let value = loss.clone().into_scalar::<f32>();
