@@ -14,7 +14,9 @@ Run:
     python bench/policy_pytorch.py latency --repeats 10 [--variants rgb,stereo] [--threads 2]
     # one optimisation step of the whole policy (UNet cpu-small, Ds 10, Da 10, To 2, T 16)
     python bench/policy_pytorch.py train --batch-size 64 --preset cpu-small --image-size 64 64 --views 1
-    # either mode: --compare target/release/stereopolicy also prints our `inspect` parameter
+    # each part of the stereo step alone (backbone, FPN, Stereo Transformer, UNet + loss)
+    python bench/policy_pytorch.py parts --batch-size 32 --threads 1
+    # latency and train: --compare target/release/stereopolicy also prints our `inspect` parameter
     # counts beside these and says where they differ
 
 What mirrors what (the Rust file that defines it):
@@ -624,12 +626,61 @@ def train(a, device):
                       "phases_ms": phases, "peak_rss_mib": peak}))
 
 
+def parts(a, device):
+    """bench_parts.rs: each part of a StereoPolicy-DP training step alone, forward then backward,
+    on inputs of the step's shapes (B samples x To pairs, 2N crops); one warm-up, median of the
+    repeats."""
+    sync = make_sync(device)
+    p = ENCODER_PRESETS[a.preset]
+    if p["dino"]:
+        sys.exit(f"parts times the CNN encoder; the {a.preset} preset adds DINOv2 features")
+    torch.manual_seed(0)
+    n, crop = a.batch_size * OBS_STEPS, crop_size(a.image_size)
+    net = StereoViewEncoder(p, 1).to(device).train()
+    level = p["token_level"]
+    cond_dim = OBS_STEPS * (TRANSFORMER["out_dim"] + 10)
+    unet = CachedUnet(10, cond_dim, down_dims=UNET_PRESETS["cpu-small"]).to(device).train()
+    crops = torch.rand(2 * n, 3, *crop, device=device) * 2 - 1
+    with torch.no_grad():
+        stages = [s.clone().requires_grad_() for s in net.backbone(crops)]
+        tokens = fpn_forward_from(net.fpn, stages, level)[0]
+    left, right = tokens[:n].clone().requires_grad_(), tokens[n:].clone().requires_grad_()
+    cond = torch.randn(a.batch_size, cond_dim, device=device, requires_grad=True)
+    noisy = torch.randn(a.batch_size, HORIZON, 10, device=device)
+    noise = torch.randn(a.batch_size, HORIZON, 10, device=device)
+    t = torch.tensor([float(i * 37 % 100) for i in range(a.batch_size)], device=device)
+    losses = {
+        "backbone": lambda: sum(s.sum() for s in net.backbone(crops)),
+        "fpn": lambda: fpn_forward_from(net.fpn, stages, level)[0].sum(),
+        "transformer": lambda: net.transformer(left, right).sum(),
+        "unet": lambda: F.mse_loss(unet(noisy, t, cond), noise),
+    }
+    result = {}
+    for key, loss_fn in losses.items():
+        def run():
+            t0 = time.perf_counter()
+            loss = loss_fn()
+            loss.item()
+            t1 = time.perf_counter()
+            loss.backward()
+            sync()
+            return [(t1 - t0) * 1e3, (time.perf_counter() - t1) * 1e3]
+        run()
+        samples = [run() for _ in range(max(a.repeats, 1))]
+        med = lambda i: sorted(s[i] for s in samples)[len(samples) // 2]
+        result[key] = {"forward": med(0), "backward": med(1)}
+        print(f"  {key}: {med(0):.1f} + {med(1):.1f} ms", file=sys.stderr, flush=True)
+    print(json.dumps({"torch": torch.__version__, "threads": torch.get_num_threads(), "device": str(device),
+                      "parts_ms": result}))
+
+
 def main():
     global SDPA
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="mode", required=True)
     for name, variants, preset, size, repeats in (("latency", "rgb,stereo", "paper", (84, 84), 10),
-                                                  ("train", "stereo,rgb,multi-view", "cpu-small", (64, 64), 5)):
+                                                  ("train", "stereo,rgb,multi-view", "cpu-small", (64, 64), 5),
+                                                  ("parts", "stereo", "cpu-small", (64, 64), 5)):
         s = sub.add_parser(name)
         s.add_argument("--variants", default=variants, type=lambda v: [x for x in v.split(",") if x])
         s.add_argument("--preset", default=preset, choices=ENCODER_PRESETS)
@@ -644,7 +695,7 @@ def main():
             s.add_argument("--rows", default=",".join(LATENCY_ROWS), type=lambda v: [x for x in v.split(",") if x],
                            help="which measurements (a subset of the default)")
         else:
-            s.add_argument("--batch-size", type=int, default=64)
+            s.add_argument("--batch-size", type=int, default=64 if name == "train" else 32)
             s.add_argument("--views", type=int, default=1)
     a = p.parse_args()
     for v in a.variants:
@@ -653,7 +704,7 @@ def main():
     SDPA = a.sdpa
     torch.set_num_threads(a.threads)
     device = torch.device(a.device)
-    (latency if a.mode == "latency" else train)(a, device)
+    {"latency": latency, "train": train, "parts": parts}[a.mode](a, device)
 
 
 if __name__ == "__main__":

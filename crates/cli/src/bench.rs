@@ -65,6 +65,27 @@ enum BenchWhat {
         #[arg(long)]
         pytorch: Option<PathBuf>,
     },
+    /// Where a StereoPolicy-DP training step spends its time: the backbone, FPN, Stereo
+    /// Transformer and UNet + loss each alone, forward and backward.
+    TrainParts {
+        #[arg(long, default_value = "cpu-small", value_parser = kebab::<EncoderPreset>)]
+        preset: EncoderPreset,
+        #[arg(long, default_value_t = 32)]
+        batch_size: usize,
+        #[arg(long, num_args = 2, value_names = ["H", "W"], default_values_t = [64, 64])]
+        image_size: Vec<usize>,
+        #[arg(long, default_value_t = 5)]
+        repeats: usize,
+        /// Compute threads on both sides.
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+        /// Also write the rows (and the PyTorch peer's) as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Python interpreter with torch: also run bench/policy_pytorch.py and print the ratio.
+        #[arg(long)]
+        pytorch: Option<PathBuf>,
+    },
     /// Inference latency in the paper's setup (2 stereo views of 84x84, batch 1, Da 7):
     /// encoding, one denoising step, end to end with DDPM-100 / DDIM-16 / DDIM-8.
     Latency {
@@ -172,6 +193,25 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             repeats,
             pytorch,
         } => bench_unet(preset, action_dim, cond_dim, repeats, pytorch),
+        BenchWhat::TrainParts {
+            preset,
+            batch_size,
+            image_size,
+            repeats,
+            threads,
+            json,
+            pytorch,
+        } => crate::bench_parts::bench_train_parts(
+            crate::bench_parts::PartsSetup {
+                preset,
+                batch: batch_size,
+                size: [image_size[0], image_size[1]],
+                repeats,
+                threads,
+            },
+            pytorch,
+            json,
+        ),
         BenchWhat::TrainStep {
             preset,
             batch_size,

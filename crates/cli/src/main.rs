@@ -3,6 +3,7 @@
 mod args;
 mod bench;
 mod bench_latency;
+mod bench_parts;
 mod bench_serve;
 mod bench_sim;
 mod bench_train;
