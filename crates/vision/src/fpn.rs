@@ -7,6 +7,8 @@ use burn::prelude::*;
 use burn::tensor::module::interpolate;
 use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
 
+use crate::conv_grad::conv2d;
+
 #[derive(Module, Debug)]
 pub struct Fpn {
     /// 1x1 conv C_i -> width, per level.
@@ -42,17 +44,17 @@ impl Fpn {
     /// token level costs no finer convolutions. -> [P_{first+2}..P5]
     pub fn forward_from(&self, features: &[Tensor<4>], first: usize) -> Vec<Tensor<4>> {
         let n = features.len();
-        let mut last = self.inner_blocks[n - 1].forward(features[n - 1].clone());
-        let mut results = vec![self.layer_blocks[n - 1].forward(last.clone())];
+        let mut last = conv2d(&self.inner_blocks[n - 1], features[n - 1].clone());
+        let mut results = vec![conv2d(&self.layer_blocks[n - 1], last.clone())];
         for i in (first..n - 1).rev() {
-            let lateral = self.inner_blocks[i].forward(features[i].clone());
+            let lateral = conv2d(&self.inner_blocks[i], features[i].clone());
             let [_, _, h, w] = lateral.dims();
             let top_down = interpolate(
                 last,
                 InterpolateOptions::new(InterpolateMode::Nearest).with_output_size([h, w]),
             );
             last = lateral + top_down;
-            results.insert(0, self.layer_blocks[i].forward(last.clone()));
+            results.insert(0, conv2d(&self.layer_blocks[i], last.clone()));
         }
         results
     }

@@ -9,6 +9,7 @@
 //!
 //! Field names are torchvision's, so its state dicts load with few remappings.
 
+pub mod conv_grad;
 pub mod dinov2;
 pub mod fpn;
 pub mod norm;

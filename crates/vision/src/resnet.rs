@@ -7,6 +7,7 @@ use burn::prelude::*;
 use burn::tensor::activation::relu;
 use serde::{Deserialize, Serialize};
 
+use crate::conv_grad::conv2d;
 use crate::space_to_depth::conv2d_space_to_depth;
 use crate::{Norm2d, NormKind};
 
@@ -51,10 +52,10 @@ impl BasicBlock {
 
     /// (B, C_in, H, W) -> (B, C_out, H/s, W/s)
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let out = relu(self.bn1.forward(self.conv1.forward(x.clone())));
-        let out = self.bn2.forward(self.conv2.forward(out));
+        let out = relu(self.bn1.forward(conv2d(&self.conv1, x.clone())));
+        let out = self.bn2.forward(conv2d(&self.conv2, out));
         let identity = match &self.downsample {
-            Some(d) => d.norm.forward(d.conv.forward(x)),
+            Some(d) => d.norm.forward(conv2d(&d.conv, x)),
             None => x,
         };
         relu(out + identity)

@@ -16,8 +16,9 @@
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::Conv2d;
 use burn::prelude::*;
-use burn::tensor::module::conv2d;
 use burn::tensor::ops::{ConvOptions, PadMode};
+
+use crate::conv_grad::conv2d_weight;
 
 /// `conv` (explicit padding, dilation 1, one group) applied to x (B, C_in, H, W)
 /// -> (B, C_out, H_out, W_out), exactly as `conv.forward(x)`.
@@ -34,7 +35,7 @@ pub fn conv2d_space_to_depth(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
         "conv2d_space_to_depth needs a square stride, dilation 1 and one group"
     );
     if s == 1 {
-        return conv.forward(x);
+        return crate::conv_grad::conv2d(conv, x);
     }
     let [b, c, h, w] = x.dims();
     let [k_h, k_w] = conv.kernel_size;
@@ -60,8 +61,10 @@ pub fn conv2d_space_to_depth(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
         .reshape([c_out, c, q_h, s, q_w, s])
         .permute([0, 1, 3, 5, 2, 4])
         .reshape([c_out, c * s * s, q_h, q_w]);
-    let bias = conv.bias.as_ref().map(|bias| bias.val());
-    let out = conv2d(blocks, weight, bias, ConvOptions::new([1, 1], [0, 0], [1, 1], 1));
+    let mut out = conv2d_weight(blocks, weight, ConvOptions::new([1, 1], [0, 0], [1, 1], 1));
+    if let Some(bias) = &conv.bias {
+        out = out + bias.val().reshape([1, c_out, 1, 1]);
+    }
     // whole blocks can add one output row or column past the strided convolution's
     out.slice([0..b, 0..c_out, 0..out_h, 0..out_w])
 }
