@@ -17,6 +17,8 @@ use sp_diffusion::{SchedulerConfig, UnetConfig, UnetPreset, sample_chunk, standa
 use sp_policy::encoder::{EncoderPreset, EncoderVariant};
 use sp_policy::{DiffusionPolicy, LinearNormalizer, ObsBatch, PolicyConfig, ViewFrames};
 
+use crate::device::DeviceChoice;
+
 #[derive(Args)]
 pub struct BenchArgs {
     #[command(subcommand)]
@@ -61,6 +63,9 @@ enum BenchWhat {
         /// Also write the rows (and the PyTorch peer's) as JSON here.
         #[arg(long)]
         json: Option<PathBuf>,
+        /// Compute device: cpu (burn Flex), or wgpu / cuda in builds with that feature.
+        #[arg(long, value_enum, default_value = "cpu")]
+        device: DeviceChoice,
         /// Python interpreter with torch: also run bench/policy_pytorch.py and print the ratio.
         #[arg(long)]
         pytorch: Option<PathBuf>,
@@ -82,6 +87,9 @@ enum BenchWhat {
         /// Also write the rows (and the PyTorch peer's) as JSON here.
         #[arg(long)]
         json: Option<PathBuf>,
+        /// Compute device: cpu (burn Flex), or wgpu / cuda in builds with that feature.
+        #[arg(long, value_enum, default_value = "cpu")]
+        device: DeviceChoice,
         /// Python interpreter with torch: also run bench/policy_pytorch.py and print the ratio.
         #[arg(long)]
         pytorch: Option<PathBuf>,
@@ -100,6 +108,9 @@ enum BenchWhat {
         /// End-to-end samplers to time.
         #[arg(long, value_delimiter = ',', default_value = "ddpm-100,ddim-16,ddim-8", value_parser = crate::args::scheduler)]
         samplers: Vec<SchedulerConfig>,
+        /// Compute device: cpu (burn Flex), or wgpu / cuda in builds with that feature.
+        #[arg(long, value_enum, default_value = "cpu")]
+        device: DeviceChoice,
         /// Python interpreter with torch: also run bench/policy_pytorch.py and print the ratio.
         #[arg(long)]
         pytorch: Option<PathBuf>,
@@ -163,6 +174,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             image_size,
             repeats,
             samplers,
+            device,
             pytorch,
             json,
         } => crate::bench_latency::bench_latency(
@@ -173,6 +185,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             &samplers,
             pytorch,
             json,
+            device,
         ),
         BenchWhat::Sim {
             tasks,
@@ -199,6 +212,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             image_size,
             repeats,
             threads,
+            device,
             json,
             pytorch,
         } => crate::bench_parts::bench_train_parts(
@@ -208,6 +222,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
                 size: [image_size[0], image_size[1]],
                 repeats,
                 threads,
+                device,
             },
             pytorch,
             json,
@@ -220,6 +235,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             repeats,
             variants,
             workers,
+            device,
             json,
             pytorch,
         } => crate::bench_train::bench_train_step(
@@ -230,6 +246,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
                 views,
                 repeats,
                 workers,
+                device,
             },
             &variants,
             pytorch,

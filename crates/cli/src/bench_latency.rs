@@ -11,6 +11,7 @@ use anyhow::{Context, bail};
 
 use crate::args::kebab_name;
 use crate::bench::{random_observation, run_peer, timed, untrained_policy};
+use crate::device::DeviceChoice;
 use burn::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -32,8 +33,9 @@ fn measure(
     size: [usize; 2],
     repeats: usize,
     samplers: &[SchedulerConfig],
+    device: &Device,
 ) -> anyhow::Result<(Vec<Row>, Value)> {
-    let device = Device::flex();
+    let device = device.clone();
     let encoder = EncoderConfig::preset(variant, preset, VIEWS, size);
     let unet_preset = match preset {
         EncoderPreset::Paper => UnetPreset::Paper,
@@ -99,29 +101,34 @@ pub fn bench_latency(
     samplers: &[SchedulerConfig],
     pytorch: Option<PathBuf>,
     json_out: Option<PathBuf>,
+    choice: DeviceChoice,
 ) -> anyhow::Result<()> {
+    let device = choice.device()?;
     println!(
-        "inference latency: batch 1, To 2, T 16, Da {ACTION_DIM}, {VIEWS} stereo views of {}x{}, preset {preset:?}; burn Flex on CPU, {} threads available",
+        "inference latency: batch 1, To 2, T 16, Da {ACTION_DIM}, {VIEWS} stereo views of {}x{}, preset {preset:?}; burn on {} ({} CPU threads available)",
         size[0],
         size[1],
+        choice.name(),
         std::thread::available_parallelism().map_or(1, |n| n.get())
     );
     // The peer runs first, so our rows print as they are measured, beside its numbers.
     let reference = match &pytorch {
-        Some(python) => Some(run_pytorch(python, variants, preset, size, repeats, samplers)?),
+        Some(python) => Some(run_pytorch(
+            python, variants, preset, size, repeats, samplers, choice,
+        )?),
         None => None,
     };
     match &reference {
         Some(py) => println!(
-            "(PyTorch {} on {} threads)\n| measurement | burn median ms | burn p90 ms | PyTorch median ms | burn / PyTorch |\n|---|---|---|---|---|",
-            py["torch"], py["threads"]
+            "(PyTorch {} on {}, {} threads)\n| measurement | burn median ms | burn p90 ms | PyTorch median ms | burn / PyTorch |\n|---|---|---|---|---|",
+            py["torch"], py["device"], py["threads"]
         ),
         None => println!("| measurement | median ms | p90 ms |\n|---|---|---|"),
     }
     let mut rows = Vec::new();
     let mut params = serde_json::Map::new();
     for &variant in variants {
-        let (measured, counts) = measure(variant, preset, size, repeats, samplers)?;
+        let (measured, counts) = measure(variant, preset, size, repeats, samplers, &device)?;
         for (key, label, median, p90) in &measured {
             match &reference {
                 Some(py) => {
@@ -149,7 +156,7 @@ pub fn bench_latency(
             .iter()
             .map(|(k, _, m, p)| (k.clone(), json!({"median_ms": m, "p90_ms": p})))
             .collect();
-        let report = json!({"burn": ours, "params": params, "pytorch": reference});
+        let report = json!({"device": choice, "burn": ours, "params": params, "pytorch": reference});
         std::fs::write(&path, serde_json::to_string_pretty(&report)?)
             .with_context(|| format!("writing {}", path.display()))?;
     }
@@ -163,6 +170,7 @@ fn run_pytorch(
     size: [usize; 2],
     repeats: usize,
     samplers: &[SchedulerConfig],
+    device: DeviceChoice,
 ) -> anyhow::Result<Value> {
     let names: Vec<String> = variants.iter().map(kebab_name).collect();
     if preset != EncoderPreset::Paper || size != [84, 84] {
@@ -184,6 +192,8 @@ fn run_pytorch(
             &repeats,
             "--rows",
             &rows.join(","),
+            "--device",
+            device.pytorch_device(),
         ],
     )
 }

@@ -22,6 +22,7 @@ use sp_vision::Fpn;
 
 use crate::args::kebab_name;
 use crate::bench::run_peer;
+use crate::device::DeviceChoice;
 
 const STATE_DIM: usize = 10;
 const ACTION_DIM: usize = 10;
@@ -37,6 +38,7 @@ pub struct PartsSetup {
     pub repeats: usize,
     /// Threads of the compute pool (Flex's rayon pool here, torch's intra-op threads there).
     pub threads: usize,
+    pub device: DeviceChoice,
 }
 
 /// (JSON key, row label, the part's loss from its prepared inputs).
@@ -64,7 +66,7 @@ fn time_part(repeats: usize, loss: &dyn Fn() -> Tensor<1>) -> [f64; 2] {
 
 /// Times every part; (key, label, [forward, backward] ms) in step order.
 fn measure(setup: &PartsSetup) -> anyhow::Result<Vec<(&'static str, &'static str, [f64; 2])>> {
-    let device = Device::flex().autodiff();
+    let device = setup.device.device()?.autodiff();
     device.seed(0);
     let EncoderConfig::Stereo(config) =
         EncoderConfig::preset(EncoderVariant::Stereo, setup.preset, 1, setup.size)
@@ -187,6 +189,7 @@ pub fn bench_train_parts(
         size,
         repeats,
         threads,
+        device,
     } = setup;
     let reference = match &pytorch {
         Some(python) => {
@@ -206,6 +209,8 @@ pub fn bench_train_parts(
                 &repeats,
                 "--threads",
                 &threads,
+                "--device",
+                device.pytorch_device(),
             ];
             Some(run_peer(python, "policy_pytorch.py", &args)?)
         }
@@ -214,8 +219,10 @@ pub fn bench_train_parts(
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
     let rows = pool.install(|| measure(&setup))?;
     println!(
-        "StereoPolicy-DP training step by part: batch {batch} x To {OBS_STEPS} stereo pairs of {}x{}, encoder preset {preset:?}, UNet cpu-small, {threads} thread(s); median of {repeats}",
-        size[0], size[1]
+        "StereoPolicy-DP training step by part: batch {batch} x To {OBS_STEPS} stereo pairs of {}x{}, encoder preset {preset:?}, UNet cpu-small, on {}, {threads} thread(s); median of {repeats}",
+        size[0],
+        size[1],
+        device.name()
     );
     let theirs = |key: &str, phase: &str| -> Option<f64> {
         reference

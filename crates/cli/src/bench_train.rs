@@ -11,7 +11,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
+use anyhow::{Context, bail};
 
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
@@ -27,6 +27,7 @@ use sp_train::data_parallel::sharded_gradients;
 
 use crate::args::kebab_name;
 use crate::bench::{random_observation, run_peer, untrained_policy};
+use crate::device::DeviceChoice;
 use crate::memory::PeakRss;
 
 const STATE_DIM: usize = 10;
@@ -79,8 +80,9 @@ fn measure(
     views: usize,
     repeats: usize,
     workers: usize,
+    device: &Device,
 ) -> anyhow::Result<Measured> {
-    let device = Device::flex().autodiff();
+    let device = device.clone().autodiff();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let encoder = EncoderConfig::preset(variant, preset, views, size);
     let config = PolicyConfig::new(encoder, STATE_DIM, ACTION_DIM, UnetPreset::CpuSmall);
@@ -148,6 +150,7 @@ pub struct TrainStepSetup {
     pub views: usize,
     pub repeats: usize,
     pub workers: usize,
+    pub device: DeviceChoice,
 }
 
 pub fn bench_train_step(
@@ -163,7 +166,12 @@ pub fn bench_train_step(
         views,
         repeats,
         workers,
+        device: choice,
     } = setup;
+    if workers > 1 && choice != DeviceChoice::Cpu {
+        bail!("--workers {workers} splits the batch over CPU cores; a GPU runs one worker (--workers 1)");
+    }
+    let device = choice.device()?;
     let names: Vec<String> = variants.iter().map(kebab_name).collect();
     // The peer runs first so that our rows print as they are measured.
     let reference = match &pytorch {
@@ -187,14 +195,18 @@ pub fn bench_train_step(
                 &views,
                 "--repeats",
                 &repeats,
+                "--device",
+                choice.pytorch_device(),
             ];
             Some(run_peer(python, "policy_pytorch.py", &args)?)
         }
         None => None,
     };
     println!(
-        "training step, batch {batch}, {views} view(s) of {}x{} stereo pairs x To 2, encoder preset {preset:?}, UNet cpu-small, {workers} worker(s); median of {repeats}",
-        size[0], size[1]
+        "training step, batch {batch}, {views} view(s) of {}x{} stereo pairs x To 2, encoder preset {preset:?}, UNet cpu-small, on {}, {workers} worker(s); median of {repeats}",
+        size[0],
+        size[1],
+        choice.name()
     );
     match &reference {
         Some(py) => println!(
@@ -207,7 +219,7 @@ pub fn bench_train_step(
     let mut summary = Vec::new();
     let mut ours = serde_json::Map::new();
     for (variant, name) in variants.iter().zip(&names) {
-        let m = measure(*variant, preset, batch, size, views, repeats, workers)?;
+        let m = measure(*variant, preset, batch, size, views, repeats, workers, &device)?;
         let mut phases = serde_json::Map::new();
         for (phase, ms) in PHASES.iter().zip(m.ms) {
             // Data-parallel shards overlap forward and backward: one "backward" row holds both.

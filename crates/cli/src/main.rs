@@ -9,6 +9,7 @@ mod bench_sim;
 mod bench_train;
 mod collect;
 mod demo;
+mod device;
 mod eval;
 mod inspect;
 mod jsonl;
