@@ -23,7 +23,8 @@ What mirrors what (the Rust file that defines it):
 - ResNet18-GN with a base width (vision/resnet.rs, norm.rs): reference_vision.BasicBlock with
   GroupNorm(C/16); stem 7x7/2 + max-pool 3x3/2; stages base x [1, 2, 4, 8].
 - FPN (vision/fpn.rs): reference_vision.FPN, run top-down only down to the token level
-  (`forward_from`); all four levels' convolutions exist (and count), as ours.
+  (`level`: the top-down path to the token level and that level's output conv only); all four
+  levels' convolutions exist (and count), as ours.
 - Stereo Transformer (stereo/transformer.rs, layer.rs, attention.rs, rope.rs, position.rs):
   reference_stereo.Mlp / Attention / StereoLayer parameters; token MLP, sin-cos absolute
   positions on both streams, a CLS token prepended to the left stream at position (0, 0), L
@@ -108,16 +109,14 @@ def ResNet18(base_width=64):
     return reference_vision.ResNet18(base_width)
 
 
-def fpn_forward_from(fpn, feats, first):
-    """Fpn::forward_from: the top-down path stops at level `first` -> [P_{first+2} .. P5]."""
+def fpn_level(fpn, feats, level):
+    """Fpn::level: the top-down path stops at `level` and only its 3x3 output conv runs."""
     n = len(feats)
     last = fpn.inner_blocks[n - 1](feats[n - 1])
-    results = [fpn.layer_blocks[n - 1](last)]
-    for i in range(n - 2, first - 1, -1):
+    for i in range(n - 2, level - 1, -1):
         lateral = fpn.inner_blocks[i](feats[i])
         last = lateral + F.interpolate(last, size=lateral.shape[-2:], mode="nearest")
-        results.insert(0, fpn.layer_blocks[i](last))
-    return results
+    return fpn.layer_blocks[level](last)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -291,7 +290,7 @@ class StereoEncoder(nn.Module):
             n = b * to
             offsets = crop_offsets(n, (h, w), self.crop, gen)  # the same for left and right
             pair = torch.cat([crop_frames(left, offsets, self.crop), crop_frames(right, offsets, self.crop)], 0)
-            tokens = fpn_forward_from(net.fpn, net.backbone(pair), self.p["token_level"])[0]
+            tokens = fpn_level(net.fpn, net.backbone(pair), self.p["token_level"])
             th, tw = tokens.shape[-2:]
             if net.dino is not None:
                 tokens = torch.cat([tokens, net.dino(pair, (th, tw))], 1)
@@ -643,7 +642,7 @@ def parts(a, device):
     crops = torch.rand(2 * n, 3, *crop, device=device) * 2 - 1
     with torch.no_grad():
         stages = [s.clone().requires_grad_() for s in net.backbone(crops)]
-        tokens = fpn_forward_from(net.fpn, stages, level)[0]
+        tokens = fpn_level(net.fpn, stages, level)
     left, right = tokens[:n].clone().requires_grad_(), tokens[n:].clone().requires_grad_()
     cond = torch.randn(a.batch_size, cond_dim, device=device, requires_grad=True)
     noisy = torch.randn(a.batch_size, HORIZON, 10, device=device)
@@ -651,7 +650,7 @@ def parts(a, device):
     t = torch.tensor([float(i * 37 % 100) for i in range(a.batch_size)], device=device)
     losses = {
         "backbone": lambda: sum(s.sum() for s in net.backbone(crops)),
-        "fpn": lambda: fpn_forward_from(net.fpn, stages, level)[0].sum(),
+        "fpn": lambda: fpn_level(net.fpn, stages, level).sum(),
         "transformer": lambda: net.transformer(left, right).sum(),
         "unet": lambda: F.mse_loss(unet(noisy, t, cond), noise),
     }

@@ -107,7 +107,7 @@ fn measure(setup: &PartsSetup) -> anyhow::Result<Vec<(&'static str, &'static str
         .into_iter()
         .map(|s| s.detach().require_grad())
         .collect();
-    let tokens = fpn.forward_from(&stages, level).swap_remove(0).detach();
+    let tokens = fpn.level(&stages, level).detach();
     let [_, d, th, tw] = tokens.dims();
     let left = tokens
         .clone()
@@ -156,7 +156,7 @@ fn measure(setup: &PartsSetup) -> anyhow::Result<Vec<(&'static str, &'static str
         (
             "fpn",
             "FPN (to the token level)",
-            Box::new(|| fpn.forward_from(&stages, level).swap_remove(0).sum()),
+            Box::new(|| fpn.level(&stages, level).sum()),
         ),
         (
             "transformer",

@@ -37,15 +37,27 @@ impl Fpn {
 
     /// [C2..C5] (B, C_i, H_i, W_i) -> [P2..P5] (B, width, H_i, W_i)
     pub fn forward(&self, features: &[Tensor<4>]) -> Vec<Tensor<4>> {
-        self.forward_from(features, 0)
+        let merged = self.top_down(features, 0);
+        merged
+            .into_iter()
+            .zip(&self.layer_blocks)
+            .map(|(m, conv)| conv2d(conv, m))
+            .collect()
     }
 
-    /// Only the levels from `first` up (0 = P2): the top-down path stops there, so a coarse
-    /// token level costs no finer convolutions. -> [P_{first+2}..P5]
-    pub fn forward_from(&self, features: &[Tensor<4>], first: usize) -> Vec<Tensor<4>> {
+    /// The one level `level` (0 = P2) the encoder reads: the top-down path stops there and only
+    /// that level's 3x3 output convolution runs. -> (B, width, H_level, W_level)
+    pub fn level(&self, features: &[Tensor<4>], level: usize) -> Tensor<4> {
+        let merged = self.top_down(features, level).swap_remove(0);
+        conv2d(&self.layer_blocks[level], merged)
+    }
+
+    /// Lateral 1x1 convolutions plus the upsampled coarser level, from C5 down to level
+    /// `first`: [M_first..M5], before the 3x3 output convolutions.
+    fn top_down(&self, features: &[Tensor<4>], first: usize) -> Vec<Tensor<4>> {
         let n = features.len();
         let mut last = conv2d(&self.inner_blocks[n - 1], features[n - 1].clone());
-        let mut results = vec![conv2d(&self.layer_blocks[n - 1], last.clone())];
+        let mut merged = vec![last.clone()];
         for i in (first..n - 1).rev() {
             let lateral = conv2d(&self.inner_blocks[i], features[i].clone());
             let [_, _, h, w] = lateral.dims();
@@ -54,8 +66,33 @@ impl Fpn {
                 InterpolateOptions::new(InterpolateMode::Nearest).with_output_size([h, w]),
             );
             last = lateral + top_down;
-            results.insert(0, conv2d(&self.layer_blocks[i], last.clone()));
+            merged.insert(0, last.clone());
         }
-        results
+        merged
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::Distribution;
+
+    #[test]
+    fn one_level_equals_that_level_of_the_full_pyramid() {
+        let device = Device::flex();
+        device.seed(2);
+        let fpn = Fpn::new(&[8, 16, 32, 64], 16, &device);
+        let features: Vec<Tensor<4>> = [(8, 16), (16, 8), (32, 4), (64, 2)]
+            .iter()
+            .map(|&(c, side)| Tensor::random([2, c, side, side], Distribution::Normal(0.0, 1.0), &device))
+            .collect();
+        let pyramid = fpn.forward(&features);
+        for (level, expected) in pyramid.into_iter().enumerate() {
+            let err = (fpn.level(&features, level) - expected)
+                .abs()
+                .max()
+                .into_scalar::<f32>();
+            assert!(err < 1e-6, "P{}: max error {err}", level + 2);
+        }
     }
 }

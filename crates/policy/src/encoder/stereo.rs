@@ -89,7 +89,7 @@ impl ObsEncoder for StereoEncoder {
                 // Shared weights: left and right go through the backbone as one batch of 2N.
                 let pair = Tensor::cat(vec![left, right], 0);
                 let stages = net.backbone.forward(pair.clone());
-                let mut tokens = net.fpn.forward_from(&stages, level).swap_remove(0);
+                let mut tokens = net.fpn.level(&stages, level);
                 let [_, _, th, tw] = tokens.dims();
                 if let Some(dino) = &net.dino {
                     tokens = Tensor::cat(vec![tokens, dino.forward(pair, [th, tw])], 1);
