@@ -254,7 +254,7 @@ impl DinoV2 {
         let [b, _, _, _] = images.dims();
         let d = self.config.dim;
         // (B, d, gh, gw) -> (B, gh*gw, d)
-        let patches = self.patch_embed.proj.forward(images);
+        let patches = crate::conv_grad::conv2d(&self.patch_embed.proj, images);
         let [_, _, gh, gw] = patches.dims();
         let tokens = patches.reshape([b, d, gh * gw]).swap_dims(1, 2);
         let mut x = Tensor::cat(vec![self.cls_token.val().expand([b, 1, d]), tokens], 1)

@@ -6,6 +6,8 @@ use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::prelude::*;
 use burn::tensor::activation::softmax;
 
+use crate::conv_grad::conv2d;
+
 #[derive(Module, Debug)]
 pub struct SpatialSoftmax {
     /// Conv2d(C, K, 1).
@@ -22,7 +24,7 @@ impl SpatialSoftmax {
     /// (B, C, H, W) -> (B, 2K) as [x_0, y_0, x_1, y_1, ...]
     pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
         let device = x.device();
-        let logits = self.keypoints.forward(x);
+        let logits = conv2d(&self.keypoints, x);
         let [b, k, h, w] = logits.dims();
         // (B, K, H, W) -> (B*K, H*W)
         let attention = softmax(logits.reshape([b * k, h * w]), 1);

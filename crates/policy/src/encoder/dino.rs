@@ -81,6 +81,6 @@ impl DinoFeatures {
         let x = interpolate(x, bilinear([self.input_size, self.input_size]));
         let patches = self.vit.forward(x).detach();
         let up = interpolate(patches, bilinear([gh * self.stride, gw * self.stride]));
-        self.down.forward(up)
+        sp_vision::conv_grad::conv2d(&self.down, up)
     }
 }

@@ -315,6 +315,55 @@ mod tests {
         }
     }
 
+    /// Central differences of L = sum(conv(x, W) * mix) at a few entries of W and x. L is
+    /// linear in each, so the difference is exact up to f32 rounding.
+    #[test]
+    fn gradients_match_finite_differences() {
+        let device = Device::flex().autodiff();
+        device.seed(9);
+        let options = ConvOptions::new([2, 2], [1, 1], [1, 1], 1);
+        let x = Tensor::<4>::random([5, 3, 9, 8], Distribution::Normal(0.0, 1.0), &device).require_grad();
+        let w = Tensor::<4>::random([4, 3, 3, 3], Distribution::Normal(0.0, 1.0), &device).require_grad();
+        let mix = Tensor::<4>::random([5, 4, 5, 4], Distribution::Normal(0.0, 1.0), &device);
+        let loss = |x: Tensor<4>, w: Tensor<4>| (conv2d_weight(x, w, options.clone()) * mix.clone()).sum();
+        let grads = loss(x.clone(), w.clone()).backward();
+        let (dx, dw) = (x.grad(&grads).unwrap(), w.grad(&grads).unwrap());
+        let value = |x: Tensor<4>, w: Tensor<4>| loss(x.detach(), w.detach()).into_scalar::<f32>() as f64;
+        let at = |t: &Tensor<4>, i: [usize; 4]| {
+            t.clone()
+                .slice([i[0]..i[0] + 1, i[1]..i[1] + 1, i[2]..i[2] + 1, i[3]..i[3] + 1])
+                .into_scalar::<f32>() as f64
+        };
+        let bump = |t: &Tensor<4>, i: [usize; 4], by: f32| {
+            let mut one = Tensor::<4>::zeros(t.dims(), &device);
+            one = one.slice_assign(
+                [i[0]..i[0] + 1, i[1]..i[1] + 1, i[2]..i[2] + 1, i[3]..i[3] + 1],
+                Tensor::full([1, 1, 1, 1], by, &device),
+            );
+            t.clone() + one
+        };
+        let eps = 0.25;
+        for i in [[0, 0, 0, 0], [3, 2, 1, 2], [1, 1, 2, 0]] {
+            let fd = (value(x.clone(), bump(&w, i, eps)) - value(x.clone(), bump(&w, i, -eps)))
+                / (2.0 * eps as f64);
+            assert!(
+                (fd - at(&dw, i)).abs() < 1e-3 + 1e-4 * fd.abs(),
+                "dW{i:?}: finite difference {fd} vs {}",
+                at(&dw, i)
+            );
+        }
+        // the first row and column (padding), an interior pixel, the last ones
+        for i in [[0, 0, 0, 0], [2, 1, 4, 3], [4, 2, 8, 7]] {
+            let fd = (value(bump(&x, i, eps), w.clone()) - value(bump(&x, i, -eps), w.clone()))
+                / (2.0 * eps as f64);
+            assert!(
+                (fd - at(&dx, i)).abs() < 1e-3 + 1e-4 * fd.abs(),
+                "dX{i:?}: finite difference {fd} vs {}",
+                at(&dx, i)
+            );
+        }
+    }
+
     #[test]
     fn runs_without_autodiff() {
         let device = Device::flex();
