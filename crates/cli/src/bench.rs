@@ -406,6 +406,12 @@ fn run_pytorch(
 }
 
 /// Runs `bench/<script>` with `python` and parses the JSON object on its last output line.
+/// Writes a bench report as pretty JSON to `path`.
+pub fn write_report(path: &std::path::Path, report: &Value) -> anyhow::Result<()> {
+    std::fs::write(path, serde_json::to_string_pretty(report)?)
+        .with_context(|| format!("writing {}", path.display()))
+}
+
 pub fn run_peer(python: &PathBuf, script: &str, args: &[&str]) -> anyhow::Result<Value> {
     let script = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../../bench")

@@ -7,7 +7,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, bail};
+use anyhow::bail;
 
 use crate::args::kebab_name;
 use crate::bench::{random_observation, run_peer, timed, untrained_policy};
@@ -157,8 +157,7 @@ pub fn bench_latency(
             .map(|(k, _, m, p)| (k.clone(), json!({"median_ms": m, "p90_ms": p})))
             .collect();
         let report = json!({"device": choice, "burn": ours, "params": params, "pytorch": reference});
-        std::fs::write(&path, serde_json::to_string_pretty(&report)?)
-            .with_context(|| format!("writing {}", path.display()))?;
+        crate::bench::write_report(&path, &report)?;
     }
     Ok(())
 }

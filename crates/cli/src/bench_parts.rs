@@ -12,7 +12,7 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::{Context, bail};
+use anyhow::bail;
 use burn::prelude::*;
 use burn::tensor::Distribution;
 use serde_json::Value;
@@ -281,8 +281,7 @@ pub fn bench_train_parts(
             })
             .collect();
         let report = serde_json::json!({"setup": setup, "burn": ours, "pytorch": reference});
-        std::fs::write(&path, serde_json::to_string_pretty(&report)?)
-            .with_context(|| format!("writing {}", path.display()))?;
+        crate::bench::write_report(&path, &report)?;
     }
     Ok(())
 }

@@ -11,7 +11,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, bail};
+use anyhow::bail;
 
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
@@ -282,8 +282,7 @@ pub fn bench_train_step(
     }
     if let Some(path) = json_out {
         let report = serde_json::json!({"setup": setup, "burn": ours, "pytorch": reference});
-        std::fs::write(&path, serde_json::to_string_pretty(&report)?)
-            .with_context(|| format!("writing {}", path.display()))?;
+        crate::bench::write_report(&path, &report)?;
     }
     Ok(())
 }

@@ -72,47 +72,16 @@ pub fn conv2d_space_to_depth(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use burn::nn::conv::Conv2dConfig;
-    use burn::tensor::Distribution;
-
-    fn max_abs(t: Tensor<4>) -> f32 {
-        t.abs().max().into_scalar::<f32>()
-    }
 
     #[test]
-    fn equals_the_strided_convolution_and_its_weight_gradient() {
-        let device = Device::flex().autodiff();
-        device.seed(3);
-        // (C_in, C_out, kernel, stride, padding, H, W, bias): the ResNet stem, odd sides,
-        // a kernel smaller than the stride's blocks, a stride of 3
-        for (c_in, c_out, k, s, p, h, w, bias) in [
+    fn equals_the_strided_convolution_and_its_gradients() {
+        // the ResNet stem, odd sides, a kernel smaller than the stride's blocks, a stride of 3
+        let cases = [
             (3, 16, 7, 2, 3, 58, 58, false),
             (3, 8, 7, 2, 3, 13, 10, true),
             (2, 4, 3, 2, 1, 9, 8, true),
             (1, 3, 5, 3, 2, 11, 7, false),
-        ] {
-            let conv = Conv2dConfig::new([c_in, c_out], [k, k])
-                .with_stride([s, s])
-                .with_padding(PaddingConfig2d::Explicit(p, p, p, p))
-                .with_bias(bias)
-                .init(&device);
-            let x =
-                Tensor::<4>::random([2, c_in, h, w], Distribution::Normal(0.0, 1.0), &device).require_grad();
-            let reference = conv.forward(x.clone());
-            let ours = conv2d_space_to_depth(&conv, x.clone());
-            assert_eq!(ours.dims(), reference.dims(), "k {k} s {s} H {h} W {w}");
-            let err = max_abs(ours.clone() - reference.clone());
-            assert!(err < 1e-4, "k {k} s {s} H {h} W {w}: max error {err}");
-            // a loss that weights every output differently, so each gradient entry is tested
-            let weights = Tensor::<4>::random(reference.dims(), Distribution::Normal(0.0, 1.0), &device);
-            let grads_ref = (reference * weights.clone()).sum().backward();
-            let grads_ours = (ours * weights).sum().backward();
-            let dw = |g| conv.weight.val().grad(g).unwrap();
-            let err = max_abs(dw(&grads_ours) - dw(&grads_ref));
-            assert!(err < 1e-3, "weight gradient, k {k} s {s}: max error {err}");
-            let dx = |g| x.grad(g).unwrap();
-            let err = max_abs(dx(&grads_ours) - dx(&grads_ref));
-            assert!(err < 1e-4, "input gradient, k {k} s {s}: max error {err}");
-        }
+        ];
+        crate::conv_grad::check::against_burn(conv2d_space_to_depth, &cases, 2, 3);
     }
 }

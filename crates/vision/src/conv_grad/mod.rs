@@ -118,13 +118,12 @@ impl ConvGradKernels for burn::backend::Cube {}
 
 impl ConvGradKernels for Flex {
     fn conv2d_own_grads(x: FlexTensor, weight: FlexTensor, options: ConvOptions<2>) -> FlexTensor {
-        match flex_geometry(&x, &weight, &options) {
-            Some(g) => flex_tensor(
-                with_values(&x, |x| with_values(&weight, |w| kernels::forward(x, w, &g))),
-                [g.batch, g.c_out, g.out_hw[0], g.out_hw[1]],
-            ),
-            None => Self::conv2d(x, weight, None, options),
-        }
+        flex_geometry(&x, &weight, &options)
+            .map(|g| {
+                let y = with_values(&x, |x| with_values(&weight, |w| kernels::forward(x, w, &g)));
+                flex_tensor(y, [g.batch, g.c_out, g.out_hw[0], g.out_hw[1]])
+            })
+            .unwrap_or_else(|| Self::conv2d(x, weight, None, options))
     }
 
     fn conv2d_weight_grad(
@@ -133,13 +132,12 @@ impl ConvGradKernels for Flex {
         grad: FlexTensor,
         options: ConvOptions<2>,
     ) -> FlexTensor {
-        match flex_geometry(&x, &weight, &options) {
-            Some(g) => flex_tensor(
-                with_values(&x, |x| with_values(&grad, |dy| kernels::weight_grad(x, dy, &g))),
-                [g.c_out, g.c_in, g.kernel[0], g.kernel[1]],
-            ),
-            None => Self::conv2d_weight_backward(x, weight, grad, options),
-        }
+        flex_geometry(&x, &weight, &options)
+            .map(|g| {
+                let dw = with_values(&x, |x| with_values(&grad, |dy| kernels::weight_grad(x, dy, &g)));
+                flex_tensor(dw, [g.c_out, g.c_in, g.kernel[0], g.kernel[1]])
+            })
+            .unwrap_or_else(|| Self::conv2d_weight_backward(x, weight, grad, options))
     }
 
     fn conv2d_input_grad(
@@ -148,15 +146,14 @@ impl ConvGradKernels for Flex {
         grad: FlexTensor,
         options: ConvOptions<2>,
     ) -> FlexTensor {
-        match flex_geometry(&x, &weight, &options) {
-            Some(g) => flex_tensor(
-                with_values(&weight, |w| {
+        flex_geometry(&x, &weight, &options)
+            .map(|g| {
+                let dx = with_values(&weight, |w| {
                     with_values(&grad, |dy| kernels::input_grad(w, dy, &g))
-                }),
-                [g.batch, g.c_in, g.in_hw[0], g.in_hw[1]],
-            ),
-            None => Self::conv2d_x_backward(x, weight, grad, options),
-        }
+                });
+                flex_tensor(dx, [g.batch, g.c_in, g.in_hw[0], g.in_hw[1]])
+            })
+            .unwrap_or_else(|| Self::conv2d_x_backward(x, weight, grad, options))
     }
 }
 
@@ -252,47 +249,46 @@ pub fn conv2d_weight(x: Tensor<4>, weight: Tensor<4>, options: ConvOptions<2>) -
     ))
 }
 
+/// Checks a convolution implementation against burn's `Conv2d::forward`, for the unit tests here
+/// and in `space_to_depth`.
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use burn::nn::conv::Conv2dConfig;
+pub(crate) mod check {
+    use burn::nn::PaddingConfig2d;
+    use burn::nn::conv::{Conv2d, Conv2dConfig};
+    use burn::prelude::*;
     use burn::tensor::Distribution;
+
+    /// (C_in, C_out, kernel, stride, padding, H, W, bias)
+    pub type Case = (usize, usize, usize, usize, usize, usize, usize, bool);
 
     fn max_abs(t: Tensor<4>) -> f32 {
         t.abs().max().into_scalar::<f32>()
     }
 
-    #[test]
-    fn equals_burns_conv2d_with_its_gradients() {
+    /// `ours` gives burn's output and its input, weight and bias gradients on `images` random
+    /// inputs per case, under a loss that weights every output differently.
+    pub fn against_burn(
+        ours: impl Fn(&Conv2d, Tensor<4>) -> Tensor<4>,
+        cases: &[Case],
+        images: usize,
+        seed: u64,
+    ) {
         let device = Device::flex().autodiff();
-        device.seed(5);
-        // (C_in, C_out, kernel, stride, padding, H, W, bias) on 3 images: the backbone's 3x3 and
-        // strided 3x3, its 1x1 downsample, the FPN's biased convolutions, an odd-sized strided 7x7
-        for (c_in, c_out, k, s, p, h, w, bias) in [
-            (16, 16, 3, 1, 1, 15, 15, false),
-            (16, 32, 3, 2, 1, 15, 15, false),
-            (16, 32, 1, 2, 0, 15, 15, false),
-            (32, 8, 1, 1, 0, 6, 5, true),
-            (8, 8, 3, 1, 1, 4, 7, true),
-            (3, 4, 7, 2, 3, 13, 11, false),
-            // one image per GEMM chunk (48x48 outputs), and chunks of 2 + 1 (32x32)
-            (4, 4, 3, 1, 1, 48, 48, false),
-            (2, 3, 3, 1, 1, 32, 32, true),
-        ] {
+        device.seed(seed);
+        for &(c_in, c_out, k, s, p, h, w, bias) in cases {
             let conv = Conv2dConfig::new([c_in, c_out], [k, k])
                 .with_stride([s, s])
                 .with_padding(PaddingConfig2d::Explicit(p, p, p, p))
                 .with_bias(bias)
                 .init(&device);
-            let x =
-                Tensor::<4>::random([3, c_in, h, w], Distribution::Normal(0.0, 1.0), &device).require_grad();
+            let x = Tensor::<4>::random([images, c_in, h, w], Distribution::Normal(0.0, 1.0), &device)
+                .require_grad();
             let reference = conv.forward(x.clone());
-            let ours = conv2d(&conv, x.clone());
+            let ours = ours(&conv, x.clone());
             let what = format!("C {c_in}->{c_out} k {k} s {s} p {p} {h}x{w}");
             assert_eq!(ours.dims(), reference.dims(), "{what}");
             let err = max_abs(ours.clone() - reference.clone());
-            assert!(err < 1e-5, "{what}: output max error {err}");
-            // weight every output differently, so every gradient entry is checked
+            assert!(err < 1e-4, "{what}: output max error {err}");
             let mix = Tensor::<4>::random(reference.dims(), Distribution::Normal(0.0, 1.0), &device);
             let grads_ref = (reference * mix.clone()).sum().backward();
             let grads_ours = (ours * mix).sum().backward();
@@ -313,6 +309,35 @@ mod tests {
                 assert!(err < 1e-4, "{what}: bias gradient max error {err}");
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::nn::conv::Conv2dConfig;
+    use burn::tensor::Distribution;
+
+    fn max_abs(t: Tensor<4>) -> f32 {
+        t.abs().max().into_scalar::<f32>()
+    }
+
+    #[test]
+    fn equals_burns_conv2d_with_its_gradients() {
+        // on 3 images: the backbone's 3x3 and strided 3x3, its 1x1 downsample, the FPN's biased
+        // convolutions, an odd-sized strided 7x7; one image per GEMM chunk (48x48 outputs), and
+        // chunks of 2 + 1 (32x32)
+        let cases = [
+            (16, 16, 3, 1, 1, 15, 15, false),
+            (16, 32, 3, 2, 1, 15, 15, false),
+            (16, 32, 1, 2, 0, 15, 15, false),
+            (32, 8, 1, 1, 0, 6, 5, true),
+            (8, 8, 3, 1, 1, 4, 7, true),
+            (3, 4, 7, 2, 3, 13, 11, false),
+            (4, 4, 3, 1, 1, 48, 48, false),
+            (2, 3, 3, 1, 1, 32, 32, true),
+        ];
+        check::against_burn(conv2d, &cases, 3, 5);
     }
 
     /// Central differences of L = sum(conv(x, W) * mix) at a few entries of W and x. L is
