@@ -89,11 +89,28 @@ fn write(dir: &Path, episodes: &[Episode]) -> std::path::PathBuf {
     w.finish().unwrap()
 }
 
-fn tmp(name: &str) -> std::path::PathBuf {
+/// A fresh folder under the system temp dir, removed with its contents when the test ends
+/// (passing or failing).
+struct Scratch(std::path::PathBuf);
+
+impl std::ops::Deref for Scratch {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn tmp(name: &str) -> Scratch {
     let dir = std::env::temp_dir().join(format!("sp-data-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    dir
+    Scratch(dir)
 }
 
 #[test]
@@ -211,10 +228,8 @@ fn a_corrupt_data_file_or_info_names_the_file() {
     let err = LeRobotDataset::open(&root, None).unwrap_err().to_string();
     assert!(err.contains("file-000.parquet"), "{err}");
 
-    let root = {
-        let dir = tmp("version");
-        write(&dir, &[episode(0, 3)])
-    };
+    let version_dir = tmp("version");
+    let root = write(&version_dir, &[episode(0, 3)]);
     let info = root.join("meta/info.json");
     let text = std::fs::read_to_string(&info)
         .unwrap()
