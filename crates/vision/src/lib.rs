@@ -14,7 +14,6 @@ pub mod dinov2;
 pub mod fpn;
 pub mod norm;
 pub mod resnet;
-pub mod space_to_depth;
 pub mod spatial_softmax;
 
 pub use dinov2::{DinoV2, DinoV2Config};

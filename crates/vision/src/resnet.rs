@@ -8,7 +8,6 @@ use burn::tensor::activation::relu;
 use serde::{Deserialize, Serialize};
 
 use crate::conv_grad::conv2d;
-use crate::space_to_depth::conv2d_space_to_depth;
 use crate::{Norm2d, NormKind};
 
 fn conv(c_in: usize, c_out: usize, kernel: usize, stride: usize, padding: usize, device: &Device) -> Conv2d {
@@ -128,7 +127,7 @@ impl ResNet18 {
     pub fn forward(&self, image: Tensor<4>) -> [Tensor<4>; 4] {
         let mut x = self
             .maxpool
-            .forward(relu(self.bn1.forward(conv2d_space_to_depth(&self.conv1, image))));
+            .forward(relu(self.bn1.forward(conv2d(&self.conv1, image))));
         let mut run = |blocks: &[BasicBlock]| {
             x = blocks.iter().fold(x.clone(), |x, b| b.forward(x));
             x.clone()

@@ -249,10 +249,9 @@ pub fn conv2d_weight(x: Tensor<4>, weight: Tensor<4>, options: ConvOptions<2>) -
     ))
 }
 
-/// Checks a convolution implementation against burn's `Conv2d::forward`, for the unit tests here
-/// and in `space_to_depth`.
+/// Checks a convolution implementation against burn's `Conv2d::forward`.
 #[cfg(test)]
-pub(crate) mod check {
+mod check {
     use burn::nn::PaddingConfig2d;
     use burn::nn::conv::{Conv2d, Conv2dConfig};
     use burn::prelude::*;
@@ -326,7 +325,8 @@ mod tests {
     fn equals_burns_conv2d_with_its_gradients() {
         // on 3 images: the backbone's 3x3 and strided 3x3, its 1x1 downsample, the FPN's biased
         // convolutions, an odd-sized strided 7x7; one image per GEMM chunk (48x48 outputs), and
-        // chunks of 2 + 1 (32x32)
+        // chunks of 2 + 1 (32x32); the ResNet stem (3 channels, 7x7/2) at the training crop and
+        // odd sides, a stride of 3
         let cases = [
             (16, 16, 3, 1, 1, 15, 15, false),
             (16, 32, 3, 2, 1, 15, 15, false),
@@ -336,6 +336,10 @@ mod tests {
             (3, 4, 7, 2, 3, 13, 11, false),
             (4, 4, 3, 1, 1, 48, 48, false),
             (2, 3, 3, 1, 1, 32, 32, true),
+            (3, 16, 7, 2, 3, 58, 58, false),
+            (3, 8, 7, 2, 3, 13, 10, true),
+            (2, 4, 3, 2, 1, 9, 8, true),
+            (1, 3, 5, 3, 2, 11, 7, false),
         ];
         check::against_burn(conv2d, &cases, 3, 5);
     }
