@@ -16,18 +16,15 @@ use anyhow::bail;
 use burn::prelude::*;
 use burn::tensor::Distribution;
 use serde_json::Value;
-use sp_diffusion::{UnetConfig, UnetPreset};
+use sp_diffusion::UnetPreset;
+use sp_policy::PolicyConfig;
 use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant};
 use sp_vision::Fpn;
 
 use crate::args::kebab_name;
 use crate::bench::run_peer;
+use crate::bench_train::{ACTION_DIM, STATE_DIM};
 use crate::device::DeviceChoice;
-
-const STATE_DIM: usize = 10;
-const ACTION_DIM: usize = 10;
-const OBS_STEPS: usize = 2;
-const HORIZON: usize = 16;
 
 /// What one `bench train-parts` run measures.
 #[derive(Debug, Clone, Copy, serde::Serialize)]
@@ -68,9 +65,9 @@ fn time_part(repeats: usize, loss: &dyn Fn() -> Tensor<1>) -> [f64; 2] {
 fn measure(setup: &PartsSetup) -> anyhow::Result<Vec<(&'static str, &'static str, [f64; 2])>> {
     let device = setup.device.device()?.autodiff();
     device.seed(0);
-    let EncoderConfig::Stereo(config) =
-        EncoderConfig::preset(EncoderVariant::Stereo, setup.preset, 1, setup.size)
-    else {
+    let encoder = EncoderConfig::preset(EncoderVariant::Stereo, setup.preset, 1, setup.size);
+    let policy = PolicyConfig::new(encoder.clone(), STATE_DIM, ACTION_DIM, UnetPreset::CpuSmall);
+    let EncoderConfig::Stereo(config) = encoder else {
         bail!("the stereo preset {:?} is not a stereo encoder", setup.preset);
     };
     if config.dino.is_some() {
@@ -79,7 +76,7 @@ fn measure(setup: &PartsSetup) -> anyhow::Result<Vec<(&'static str, &'static str
             setup.preset
         );
     }
-    let pairs = setup.batch * OBS_STEPS;
+    let pairs = setup.batch * policy.obs_steps;
     let [crop_h, crop_w] = config.images.crop_size;
     let backbone = config.backbone.init(&device);
     let fpn = Fpn::new(&config.backbone.stage_channels(), config.fpn_width, &device);
@@ -88,13 +85,7 @@ fn measure(setup: &PartsSetup) -> anyhow::Result<Vec<(&'static str, &'static str
         .init(&device)
         .map_err(anyhow::Error::msg)?;
     let level = config.token_level.index();
-    let feature_dim = config.transformer.out_dim;
-    let unet = UnetConfig::preset(
-        UnetPreset::CpuSmall,
-        ACTION_DIM,
-        OBS_STEPS * (feature_dim + STATE_DIM),
-    )
-    .init(&device)?;
+    let unet = policy.unet().init(&device)?;
 
     // Each part's inputs are the previous part's outputs on these shapes, cut from the graph.
     let crops = Tensor::<4>::random(
@@ -117,18 +108,18 @@ fn measure(setup: &PartsSetup) -> anyhow::Result<Vec<(&'static str, &'static str
         .slice([pairs..2 * pairs, 0..d, 0..th, 0..tw])
         .require_grad();
     let cond = Tensor::<2>::random(
-        [setup.batch, OBS_STEPS * (feature_dim + STATE_DIM)],
+        [setup.batch, policy.global_cond_dim()],
         Distribution::Normal(0.0, 1.0),
         &device,
     )
     .require_grad();
     let noisy = Tensor::<3>::random(
-        [setup.batch, HORIZON, ACTION_DIM],
+        [setup.batch, policy.horizon, ACTION_DIM],
         Distribution::Normal(0.0, 1.0),
         &device,
     );
     let noise = Tensor::<3>::random(
-        [setup.batch, HORIZON, ACTION_DIM],
+        [setup.batch, policy.horizon, ACTION_DIM],
         Distribution::Normal(0.0, 1.0),
         &device,
     );
@@ -219,7 +210,7 @@ pub fn bench_train_parts(
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
     let rows = pool.install(|| measure(&setup))?;
     println!(
-        "StereoPolicy-DP training step by part: batch {batch} x To {OBS_STEPS} stereo pairs of {}x{}, encoder preset {preset:?}, UNet cpu-small, on {}, {threads} thread(s); median of {repeats}",
+        "StereoPolicy-DP training step by part: batch {batch} x To 2 stereo pairs of {}x{}, encoder preset {preset:?}, UNet cpu-small, on {}, {threads} thread(s); median of {repeats}",
         size[0],
         size[1],
         device.name()

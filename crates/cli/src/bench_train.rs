@@ -30,8 +30,9 @@ use crate::bench::{random_observation, run_peer, untrained_policy};
 use crate::device::DeviceChoice;
 use crate::memory::PeakRss;
 
-const STATE_DIM: usize = 10;
-const ACTION_DIM: usize = 10;
+/// Ds and Da of the benchmarked policies (the PyTorch peer uses the same).
+pub const STATE_DIM: usize = 10;
+pub const ACTION_DIM: usize = 10;
 const PHASES: [&str; 4] = ["forward", "backward", "optimizer", "step"];
 
 /// One fixed batch served as a dataset: `batch(indices)` picks its rows.
