@@ -68,13 +68,15 @@ from reference_stereo import Mlp, StereoLayer  # noqa: E402
 from reference_unet import ConditionalUnet1D  # noqa: E402
 from reference_vision import FPN, BasicBlock, SpatialSoftmax  # noqa: E402
 
-# crates/policy/src/encoder/config.rs `EncoderConfig::preset`
+# crates/policy/src/encoder/config.rs `EncoderConfig::paper` / `::cpu_small` (`PAPER`, `CPU_SMALL`);
+# `real` has the paper's encoder. Sin-cos absolute positions where no DINOv2 brings its own.
 ENCODER_PRESETS = {
     "paper": dict(base_width=64, fpn_width=256, token_level=0, dim=256, heads=8, dino=True),
     "cpu-small": dict(base_width=16, fpn_width=64, token_level=1, dim=64, heads=4, dino=False),
 }
-# StereoTransformerConfig::paper and the preset's overrides
-TRANSFORMER = dict(layers=2, mlp_ratio=4, out_dim=128, rope_base=100.0, absolute_positions=True)
+ENCODER_PRESETS["real"] = ENCODER_PRESETS["paper"]
+# StereoTransformerConfig::paper
+TRANSFORMER = dict(layers=2, mlp_ratio=4, out_dim=128, rope_base=100.0)
 RGB = dict(keypoints=32, feature_dim=64)
 DINO = dict(input_size=224, channels=256, views=(0,), dim=384)  # DinoFeaturesConfig::paper
 IMAGENET_MEAN, IMAGENET_STD = (0.485, 0.456, 0.406), (0.229, 0.224, 0.225)
@@ -269,7 +271,8 @@ class StereoViewEncoder(nn.Module):
         self.fpn = FPN(self.backbone.stage_channels, p["fpn_width"])
         self.dino = DinoFeatures(4 << p["token_level"]) if p["dino"] and view in DINO["views"] else None
         extra = DINO["channels"] if self.dino is not None else 0
-        self.transformer = StereoTransformer(p["fpn_width"] + extra, p["dim"], p["heads"], **TRANSFORMER)
+        self.transformer = StereoTransformer(p["fpn_width"] + extra, p["dim"], p["heads"], **TRANSFORMER,
+                                             absolute_positions=not p["dino"])
 
 
 class StereoEncoder(nn.Module):

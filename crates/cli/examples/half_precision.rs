@@ -6,7 +6,7 @@
 use burn::module::{Module, ModuleMapper, Param};
 use burn::prelude::*;
 use burn::tensor::{DType, Distribution};
-use sp_diffusion::{UnetConfig, UnetPreset};
+use sp_diffusion::UnetArchitecture;
 
 struct Cast(DType);
 impl ModuleMapper for Cast {
@@ -43,11 +43,11 @@ fn main() -> anyhow::Result<()> {
         println!("16x4096 @ 4096x4096 {dtype:?}: {ms:.1} ms");
     }
     let preset = if std::env::args().nth(1).as_deref() == Some("small") {
-        UnetPreset::CpuSmall
+        UnetArchitecture::cpu_small()
     } else {
-        UnetPreset::Paper
+        UnetArchitecture::paper()
     };
-    let unet = UnetConfig::preset(preset, 7, 274).init(&device)?;
+    let unet = preset.config(7, 274, 16).init(&device)?;
     let sample = Tensor::<3>::random([1, 16, 7], Distribution::Normal(0.0, 1.0), &device);
     let t = Tensor::<1>::from_floats([37.0], &device);
     let cond = Tensor::<2>::random([1, 274], Distribution::Normal(0.0, 1.0), &device);

@@ -14,7 +14,7 @@ use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sp_policy::ViewFrames;
 use sp_policy::encoder::{
-    EncoderConfig, EncoderPreset, EncoderVariant, ObsEncoder, ObsEncoderModule, TokenLevel,
+    Crop, EncoderConfig, EncoderVariant, ImageConfig, ObsEncoder, ObsEncoderModule, TokenLevel,
 };
 use sp_policy::observation::push_chw;
 use sp_sim::tasks::body_position;
@@ -27,8 +27,8 @@ struct Probe {
 }
 
 impl Probe {
-    fn forward(&self, views: &[ViewFrames], rng: Option<&mut dyn RngCore>) -> Tensor<2> {
-        let z = self.encoder.encode(views, rng);
+    fn forward(&self, views: &[ViewFrames], mut crop: Crop<'_>) -> Tensor<2> {
+        let z = self.encoder.encode(views, &mut crop);
         let [b, _, f] = z.dims();
         self.head.forward(z.reshape([b, f]))
     }
@@ -67,7 +67,7 @@ fn frames(config: &EnvConfig, seeds: std::ops::Range<u64>) -> (Vec<f32>, Vec<f32
         let forward = cross(cam.y_axis, cam.x_axis);
         let z = dot(d, forward);
         y.push([
-            ((z - config.rig.distance) / 0.2) as f32,
+            ((z - config.rig.distance_m) / 0.2) as f32,
             (dot(d, cam.x_axis) / z) as f32 * 2.0,
             (dot(d, cam.y_axis) / z) as f32 * 2.0,
         ]);
@@ -90,7 +90,7 @@ fn main() {
     let train_seeds: u64 = args.get(5).and_then(|s| s.parse().ok()).unwrap_or(512);
     let config = EnvConfig {
         rig: RigConfig {
-            baseline,
+            baseline_m: baseline,
             ..RigConfig::default()
         },
         ..EnvConfig::new(TaskKind::Reach)
@@ -99,7 +99,7 @@ fn main() {
     let (el, er, ey, _) = frames(&config, 1_000_000..1_000_128);
     let device = Device::flex().autodiff();
     device.seed(0);
-    let mut enc = EncoderConfig::preset(variant, EncoderPreset::CpuSmall, 1, [size, size]);
+    let mut enc = EncoderConfig::cpu_small(variant, ImageConfig::new(1, [size, size]));
     if let (EncoderConfig::Stereo(c), true) = (&mut enc, p2) {
         c.token_level = TokenLevel::P2;
     }
@@ -134,7 +134,9 @@ fn main() {
             .map(|_| (rng.next_u32() as u64 % train_seeds) as usize)
             .collect();
         let (views, t) = batch(&idx, &tl, &tr, &ty, &device);
-        let loss = (probe.forward(&views, Some(&mut rng)) - t).powi_scalar(2).mean();
+        let loss = (probe.forward(&views, Crop::Random(&mut rng)) - t)
+            .powi_scalar(2)
+            .mean();
         if step % 50 == 0 {
             eprintln!(
                 "step {step}: loss {:.4} ({:.0} s)",
@@ -149,7 +151,7 @@ fn main() {
     let idx: Vec<usize> = (0..128).collect();
     let (views, _) = batch(&idx, &el, &er, &ey, &Device::flex());
     let pred = valid
-        .forward(&views, None)
+        .forward(&views, Crop::Center)
         .into_data()
         .try_to_vec::<f32>()
         .unwrap();
@@ -159,7 +161,7 @@ fn main() {
         for k in 0..3 {
             mae[k] += (pred[i * 3 + k] - ey[i][k]).abs() / 128.0;
         }
-        let z_true = config.rig.distance + 0.2 * ey[i][0] as f64;
+        let z_true = config.rig.distance_m + 0.2 * ey[i][0] as f64;
         let z_err = 0.2 * (pred[i * 3] - ey[i][0]).abs() as f64;
         if z_err < 0.06 * z_true {
             inside += 1;

@@ -1,13 +1,13 @@
 //! Diagnostic: does a `reach` policy read depth? Prints where its first chunk aims relative to
-//! the target (`sp_eval::aim`): the median depth and lateral errors in target radii over the
-//! held-out seeds. Depth-blind at the default rig: a median depth error near 2.
+//! the target (`sp_eval::first_chunk`): the median depth and lateral errors in target radii over
+//! the held-out seeds. Depth-blind at the default rig: a median depth error near 2.
 //!
 //!     cargo run --release -p stereopolicy --example reach_errors -- out/demo/stereo/checkpoint [episodes]
 #![allow(clippy::unwrap_used)]
 
 use burn::prelude::*;
 use sp_diffusion::SchedulerConfig;
-use sp_eval::aim::{median_abs, reach_aim_errors};
+use sp_eval::first_chunk::{first_chunk_aims, median_abs};
 use sp_policy::DiffusionPolicy;
 use sp_sim::{EnvConfig, TaskKind};
 
@@ -19,18 +19,22 @@ fn main() {
         .unwrap()
         .with_scheduler(SchedulerConfig::ddim(16))
         .unwrap();
-    let errors = reach_aim_errors(&policy, &EnvConfig::new(TaskKind::Reach), episodes, 0).unwrap();
-    let within =
-        |f: &dyn Fn(&sp_eval::aim::AimError) -> f64| errors.iter().filter(|e| f(e).abs() < 1.0).count();
+    let aims = first_chunk_aims(&policy, &EnvConfig::new(TaskKind::Reach), episodes, 0).unwrap();
+    let metric = |name: &'static str| aims.iter().map(move |a| a.metrics[name]);
+    let within = |name: &'static str| metric(name).filter(|e| e.abs() < 1.0).count();
+    let inside = aims
+        .iter()
+        .filter(|a| a.metrics["depth"].hypot(a.metrics["lateral"]) < 1.0)
+        .count();
+    let medians = median_abs(&aims);
     println!(
-        "{}: {episodes} seeds; first chunk aims inside the target on {}; |depth error| median {:.2} radii ({} within 1), \
+        "{}: {episodes} seeds; first chunk aims inside the target on {inside}; |depth error| median {:.2} radii ({} within 1), \
          lateral error median {:.2} radii ({} within 1); signed depth error mean {:+.2} radii",
         dir.display(),
-        errors.iter().filter(|e| e.inside()).count(),
-        median_abs(errors.iter().map(|e| e.depth)),
-        within(&|e| e.depth),
-        median_abs(errors.iter().map(|e| e.lateral)),
-        within(&|e| e.lateral),
-        errors.iter().map(|e| e.depth).sum::<f64>() / episodes as f64,
+        medians["depth"],
+        within("depth"),
+        medians["lateral"],
+        within("lateral"),
+        metric("depth").sum::<f64>() / episodes as f64,
     );
 }

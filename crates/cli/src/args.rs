@@ -2,6 +2,7 @@
 //! configuration files and `inspect` output use.
 
 use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
 use sp_sim::{EnvConfig, RigConfig, TaskKind, ViewAngle};
 
 /// Parses `s` as the serde name of a `T` variant; the error lists the accepted names.
@@ -23,39 +24,56 @@ pub fn scheduler(s: &str) -> Result<sp_diffusion::SchedulerConfig, String> {
     sp_diffusion::SchedulerConfig::from_label(s).map_err(|e| e.to_string())
 }
 
-/// The benchmark scene and its cameras (shared by `render`, `collect`, `eval`, `demo`).
-#[derive(clap::Args, Debug, Clone)]
+/// The benchmark scene and its cameras (shared by `render`, `collect`, `eval`, `demo` and the
+/// periodic evaluations of `train`); a recipe file's `[scene]` table has the same fields.
+/// Defaults are [`SceneArgs::default`]'s.
+#[derive(clap::Args, Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SceneArgs {
-    #[arg(long, default_value = "reach", value_parser = kebab::<TaskKind>)]
+    #[arg(long, default_value_t = SceneArgs::default().task, value_parser = kebab::<TaskKind>)]
     pub task: TaskKind,
     /// External stereo baseline in metres.
-    #[arg(long, default_value_t = 0.06)]
-    pub baseline: f64,
+    #[arg(long = "baseline-m", default_value_t = SceneArgs::default().baseline_m)]
+    pub baseline_m: f64,
     /// Metres from the external rig to the workspace centre.
-    #[arg(long, default_value_t = 0.8)]
-    pub distance: f64,
-    #[arg(long, default_value = "frontview", value_parser = kebab::<ViewAngle>)]
+    #[arg(long = "distance-m", default_value_t = SceneArgs::default().distance_m)]
+    pub distance_m: f64,
+    #[arg(long, default_value_t = SceneArgs::default().angle, value_parser = kebab::<ViewAngle>)]
     pub angle: ViewAngle,
     /// Image height and width.
-    #[arg(long, num_args = 2, value_names = ["H", "W"], default_values_t = [64, 64])]
+    #[arg(long, num_args = 2, value_names = ["H", "W"], default_values_t = SceneArgs::default().image_size)]
     pub image_size: Vec<usize>,
     /// Add the wrist stereo camera (2 cm baseline) as a second view.
     #[arg(long)]
     pub wrist: bool,
 }
 
+impl Default for SceneArgs {
+    /// `reach` with [`RigConfig::default`]'s rig and no wrist camera.
+    fn default() -> Self {
+        let rig = RigConfig::default();
+        Self {
+            task: TaskKind::Reach,
+            baseline_m: rig.baseline_m,
+            distance_m: rig.distance_m,
+            angle: rig.angle,
+            image_size: rig.image_size.to_vec(),
+            wrist: false,
+        }
+    }
+}
+
 impl SceneArgs {
-    pub fn env_config(&self, depth: bool) -> EnvConfig {
+    /// The scene without depth rendering.
+    pub fn env_config(&self) -> EnvConfig {
         EnvConfig {
             rig: RigConfig {
-                baseline: self.baseline,
-                distance: self.distance,
+                baseline_m: self.baseline_m,
+                distance_m: self.distance_m,
                 angle: self.angle,
                 image_size: [self.image_size[0], self.image_size[1]],
                 ..RigConfig::default()
             },
             wrist: self.wrist,
-            depth,
             ..EnvConfig::new(self.task)
         }
     }
@@ -64,12 +82,12 @@ impl SceneArgs {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use sp_diffusion::UnetPreset;
+    use sp_policy::PolicyPreset;
 
     #[test]
     fn parses_serde_names_and_lists_the_choices() {
-        assert_eq!(kebab::<UnetPreset>("cpu-small"), Ok(UnetPreset::CpuSmall));
-        let err = kebab::<UnetPreset>("huge").unwrap_err();
+        assert_eq!(kebab::<PolicyPreset>("cpu-small"), Ok(PolicyPreset::CpuSmall));
+        let err = kebab::<PolicyPreset>("huge").unwrap_err();
         assert!(err.contains("cpu-small") && err.contains("paper"), "{err}");
     }
 }

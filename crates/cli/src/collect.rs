@@ -137,7 +137,10 @@ pub fn collect(
 }
 
 pub fn run(args: CollectArgs) -> anyhow::Result<()> {
-    let config = args.scene.env_config(args.depth);
+    let config = EnvConfig {
+        depth: args.depth,
+        ..args.scene.env_config()
+    };
     let c = collect(&config, args.episodes, args.seed, args.workers, &args.out)?;
     println!(
         "{}: {} episodes, {} frames of task {} ({} seeds tried: expert success {:.0}%), {:.1} s ({:.0} frames/s)",

@@ -8,51 +8,146 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use burn::prelude::Device;
+use serde::{Deserialize, Serialize};
 use sp_data::LeRobotDataset;
-use sp_diffusion::{PredictionType, SchedulerConfig};
-use sp_eval::aim::{median_abs, reach_aim_errors};
+use sp_diffusion::PredictionType;
 use sp_eval::evaluate_expert;
-use sp_policy::DiffusionPolicy;
-use sp_policy::encoder::{EncoderPreset, EncoderVariant};
-use sp_sim::TaskKind;
+use sp_eval::first_chunk::{first_chunk_aims, median_abs};
+use sp_policy::encoder::EncoderVariant;
+use sp_policy::{DiffusionPolicy, PolicyPreset, TrainingConfig};
+use toml::{Table, Value};
 
-use crate::args::SceneArgs;
-use crate::eval::{EVAL_DDIM_STEPS, EvalArgs, eval};
-use crate::train::{TrainArgs, TrainOutcome, train};
+use crate::args::{SceneArgs, kebab, kebab_name};
+use crate::eval::{EvalArgs, eval, eval_sampler};
+use crate::recipe::{self, Given, Provenance};
+use crate::train::{TrainOutcome, TrainRecipe, train};
 
-#[derive(clap::Args, Debug)]
+#[derive(clap::Args, Debug, Serialize)]
 pub struct DemoArgs {
+    /// A recipe file (TOML, the fields of the `recipe.toml` the demo writes); flags given here
+    /// override its values.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     #[command(flatten)]
     pub scene: SceneArgs,
-    /// Expert demonstrations to record (1000 on `reach` take 20 s).
-    #[arg(long, default_value_t = 1000)]
-    pub episodes: usize,
-    /// Training steps per method. Stereo reads depth only after about 1500 steps of batch 16
-    /// on `reach` (success 40% / 80% / 95% on 20 held-out seeds at 500 / 1000 / 1500).
-    #[arg(long, default_value_t = 2000)]
-    pub steps: usize,
-    /// 16: at the same samples per second, twice the updates of batch 32 (1200 steps of 32
-    /// reached 86%, 2000 of 16 96%, in the same time).
-    #[arg(long, default_value_t = 16)]
-    pub batch_size: usize,
-    /// Noise draws per observation in each training loss.
-    #[arg(long, default_value_t = 1)]
-    pub noise_samples: usize,
-    /// What the UNet predicts: `epsilon` or `sample` (see `train --prediction`).
-    #[arg(long, default_value = "sample", value_parser = crate::args::kebab::<PredictionType>)]
-    pub prediction: PredictionType,
-    /// Held-out evaluation episodes per method.
-    #[arg(long, default_value_t = 50)]
-    pub eval_episodes: usize,
+    /// Expert demonstrations to record [default: 1000; recipe: episodes].
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// Preset of both policies [default: cpu-small; recipe: preset].
+    #[arg(long, value_parser = kebab::<PolicyPreset>)]
+    pub preset: Option<PolicyPreset>,
+    /// Training steps per method [default: the preset's; recipe: training.steps].
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// [default: the preset's; recipe: training.batch_size]
+    #[arg(long)]
+    pub batch_size: Option<usize>,
+    /// What the UNet predicts, `epsilon` or `sample` [default: the preset's; recipe: prediction].
+    #[arg(long, value_parser = kebab::<PredictionType>)]
+    pub prediction: Option<PredictionType>,
+    /// Held-out evaluation episodes per method [default: 50; recipe: eval_episodes].
+    #[arg(long)]
+    pub eval_episodes: Option<usize>,
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
-    /// A minute-long smoke run (tests use it): few demos, steps and evaluation episodes.
+    /// A minute-long smoke run (tests use it): 8 demos, 10 steps, 3 evaluation episodes.
     #[arg(long)]
     pub quick: bool,
 }
 
-/// The demo's recipe, the same for every method.
-const LEARNING_RATE: f64 = 3e-4;
+/// Everything the demo does: what `--config` reads and `<out>/recipe.toml` holds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DemoRecipe {
+    /// Expert demonstrations to record.
+    pub episodes: usize,
+    /// Held-out evaluation episodes per method (and the expert).
+    pub eval_episodes: usize,
+    /// The preset of both policies.
+    pub preset: PolicyPreset,
+    /// What both UNets predict.
+    pub prediction: PredictionType,
+    pub scene: SceneArgs,
+    /// The training recipe of both methods.
+    pub training: TrainingConfig,
+    /// The commit, and the fingerprint of the demonstrations it recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub provenance: Option<Provenance>,
+}
+
+/// The methods the demo compares, by the encoder each policy uses.
+const METHODS: [(EncoderVariant, &str); 2] = [
+    (EncoderVariant::Stereo, "StereoPolicy-DP"),
+    (EncoderVariant::Rgb, "RGB-DP"),
+];
+
+/// The flags of `demo` that set a recipe key, by clap id.
+const FLAG_KEYS: [(&str, &str); 5] = [
+    ("episodes", "episodes"),
+    ("steps", "training.steps"),
+    ("batch_size", "training.batch_size"),
+    ("prediction", "prediction"),
+    ("eval_episodes", "eval_episodes"),
+];
+
+/// The demo's recipe: the preset's, then the file's keys, then the flags in `given`.
+fn resolve(args: &DemoArgs, given: &Given) -> anyhow::Result<DemoRecipe> {
+    let file = args.config.as_deref().map(recipe::read_table).transpose()?;
+    let preset = match (
+        args.preset,
+        file.as_ref()
+            .and_then(|f| recipe::get(f, "preset"))
+            .and_then(Value::as_str),
+    ) {
+        (Some(p), _) => p,
+        (None, Some(name)) => kebab(name).map_err(|e| anyhow::anyhow!("recipe key `preset`: {e}"))?,
+        (None, None) => PolicyPreset::CpuSmall,
+    };
+    let base = DemoRecipe {
+        episodes: 1000,
+        eval_episodes: 50,
+        preset,
+        prediction: preset.scheduler().prediction_type,
+        scene: SceneArgs::default(),
+        training: preset.training(),
+        provenance: None,
+    };
+    let mut table = match recipe::to_value(&base)? {
+        Value::Table(t) => t,
+        _ => Table::new(),
+    };
+    let mut file_keys = file.clone();
+    if let Some(f) = file_keys.as_mut() {
+        if args.preset.is_some() {
+            recipe::remove(f, "training");
+            recipe::remove(f, "prediction");
+        }
+        recipe::merge(&mut table, f.clone());
+    }
+    let flags = recipe::to_value(args)?;
+    for (id, key) in FLAG_KEYS {
+        if let Some(value) = flags.get(id) {
+            recipe::set(&mut table, key, value.clone());
+        }
+    }
+    if let Value::Table(scene) = recipe::to_value(&args.scene)? {
+        for (id, value) in scene.into_iter().filter(|(id, _)| given.contains(id)) {
+            recipe::set(&mut table, &format!("scene.{id}"), value);
+        }
+    }
+    if args.quick {
+        for (key, n) in [
+            ("episodes", 8),
+            ("training.steps", 10),
+            ("training.warmup_steps", 1),
+            ("eval_episodes", 3),
+        ] {
+            recipe::set(&mut table, key, Value::Integer(n));
+        }
+    }
+    let resolved: DemoRecipe = recipe::resolve(table, args.config.as_deref().zip(file_keys.as_ref()))?;
+    resolved.training.validate()?;
+    Ok(resolved)
+}
 
 struct MethodResult {
     name: &'static str,
@@ -62,70 +157,64 @@ struct MethodResult {
     /// Policies: success within the first chunk (Ta steps), from the first observation alone.
     /// None for the expert, which acts closed loop at every step.
     first_chunk: Option<f64>,
-    /// Policies on `reach`: median depth error of the first chunk's aim, in target radii
-    /// (`sp_eval::aim`; about 2 when depth-blind).
-    aim_depth: Option<f64>,
+    /// Policies: the median |value| of each of the task's first-chunk aim metrics (empty for
+    /// tasks that measure none).
+    aim: std::collections::BTreeMap<&'static str, f64>,
 }
 
-pub fn run(mut args: DemoArgs) -> anyhow::Result<()> {
-    if args.quick {
-        (args.episodes, args.steps, args.eval_episodes) = (8, 10, 3);
-    }
+pub fn run(args: DemoArgs, given: &Given) -> anyhow::Result<()> {
+    let mut recipe = resolve(&args, given)?;
     let started = std::time::Instant::now();
     let out = &args.out;
     if out.exists() {
         std::fs::remove_dir_all(out).with_context(|| format!("clearing {}", out.display()))?;
     }
     std::fs::create_dir_all(out)?;
-    let task = args.scene.task.name();
+    let task = recipe.scene.task.name();
     println!(
         "demo: task {task}, {} demonstrations, {} training steps per method, {} held-out episodes",
-        args.episodes, args.steps, args.eval_episodes
+        recipe.episodes, recipe.training.steps, recipe.eval_episodes
     );
 
-    let env_config = args.scene.env_config(false);
+    let env_config = recipe.scene.env_config();
     let data_dir = out.join("data");
-    let collected = crate::collect::collect(&env_config, args.episodes, 0, 2, &data_dir)?;
+    let collected = crate::collect::collect(&env_config, recipe.episodes, 0, 2, &data_dir)?;
     println!(
         "collected {} episodes ({} frames) in {:.0} s",
         collected.episodes, collected.frames, collected.seconds
     );
+    let provenance = Provenance::of_dataset(&data_dir)?;
+    if let Some(recorded) = recipe.provenance.as_ref().and_then(|p| p.dataset_sha256.as_ref())
+        && Some(recorded) != provenance.dataset_sha256.as_ref()
+    {
+        eprintln!(
+            "note: the demonstrations differ from the ones the recipe recorded (fingerprint {recorded}); \
+             rendering differs between machines and Mesa versions"
+        );
+    }
+    recipe.provenance = Some(provenance);
+    recipe::write(out, &recipe, "demo")?;
     let dataset = LeRobotDataset::open(&data_dir, None)?;
 
-    let expert = evaluate_expert(&env_config, args.eval_episodes, 0)?;
+    let expert = evaluate_expert(&env_config, recipe.eval_episodes, 0)?;
     let mut results = vec![MethodResult {
         name: "expert (scripted, privileged state)",
         train: None,
         success: expert.success_rate,
         stderr: expert.stderr,
         first_chunk: None,
-        aim_depth: None,
+        aim: Default::default(),
     }];
-    for (variant, name) in [
-        (EncoderVariant::Stereo, "StereoPolicy-DP"),
-        (EncoderVariant::Rgb, "RGB-DP"),
-    ] {
-        let dir = out.join(format!("{variant:?}").to_lowercase());
-        let train_args = TrainArgs {
-            dataset: data_dir.clone(),
-            variant,
-            preset: EncoderPreset::CpuSmall,
-            steps: args.steps,
-            batch_size: args.batch_size,
-            lr: LEARNING_RATE,
-            warmup_steps: (args.steps / 10).min(100),
-            seed: 0,
-            noise_samples: args.noise_samples,
-            workers: None,
-            prediction: args.prediction,
-            out: dir.clone(),
-            checkpoint_every: 100,
-            resume: false,
-            eval_every: 0,
-            eval_episodes: 0,
-            scene: args.scene.clone(),
-        };
-        let outcome = train(&train_args, &dataset)?;
+    for (variant, name) in METHODS {
+        let dir = out.join(kebab_name(&variant));
+        let mut method = TrainRecipe::preset(recipe.preset, variant, &dataset)?;
+        method.policy.training = recipe.training.clone();
+        method.policy.scheduler.prediction_type = recipe.prediction;
+        method.scene = recipe.scene.clone();
+        method.run.workers = Some(method.workers());
+        method.provenance = recipe.provenance.clone();
+        method.policy.validate()?;
+        let outcome = train(&method, &dataset, &dir, false)?;
         println!(
             "{name}: trained {} steps in {:.0} s ({:.1} samples/s), loss {:.4}, validation {:.4}",
             outcome.steps,
@@ -138,10 +227,10 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<()> {
             checkpoint: Some(outcome.checkpoint.clone()),
             server: None,
             api_key: None,
-            scene: args.scene.clone(),
-            episodes: args.eval_episodes,
+            scene: recipe.scene.clone(),
+            episodes: recipe.eval_episodes,
             seed: 0,
-            scheduler: SchedulerConfig::ddim(EVAL_DDIM_STEPS),
+            scheduler: eval_sampler(),
             out: dir.join("eval"),
         };
         let report = eval(&eval_args, name)?;
@@ -150,22 +239,19 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<()> {
             100.0 * report.success_rate,
             100.0 * report.stderr
         );
-        let aim_depth = if args.scene.task == TaskKind::Reach {
-            let policy = DiffusionPolicy::load(&outcome.checkpoint, &Device::flex())?
-                .with_scheduler(SchedulerConfig::ddim(EVAL_DDIM_STEPS))?;
-            let errors = reach_aim_errors(&policy, &env_config, args.eval_episodes, 0)?;
-            std::fs::write(dir.join("eval/aim.json"), serde_json::to_string_pretty(&errors)?)?;
-            Some(median_abs(errors.iter().map(|e| e.depth)))
-        } else {
-            None
-        };
+        let policy =
+            DiffusionPolicy::load(&outcome.checkpoint, &Device::flex())?.with_scheduler(eval_sampler())?;
+        let aims = first_chunk_aims(&policy, &env_config, recipe.eval_episodes, 0)?;
+        if !aims.is_empty() {
+            std::fs::write(dir.join("eval/aim.json"), serde_json::to_string_pretty(&aims)?)?;
+        }
         results.push(MethodResult {
             name,
             train: Some(outcome),
             success: report.success_rate,
             stderr: report.stderr,
             first_chunk: Some(report.success_within(sp_policy::DEFAULT_ACTION_STEPS)),
-            aim_depth,
+            aim: median_abs(&aims),
         });
     }
     let wall = started.elapsed().as_secs_f64();
@@ -175,19 +261,20 @@ pub fn run(mut args: DemoArgs) -> anyhow::Result<()> {
         wall / 60.0,
         out.join("report.md").display()
     );
-    write_report(&args, &results, &table, wall)?;
+    write_report(&args, &recipe, &results, &table, wall)?;
     Ok(())
 }
 
 fn table(task: &str, demos: usize, results: &[MethodResult]) -> String {
     let mut t = String::from(
-        "| task | demos | method | success | +- stderr | within the first chunk | first-chunk depth error (radii) | train time |\n|---|---|---|---|---|---|---|---|\n",
+        "| task | demos | method | success | +- stderr | within the first chunk | first-chunk aim (median abs) | train time |\n|---|---|---|---|---|---|---|---|\n",
     );
     for r in results {
         let time = r
             .train
             .as_ref()
             .map_or("-".to_string(), |o| format!("{:.1} min", o.wall_secs / 60.0));
+        let aim: Vec<String> = r.aim.iter().map(|(name, v)| format!("{name} {v:.2}")).collect();
         let _ = writeln!(
             t,
             "| {task} | {demos} | {} | {:.1}% | {:.1} | {} | {} | {time} |",
@@ -196,13 +283,23 @@ fn table(task: &str, demos: usize, results: &[MethodResult]) -> String {
             100.0 * r.stderr,
             r.first_chunk
                 .map_or("-".to_string(), |f| format!("{:.1}%", 100.0 * f)),
-            r.aim_depth.map_or("-".to_string(), |d| format!("{d:.2}"))
+            if aim.is_empty() {
+                "-".to_string()
+            } else {
+                aim.join(", ")
+            }
         );
     }
     t
 }
 
-fn write_report(args: &DemoArgs, results: &[MethodResult], table: &str, wall: f64) -> anyhow::Result<()> {
+fn write_report(
+    args: &DemoArgs,
+    recipe: &DemoRecipe,
+    results: &[MethodResult],
+    table: &str,
+    wall: f64,
+) -> anyhow::Result<()> {
     let out = &args.out;
     const COLOURS: [[u8; 3]; 3] = [[120, 120, 120], [30, 90, 200], [220, 120, 30]];
     let curves: Vec<(&[f32], [u8; 3])> = results
@@ -210,31 +307,30 @@ fn write_report(args: &DemoArgs, results: &[MethodResult], table: &str, wall: f6
         .zip(COLOURS)
         .filter_map(|(r, c)| r.train.as_ref().map(|t| (t.losses.as_slice(), c)))
         .collect();
-    sp_sim::sheet::write_png(
-        &crate::plot::png_log_curves(&curves, [300, 500]),
-        &out.join("loss.png"),
-    )?;
+    crate::plot::png_log_curves(&curves, [300, 500]).write_png(&out.join("loss.png"))?;
     let bars: Vec<(f64, f64, [u8; 3])> = results
         .iter()
         .zip(COLOURS)
         .map(|(r, c)| (r.success, r.stderr, c))
         .collect();
-    sp_sim::sheet::write_png(
-        &crate::plot::png_bars(&bars, [240, 300]),
-        &out.join("success.png"),
-    )?;
+    crate::plot::png_bars(&bars, [240, 300]).write_png(&out.join("success.png"))?;
+    let task = recipe.scene.task;
     let mut md = format!(
-        "# StereoPolicy demo: {task}\n\n{table}\nTotal wall time: {:.1} min on this machine. Command: `stereopolicy demo --task {task} --episodes {} --steps {} --batch-size {} --prediction {} --eval-episodes {}`. Both policies: cpu-small presets, AdamW lr {LEARNING_RATE:e}, EMA, DDIM-{EVAL_DDIM_STEPS} at evaluation.\n\n",
+        "# StereoPolicy demo: {task}\n\n{table}\nTotal wall time: {:.1} min on this machine, commit {}. The recipe is `recipe.toml` (rerun it with `stereopolicy demo --config recipe.toml`); each method's training recipe is `<method>/recipe.toml`. Both policies: {} presets, AdamW lr {:e}, {} steps of batch {}, {} prediction, EMA, {} at evaluation.\n\n",
         wall / 60.0,
-        args.episodes,
-        args.steps,
-        args.batch_size,
-        crate::args::kebab_name(&args.prediction),
-        args.eval_episodes,
-        task = args.scene.task.name()
+        crate::recipe::COMMIT,
+        kebab_name(&recipe.preset),
+        recipe.training.lr,
+        recipe.training.steps,
+        recipe.training.batch_size,
+        kebab_name(&recipe.prediction),
+        eval_sampler(),
     );
-    if args.scene.task == TaskKind::Reach {
-        md.push_str("First-chunk depth error: where the chunk sampled from the first observation aims (its last action), along the left camera's optical axis, median over the held-out seeds in target radii; a depth-blind policy scores about 2 on this rig. Per seed in `<method>/eval/aim.json`.\n\n");
+    if let Some(doc) = task.build().aim_metrics_doc() {
+        let _ = writeln!(
+            md,
+            "First-chunk aim: {doc}. Median over the held-out seeds; per seed in `<method>/eval/aim.json`.\n"
+        );
     }
     md.push_str("![success rates: expert (grey), StereoPolicy-DP (blue), RGB-DP (orange); bars are +- one standard error](success.png)\n\n");
     md.push_str("![training loss (log scale): StereoPolicy-DP (blue), RGB-DP (orange)](loss.png)\n\n");

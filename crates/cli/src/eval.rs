@@ -9,8 +9,10 @@ use sp_policy::DiffusionPolicy;
 
 use crate::args::SceneArgs;
 
-/// DDIM steps of the sampler policies are evaluated with (`--scheduler`'s default).
-pub const EVAL_DDIM_STEPS: usize = 16;
+/// The sampler policies are evaluated with unless told otherwise (they train with DDPM-100).
+pub fn eval_sampler() -> SchedulerConfig {
+    SchedulerConfig::ddim(16)
+}
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct EvalArgs {
@@ -31,7 +33,7 @@ pub struct EvalArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Sampler at inference, `ddim-N` or `ddpm` (policies are trained with DDPM-100).
-    #[arg(long, default_value = "ddim-16", value_parser = crate::args::scheduler)]
+    #[arg(long, default_value_t = eval_sampler(), value_parser = crate::args::scheduler)]
     pub scheduler: SchedulerConfig,
     /// Output folder: results.json, rollouts.png.
     #[arg(long)]
@@ -39,7 +41,7 @@ pub struct EvalArgs {
 }
 
 pub fn eval(args: &EvalArgs, label: &str) -> anyhow::Result<EvalReport> {
-    let env_config = args.scene.env_config(false);
+    let env_config = args.scene.env_config();
     let bar = crate::collect::progress_bar(args.episodes as u64, &format!("eval {label}"));
     let policy = match &args.checkpoint {
         Some(dir) => {
@@ -66,7 +68,7 @@ pub fn eval(args: &EvalArgs, label: &str) -> anyhow::Result<EvalReport> {
         args.out.join("results.json"),
         serde_json::to_string_pretty(&report)?,
     )?;
-    sp_sim::sheet::write_png(&rollout_sheet(&kept), &args.out.join("rollouts.png"))?;
+    rollout_sheet(&kept).write_png(&args.out.join("rollouts.png"))?;
     Ok(report)
 }
 

@@ -6,9 +6,9 @@ use anyhow::Context;
 use burn::prelude::*;
 use clap::{Args, Subcommand};
 use serde_json::json;
-use sp_diffusion::{SchedulerConfig, SchedulerKind, UnetConfig, UnetPreset};
-use sp_policy::count_params;
-use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant, ObsEncoderModule};
+use sp_diffusion::{SchedulerConfig, SchedulerKind};
+use sp_policy::encoder::{EncoderVariant, ImageConfig, ObsEncoderModule};
+use sp_policy::{PolicyPreset, count_params};
 
 #[derive(Args)]
 pub struct InspectArgs {
@@ -20,8 +20,9 @@ pub struct InspectArgs {
 enum What {
     /// Parameter count of each UNet component and the total.
     Unet {
-        #[arg(long, default_value = "cpu-small", value_parser = kebab::<UnetPreset>)]
-        preset: UnetPreset,
+        /// The policy preset whose UNet to count.
+        #[arg(long, default_value = "cpu-small", value_parser = kebab::<PolicyPreset>)]
+        preset: PolicyPreset,
         #[arg(long)]
         action_dim: usize,
         /// Global condition dimension (observation features of all To steps).
@@ -34,8 +35,9 @@ enum What {
     Encoder {
         #[arg(long, default_value = "stereo", value_parser = kebab::<EncoderVariant>)]
         variant: EncoderVariant,
-        #[arg(long, default_value = "cpu-small", value_parser = kebab::<EncoderPreset>)]
-        preset: EncoderPreset,
+        /// The policy preset whose encoder to count.
+        #[arg(long, default_value = "cpu-small", value_parser = kebab::<PolicyPreset>)]
+        preset: PolicyPreset,
         /// Image height and width as recorded.
         #[arg(long, num_args = 2, value_names = ["H", "W"], default_values_t = [84, 84])]
         image_size: Vec<usize>,
@@ -59,10 +61,7 @@ pub fn run(args: InspectArgs) -> anyhow::Result<()> {
             cond_dim,
             horizon,
         } => {
-            let config = UnetConfig {
-                horizon,
-                ..UnetConfig::preset(preset, action_dim, cond_dim)
-            };
+            let config = preset.unet().config(action_dim, cond_dim, horizon);
             let model = config.init(&Device::flex()).context("building the UNet")?;
             json!({ "config": config, "params": model.param_counts() })
         }
@@ -73,7 +72,7 @@ pub fn run(args: InspectArgs) -> anyhow::Result<()> {
             views,
         } => {
             let size = [image_size[0], image_size[1]];
-            let config = EncoderConfig::preset(variant, preset, views, size);
+            let config = preset.encoder(variant, ImageConfig::new(views, size));
             let device = Device::flex().autodiff();
             let encoder = ObsEncoderModule::new(&config, &device).context("building the encoder")?;
             let params = encoder.as_ref().map(count_params).unwrap_or_default();

@@ -2,26 +2,20 @@
 
 mod args;
 mod bench;
-mod bench_latency;
-mod bench_parts;
-mod bench_serve;
-mod bench_sim;
-mod bench_train;
 mod collect;
 mod demo;
-mod device;
 mod eval;
 mod inspect;
 mod jsonl;
-mod memory;
 mod periodic_eval;
 mod plot;
+mod recipe;
 mod render;
 mod serve;
 mod train;
 mod train_synthetic;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
 #[derive(Parser)]
 #[command(
@@ -57,14 +51,19 @@ enum Command {
 }
 
 fn main() -> anyhow::Result<()> {
-    match Cli::parse().command {
+    let matches = Cli::command().get_matches();
+    // Flags given on the command line override recipe files; clap's defaults do not.
+    let given = matches
+        .subcommand()
+        .map_or_else(recipe::Given::default, |(_, m)| recipe::Given::from_matches(m));
+    match Cli::from_arg_matches(&matches)?.command {
         Command::Inspect(args) => inspect::run(args),
         Command::TrainSynthetic(args) => train_synthetic::run(args),
         Command::Bench(args) => bench::run(args),
         Command::Render(args) => render::run(args),
         Command::Collect(args) => collect::run(args),
-        Command::Train(args) => train::run(args),
-        Command::Demo(args) => demo::run(args),
+        Command::Train(args) => train::run(args, &given),
+        Command::Demo(args) => demo::run(args, &given),
         Command::Eval(args) => eval::run(args),
         Command::Serve(args) => serve::run(args),
     }

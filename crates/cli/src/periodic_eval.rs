@@ -8,14 +8,13 @@ use anyhow::{Context, bail};
 use indicatif::ProgressBar;
 use serde::{Deserialize, Serialize};
 use sp_data::LeRobotDataset;
-use sp_diffusion::SchedulerConfig;
 use sp_eval::{LocalActor, evaluate};
-use sp_policy::{DiffusionPolicy, PolicyError};
+use sp_policy::DiffusionPolicy;
 use sp_sim::EnvConfig;
 use sp_train::Periodic;
 
 use crate::args::SceneArgs;
-use crate::eval::EVAL_DDIM_STEPS;
+use crate::eval::eval_sampler;
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct EvalRow {
@@ -44,7 +43,7 @@ impl<'a> PeriodicEval<'a> {
         out: &Path,
         bar: &'a ProgressBar,
     ) -> anyhow::Result<Self> {
-        let env_config = scene.env_config(false);
+        let env_config = scene.env_config();
         let instruction = scene.task.build().instruction();
         if let Some(recorded) = dataset
             .episodes
@@ -60,7 +59,7 @@ impl<'a> PeriodicEval<'a> {
             );
         }
         let views: Vec<String> = env_config.views().iter().map(|v| v.to_string()).collect();
-        let recorded = crate::train::dataset_views(dataset);
+        let recorded = dataset.stereo_views();
         if views != recorded {
             bail!(
                 "{}: has views {recorded:?}, the scene flags give {views:?} (--wrist?)",
@@ -101,19 +100,12 @@ impl<'a> PeriodicEval<'a> {
     pub fn hook(&mut self, every: usize) -> Periodic<'_> {
         Periodic {
             every,
-            run: Box::new(move |step, policy| {
-                self.evaluate(step, policy).map_err(|e| PolicyError::Data {
-                    field: "periodic evaluation".into(),
-                    reason: format!("{e:#}"),
-                })
-            }),
+            run: Box::new(move |step, policy| Ok(self.evaluate(step, policy)?)),
         }
     }
 
     fn evaluate(&mut self, step: usize, policy: &DiffusionPolicy) -> anyhow::Result<()> {
-        let policy = policy
-            .clone()
-            .with_scheduler(SchedulerConfig::ddim(EVAL_DDIM_STEPS))?;
+        let policy = policy.clone().with_scheduler(eval_sampler())?;
         let mut actor = LocalActor::new(&policy, 0);
         let (report, _) = evaluate(&mut actor, &self.env_config, self.episodes, 0, 0, None)?;
         // A resumed run evaluates again the steps it redoes.
@@ -144,7 +136,7 @@ impl<'a> PeriodicEval<'a> {
             .map(|r| (r.success_rate, r.stderr, [30, 90, 200]))
             .collect();
         let plot = crate::plot::png_bars(&bars, [200, 60 + 40 * bars.len()]);
-        sp_sim::sheet::write_png(&plot, &self.out.join("evals.png"))?;
+        plot.write_png(&self.out.join("evals.png"))?;
         Ok(())
     }
 }

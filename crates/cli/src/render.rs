@@ -3,8 +3,8 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use sp_sim::Env;
-use sp_sim::sheet::{contact_sheet, depth_image, upscale, write_png};
+use sp_sim::sheet::{contact_sheet, depth_image, upscale};
+use sp_sim::{Env, EnvConfig};
 
 use crate::args::SceneArgs;
 
@@ -23,7 +23,10 @@ pub struct RenderArgs {
 }
 
 pub fn run(args: RenderArgs) -> anyhow::Result<()> {
-    let config = args.scene.env_config(true);
+    let config = EnvConfig {
+        depth: true,
+        ..args.scene.env_config()
+    };
     let mut env = Env::new(&config, args.seed)?;
     let obs = env.observe()?;
     // Row per view: left, right, depth of the left camera.
@@ -37,7 +40,9 @@ pub fn run(args: RenderArgs) -> anyhow::Result<()> {
     }
     let tiles: Vec<_> = tiles.iter().map(|t| upscale(t, args.zoom.max(1))).collect();
     let sheet = contact_sheet(&tiles, 3);
-    write_png(&sheet, &args.out).with_context(|| format!("writing {}", args.out.display()))?;
+    sheet
+        .write_png(&args.out)
+        .with_context(|| format!("writing {}", args.out.display()))?;
     let rig = env.rig();
     println!(
         "{}: task {}, seed {}, views {:?} (rows: left | right | left depth), baseline {} m, fx {:.1} px",
@@ -45,7 +50,7 @@ pub fn run(args: RenderArgs) -> anyhow::Result<()> {
         args.scene.task.name(),
         args.seed,
         config.views(),
-        rig.baseline,
+        rig.baseline_m,
         rig.intrinsics.fx
     );
     Ok(())

@@ -14,8 +14,9 @@ use indicatif::ProgressBar;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::json;
-use sp_diffusion::{PredictionType, SchedulerConfig, UnetPreset};
-use sp_policy::{DiffusionPolicy, LinearNormalizer, PolicyConfig};
+use sp_diffusion::{PredictionType, SchedulerConfig};
+use sp_policy::encoder::EncoderVariant;
+use sp_policy::{DataShape, DiffusionPolicy, LinearNormalizer, PolicyConfig, PolicyPreset};
 use sp_train::synthetic::{ACTION_DIM, OBS_DIM};
 use sp_train::{BatchSource, FitConfig, FitHooks, SyntheticTrajectories, fit};
 
@@ -40,8 +41,9 @@ pub struct TrainSyntheticArgs {
     lr: f64,
     #[arg(long, default_value_t = 100)]
     warmup_steps: usize,
-    #[arg(long, default_value = "cpu-small", value_parser = kebab::<UnetPreset>)]
-    preset: UnetPreset,
+    /// The policy preset whose UNet is trained.
+    #[arg(long, default_value = "cpu-small", value_parser = kebab::<PolicyPreset>)]
+    preset: PolicyPreset,
     /// What the network predicts: epsilon (Diffusion Policy's default) or sample.
     #[arg(long, default_value = "epsilon", value_parser = kebab::<PredictionType>)]
     prediction: PredictionType,
@@ -67,8 +69,16 @@ pub fn run(args: TrainSyntheticArgs) -> anyhow::Result<()> {
     );
     let obs_norm = LinearNormalizer::fit("observation.state", train.obs_rows(), OBS_DIM, &[])?;
     let act_norm = LinearNormalizer::fit("action", train.action_rows(), ACTION_DIM, &[])?;
-    let mut config = PolicyConfig::state_only(OBS_DIM, ACTION_DIM, args.preset);
+    let mut config = PolicyConfig::preset(
+        args.preset,
+        EncoderVariant::StateOnly,
+        DataShape::state_only(OBS_DIM, ACTION_DIM),
+    );
     config.scheduler.prediction_type = args.prediction;
+    config.training.steps = args.steps;
+    config.training.batch_size = args.batch_size;
+    config.training.lr = args.lr;
+    config.training.warmup_steps = args.warmup_steps;
     let policy = DiffusionPolicy::new(
         config.clone(),
         obs_norm,
@@ -79,16 +89,12 @@ pub fn run(args: TrainSyntheticArgs) -> anyhow::Result<()> {
         "train-synthetic: {} windows from {} trajectories, UNet {:?} ({} parameters), {} steps of batch {}",
         train.len(),
         args.episodes,
-        config.down_dims,
+        config.unet.down_dims,
         policy.unet.num_params(),
         args.steps,
         args.batch_size
     );
     let fit_config = FitConfig {
-        steps: args.steps,
-        batch_size: args.batch_size,
-        lr: args.lr,
-        warmup_steps: args.warmup_steps,
         seed: args.seed,
         ..FitConfig::default()
     };

@@ -46,11 +46,22 @@ fn quick_demo_writes_a_report_with_every_method() {
         serde_json::from_str(&std::fs::read_to_string(out.join("rgb/eval/aim.json")).unwrap()).unwrap();
     let aim = aim.as_array().unwrap();
     assert_eq!(aim.len(), 3);
+    assert!(aim.iter().all(|e| {
+        let m = &e["metrics"];
+        m["depth"].as_f64().unwrap().is_finite() && m["lateral"].as_f64().unwrap() >= 0.0
+    }));
+    assert!(report.contains("First-chunk aim"));
+    // The run is reproducible from its folder: the demo's recipe and each method's.
+    let recipe = std::fs::read_to_string(out.join("recipe.toml")).unwrap();
     assert!(
-        aim.iter()
-            .all(|e| e["depth"].as_f64().unwrap().is_finite() && e["lateral"].as_f64().unwrap() >= 0.0)
+        recipe.contains("episodes = 8") && recipe.contains("dataset_sha256"),
+        "{recipe}"
     );
-    assert!(report.contains("First-chunk depth error"));
+    let method = std::fs::read_to_string(out.join("stereo/recipe.toml")).unwrap();
+    assert!(
+        method.contains("variant = \"stereo\"") && method.contains("steps = 10"),
+        "{method}"
+    );
     let _ = std::fs::remove_dir_all(&out);
 }
 

@@ -9,8 +9,7 @@ use crate::{DepthImage, Image};
 pub struct StereoCalibration {
     /// The view this camera belongs to, e.g. `front`.
     pub view: String,
-    /// `left` or `right`.
-    pub side: String,
+    pub side: crate::lerobot::Side,
     /// Feature key of the other camera of the pair.
     pub pair: String,
     pub baseline_m: f64,

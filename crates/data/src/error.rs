@@ -15,6 +15,8 @@ pub enum DataError {
     },
     #[error("{0}")]
     Invalid(String),
+    #[error(transparent)]
+    Write(#[from] sp_io::WriteError),
 }
 
 impl DataError {

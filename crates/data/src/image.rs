@@ -9,6 +9,11 @@ pub struct Image {
 }
 
 impl Image {
+    /// Writes the image as a PNG file, atomically.
+    pub fn write_png(&self, path: &std::path::Path) -> Result<(), sp_io::WriteError> {
+        sp_io::write_bytes_atomically(path, &self.encode_png())
+    }
+
     /// PNG bytes.
     pub fn encode_png(&self) -> Vec<u8> {
         encode_png(

@@ -4,12 +4,14 @@
 //!   `observation.images.<view>_left` / `_right` with calibration in each feature's `info`),
 //!   written atomically and read back with every key, shape and value checked.
 //! - [`episode`]: the in-memory form of recorded episodes.
+//! - [`fingerprint`]: SHA-256 of a dataset folder, recorded in recipes.
 //! - [`stats`]: per-feature statistics (stats.json) and the normaliser ranges.
 //! - [`sampler`]: (T, To)-windows over episodes with edge padding, split by episode.
 
 pub mod depth;
 pub mod episode;
 pub mod error;
+pub mod fingerprint;
 pub mod image;
 pub mod lerobot;
 pub mod sampler;
@@ -18,6 +20,7 @@ pub mod stats;
 pub use depth::DepthImage;
 pub use episode::{CameraSpec, DatasetSpec, Episode, Frame, StereoCalibration};
 pub use error::DataError;
+pub use fingerprint::fingerprint;
 pub use image::Image;
 pub use lerobot::{LeRobotDataset, LeRobotWriter};
 pub use sampler::{SequenceSampler, Window};

@@ -3,6 +3,8 @@
 
 use std::path::Path;
 
+use sp_data::lerobot::Side;
+use sp_data::lerobot::keys::image_key;
 use sp_data::{
     CameraSpec, DatasetSpec, DepthImage, Episode, Frame, Image, LeRobotDataset, LeRobotWriter,
     StereoCalibration,
@@ -11,9 +13,9 @@ use sp_data::{
 const DEPTH_KEY: &str = "observation.depth.front_left";
 
 fn spec() -> DatasetSpec {
-    let calibration = |side: &str, pair: &str| StereoCalibration {
+    let calibration = |side: Side, pair: &str| StereoCalibration {
         view: "front".into(),
-        side: side.into(),
+        side,
         pair: pair.into(),
         baseline_m: 0.06,
         intrinsics: [77.0, 77.0, 16.0, 12.0],
@@ -24,7 +26,7 @@ fn spec() -> DatasetSpec {
             [0.0, 0.0, 0.0, 1.0],
         ],
     };
-    let (l, r) = LeRobotDataset::stereo_keys("front");
+    let (l, r) = (image_key("front", Side::Left), image_key("front", Side::Right));
     DatasetSpec {
         fps: 10,
         robot_type: "test".into(),
@@ -32,18 +34,18 @@ fn spec() -> DatasetSpec {
             CameraSpec {
                 key: l.clone(),
                 size: [24, 32],
-                calibration: Some(calibration("left", &r)),
+                calibration: Some(calibration(Side::Left, &r)),
             },
             CameraSpec {
                 key: r.clone(),
                 size: [24, 32],
-                calibration: Some(calibration("right", &l)),
+                calibration: Some(calibration(Side::Right, &l)),
             },
         ],
         depth_cameras: vec![CameraSpec {
             key: DEPTH_KEY.into(),
             size: [24, 32],
-            calibration: Some(calibration("left", &r)),
+            calibration: Some(calibration(Side::Left, &r)),
         }],
         state_names: vec!["a".into(), "b".into(), "c".into()],
         action_names: vec!["x".into(), "y".into()],
@@ -153,7 +155,7 @@ fn a_written_dataset_reads_back_identically() {
     assert_eq!(depth["dtype"], "image");
     assert_eq!(depth["info"]["depth"]["unit"], "mm");
     // Only the asked cameras, in the asked order (and no depth unless asked).
-    let (l, r) = LeRobotDataset::stereo_keys("front");
+    let (l, r) = (image_key("front", Side::Left), image_key("front", Side::Right));
     let right_only = LeRobotDataset::open(&root, Some(std::slice::from_ref(&r))).unwrap();
     assert_eq!(
         right_only.episodes[1].frames[2].images[0],

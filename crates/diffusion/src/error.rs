@@ -14,8 +14,8 @@ pub enum DiffusionError {
         found: Vec<usize>,
     },
     /// A weight file that does not fit the model.
-    #[error("cannot load weights from {origin}: {reason}")]
-    Checkpoint { origin: String, reason: String },
+    #[error(transparent)]
+    Weights(#[from] sp_weights::WeightError),
 }
 
 impl DiffusionError {

@@ -22,4 +22,4 @@ pub use scheduler::{
     BetaSchedule, Ddim, Ddpm, NoiseSchedule, NoiseScheduler, PredictionType, SchedulerConfig, SchedulerKind,
     standard_normal,
 };
-pub use unet::{ConditionalUnet1D, FilmCache, UnetConfig, UnetPreset};
+pub use unet::{ConditionalUnet1D, FilmCache, UnetArchitecture, UnetConfig};

@@ -5,7 +5,7 @@
 use std::collections::HashMap;
 
 use burn::prelude::*;
-use sp_diffusion::{ConditionalUnet1D, UnetConfig};
+use sp_diffusion::{ConditionalUnet1D, UnetArchitecture};
 use sp_testing::{Array, fixture_path, load, max_abs_diff, serialize_f32, values};
 use sp_weights::WeightSource;
 
@@ -30,7 +30,8 @@ fn loaded_model(device: &Device) -> (ConditionalUnet1D, HashMap<String, Array>) 
         "unet_cpu_small.safetensors",
     ));
     let bytes = serialize_f32(&reference_state_dict(&f));
-    let model = UnetConfig::cpu_small(2, 8)
+    let model = UnetArchitecture::cpu_small()
+        .config(2, 8, 16)
         .init(device)
         .expect("valid config")
         .load_reference_state_dict(WeightSource::Bytes(bytes))
@@ -76,7 +77,8 @@ fn missing_key_is_named() {
     ));
     let mut dict = reference_state_dict(&f);
     dict.retain(|(k, _, _)| k != "mid_modules.1.cond_encoder.1.weight");
-    let err = UnetConfig::cpu_small(2, 8)
+    let err = UnetArchitecture::cpu_small()
+        .config(2, 8, 16)
         .init(&device)
         .unwrap()
         .load_reference_state_dict(WeightSource::Bytes(serialize_f32(&dict)))
@@ -93,7 +95,8 @@ fn wrong_shape_is_named() {
         "unet_cpu_small.safetensors",
     ));
     // The fixture has G = 8; a model built for G = 9 has wider FiLM inputs.
-    let err = UnetConfig::cpu_small(2, 9)
+    let err = UnetArchitecture::cpu_small()
+        .config(2, 9, 16)
         .init(&device)
         .unwrap()
         .load_reference_state_dict(WeightSource::Bytes(serialize_f32(&reference_state_dict(&f))))

@@ -9,7 +9,7 @@ use burn::module::{ModuleMapper, Param, ParamId};
 use burn::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use sp_diffusion::{ConditionalUnet1D, UnetConfig, standard_normal};
+use sp_diffusion::{ConditionalUnet1D, UnetArchitecture, standard_normal};
 
 const H: f32 = 1e-2;
 
@@ -17,14 +17,13 @@ const H: f32 = 1e-2;
 /// normalisation well conditioned for finite differences.
 fn tiny(device: &Device) -> ConditionalUnet1D {
     device.seed(0);
-    UnetConfig {
-        horizon: 8,
+    UnetArchitecture {
         down_dims: vec![16, 32],
         n_groups: 4,
         kernel_size: 3,
         step_embed_dim: 8,
-        ..UnetConfig::cpu_small(2, 3)
     }
+    .config(2, 3, 8)
     .init(device)
     .unwrap()
 }

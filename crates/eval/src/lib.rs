@@ -11,7 +11,7 @@ use sp_policy::{ObsHistory, PolicyError, StepInputs, ViewImages};
 use sp_sim::{Env, EnvConfig, Observation, SimError};
 
 pub mod actor;
-pub mod aim;
+pub mod first_chunk;
 
 pub use actor::{Actor, LocalActor, RemoteActor};
 

@@ -4,10 +4,10 @@
 #![allow(clippy::unwrap_used)] // a failing unwrap is a failing test
 
 use burn::prelude::*;
-use sp_diffusion::{SchedulerConfig, UnetPreset};
+use sp_diffusion::{SchedulerConfig, UnetArchitecture};
 use sp_eval::{LocalActor, RemoteActor, evaluate};
-use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant};
-use sp_policy::{DiffusionPolicy, LinearNormalizer, PolicyConfig};
+use sp_policy::encoder::EncoderVariant;
+use sp_policy::{DataShape, DiffusionPolicy, LinearNormalizer, PolicyConfig};
 use sp_serve::{ObservationMapping, ServerConfig};
 use sp_sim::{EnvConfig, TaskKind};
 
@@ -21,9 +21,16 @@ fn rollouts_through_the_server_equal_local_rollouts() {
     let device = Device::flex();
     device.seed(3);
     let size = env_config.rig.image_size;
-    let encoder = EncoderConfig::preset(EncoderVariant::Stereo, EncoderPreset::CpuSmall, 1, size);
-    let mut config = PolicyConfig::new(encoder, 10, 10, UnetPreset::CpuSmall);
-    config.down_dims = vec![16, 32];
+    let shape = DataShape {
+        views: 1,
+        image_size: size,
+        state_dim: 10,
+        action_dim: 10,
+    };
+    let config = PolicyConfig {
+        unet: UnetArchitecture::with_down_dims(vec![16, 32]),
+        ..PolicyConfig::cpu_small(EncoderVariant::Stereo, shape)
+    };
     // Untrained, but with the task's action ranges so rollouts move sensibly.
     let ranges = LinearNormalizer::identity(10);
     let policy = DiffusionPolicy::new(config, ranges.clone(), ranges, &device)

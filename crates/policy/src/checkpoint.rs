@@ -1,9 +1,9 @@
 //! Saving and loading a policy: `policy.json` (format version, config, normalizers) and
-//! `weights.safetensors` (burn-store, our module paths), written into a temporary sibling
-//! folder and renamed into place, so a reader never sees a half-written checkpoint.
+//! `weights.safetensors` (burn-store, our module paths), written as one folder atomically
+//! (`sp_io`), so a reader never sees a half-written checkpoint.
 
 use std::fs;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use burn::prelude::*;
 use burn::store::{ModuleSnapshot, SafetensorsStore};
@@ -11,7 +11,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::{DiffusionPolicy, LinearNormalizer, PolicyConfig, PolicyError};
 
-pub const FORMAT_VERSION: u32 = 1;
+/// 2: the config carries the UNet architecture and the training recipe.
+pub const FORMAT_VERSION: u32 = 2;
 const META_FILE: &str = "policy.json";
 const WEIGHTS_FILE: &str = "weights.safetensors";
 const KIND: &str = "diffusion-policy";
@@ -32,39 +33,6 @@ fn io_error(path: &Path, e: impl std::fmt::Display) -> PolicyError {
     }
 }
 
-/// Writes the folder `dir` atomically: `fill` writes into a fresh temporary sibling, which then
-/// replaces `dir` (an existing `dir` is moved aside first and removed after).
-pub fn write_dir_atomically(
-    dir: &Path,
-    fill: impl FnOnce(&Path) -> Result<(), PolicyError>,
-) -> Result<(), PolicyError> {
-    let name = dir
-        .file_name()
-        .ok_or_else(|| io_error(dir, "has no folder name"))?;
-    let parent = dir.parent().map_or_else(|| PathBuf::from("."), Path::to_path_buf);
-    fs::create_dir_all(&parent).map_err(|e| io_error(&parent, e))?;
-    let tmp = parent.join(format!(".{}.tmp-{}", name.to_string_lossy(), std::process::id()));
-    let old = parent.join(format!(".{}.old-{}", name.to_string_lossy(), std::process::id()));
-    let _ = fs::remove_dir_all(&tmp);
-    fs::create_dir(&tmp).map_err(|e| io_error(&tmp, e))?;
-    if let Err(e) = fill(&tmp) {
-        let _ = fs::remove_dir_all(&tmp);
-        return Err(e);
-    }
-    for entry in fs::read_dir(&tmp).map_err(|e| io_error(&tmp, e))? {
-        let path = entry.map_err(|e| io_error(&tmp, e))?.path();
-        fs::File::open(&path)
-            .and_then(|f| f.sync_all())
-            .map_err(|e| io_error(&path, e))?;
-    }
-    if dir.exists() {
-        fs::rename(dir, &old).map_err(|e| io_error(dir, e))?;
-    }
-    fs::rename(&tmp, dir).map_err(|e| io_error(dir, e))?;
-    let _ = fs::remove_dir_all(&old);
-    Ok(())
-}
-
 impl DiffusionPolicy {
     /// Saves config, normalizers and weights into the folder `dir` (replaced atomically).
     pub fn save(&self, dir: &Path) -> Result<(), PolicyError> {
@@ -75,10 +43,10 @@ impl DiffusionPolicy {
             state_normalizer: self.state_normalizer.clone(),
             action_normalizer: self.action_normalizer.clone(),
         };
-        write_dir_atomically(dir, |tmp| {
+        sp_io::write_dir_atomically(dir, |tmp| {
             let meta_path = tmp.join(META_FILE);
             let json = serde_json::to_string_pretty(&meta).map_err(|e| io_error(&meta_path, e))?;
-            fs::write(&meta_path, json).map_err(|e| io_error(&meta_path, e))?;
+            sp_io::write_bytes_atomically(&meta_path, json.as_bytes())?;
             let weights_path = tmp.join(WEIGHTS_FILE);
             let mut store = SafetensorsStore::from_file(&weights_path);
             self.save_into(&mut store).map_err(|e| io_error(&weights_path, e))

@@ -4,6 +4,9 @@ use sp_diffusion::DiffusionError;
 
 #[derive(Debug, thiserror::Error)]
 pub enum PolicyError {
+    /// A configuration that cannot be built or run.
+    #[error("invalid config: `{field}` {reason}")]
+    Config { field: String, reason: String },
     /// Data that cannot be used to fit or run the policy.
     #[error("bad data for `{field}`: {reason}")]
     Data { field: String, reason: String },
@@ -21,5 +24,20 @@ pub enum PolicyError {
         reason: String,
     },
     #[error(transparent)]
+    Write(#[from] sp_io::WriteError),
+    #[error(transparent)]
     Diffusion(#[from] DiffusionError),
+    #[error("invalid config: `encoder.transformer`")]
+    Stereo(#[from] sp_stereo::StereoError),
+    #[error("invalid config: `encoder.dino.vit`")]
+    Vision(#[from] sp_vision::VisionError),
+}
+
+impl PolicyError {
+    pub(crate) fn config(field: &str, reason: impl Into<String>) -> Self {
+        Self::Config {
+            field: field.to_string(),
+            reason: reason.into(),
+        }
+    }
 }

@@ -5,6 +5,7 @@
 //! - [`LinearNormalizer`]: min-max normalisation, fitted from data and saved with the policy.
 
 pub mod checkpoint;
+pub mod config;
 pub mod encoder;
 pub mod error;
 pub mod history;
@@ -12,10 +13,13 @@ pub mod normalizer;
 pub mod observation;
 pub mod param_count;
 pub mod policy;
+pub mod training;
 
+pub use config::{DEFAULT_ACTION_STEPS, DataShape, PolicyConfig, PolicyPreset};
 pub use error::PolicyError;
 pub use history::{ObsHistory, StepInputs, ViewImages};
 pub use normalizer::LinearNormalizer;
-pub use observation::{ObsBatch, ViewFrames};
+pub use observation::{ObsBatch, Sides, ViewFrames};
 pub use param_count::{ParamCount, count_params};
-pub use policy::{DEFAULT_ACTION_STEPS, DiffusionPolicy, PolicyConfig};
+pub use policy::DiffusionPolicy;
+pub use training::TrainingConfig;

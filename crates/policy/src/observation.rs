@@ -4,6 +4,15 @@ use burn::prelude::*;
 
 use crate::PolicyError;
 
+/// Which images of each camera view an encoder reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Sides {
+    /// The left image alone (monocular encoders).
+    Left,
+    /// Left and right: a view without its right image is refused.
+    Pair,
+}
+
 /// The images of one camera view over To steps: (B, To, 3, H, W), float in [-1, 1].
 #[derive(Debug, Clone)]
 pub struct ViewFrames {
@@ -38,7 +47,7 @@ impl ObsBatch {
         &self,
         expected_views: usize,
         image_size: [usize; 2],
-        need_right: bool,
+        sides: Sides,
     ) -> Result<(), PolicyError> {
         if self.views.len() != expected_views {
             return Err(PolicyError::Shape {
@@ -53,7 +62,7 @@ impl ObsBatch {
             let mut images = vec![("left", &view.left)];
             match &view.right {
                 Some(right) => images.push(("right", right)),
-                None if need_right => {
+                None if sides == Sides::Pair => {
                     return Err(PolicyError::Data {
                         field: format!("view {v} right image"),
                         reason: "is missing; the stereo encoder needs both images of every view".into(),

@@ -6,16 +6,23 @@ use burn::prelude::*;
 use burn::tensor::Distribution;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use sp_diffusion::UnetPreset;
-use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant};
-use sp_policy::{DiffusionPolicy, LinearNormalizer, ObsBatch, PolicyConfig, ViewFrames};
+use sp_diffusion::UnetArchitecture;
+use sp_policy::encoder::{Crop, EncoderConfig, EncoderVariant, ImageConfig};
+use sp_policy::{DataShape, DiffusionPolicy, LinearNormalizer, ObsBatch, PolicyConfig, ViewFrames};
 
 const SIZE: [usize; 2] = [40, 40];
 
 fn policy(variant: EncoderVariant, device: &Device) -> DiffusionPolicy {
-    let encoder = EncoderConfig::preset(variant, EncoderPreset::CpuSmall, 1, SIZE);
-    let mut config = PolicyConfig::new(encoder, 3, 2, UnetPreset::CpuSmall);
-    config.down_dims = vec![16, 32];
+    let shape = DataShape {
+        views: 1,
+        image_size: SIZE,
+        state_dim: 3,
+        action_dim: 2,
+    };
+    let config = PolicyConfig {
+        unet: UnetArchitecture::with_down_dims(vec![16, 32]),
+        ..PolicyConfig::cpu_small(variant, shape)
+    };
     DiffusionPolicy::new(
         config,
         LinearNormalizer::identity(3),
@@ -56,7 +63,7 @@ fn every_variant_trains_and_samples_through_one_path() {
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let batch = obs(2, &device);
         let actions = Tensor::<3>::random([2, 16, 2], Distribution::Uniform(-1.0, 1.0), &device);
-        let loss = p.loss(&batch, actions, 1, &mut rng).unwrap().into_scalar::<f32>();
+        let loss = p.loss(&batch, actions, &mut rng).unwrap().into_scalar::<f32>();
         assert!(loss.is_finite() && loss > 0.0, "{variant:?}: loss {loss}");
         let chunk = p.sample(&batch, &mut rng).unwrap();
         assert_eq!(chunk.dims(), [2, 16, 2], "{variant:?}");
@@ -101,7 +108,7 @@ fn dino_features_on_the_external_view_are_frozen_and_used() {
 
     let device = Device::flex().autodiff();
     device.seed(3);
-    let mut config = EncoderConfig::preset(EncoderVariant::Stereo, EncoderPreset::CpuSmall, 1, SIZE);
+    let mut config = EncoderConfig::cpu_small(EncoderVariant::Stereo, ImageConfig::new(1, SIZE));
     let EncoderConfig::Stereo(c) = &mut config else {
         unreachable!()
     };
@@ -127,7 +134,7 @@ fn dino_features_on_the_external_view_are_frozen_and_used() {
     assert_eq!(count_params(&encoder).frozen, vit_params);
 
     let batch = obs(2, &device);
-    let z = encoder.encode(&batch.views, None);
+    let z = encoder.encode(&batch.views, &mut Crop::Center);
     assert_eq!(z.dims(), [2, 2, 128]);
     let grads = z.clone().sum().backward();
     let patch = &dino.vit.patch_embed.proj.weight;
@@ -145,7 +152,7 @@ fn dino_features_on_the_external_view_are_frozen_and_used() {
         let noise = Tensor::random(pos.shape(), Distribution::Normal(0.0, 1.0), &device);
         d.vit.pos_embed = burn::module::Param::from_tensor(pos + noise).set_require_grad(false);
     }
-    let changed = (other.encode(&batch.views, None) - z)
+    let changed = (other.encode(&batch.views, &mut Crop::Center) - z)
         .abs()
         .max()
         .into_scalar::<f32>();

@@ -9,11 +9,11 @@ use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
-use rand::{Rng, RngCore, SeedableRng};
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sp_policy::ViewFrames;
 use sp_policy::encoder::{
-    EncoderConfig, EncoderPreset, EncoderVariant, ObsEncoder, ObsEncoderModule, TokenLevel,
+    Crop, EncoderConfig, EncoderVariant, ImageConfig, ObsEncoder, ObsEncoderModule, TokenLevel,
 };
 
 const SIZE: usize = 40;
@@ -78,8 +78,8 @@ struct DepthProbe {
 }
 
 impl DepthProbe {
-    fn forward(&self, views: &[ViewFrames], rng: Option<&mut dyn RngCore>) -> Tensor<2> {
-        let z = self.encoder.encode(views, rng); // (B, 1, F)
+    fn forward(&self, views: &[ViewFrames], mut crop: Crop<'_>) -> Tensor<2> {
+        let z = self.encoder.encode(views, &mut crop); // (B, 1, F)
         let [b, _, f] = z.dims();
         self.head.forward(z.reshape([b, f]))
     }
@@ -88,7 +88,7 @@ impl DepthProbe {
 /// A seeded probe: the cpu-small encoder (stereo tokens at `level`) and a linear head.
 fn new_probe(variant: EncoderVariant, level: TokenLevel, device: &Device) -> DepthProbe {
     device.seed(0);
-    let mut config = EncoderConfig::preset(variant, EncoderPreset::CpuSmall, 1, [SIZE, SIZE]);
+    let mut config = EncoderConfig::cpu_small(variant, ImageConfig::new(1, [SIZE, SIZE]));
     if let EncoderConfig::Stereo(c) = &mut config {
         c.token_level = level;
     }
@@ -110,7 +110,7 @@ fn train_and_eval(variant: EncoderVariant, steps: usize) -> f32 {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     for step in 0..steps {
         let (views, targets) = batch(16, &mut rng, &device);
-        let loss = (probe.forward(&views, Some(&mut rng)) - targets)
+        let loss = (probe.forward(&views, Crop::Random(&mut rng)) - targets)
             .powi_scalar(2)
             .mean();
         if step % 100 == 0 {
@@ -132,7 +132,7 @@ fn train_and_eval(variant: EncoderVariant, steps: usize) -> f32 {
             right: v.right.map(|r| r.inner()),
         })
         .collect();
-    (probe.forward(&views, None) - targets.inner())
+    (probe.forward(&views, Crop::Center) - targets.inner())
         .abs()
         .mean()
         .into_scalar::<f32>()

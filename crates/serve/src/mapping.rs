@@ -21,16 +21,16 @@
 //! starts a new episode, clearing the observation history.
 
 use rmpv::Value;
-use sp_policy::{StepInputs, ViewImages};
+use sp_data::lerobot::Side;
+use sp_data::lerobot::keys::{self, camera_key, image_key};
+use sp_policy::{Sides, StepInputs, ViewImages};
 
 use crate::WireError;
 use crate::image::{chw_to_hwc, resize_rgb, split_side_by_side};
 use crate::ndarray::{Dtype, NdArray};
 
-/// The key prefix of camera images.
-pub const IMAGE_PREFIX: &str = "observation.images.";
 /// The key of the proprioceptive state.
-pub const STATE_KEY: &str = "observation.state";
+pub const STATE_KEY: &str = keys::STATE;
 
 /// What the policy needs from each message.
 #[derive(Debug, Clone, PartialEq)]
@@ -95,9 +95,9 @@ impl ObservationMapping {
     pub fn expected_keys(&self) -> Vec<String> {
         let mut keys = Vec::new();
         for camera in &self.cameras {
-            keys.push(format!("{IMAGE_PREFIX}{camera}_left"));
+            keys.push(image_key(camera, Side::Left));
             if self.stereo {
-                keys.push(format!("{IMAGE_PREFIX}{camera}_right"));
+                keys.push(image_key(camera, Side::Right));
             }
         }
         keys.push(STATE_KEY.to_string());
@@ -136,7 +136,7 @@ impl ObservationMapping {
         for (camera, view) in self.cameras.iter().zip(&views) {
             if view.len() != frames {
                 return Err(WireError::Key {
-                    key: format!("{IMAGE_PREFIX}{camera}"),
+                    key: camera_key(camera),
                     reason: format!(
                         "has {} frames but `{STATE_KEY}` has {frames}; stacked histories need one state per frame",
                         view.len()
@@ -159,9 +159,9 @@ impl ObservationMapping {
     fn view(&self, camera: &str, leaves: &[(String, Value)]) -> Result<Vec<ViewImages>, WireError> {
         let get = |key: &str| leaf(leaves, key);
         let (left_key, right_key, pair_key) = (
-            format!("{IMAGE_PREFIX}{camera}_left"),
-            format!("{IMAGE_PREFIX}{camera}_right"),
-            format!("{IMAGE_PREFIX}{camera}"),
+            image_key(camera, Side::Left),
+            image_key(camera, Side::Right),
+            camera_key(camera),
         );
         if let Some(left) = get(&left_key) {
             let left = self.frames(&left_key, left)?;
@@ -354,7 +354,7 @@ impl ObservationMapping {
         Ok(Self {
             cameras: cameras[..views].to_vec(),
             image_size,
-            stereo: config.encoder.needs_right_images(),
+            stereo: config.encoder.sides() == Sides::Pair,
             state_dim: config.state_dim,
         })
     }
@@ -378,12 +378,12 @@ impl ObservationMapping {
         let mut map = Vec::new();
         for (i, camera) in self.cameras.iter().enumerate() {
             map.push((
-                Value::from(format!("{IMAGE_PREFIX}{camera}_left")),
+                Value::from(image_key(camera, Side::Left)),
                 images(&|s: &StepInputs| &s.views[i].left),
             ));
             if self.stereo {
                 map.push((
-                    Value::from(format!("{IMAGE_PREFIX}{camera}_right")),
+                    Value::from(image_key(camera, Side::Right)),
                     images(&|s: &StepInputs| s.views[i].right.as_deref().unwrap_or_default()),
                 ));
             }

@@ -8,17 +8,27 @@ use burn::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rmpv::Value;
-use sp_diffusion::{SchedulerConfig, UnetPreset};
-use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant};
-use sp_policy::{DiffusionPolicy, LinearNormalizer, ObsHistory, PolicyConfig, StepInputs, ViewImages};
+use sp_diffusion::{SchedulerConfig, UnetArchitecture};
+use sp_policy::encoder::EncoderVariant;
+use sp_policy::{
+    DataShape, DiffusionPolicy, LinearNormalizer, ObsHistory, PolicyConfig, StepInputs, ViewImages,
+};
 use sp_serve::msgpack::encode;
 use sp_serve::{NdArray, ObservationMapping, PolicyClient, ServeError, ServerConfig, spawn};
 
 const SIZE: [usize; 2] = [40, 40];
 
-fn tiny(encoder: EncoderConfig, device: &Device) -> DiffusionPolicy {
-    let mut config = PolicyConfig::new(encoder, 3, 2, UnetPreset::CpuSmall);
-    config.down_dims = vec![16, 32];
+fn tiny(variant: EncoderVariant, device: &Device) -> DiffusionPolicy {
+    let shape = DataShape {
+        views: 1,
+        image_size: SIZE,
+        state_dim: 3,
+        action_dim: 2,
+    };
+    let config = PolicyConfig {
+        unet: UnetArchitecture::with_down_dims(vec![16, 32]),
+        ..PolicyConfig::cpu_small(variant, shape)
+    };
     DiffusionPolicy::new(
         config,
         LinearNormalizer::identity(3),
@@ -33,10 +43,7 @@ fn tiny(encoder: EncoderConfig, device: &Device) -> DiffusionPolicy {
 fn stereo_policy() -> DiffusionPolicy {
     let device = Device::flex();
     device.seed(5);
-    tiny(
-        EncoderConfig::preset(EncoderVariant::Stereo, EncoderPreset::CpuSmall, 1, SIZE),
-        &device,
-    )
+    tiny(EncoderVariant::Stereo, &device)
 }
 
 fn cameras() -> Vec<String> {
@@ -377,7 +384,7 @@ fn an_api_key_is_required_when_set() {
 fn eight_concurrent_clients_lose_no_request_and_get_their_own_replies() {
     let device = Device::flex();
     device.seed(9);
-    let policy = tiny(EncoderConfig::StateOnly, &device);
+    let policy = tiny(EncoderVariant::StateOnly, &device);
     let mapping = ObservationMapping::for_policy(&policy, &[]).unwrap();
     const CLIENTS: usize = 8;
     const REQUESTS: usize = 200;

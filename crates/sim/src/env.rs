@@ -143,6 +143,11 @@ impl Env {
         &self.config
     }
 
+    /// The task's measures of an aim point in this episode ([`crate::tasks::Task::aim_metrics`]).
+    pub fn aim_metrics(&self, aim: crate::vec3::Vec3) -> crate::tasks::AimMetrics {
+        self.task.aim_metrics(&self.rig, aim)
+    }
+
     pub fn rig(&self) -> &StereoPair {
         &self.rig
     }

@@ -1,7 +1,7 @@
 //! The built-in benchmark: MuJoCo scenes with an external stereo rig (and optionally a wrist
 //! stereo rig), a floating parallel-jaw gripper, tasks with scripted experts, rendering.
 //!
-//! - [`rig`]: rectified stereo pairs, named viewing angles, intrinsics.
+//! - [`rig`]: rectified stereo pairs, named viewing angles, intrinsics; [`vec3`]: their math.
 //! - [`scene`]: the MJCF of a scene.
 //! - [`pose`]: the 10-number action/state layout (position, rotation 6D, gripper).
 //! - [`render`]: EGL rendering (RGB, depth) and ray-cast depth/segmentation.
@@ -23,6 +23,7 @@ pub mod rig;
 pub mod scene;
 pub mod sheet;
 pub mod tasks;
+pub mod vec3;
 
 pub use env::{Env, EnvConfig, Observation, StepOutcome};
 pub use render::{Image, StereoFrame};

@@ -2,7 +2,8 @@
 //! through each camera's intrinsics into the world frame, fused across views, cropped to the
 //! workspace and farthest-point sampled to a fixed count.
 
-use crate::rig::{CameraPose, Intrinsics, Vec3, add, dot, scale, sub};
+use crate::rig::{CameraPose, Intrinsics};
+use crate::vec3::{Vec3, add, dot, scale, sub};
 use mujoco_rs::prelude::MjtObjBase;
 
 use crate::{Data, SimError};
@@ -114,7 +115,7 @@ pub fn camera_pose(data: &Data, name: &str) -> Result<CameraPose, SimError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rig::norm;
+    use crate::vec3::norm;
 
     #[test]
     fn farthest_point_sampling_spreads_over_clusters() {

@@ -5,7 +5,7 @@
 //! uses), gripper (1: opening between the fingers in metres; commanded in actions, measured in
 //! the state).
 
-use crate::rig::{Vec3, cross, dot, normalize, scale, sub};
+use crate::vec3::{Vec3, cross, dot, normalize, scale, sub};
 
 pub const POSE_DIM: usize = 10;
 /// Names of the 10 dimensions, for dataset metadata.

@@ -1,31 +1,23 @@
 //! Expert demonstrations as dataset episodes, and the dataset spec of an env configuration.
 
+use sp_data::lerobot::Side;
+use sp_data::lerobot::keys::{depth_key, image_key};
 use sp_data::{CameraSpec, DatasetSpec, DepthImage, Episode, Frame, StereoCalibration};
 
 use crate::pose::POSE_NAMES;
 use crate::scene::wrist_pair;
 use crate::{Env, EnvConfig, SimError, StereoPair};
 
-/// `observation.images.<view>_<side>`
-pub fn camera_key(view: &str, side: &str) -> String {
-    format!("{}{view}_{side}", sp_data::lerobot::IMAGE_PREFIX)
-}
-
-fn calibration(view: &str, side: &str, pair: &StereoPair) -> StereoCalibration {
+fn calibration(view: &str, side: Side, pair: &StereoPair) -> StereoCalibration {
     let k = pair.intrinsics;
     StereoCalibration {
         view: view.into(),
-        side: side.into(),
-        pair: camera_key(view, if side == "left" { "right" } else { "left" }),
-        baseline_m: pair.baseline,
+        side,
+        pair: image_key(view, side.other()),
+        baseline_m: pair.baseline_m,
         intrinsics: [k.fx, k.fy, k.cx, k.cy],
         left_from_right: pair.left_from_right(),
     }
-}
-
-/// `observation.depth.<view>_left`
-pub fn depth_key(view: &str) -> String {
-    format!("{}{view}_left", sp_data::lerobot::DEPTH_PREFIX)
 }
 
 /// Cameras (left, right per view), depth streams (the left camera of each view, when `config`
@@ -39,7 +31,7 @@ pub fn dataset_spec(config: &EnvConfig) -> DatasetSpec {
             external
         }
     };
-    let camera = |key: String, view: &str, side: &str| CameraSpec {
+    let camera = |key: String, view: &str, side: Side| CameraSpec {
         key,
         size: config.rig.image_size,
         calibration: Some(calibration(view, side, &pair(view))),
@@ -47,12 +39,12 @@ pub fn dataset_spec(config: &EnvConfig) -> DatasetSpec {
     let views = config.views();
     let cameras = views
         .iter()
-        .flat_map(|view| ["left", "right"].map(|side| camera(camera_key(view, side), view, side)))
+        .flat_map(|view| [Side::Left, Side::Right].map(|side| camera(image_key(view, side), view, side)))
         .collect();
     let depth_cameras = if config.depth {
         views
             .iter()
-            .map(|view| camera(depth_key(view), view, "left"))
+            .map(|view| camera(depth_key(view), view, Side::Left))
             .collect()
     } else {
         Vec::new()

@@ -5,6 +5,9 @@
 use mujoco_rs::prelude::*;
 use mujoco_rs::renderer::MjRenderer;
 
+use sp_data::lerobot::Side;
+use sp_data::lerobot::keys::camera_name;
+
 use crate::rig::StereoPair;
 use crate::{Data, SimError};
 
@@ -80,7 +83,7 @@ impl Cameras {
         };
         let ids = views
             .iter()
-            .map(|v| Ok((id(format!("{v}_left"))?, id(format!("{v}_right"))?)))
+            .map(|v| Ok((id(camera_name(v, Side::Left))?, id(camera_name(v, Side::Right))?)))
             .collect::<Result<Vec<_>, SimError>>()?;
         prefer_mesa();
         let renderer = {

@@ -6,39 +6,7 @@
 
 use serde::{Deserialize, Serialize};
 
-pub type Vec3 = [f64; 3];
-
-pub fn sub(a: Vec3, b: Vec3) -> Vec3 {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-pub fn add(a: Vec3, b: Vec3) -> Vec3 {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
-}
-
-pub fn scale(a: Vec3, s: f64) -> Vec3 {
-    [a[0] * s, a[1] * s, a[2] * s]
-}
-
-pub fn dot(a: Vec3, b: Vec3) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-pub fn cross(a: Vec3, b: Vec3) -> Vec3 {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-
-pub fn norm(a: Vec3) -> f64 {
-    dot(a, a).sqrt()
-}
-
-pub fn normalize(a: Vec3) -> Vec3 {
-    scale(a, 1.0 / norm(a))
-}
+use crate::vec3::{Vec3, add, cross, dot, norm, normalize, scale, sub};
 
 /// Pinhole intrinsics in pixels (square pixels, principal point at the image centre).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -65,9 +33,9 @@ impl Intrinsics {
         }
     }
 
-    /// Disparity in pixels of a point at z-depth `depth` (metres) for a baseline (metres).
-    pub fn disparity(&self, baseline: f64, depth: f64) -> f64 {
-        self.fx * baseline / depth
+    /// Disparity in pixels of a point at z-depth `depth_m` for a baseline of `baseline_m`.
+    pub fn disparity(&self, baseline_m: f64, depth_m: f64) -> f64 {
+        self.fx * baseline_m / depth_m
     }
 }
 
@@ -166,6 +134,22 @@ impl ViewAngle {
         Self::SideviewRightHigh,
     ];
 
+    /// The serde (and command-line) name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Frontview => "frontview",
+            Self::AgentviewLeft => "agentview-left",
+            Self::AgentviewRight => "agentview-right",
+            Self::SideviewLeft => "sideview-left",
+            Self::SideviewRight => "sideview-right",
+            Self::FrontviewHigh => "frontview-high",
+            Self::AgentviewLeftHigh => "agentview-left-high",
+            Self::AgentviewRightHigh => "agentview-right-high",
+            Self::SideviewLeftHigh => "sideview-left-high",
+            Self::SideviewRightHigh => "sideview-right-high",
+        }
+    }
+
     /// (azimuth, elevation) in degrees.
     pub fn azimuth_elevation(self) -> (f64, f64) {
         let (azimuth, high) = match self {
@@ -184,16 +168,22 @@ impl ViewAngle {
     }
 }
 
+impl std::fmt::Display for ViewAngle {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// The external stereo camera: where it stands and its optics.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct RigConfig {
     /// Metres between the optical centres (6 cm default; the paper sweeps 2-10 cm).
-    pub baseline: f64,
+    pub baseline_m: f64,
     /// Metres from the rig centre to the workspace centre (0.6-1.0 in the paper's study).
-    pub distance: f64,
+    pub distance_m: f64,
     pub angle: ViewAngle,
     /// Vertical field of view, degrees.
-    pub fovy: f64,
+    pub fovy_deg: f64,
     /// (H, W) of the images.
     pub image_size: [usize; 2],
 }
@@ -201,10 +191,10 @@ pub struct RigConfig {
 impl Default for RigConfig {
     fn default() -> Self {
         Self {
-            baseline: 0.06,
-            distance: 0.8,
+            baseline_m: 0.06,
+            distance_m: 0.8,
             angle: ViewAngle::Frontview,
-            fovy: 45.0,
+            fovy_deg: 45.0,
             image_size: [64, 64],
         }
     }
@@ -219,13 +209,13 @@ pub struct StereoPair {
     pub left: CameraPose,
     pub right: CameraPose,
     pub intrinsics: Intrinsics,
-    pub baseline: f64,
+    pub baseline_m: f64,
 }
 
 impl StereoPair {
-    /// Two cameras `baseline` apart, centred on `centre`, with `centre_pose`'s orientation.
-    pub fn around(centre_pose: CameraPose, baseline: f64, intrinsics: Intrinsics) -> Self {
-        let offset = scale(centre_pose.x_axis, baseline / 2.0);
+    /// Two cameras `baseline_m` apart, centred on `centre`, with `centre_pose`'s orientation.
+    pub fn around(centre_pose: CameraPose, baseline_m: f64, intrinsics: Intrinsics) -> Self {
+        let offset = scale(centre_pose.x_axis, baseline_m / 2.0);
         let at = |position| CameraPose {
             position,
             ..centre_pose
@@ -234,7 +224,7 @@ impl StereoPair {
             left: at(sub(centre_pose.position, offset)),
             right: at(add(centre_pose.position, offset)),
             intrinsics,
-            baseline,
+            baseline_m,
         }
     }
 
@@ -243,12 +233,12 @@ impl StereoPair {
         let (azimuth, elevation) = config.angle.azimuth_elevation();
         let (az, el) = (azimuth.to_radians(), elevation.to_radians());
         let direction = [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()];
-        let centre = add(WORKSPACE_CENTRE, scale(direction, config.distance));
+        let centre = add(WORKSPACE_CENTRE, scale(direction, config.distance_m));
         let [h, w] = config.image_size;
         Self::around(
             CameraPose::look_at(centre, WORKSPACE_CENTRE),
-            config.baseline,
-            Intrinsics::from_fovy(config.fovy, w, h),
+            config.baseline_m,
+            Intrinsics::from_fovy(config.fovy_deg, w, h),
         )
     }
 
@@ -256,7 +246,7 @@ impl StereoPair {
     /// (rectified: identity rotation, translation (baseline, 0, 0)).
     pub fn left_from_right(&self) -> [[f64; 4]; 4] {
         [
-            [1.0, 0.0, 0.0, self.baseline],
+            [1.0, 0.0, 0.0, self.baseline_m],
             [0.0, 1.0, 0.0, 0.0],
             [0.0, 0.0, 1.0, 0.0],
             [0.0, 0.0, 0.0, 1.0],
@@ -277,7 +267,7 @@ mod tests {
         let [ur, vr, zr] = pair.right.project(&k, point);
         assert!((vl - vr).abs() < 1e-9, "rectified: same row");
         assert!((zl - zr).abs() < 1e-9, "parallel axes: same depth");
-        assert!((ul - ur - k.disparity(pair.baseline, zl)).abs() < 1e-9);
+        assert!((ul - ur - k.disparity(pair.baseline_m, zl)).abs() < 1e-9);
         assert!(ul > ur, "the right camera sees the point further left");
     }
 
@@ -292,11 +282,19 @@ mod tests {
     }
 
     #[test]
+    fn angle_names_are_their_serde_names() {
+        for angle in ViewAngle::ALL {
+            let json = serde_json::to_string(&angle).unwrap();
+            assert_eq!(json.trim_matches('"'), angle.name());
+        }
+    }
+
+    #[test]
     fn every_named_angle_looks_at_the_workspace_centre_from_its_distance() {
         for angle in ViewAngle::ALL {
             let config = RigConfig {
                 angle,
-                distance: 0.9,
+                distance_m: 0.9,
                 ..RigConfig::default()
             };
             let pair = StereoPair::external(&config);

@@ -5,6 +5,9 @@
 //! The gripper body's origin is the tool centre point between the fingertips; with the identity
 //! orientation the fingers point down (-z) and open along y.
 
+use sp_data::lerobot::Side;
+use sp_data::lerobot::keys::camera_name;
+
 use crate::pose::{MAX_OPENING, Pose};
 use crate::rig::{CameraPose, Intrinsics, StereoPair};
 
@@ -32,7 +35,7 @@ pub fn wrist_pair(intrinsics: Intrinsics) -> StereoPair {
         position: [0.0, 0.07, 0.16],
         x_axis: [1.0, 0.0, 0.0],
         // Unit length, as MuJoCo normalises `xyaxes`: the calibration must be the camera it renders.
-        y_axis: crate::rig::normalize([0.0, 0.96, -0.27]),
+        y_axis: crate::vec3::normalize([0.0, 0.96, -0.27]),
     };
     StereoPair::around(centre, WRIST_BASELINE, intrinsics)
 }
@@ -44,9 +47,11 @@ fn fovy(k: &Intrinsics) -> f64 {
 fn cameras(view: &str, pair: &StereoPair) -> String {
     let f = fovy(&pair.intrinsics);
     format!(
-        r#"<camera name="{view}_left" {} fovy="{f:.6}"/>
-<camera name="{view}_right" {} fovy="{f:.6}"/>"#,
+        r#"<camera name="{}" {} fovy="{f:.6}"/>
+<camera name="{}" {} fovy="{f:.6}"/>"#,
+        camera_name(view, Side::Left),
         pair.left.mjcf(),
+        camera_name(view, Side::Right),
         pair.right.mjcf()
     )
 }

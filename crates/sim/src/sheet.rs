@@ -1,6 +1,4 @@
-//! Contact sheets: RGB tiles laid out in a grid and written as one PNG.
-
-use std::path::Path;
+//! Contact sheets: RGB tiles laid out in a grid as one image.
 
 use crate::render::Image;
 
@@ -70,11 +68,4 @@ pub fn upscale(image: &Image, factor: usize) -> Image {
         height: h,
         rgb,
     }
-}
-
-/// Writes a PNG atomically (temporary file, then rename).
-pub fn write_png(image: &Image, path: &Path) -> std::io::Result<()> {
-    let tmp = path.with_extension("png.partial");
-    std::fs::write(&tmp, image.encode_png())?;
-    std::fs::rename(tmp, path)
 }

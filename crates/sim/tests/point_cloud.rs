@@ -7,8 +7,8 @@
 use mujoco_rs::prelude::MjtObjBase;
 use sp_sim::point_cloud::{Bounds, DepthView, back_project, camera_pose, fused_cloud};
 use sp_sim::render::ray_depth_and_segmentation;
-use sp_sim::rig::{norm, sub};
 use sp_sim::tasks::body_position;
+use sp_sim::vec3::{norm, sub};
 use sp_sim::{Env, EnvConfig, TaskKind};
 
 #[test]
@@ -78,7 +78,7 @@ fn target_pixels_back_project_onto_the_target_sphere() {
         ]
     };
     let local = sp_sim::scene::wrist_pair(k).left;
-    let expected_position = sp_sim::rig::add(t, rotate(local.position));
+    let expected_position = sp_sim::vec3::add(t, rotate(local.position));
     for (a, b) in [
         (wrist.position, expected_position),
         (wrist.x_axis, rotate(local.x_axis)),

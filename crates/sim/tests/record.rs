@@ -2,8 +2,9 @@
 //! depth to the millimetre of what the renderer measured.
 #![allow(clippy::unwrap_used)] // a failing unwrap is a failing test
 
+use sp_data::lerobot::keys::depth_key;
 use sp_data::{LeRobotDataset, LeRobotWriter};
-use sp_sim::record::{dataset_spec, depth_key, expert_episode};
+use sp_sim::record::{dataset_spec, expert_episode};
 use sp_sim::{Env, EnvConfig, TaskKind};
 
 #[test]

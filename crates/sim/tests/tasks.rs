@@ -63,7 +63,7 @@ fn cameras_see_the_target_with_the_disparity_of_its_depth() {
     // The checker texture makes the centroid of the red cells noisy by about a pixel.
     assert!((ul - u).abs() < 2.0 && (vl - v).abs() < 2.0);
     assert!((vl - vr).abs() < 1.0, "rectified: the same row");
-    let disparity = k.disparity(rig.baseline, z);
+    let disparity = k.disparity(rig.baseline_m, z);
     assert!(
         ((ul - ur) - disparity).abs() < 1.5,
         "disparity {} vs {disparity}",
@@ -167,7 +167,7 @@ fn the_reach_target_looks_the_same_at_every_depth_in_the_left_image() {
         vs.push(v);
         sizes.push(k.fx * radius / z);
         depths.push(z);
-        disparity_errors.push(((u - ur) - k.disparity(rig.baseline, z)).abs());
+        disparity_errors.push(((u - ur) - k.disparity(rig.baseline_m, z)).abs());
     }
     let (cu, cv) = (correlation(&us, &depths), correlation(&vs, &depths));
     let (min_size, max_size) = sizes

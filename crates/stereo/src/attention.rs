@@ -4,14 +4,13 @@ use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation::softmax;
 
-use crate::Rope2d;
+use crate::RopeTables;
 
-/// Grid positions of the query and key tokens, and the tables to rotate them with.
+/// The rotations of the query and the key tokens.
 #[derive(Debug, Clone, Copy)]
 pub struct RopeInputs<'a> {
-    pub rope: &'a Rope2d,
-    pub query_positions: &'a [[usize; 2]],
-    pub key_positions: &'a [[usize; 2]],
+    pub query: &'a RopeTables,
+    pub key: &'a RopeTables,
 }
 
 /// softmax(Q K^T / sqrt(d_h)) V over H heads, then an output projection.
@@ -50,8 +49,8 @@ impl Attention {
         let mut k = self.split_heads(self.k.forward(context.clone()));
         let v = self.split_heads(self.v.forward(context));
         if let Some(r) = rope {
-            q = r.rope.apply(q, r.query_positions);
-            k = r.rope.apply(k, r.key_positions);
+            q = r.query.apply(q);
+            k = r.key.apply(k);
         }
         let scale = ((d / self.heads) as f64).sqrt().recip();
         // (B, H, Nq, dh) x (B, H, dh, Nk) -> (B, H, Nq, Nk)

@@ -4,8 +4,8 @@
 use burn::nn::{Gelu, LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::prelude::*;
 
-use crate::Attention;
 use crate::attention::RopeInputs;
+use crate::{Attention, RopeTables};
 
 /// Linear(d, r d) - GELU - Linear(r d, d).
 #[derive(Module, Debug)]
@@ -30,12 +30,11 @@ impl Mlp {
     }
 }
 
-/// Where RoPE applies in a layer: positions of the left and right streams.
+/// Where RoPE applies in a layer: the rotations of the left and right streams' tokens.
 #[derive(Debug, Clone, Copy)]
 pub struct LayerRope<'a> {
-    pub rope: &'a crate::Rope2d,
-    pub left_positions: &'a [[usize; 2]],
-    pub right_positions: &'a [[usize; 2]],
+    pub left: &'a RopeTables,
+    pub right: &'a RopeTables,
     /// Also rotate queries and keys of the self-attention (the paper rotates only cross-attention).
     pub in_self_attention: bool,
 }
@@ -68,28 +67,28 @@ impl StereoLayer {
 
     /// Self-attention of the tokens of `x` in `rows` (their queries) over all of x.
     ///
-    /// x (B, N, d), positions N -> (B, |rows|, d)
+    /// x (B, N, d), its rotations (N) -> (B, |rows|, d)
     fn attend_self(
         &self,
         x: Tensor<3>,
-        positions: &[[usize; 2]],
+        tables: &RopeTables,
         rows: std::ops::Range<usize>,
-        rope: LayerRope<'_>,
+        in_self_attention: bool,
     ) -> Tensor<3> {
         let [b, n, d] = x.dims();
         let h = self.norm_self.forward(x.clone());
-        let (query, x) = if rows == (0..n) {
-            (h.clone(), x)
+        let (query, x, query_tables) = if rows == (0..n) {
+            (h.clone(), x, tables.clone())
         } else {
             (
                 h.clone().slice([0..b, rows.clone(), 0..d]),
                 x.slice([0..b, rows.clone(), 0..d]),
+                tables.slice(rows),
             )
         };
-        let r = rope.in_self_attention.then_some(RopeInputs {
-            rope: rope.rope,
-            query_positions: &positions[rows],
-            key_positions: positions,
+        let r = in_self_attention.then_some(RopeInputs {
+            query: &query_tables,
+            key: tables,
         });
         x + self.self_attn.forward(query, h, r)
     }
@@ -101,16 +100,14 @@ impl StereoLayer {
         &self,
         x: Tensor<3>,
         other: Tensor<3>,
-        own: &[[usize; 2]],
-        theirs: &[[usize; 2]],
-        rope: LayerRope<'_>,
+        own: &RopeTables,
+        theirs: &RopeTables,
     ) -> Tensor<3> {
         let q = self.norm_cross.forward(x.clone());
         let kv = self.norm_other.forward(other);
         let r = RopeInputs {
-            rope: rope.rope,
-            query_positions: own,
-            key_positions: theirs,
+            query: own,
+            key: theirs,
         };
         let x = x + self.cross_attn.forward(q, kv, Some(r));
         x.clone() + self.mlp.forward(self.norm_mlp.forward(x))
@@ -119,18 +116,11 @@ impl StereoLayer {
     /// left (B, Nl, d), right (B, Nr, d) -> same shapes.
     pub fn forward(&self, left: Tensor<3>, right: Tensor<3>, rope: LayerRope<'_>) -> (Tensor<3>, Tensor<3>) {
         let (nl, nr) = (left.dims()[1], right.dims()[1]);
-        let left = self.attend_self(left, rope.left_positions, 0..nl, rope);
-        let right = self.attend_self(right, rope.right_positions, 0..nr, rope);
+        let left = self.attend_self(left, rope.left, 0..nl, rope.in_self_attention);
+        let right = self.attend_self(right, rope.right, 0..nr, rope.in_self_attention);
         // Both directions read the streams as they were before this block.
-        let new_left = self.attend_other_and_feed(
-            left.clone(),
-            right.clone(),
-            rope.left_positions,
-            rope.right_positions,
-            rope,
-        );
-        let new_right =
-            self.attend_other_and_feed(right, left, rope.right_positions, rope.left_positions, rope);
+        let new_left = self.attend_other_and_feed(left.clone(), right.clone(), rope.left, rope.right);
+        let new_right = self.attend_other_and_feed(right, left, rope.right, rope.left);
         (new_left, new_right)
     }
 
@@ -141,15 +131,9 @@ impl StereoLayer {
     /// left (B, Nl, d), right (B, Nr, d) -> (B, 1, d)
     pub fn forward_first_left(&self, left: Tensor<3>, right: Tensor<3>, rope: LayerRope<'_>) -> Tensor<3> {
         let nr = right.dims()[1];
-        let first = self.attend_self(left, rope.left_positions, 0..1, rope);
-        let right = self.attend_self(right, rope.right_positions, 0..nr, rope);
-        self.attend_other_and_feed(
-            first,
-            right,
-            &rope.left_positions[..1],
-            rope.right_positions,
-            rope,
-        )
+        let first = self.attend_self(left, rope.left, 0..1, rope.in_self_attention);
+        let right = self.attend_self(right, rope.right, 0..nr, rope.in_self_attention);
+        self.attend_other_and_feed(first, right, &rope.left.slice(0..1), rope.right)
     }
 }
 
@@ -163,17 +147,18 @@ mod tests {
     fn the_first_left_token_alone_matches_the_full_layer() {
         let device = Device::flex();
         let layer = StereoLayer::new(32, 4, 2, &device);
-        let rope = Rope2d::new(8, 3, 100.0, &device);
+        let rope = Rope2d::new(8, 100.0);
         let grid: Vec<[usize; 2]> = (0..2).flat_map(|y| (0..3).map(move |x| [y, x])).collect();
         let mut left_positions = grid.clone();
         left_positions.insert(0, [0, 0]);
+        let (left_tables, right_tables) =
+            (rope.tables(&left_positions, &device), rope.tables(&grid, &device));
         let left = Tensor::<3>::random([2, 7, 32], Distribution::Normal(0.0, 1.0), &device);
         let right = Tensor::<3>::random([2, 6, 32], Distribution::Normal(0.0, 1.0), &device);
         for in_self_attention in [false, true] {
             let rope = LayerRope {
-                rope: &rope,
-                left_positions: &left_positions,
-                right_positions: &grid,
+                left: &left_tables,
+                right: &right_tables,
                 in_self_attention,
             };
             let (full, _) = layer.forward(left.clone(), right.clone(), rope);

@@ -6,13 +6,16 @@
 //! Shapes: B batch, N tokens per image (h x w grid), d token width, H heads.
 
 pub mod attention;
+pub mod error;
+mod grid;
 pub mod layer;
 pub mod position;
 pub mod rope;
 pub mod transformer;
 
 pub use attention::Attention;
+pub use error::StereoError;
 pub use layer::StereoLayer;
 pub use position::sincos_2d;
-pub use rope::{Rope2d, grid_positions};
+pub use rope::{Rope2d, RopeTables, grid_positions};
 pub use transformer::{Readout, StereoTransformer, StereoTransformerConfig};

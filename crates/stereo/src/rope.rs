@@ -6,13 +6,22 @@
 
 use burn::prelude::*;
 
-/// Precomputed cos/sin tables for positions 0..max_position.
+/// RoPE100 frequencies for one head dimension.
 #[derive(Debug, Clone)]
 pub struct Rope2d {
-    /// (P, D') each, P positions, D' = head_dim / 2.
-    cos: Tensor<2>,
-    sin: Tensor<2>,
+    /// D'/2 frequencies, D' = head_dim / 2.
+    inv_freq: Vec<f64>,
     half: usize,
+}
+
+/// The rotation of one token stream: cos and sin of every token's row and column angles,
+/// (1, 1, N, D') each, built once per token grid and applied by elementwise products.
+#[derive(Debug, Clone)]
+pub struct RopeTables {
+    cos_rows: Tensor<4>,
+    sin_rows: Tensor<4>,
+    cos_cols: Tensor<4>,
+    sin_cols: Tensor<4>,
 }
 
 /// Row-major (row, col) of an h x w grid: N = h * w pairs.
@@ -21,61 +30,79 @@ pub fn grid_positions(h: usize, w: usize) -> Vec<[usize; 2]> {
 }
 
 impl Rope2d {
-    /// Tables for a head dimension `head_dim` (divisible by 4) and positions below `max_position`.
-    pub fn new(head_dim: usize, max_position: usize, base: f64, device: &Device) -> Self {
+    /// Frequencies for a head dimension `head_dim` (divisible by 4) and frequency base `base`.
+    pub fn new(head_dim: usize, base: f64) -> Self {
         let half = head_dim / 2;
-        let inv_freq: Vec<f64> = (0..half / 2)
+        let inv_freq = (0..half / 2)
             .map(|i| base.powf(-((2 * i) as f64) / half as f64))
             .collect();
-        let (mut cos, mut sin) = (Vec::new(), Vec::new());
-        for p in 0..max_position {
+        Self { inv_freq, half }
+    }
+
+    /// The tables of tokens at grid `positions` (N of (row, col)).
+    pub fn tables(&self, positions: &[[usize; 2]], device: &Device) -> RopeTables {
+        let n = positions.len();
+        let table = |axis: usize, f: fn(f64) -> f64| {
             // cat(freqs, freqs): the two members of each rotated pair share a frequency
-            for j in 0..half {
-                let angle = p as f64 * inv_freq[j % (half / 2)];
-                cos.push(angle.cos() as f32);
-                sin.push(angle.sin() as f32);
-            }
+            let values: Vec<f32> = positions
+                .iter()
+                .flat_map(|p| {
+                    (0..self.half).map(move |j| f(p[axis] as f64 * self.inv_freq[j % (self.half / 2)]) as f32)
+                })
+                .collect();
+            Tensor::<4>::from_data(TensorData::new(values, [1, 1, n, self.half]), device)
+        };
+        RopeTables {
+            cos_rows: table(0, f64::cos),
+            sin_rows: table(0, f64::sin),
+            cos_cols: table(1, f64::cos),
+            sin_cols: table(1, f64::sin),
         }
+    }
+}
+
+impl RopeTables {
+    /// The tables of tokens `range` of the stream.
+    pub fn slice(&self, range: std::ops::Range<usize>) -> Self {
+        let part = |t: &Tensor<4>| {
+            let [_, _, _, d] = t.dims();
+            t.clone().slice([0..1, 0..1, range.clone(), 0..d])
+        };
         Self {
-            cos: Tensor::from_data(TensorData::new(cos, [max_position, half]), device),
-            sin: Tensor::from_data(TensorData::new(sin, [max_position, half]), device),
-            half,
+            cos_rows: part(&self.cos_rows),
+            sin_rows: part(&self.sin_rows),
+            cos_cols: part(&self.cos_cols),
+            sin_cols: part(&self.sin_cols),
         }
     }
 
-    /// The largest position + 1 the tables cover.
-    pub fn max_position(&self) -> usize {
-        self.cos.dims()[0]
-    }
-
-    /// Rotates x (B, H, N, half) by 1D positions (N): x * cos + rotate_half(x) * sin.
-    fn rotate_1d(&self, x: Tensor<4>, positions: &[usize]) -> Tensor<4> {
-        let device = x.device();
+    /// x (B, H, N, D') rotated by one axis: x * cos + rotate_half(x) * sin.
+    fn rotate(x: Tensor<4>, cos: &Tensor<4>, sin: &Tensor<4>) -> Tensor<4> {
         let [b, h, n, d] = x.dims();
-        let index = Tensor::<1, Int>::from_ints(
-            positions.iter().map(|&p| p as i64).collect::<Vec<_>>().as_slice(),
-            &device,
-        );
-        // (P, D') -> (N, D') -> (1, 1, N, D')
-        let cos = self.cos.clone().select(0, index.clone()).reshape([1, 1, n, d]);
-        let sin = self.sin.clone().select(0, index).reshape([1, 1, n, d]);
         let (x1, x2) = (
             x.clone().slice([0..b, 0..h, 0..n, 0..d / 2]),
             x.clone().slice([0..b, 0..h, 0..n, d / 2..d]),
         );
         let rotated = Tensor::cat(vec![x2.neg(), x1], 3);
-        x * cos + rotated * sin
+        x * cos.clone() + rotated * sin.clone()
     }
 
-    /// tokens (B, H, N, D) with grid positions (N) of (row, col) -> (B, H, N, D)
-    pub fn apply(&self, tokens: Tensor<4>, positions: &[[usize; 2]]) -> Tensor<4> {
+    /// tokens (B, H, N, D) -> (B, H, N, D): the first half of D rotated by the row, the second
+    /// by the column.
+    pub fn apply(&self, tokens: Tensor<4>) -> Tensor<4> {
         let [b, h, n, d] = tokens.dims();
-        let half = self.half;
-        debug_assert_eq!(d, 2 * half);
-        let rows: Vec<usize> = positions.iter().map(|p| p[0]).collect();
-        let cols: Vec<usize> = positions.iter().map(|p| p[1]).collect();
-        let y = self.rotate_1d(tokens.clone().slice([0..b, 0..h, 0..n, 0..half]), &rows);
-        let x = self.rotate_1d(tokens.slice([0..b, 0..h, 0..n, half..d]), &cols);
+        let half = d / 2;
+        debug_assert_eq!(self.cos_rows.dims()[2..], [n, half]);
+        let y = Self::rotate(
+            tokens.clone().slice([0..b, 0..h, 0..n, 0..half]),
+            &self.cos_rows,
+            &self.sin_rows,
+        );
+        let x = Self::rotate(
+            tokens.slice([0..b, 0..h, 0..n, half..d]),
+            &self.cos_cols,
+            &self.sin_cols,
+        );
         Tensor::cat(vec![y, x], 3)
     }
 }
@@ -85,15 +112,16 @@ mod tests {
     use super::*;
 
     fn dot_after_rope(rope: &Rope2d, q: &Tensor<4>, k: &Tensor<4>, pq: [usize; 2], pk: [usize; 2]) -> f32 {
-        let q = rope.apply(q.clone(), &[pq]);
-        let k = rope.apply(k.clone(), &[pk]);
+        let device = q.device();
+        let q = rope.tables(&[pq], &device).apply(q.clone());
+        let k = rope.tables(&[pk], &device).apply(k.clone());
         (q * k).sum().into_scalar::<f32>()
     }
 
     #[test]
     fn depends_only_on_relative_position() {
         let device = Device::flex();
-        let rope = Rope2d::new(16, 32, 100.0, &device);
+        let rope = Rope2d::new(16, 100.0);
         let q = Tensor::<4>::from_data(
             TensorData::new((0..16).map(|i| (i as f32 * 0.37).sin()).collect(), [1, 1, 1, 16]),
             &device,

@@ -5,8 +5,9 @@ use burn::nn::{LayerNorm, LayerNormConfig};
 use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::grid::{GridCache, GridSpec};
 use crate::layer::{LayerRope, Mlp};
-use crate::{Rope2d, StereoLayer, grid_positions};
+use crate::{Rope2d, StereoError, StereoLayer};
 
 /// How one vector per view is read out of the two token streams.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -58,26 +59,44 @@ impl StereoTransformerConfig {
     }
 
     /// Refuses widths the heads and RoPE cannot split, naming the field.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), StereoError> {
         if self.heads == 0 || !self.dim.is_multiple_of(self.heads) {
-            return Err(format!(
-                "`dim` {} is not divisible by `heads` {}",
-                self.dim, self.heads
+            return Err(StereoError::config(
+                "dim",
+                format!("{} is not divisible by `heads` {}", self.dim, self.heads),
             ));
         }
         if !(self.dim / self.heads).is_multiple_of(4) {
-            return Err(format!(
-                "`dim / heads` = {} must be divisible by 4 for 2D RoPE (two rotated halves of pairs)",
-                self.dim / self.heads
+            return Err(StereoError::config(
+                "dim",
+                format!(
+                    "/ heads = {} must be divisible by 4 for 2D RoPE (two rotated halves of pairs)",
+                    self.dim / self.heads
+                ),
             ));
         }
-        if self.in_channels == 0 || self.out_dim == 0 || self.layers == 0 {
-            return Err("`in_channels`, `out_dim` and `layers` must be at least 1".into());
+        if self.absolute_positions && !self.dim.is_multiple_of(4) {
+            return Err(StereoError::config(
+                "dim",
+                format!(
+                    "{} must be a multiple of 4 for sin-cos absolute positions",
+                    self.dim
+                ),
+            ));
+        }
+        for (field, value) in [
+            ("in_channels", self.in_channels),
+            ("out_dim", self.out_dim),
+            ("layers", self.layers),
+        ] {
+            if value == 0 {
+                return Err(StereoError::config(field, "must be at least 1"));
+            }
         }
         Ok(())
     }
 
-    pub fn init(&self, device: &Device) -> Result<StereoTransformer, String> {
+    pub fn init(&self, device: &Device) -> Result<StereoTransformer, StereoError> {
         self.validate()?;
         let d = self.dim;
         Ok(StereoTransformer {
@@ -94,6 +113,8 @@ impl StereoTransformerConfig {
                 .collect(),
             norm: LayerNormConfig::new(d).init(device),
             head: Mlp::new(d, d, self.out_dim, device),
+            rope: Rope2d::new(d / self.heads, self.rope_base),
+            grids: GridCache::default(),
             config: self.clone(),
         })
     }
@@ -109,6 +130,11 @@ pub struct StereoTransformer {
     pub norm: LayerNorm,
     /// Linear(d, d) - GELU - Linear(d, out).
     pub head: Mlp,
+    #[module(skip)]
+    rope: Rope2d,
+    /// RoPE tables and absolute positions, built once per token grid.
+    #[module(skip)]
+    grids: GridCache,
     #[module(skip)]
     config: StereoTransformerConfig,
 }
@@ -127,23 +153,24 @@ impl StereoTransformer {
         // (B, C, h, w) -> (B, h*w, C), row-major tokens
         let tokens = |x: Tensor<4>| self.token_mlp.forward(x.reshape([b, c, h * w]).swap_dims(1, 2));
         let (mut l, mut r) = (tokens(left), tokens(right));
-        if self.config.absolute_positions {
-            let pe = crate::sincos_2d(h, w, self.config.dim, &device).unsqueeze::<3>();
-            (l, r) = (l + pe.clone(), r + pe);
+        let tables = self.grids.get(
+            [h, w],
+            &device,
+            GridSpec {
+                rope: &self.rope,
+                cls: self.cls.is_some(),
+                absolute_dim: self.config.absolute_positions.then_some(self.config.dim),
+            },
+        );
+        if let Some(pe) = &tables.absolute {
+            (l, r) = (l + pe.clone(), r + pe.clone());
         }
-        let grid = grid_positions(h, w);
-        let mut left_positions = grid.clone();
         if let Some(cls) = &self.cls {
-            // The CLS token sits at position (0, 0): a rotation by zero, i.e. not rotated.
             l = Tensor::cat(vec![cls.val().expand([b, 1, self.config.dim]), l], 1);
-            left_positions.insert(0, [0, 0]);
         }
-        let head_dim = self.config.dim / self.config.heads;
-        let rope = Rope2d::new(head_dim, h.max(w), self.config.rope_base, &device);
         let layer_rope = LayerRope {
-            rope: &rope,
-            left_positions: &left_positions,
-            right_positions: &grid,
+            left: &tables.left,
+            right: &tables.right,
             in_self_attention: self.config.rope_in_self_attention,
         };
         let d = self.config.dim;
@@ -230,10 +257,10 @@ mod tests {
     fn refuses_heads_that_do_not_split() {
         let mut config = small(Readout::Cls);
         config.heads = 5;
-        assert!(config.validate().unwrap_err().contains("heads"));
+        assert!(config.validate().unwrap_err().to_string().contains("heads"));
         config.heads = 8; // head dim 4: fine
         assert!(config.validate().is_ok());
         config.heads = 16; // head dim 2: RoPE cannot split it
-        assert!(config.validate().unwrap_err().contains("RoPE"));
+        assert!(config.validate().unwrap_err().to_string().contains("RoPE"));
     }
 }

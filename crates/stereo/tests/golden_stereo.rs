@@ -25,8 +25,8 @@ fn pairs(a: &Array) -> Vec<[usize; 2]> {
 fn rope_matches_reference() {
     let f = fixture();
     let device = Device::flex();
-    let rope = Rope2d::new(8, 8, 100.0, &device);
-    let out = rope.apply(f["rope.input"].tensor(&device), &pairs(&f["rope.positions"]));
+    let rope = Rope2d::new(8, 100.0).tables(&pairs(&f["rope.positions"]), &device);
+    let out = rope.apply(f["rope.input"].tensor(&device));
     let err = max_abs_diff(&values(out), &f["rope.output"].f32());
     assert!(err < 1e-5, "RoPE max abs error {err}");
 }
@@ -49,14 +49,14 @@ fn stereo_layer_matches_reference() {
     let grid = grid_positions(2, 3);
     let mut left_positions = grid.clone();
     left_positions.insert(0, [0, 0]);
-    let rope = Rope2d::new(8, 3, 100.0, &device);
+    let rope = Rope2d::new(8, 100.0);
+    let (left_tables, right_tables) = (rope.tables(&left_positions, &device), rope.tables(&grid, &device));
     let (l, r) = layer.forward(
         f["layer.left"].tensor(&device),
         f["layer.right"].tensor(&device),
         LayerRope {
-            rope: &rope,
-            left_positions: &left_positions,
-            right_positions: &grid,
+            left: &left_tables,
+            right: &right_tables,
             in_self_attention: false,
         },
     );

@@ -58,7 +58,6 @@ pub fn sharded_gradients(
     data: &dyn BatchSource,
     indices: &[usize],
     workers: usize,
-    noise_samples: usize,
     rng: &mut dyn RngCore,
 ) -> Result<(f32, GradientsParams), PolicyError> {
     let device = policy.device();
@@ -66,14 +65,12 @@ pub fn sharded_gradients(
     let seeds: Vec<u64> = shards.iter().map(|_| rng.next_u64()).collect();
     let batch = indices.len() as f32;
     // The shards run as tasks of burn Flex's own rayon pool: the GEMMs they start are then
-    // work-stolen by idle pool threads instead of queueing behind a blocked outside thread
-    // (measured on 2 cores, stereo batch 32: 1.36x one thread's samples/s with plain threads,
-    // 1.6x with the pool).
+    // work-stolen by idle pool threads instead of queueing behind a blocked outside thread.
     let shard_gradients = |(range, seed): (&Range<usize>, u64)| {
         let (model, shard) = (replica(policy), &indices[range.clone()]);
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let (obs, actions) = data.batch(shard, &device);
-        let loss = model.loss(&obs, actions, noise_samples, &mut rng)? * (shard.len() as f32 / batch);
+        let loss = model.loss(&obs, actions, &mut rng)? * (shard.len() as f32 / batch);
         let value = loss.clone().into_scalar::<f32>();
         Ok((value, GradientsParams::from_grads(loss.backward(), &model)))
     };

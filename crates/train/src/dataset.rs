@@ -2,6 +2,8 @@
 //! views as stereo pairs, proprio) and the window's T actions.
 
 use burn::prelude::*;
+use sp_data::lerobot::Side;
+use sp_data::lerobot::keys::image_key;
 use sp_data::sampler::SequenceSampler;
 use sp_data::{Episode, LeRobotDataset};
 use sp_policy::observation::push_chw;
@@ -39,7 +41,7 @@ impl<'a> DatasetSource<'a> {
         let views = views
             .iter()
             .map(|v| {
-                let (l, r) = LeRobotDataset::stereo_keys(v);
+                let (l, r) = (image_key(v, Side::Left), image_key(v, Side::Right));
                 let left = find(&l).ok_or_else(|| PolicyError::Data {
                     field: l.clone(),
                     reason: format!("camera missing from {} (has {keys:?})", dataset.root.display()),

@@ -3,11 +3,15 @@
 
 pub mod data_parallel;
 pub mod dataset;
+pub mod error;
 pub mod fit;
 pub mod lr_schedule;
+pub mod source;
 pub mod synthetic;
 
 pub use dataset::DatasetSource;
-pub use fit::{BatchSource, Checkpointing, FitConfig, FitHooks, FitReport, Periodic, fit};
+pub use error::TrainError;
+pub use fit::{Checkpointing, FitConfig, FitHooks, FitReport, HookError, Periodic, fit};
 pub use lr_schedule::CosineWithWarmup;
+pub use source::BatchSource;
 pub use synthetic::SyntheticTrajectories;

@@ -11,6 +11,16 @@ pub struct CosineWithWarmup {
     pub total_steps: usize,
 }
 
+impl From<&sp_policy::TrainingConfig> for CosineWithWarmup {
+    fn from(training: &sp_policy::TrainingConfig) -> Self {
+        Self {
+            base_lr: training.lr,
+            warmup_steps: training.warmup_steps,
+            total_steps: training.steps,
+        }
+    }
+}
+
 impl CosineWithWarmup {
     /// Learning rate of optimizer step `step` (0-based).
     pub fn lr(&self, step: usize) -> f64 {

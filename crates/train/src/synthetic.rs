@@ -7,12 +7,28 @@
 use burn::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use sp_policy::ObsBatch;
+use sp_diffusion::UnetArchitecture;
+use sp_policy::encoder::EncoderVariant;
+use sp_policy::{DataShape, ObsBatch, PolicyConfig, TrainingConfig};
 
 use crate::BatchSource;
 
 pub const OBS_DIM: usize = 5;
 pub const ACTION_DIM: usize = 2;
+
+/// A state-only policy for these trajectories (Ds = [`OBS_DIM`], Da = [`ACTION_DIM`]) with
+/// the UNet level widths `down_dims`, trained by `training`: otherwise the paper preset
+/// (Diffusion Policy's DDPM-100 with epsilon prediction).
+pub fn policy_config(down_dims: Vec<usize>, training: TrainingConfig) -> PolicyConfig {
+    PolicyConfig {
+        unet: UnetArchitecture::with_down_dims(down_dims),
+        training,
+        ..PolicyConfig::paper(
+            EncoderVariant::StateOnly,
+            DataShape::state_only(OBS_DIM, ACTION_DIM),
+        )
+    }
+}
 
 /// Training windows of (obs (To, Do), actions (T, Da)), row-major.
 #[derive(Debug, Clone)]

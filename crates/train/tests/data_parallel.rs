@@ -9,11 +9,10 @@ use burn::optim::GradientsParams;
 use burn::prelude::*;
 use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use sp_diffusion::UnetPreset;
-use sp_policy::{DiffusionPolicy, LinearNormalizer, PolicyConfig};
+use sp_policy::{DiffusionPolicy, LinearNormalizer, TrainingConfig};
 use sp_train::SyntheticTrajectories;
 use sp_train::data_parallel::sharded_gradients;
-use sp_train::synthetic::{ACTION_DIM, OBS_DIM};
+use sp_train::synthetic::{ACTION_DIM, OBS_DIM, policy_config};
 
 /// An RNG whose every draw is `seed`: hands a shard the seed the sharded run drew for it.
 struct Fixed(u64);
@@ -49,8 +48,7 @@ fn two_workers_sum_the_share_weighted_gradients_of_their_shards() {
     let device = Device::flex().autodiff();
     device.seed(3);
     let data = SyntheticTrajectories::generate(2, 24, 2, 16, 5);
-    let mut config = PolicyConfig::state_only(OBS_DIM, ACTION_DIM, UnetPreset::CpuSmall);
-    config.down_dims = vec![16, 32];
+    let config = policy_config(vec![16, 32], TrainingConfig::diffusion_policy());
     let policy = DiffusionPolicy::new(
         config,
         LinearNormalizer::identity(OBS_DIM),
@@ -61,15 +59,15 @@ fn two_workers_sum_the_share_weighted_gradients_of_their_shards() {
     let indices = [3, 17, 5, 9, 0, 21, 11];
 
     let mut rng = ChaCha8Rng::seed_from_u64(9);
-    let (loss, grads) = sharded_gradients(&policy, &data, &indices, 2, 1, &mut rng).unwrap();
+    let (loss, grads) = sharded_gradients(&policy, &data, &indices, 2, &mut rng).unwrap();
     let mut seeds = ChaCha8Rng::seed_from_u64(9);
     let (first_seed, second_seed) = (seeds.next_u64(), seeds.next_u64());
 
     // Shards of 4 and 3 windows, each alone on this thread.
     let (first_loss, first) =
-        sharded_gradients(&policy, &data, &indices[..4], 1, 1, &mut Fixed(first_seed)).unwrap();
+        sharded_gradients(&policy, &data, &indices[..4], 1, &mut Fixed(first_seed)).unwrap();
     let (second_loss, second) =
-        sharded_gradients(&policy, &data, &indices[4..], 1, 1, &mut Fixed(second_seed)).unwrap();
+        sharded_gradients(&policy, &data, &indices[4..], 1, &mut Fixed(second_seed)).unwrap();
     let (w1, w2) = (4.0 / 7.0, 3.0 / 7.0);
     assert!(
         (loss - (w1 * first_loss + w2 * second_loss)).abs() < 1e-6,

@@ -8,9 +8,8 @@
 use burn::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use sp_diffusion::UnetPreset;
-use sp_policy::{DiffusionPolicy, LinearNormalizer, PolicyConfig};
-use sp_train::synthetic::{ACTION_DIM, OBS_DIM};
+use sp_policy::{DiffusionPolicy, LinearNormalizer, TrainingConfig};
+use sp_train::synthetic::{ACTION_DIM, OBS_DIM, policy_config};
 use sp_train::{BatchSource, FitConfig, FitHooks, SyntheticTrajectories, fit};
 
 #[test]
@@ -20,17 +19,17 @@ fn loss_falls_and_samples_match_the_data() {
     let data = SyntheticTrajectories::generate(1, 24, 2, 16, 7);
     let obs_norm = LinearNormalizer::fit("obs", data.obs_rows(), OBS_DIM, &[]).unwrap();
     let act_norm = LinearNormalizer::fit("action", data.action_rows(), ACTION_DIM, &[]).unwrap();
-    let mut config = PolicyConfig::state_only(OBS_DIM, ACTION_DIM, UnetPreset::CpuSmall);
-    config.down_dims = vec![16, 32];
-    let policy =
-        DiffusionPolicy::new(config, obs_norm, act_norm.clone(), &device.clone().autodiff()).unwrap();
-    let fit_config = FitConfig {
+    let training = TrainingConfig {
         steps: 2500,
         batch_size: 32,
         lr: 2e-3,
         warmup_steps: 50,
-        ..FitConfig::default()
+        ..TrainingConfig::diffusion_policy()
     };
+    let config = policy_config(vec![16, 32], training);
+    let policy =
+        DiffusionPolicy::new(config, obs_norm, act_norm.clone(), &device.clone().autodiff()).unwrap();
+    let fit_config = FitConfig::default();
     let (trained, ema, report) = fit(policy, &data, &fit_config, FitHooks::default()).unwrap();
     let mean = |s: &[f32]| s.iter().sum::<f32>() / s.len() as f32;
     let (first, last) = (

@@ -4,9 +4,8 @@
 #![allow(clippy::unwrap_used)] // a failing unwrap is a failing test
 
 use burn::prelude::*;
-use sp_diffusion::UnetPreset;
-use sp_policy::{DiffusionPolicy, LinearNormalizer, PolicyConfig};
-use sp_train::synthetic::{ACTION_DIM, OBS_DIM};
+use sp_policy::{DiffusionPolicy, LinearNormalizer, TrainingConfig};
+use sp_train::synthetic::{ACTION_DIM, OBS_DIM, policy_config};
 use sp_train::{Checkpointing, FitConfig, FitHooks, SyntheticTrajectories, fit};
 
 /// The tests run one at a time: seeding the device's RNG for the initial weights must not
@@ -16,8 +15,14 @@ static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 fn policy(down: usize) -> DiffusionPolicy {
     let device = Device::flex().autodiff();
     device.seed(0);
-    let mut config = PolicyConfig::state_only(OBS_DIM, ACTION_DIM, UnetPreset::CpuSmall);
-    config.down_dims = vec![down, 2 * down];
+    let training = TrainingConfig {
+        steps: 24,
+        batch_size: 8,
+        lr: 1e-3,
+        warmup_steps: 4,
+        ..TrainingConfig::diffusion_policy()
+    };
+    let config = policy_config(vec![down, 2 * down], training);
     DiffusionPolicy::new(
         config,
         LinearNormalizer::identity(OBS_DIM),
@@ -28,13 +33,7 @@ fn policy(down: usize) -> DiffusionPolicy {
 }
 
 fn config() -> FitConfig {
-    FitConfig {
-        steps: 24,
-        batch_size: 8,
-        lr: 1e-3,
-        warmup_steps: 4,
-        ..FitConfig::default()
-    }
+    FitConfig::default()
 }
 
 fn with_workers(workers: usize) -> FitConfig {

@@ -9,6 +9,7 @@
 //! Weights come from a local safetensors conversion of the public checkpoint
 //! ([`DinoV2::load_pytorch_weights`]); library code never downloads.
 
+use crate::VisionError;
 use burn::module::Param;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{Gelu, LayerNorm, LayerNormConfig, Linear, LinearConfig};
@@ -49,21 +50,27 @@ impl DinoV2Config {
         }
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), VisionError> {
         if self.heads == 0 || !self.dim.is_multiple_of(self.heads) {
-            return Err(format!(
-                "`dim` {} is not divisible by `heads` {}",
-                self.dim, self.heads
+            return Err(VisionError::config(
+                "dim",
+                format!("{} is not divisible by `heads` {}", self.dim, self.heads),
             ));
         }
-        if self.patch_size == 0 || self.depth == 0 || self.position_grid == 0 {
-            return Err("`patch_size`, `depth` and `position_grid` must be at least 1".into());
+        for (field, value) in [
+            ("patch_size", self.patch_size),
+            ("depth", self.depth),
+            ("position_grid", self.position_grid),
+        ] {
+            if value == 0 {
+                return Err(VisionError::config(field, "must be at least 1"));
+            }
         }
         Ok(())
     }
 
     /// Random weights (for tests and for shapes; load the checkpoint for features that mean anything).
-    pub fn init(&self, device: &Device) -> Result<DinoV2, String> {
+    pub fn init(&self, device: &Device) -> Result<DinoV2, VisionError> {
         self.validate()?;
         let d = self.dim;
         let p = self.patch_size;

@@ -11,12 +11,14 @@
 
 pub mod conv_grad;
 pub mod dinov2;
+pub mod error;
 pub mod fpn;
 pub mod norm;
 pub mod resnet;
 pub mod spatial_softmax;
 
 pub use dinov2::{DinoV2, DinoV2Config};
+pub use error::VisionError;
 pub use fpn::Fpn;
 pub use norm::{FrozenBatchNorm2d, Norm2d, NormKind};
 pub use resnet::{ResNet18, ResNet18Config};

@@ -12,10 +12,12 @@
 //! features `observation.images.<view>_left` and `_right` whose `info.stereo` holds the
 //! calibration ([`crate::StereoCalibration`]).
 
+pub mod keys;
 mod reader;
 mod schema;
 mod writer;
 
+pub use keys::Side;
 pub use reader::LeRobotDataset;
-pub use schema::{CODEBASE_VERSION, DEPTH_PREFIX, IMAGE_PREFIX, Info};
+pub use schema::{CODEBASE_VERSION, Info};
 pub use writer::LeRobotWriter;

@@ -9,9 +9,8 @@ use arrow_array::{Array, ArrayRef, RecordBatch};
 use arrow_schema::DataType;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
-use super::schema::{
-    ACTION, CODEBASE_VERSION, IMAGE_PREFIX, Info, STATE, cameras, depth_cameras, vector_names,
-};
+use super::keys;
+use super::schema::{ACTION, CODEBASE_VERSION, Info, STATE, cameras, depth_cameras, vector_names};
 use crate::{DataError, DatasetSpec, DepthImage, Episode, Frame, Image};
 
 /// A dataset read into memory.
@@ -194,54 +193,11 @@ impl LeRobotDataset {
     /// and each must exist; without, every stream is.
     pub fn open(root: &Path, wanted_cameras: Option<&[String]>) -> Result<Self, DataError> {
         let info_path = root.join("meta/info.json");
-        let text = std::fs::read_to_string(&info_path).map_err(DataError::io(&info_path))?;
-        let info: Info =
-            serde_json::from_str(&text).map_err(|e| DataError::format(&info_path, e.to_string()))?;
-        if info.codebase_version != CODEBASE_VERSION {
-            return Err(DataError::key(
-                &info_path,
-                "codebase_version",
-                format!(
-                    "is {:?}, this reader reads {CODEBASE_VERSION:?}",
-                    info.codebase_version
-                ),
-            ));
-        }
-        let mut all_cameras = cameras(&info.features).map_err(|e| DataError::format(&info_path, e))?;
-        let mut all_depths = depth_cameras(&info.features).map_err(|e| DataError::format(&info_path, e))?;
-        if let Some(wanted) = wanted_cameras {
-            for key in wanted {
-                if !all_cameras.iter().chain(&all_depths).any(|c| &c.key == key) {
-                    let have: Vec<&str> = all_cameras
-                        .iter()
-                        .chain(&all_depths)
-                        .map(|c| c.key.as_str())
-                        .collect();
-                    return Err(DataError::key(
-                        &info_path,
-                        key,
-                        format!("no such camera; the dataset has {have:?}"),
-                    ));
-                }
-            }
-            for streams in [&mut all_cameras, &mut all_depths] {
-                streams.retain(|c| wanted.contains(&c.key));
-                streams.sort_by_key(|c| wanted.iter().position(|w| *w == c.key));
-            }
-        }
-        let names =
-            |key: &str| vector_names(&info.features, key).map_err(|e| DataError::key(&info_path, key, e));
-        let spec = DatasetSpec {
-            fps: info.fps,
-            robot_type: info.robot_type.clone().unwrap_or_default(),
-            cameras: all_cameras,
-            depth_cameras: all_depths,
-            state_names: names(STATE)?,
-            action_names: names(ACTION)?,
-        };
+        let info = read_info(&info_path)?;
+        let spec = read_spec(&info, &info_path, wanted_cameras)?;
         let tasks = read_tasks(root)?;
         let mut episodes: Vec<Episode> = Vec::new();
-        let mut current: Option<i64> = None;
+        let mut current = None;
         for path in data_files(root)? {
             let file = std::fs::File::open(&path).map_err(DataError::io(&path))?;
             let reader = ParquetRecordBatchReaderBuilder::try_new(file)
@@ -249,71 +205,7 @@ impl LeRobotDataset {
                 .map_err(|e| DataError::format(&path, e.to_string()))?;
             for batch in reader {
                 let batch = batch.map_err(|e| DataError::format(&path, e.to_string()))?;
-                let state = vectors(
-                    column(&batch, &path, STATE)?,
-                    spec.state_names.len(),
-                    &path,
-                    STATE,
-                )?;
-                let action = vectors(
-                    column(&batch, &path, ACTION)?,
-                    spec.action_names.len(),
-                    &path,
-                    ACTION,
-                )?;
-                let timestamp = floats(column(&batch, &path, "timestamp")?, &path, "timestamp")?;
-                let episode_index =
-                    integers(column(&batch, &path, "episode_index")?, &path, "episode_index")?;
-                let task_index = integers(column(&batch, &path, "task_index")?, &path, "task_index")?;
-                let mut camera_images = spec
-                    .cameras
-                    .iter()
-                    .map(|c| {
-                        pngs::<Image>(column(&batch, &path, &c.key)?, c.size, &path, &c.key)
-                            .map(Vec::into_iter)
-                    })
-                    .collect::<Result<Vec<_>, _>>()?;
-                let mut depth_images = spec
-                    .depth_cameras
-                    .iter()
-                    .map(|c| {
-                        pngs::<DepthImage>(column(&batch, &path, &c.key)?, c.size, &path, &c.key)
-                            .map(Vec::into_iter)
-                    })
-                    .collect::<Result<Vec<_>, _>>()?;
-                for (row, ((state, action), timestamp)) in
-                    state.into_iter().zip(action).zip(timestamp).enumerate()
-                {
-                    if current != Some(episode_index[row]) {
-                        current = Some(episode_index[row]);
-                        let task = usize::try_from(task_index[row])
-                            .ok()
-                            .and_then(|t| tasks.get(t))
-                            .cloned()
-                            .unwrap_or_default();
-                        episodes.push(Episode {
-                            task,
-                            frames: Vec::new(),
-                        });
-                    }
-                    let images = camera_images
-                        .iter_mut()
-                        .map(|it| it.next().unwrap_or_else(|| unreachable!("one image per row")))
-                        .collect();
-                    let depths = depth_images
-                        .iter_mut()
-                        .map(|it| it.next().unwrap_or_else(|| unreachable!("one depth map per row")))
-                        .collect();
-                    if let Some(e) = episodes.last_mut() {
-                        e.frames.push(Frame {
-                            images,
-                            depths,
-                            state,
-                            action,
-                            timestamp,
-                        });
-                    }
-                }
+                append_rows(&batch, &path, &spec, &tasks, &mut current, &mut episodes)?;
             }
         }
         if episodes.len() != info.total_episodes {
@@ -335,13 +227,134 @@ impl LeRobotDataset {
         })
     }
 
-    /// Image keys of the stereo pair of `view`: (`<view>_left`, `<view>_right`).
-    pub fn stereo_keys(view: &str) -> (String, String) {
-        (
-            format!("{IMAGE_PREFIX}{view}_left"),
-            format!("{IMAGE_PREFIX}{view}_right"),
-        )
+    /// The `<view>` of every stereo pair (`<view>_left` image key), in feature order.
+    pub fn stereo_views(&self) -> Vec<String> {
+        self.spec
+            .cameras
+            .iter()
+            .filter_map(|c| keys::stereo_view(&c.key).map(str::to_string))
+            .collect()
     }
+}
+
+/// meta/info.json, refused unless it is LeRobot v3.
+fn read_info(info_path: &Path) -> Result<Info, DataError> {
+    let text = std::fs::read_to_string(info_path).map_err(DataError::io(info_path))?;
+    let info: Info = serde_json::from_str(&text).map_err(|e| DataError::format(info_path, e.to_string()))?;
+    if info.codebase_version != CODEBASE_VERSION {
+        return Err(DataError::key(
+            info_path,
+            "codebase_version",
+            format!(
+                "is {:?}, this reader reads {CODEBASE_VERSION:?}",
+                info.codebase_version
+            ),
+        ));
+    }
+    Ok(info)
+}
+
+/// The streams and vectors `info` declares; only `wanted_cameras` (in their order) when given,
+/// each of which must exist.
+fn read_spec(
+    info: &Info,
+    info_path: &Path,
+    wanted_cameras: Option<&[String]>,
+) -> Result<DatasetSpec, DataError> {
+    let mut all_cameras = cameras(&info.features).map_err(|e| DataError::format(info_path, e))?;
+    let mut all_depths = depth_cameras(&info.features).map_err(|e| DataError::format(info_path, e))?;
+    if let Some(wanted) = wanted_cameras {
+        let have: Vec<&str> = all_cameras
+            .iter()
+            .chain(&all_depths)
+            .map(|c| c.key.as_str())
+            .collect();
+        if let Some(key) = wanted.iter().find(|key| !have.contains(&key.as_str())) {
+            return Err(DataError::key(
+                info_path,
+                key,
+                format!("no such camera; the dataset has {have:?}"),
+            ));
+        }
+        for streams in [&mut all_cameras, &mut all_depths] {
+            streams.retain(|c| wanted.contains(&c.key));
+            streams.sort_by_key(|c| wanted.iter().position(|w| *w == c.key));
+        }
+    }
+    let names = |key: &str| vector_names(&info.features, key).map_err(|e| DataError::key(info_path, key, e));
+    Ok(DatasetSpec {
+        fps: info.fps,
+        robot_type: info.robot_type.clone().unwrap_or_default(),
+        cameras: all_cameras,
+        depth_cameras: all_depths,
+        state_names: names(STATE)?,
+        action_names: names(ACTION)?,
+    })
+}
+
+/// The rows of one record batch of the data file `path`, appended as frames of `episodes`: a
+/// new episode where `episode_index` differs from the last row's (`current`, carried across
+/// batches and files).
+fn append_rows(
+    batch: &RecordBatch,
+    path: &Path,
+    spec: &DatasetSpec,
+    tasks: &[String],
+    current: &mut Option<i64>,
+    episodes: &mut Vec<Episode>,
+) -> Result<(), DataError> {
+    let state = vectors(column(batch, path, STATE)?, spec.state_names.len(), path, STATE)?;
+    let action = vectors(
+        column(batch, path, ACTION)?,
+        spec.action_names.len(),
+        path,
+        ACTION,
+    )?;
+    let timestamp = floats(column(batch, path, "timestamp")?, path, "timestamp")?;
+    let episode_index = integers(column(batch, path, "episode_index")?, path, "episode_index")?;
+    let task_index = integers(column(batch, path, "task_index")?, path, "task_index")?;
+    let mut camera_images = spec
+        .cameras
+        .iter()
+        .map(|c| pngs::<Image>(column(batch, path, &c.key)?, c.size, path, &c.key).map(Vec::into_iter))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut depth_images = spec
+        .depth_cameras
+        .iter()
+        .map(|c| pngs::<DepthImage>(column(batch, path, &c.key)?, c.size, path, &c.key).map(Vec::into_iter))
+        .collect::<Result<Vec<_>, _>>()?;
+    for (row, ((state, action), timestamp)) in state.into_iter().zip(action).zip(timestamp).enumerate() {
+        if *current != Some(episode_index[row]) {
+            *current = Some(episode_index[row]);
+            let task = usize::try_from(task_index[row])
+                .ok()
+                .and_then(|t| tasks.get(t))
+                .cloned()
+                .unwrap_or_default();
+            episodes.push(Episode {
+                task,
+                frames: Vec::new(),
+            });
+        }
+        let images = camera_images
+            .iter_mut()
+            .map(|it| it.next().unwrap_or_else(|| unreachable!("one image per row")))
+            .collect();
+        let depths = depth_images
+            .iter_mut()
+            .map(|it| it.next().unwrap_or_else(|| unreachable!("one depth map per row")))
+            .collect();
+        if let Some(e) = episodes.last_mut() {
+            e.frames.push(Frame {
+                images,
+                depths,
+                state,
+                action,
+                timestamp,
+            });
+        }
+    }
+    Ok(())
 }
 
 /// meta/tasks.parquet: the task strings by task_index (empty when the file is absent).

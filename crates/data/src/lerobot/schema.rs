@@ -7,12 +7,9 @@ use serde_json::{Value, json};
 
 use crate::{CameraSpec, DatasetSpec};
 
+pub use super::keys::{ACTION, DEPTH_PREFIX, IMAGE_PREFIX, STATE};
+
 pub const CODEBASE_VERSION: &str = "v3.0";
-pub const IMAGE_PREFIX: &str = "observation.images.";
-/// Depth streams: 16-bit PNG images of millimetres, shape [H, W, 1].
-pub const DEPTH_PREFIX: &str = "observation.depth.";
-pub const STATE: &str = "observation.state";
-pub const ACTION: &str = "action";
 pub const DATA_PATH: &str = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet";
 pub const VIDEO_PATH: &str = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4";
 

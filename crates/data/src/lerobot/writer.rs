@@ -26,8 +26,8 @@ const DATA_FILE_BYTES: usize = 100 << 20;
 
 #[derive(Debug)]
 pub struct LeRobotWriter {
-    out: PathBuf,
-    staging: PathBuf,
+    /// The dataset being written, put in place by `finish`.
+    staging: sp_io::StagedDir,
     spec: DatasetSpec,
     tasks: Vec<String>,
     /// Frames of the open data file.
@@ -126,27 +126,13 @@ impl LeRobotWriter {
                 "already exists; choose a new folder or remove it",
             ));
         }
-        let name = out
-            .file_name()
-            .ok_or_else(|| DataError::format(out, "is not a folder name"))?
-            .to_string_lossy()
-            .to_string();
-        let parent = out
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        std::fs::create_dir_all(parent).map_err(DataError::io(parent))?;
-        let staging = parent.join(format!(".{name}.partial-{}", std::process::id()));
-        if staging.exists() {
-            std::fs::remove_dir_all(&staging).map_err(DataError::io(&staging))?;
-        }
-        std::fs::create_dir_all(staging.join("meta")).map_err(DataError::io(&staging))?;
+        let staging = sp_io::StagedDir::new(out)?;
+        std::fs::create_dir_all(staging.path().join("meta")).map_err(DataError::io(staging.path()))?;
         let image_stats = (spec.cameras.iter().map(|_| 3))
             .chain(spec.depth_cameras.iter().map(|_| 1))
             .map(ImageStatsAccumulator::new)
             .collect();
         Ok(Self {
-            out: out.to_path_buf(),
             staging,
             rows: Rows {
                 images: vec![Vec::new(); spec.cameras.len() + spec.depth_cameras.len()],
@@ -310,7 +296,11 @@ impl LeRobotWriter {
         ] {
             columns.push((name.into(), Arc::new(Int64Array::from(values))));
         }
-        write_parquet(&self.staging.join(data_file(0, self.file_index)), columns, None)?;
+        write_parquet(
+            &self.staging.path().join(data_file(0, self.file_index)),
+            columns,
+            None,
+        )?;
         self.file_index += 1;
         Ok(())
     }
@@ -338,7 +328,7 @@ impl LeRobotWriter {
             ),
         ];
         write_parquet(
-            &self.staging.join("meta/tasks.parquet"),
+            &self.staging.path().join("meta/tasks.parquet"),
             columns,
             Some(("pandas".into(), pandas.to_string())),
         )
@@ -366,7 +356,7 @@ impl LeRobotWriter {
             ("meta/episodes/chunk_index".into(), ints(&|_, _| 0)),
             ("meta/episodes/file_index".into(), ints(&|_, _| 0)),
         ];
-        write_parquet(&self.staging.join(episodes_file(0, 0)), columns, None)
+        write_parquet(&self.staging.path().join(episodes_file(0, 0)), columns, None)
     }
 
     fn write_stats(&self) -> Result<(), DataError> {
@@ -388,7 +378,7 @@ impl LeRobotWriter {
             stats.insert(camera.key.clone(), to_json(serde_json::to_value(acc.finish())));
         }
         write_json(
-            &self.staging.join("meta/stats.json"),
+            &self.staging.path().join("meta/stats.json"),
             &serde_json::to_value(stats).unwrap_or_default(),
         )
     }
@@ -419,8 +409,7 @@ impl LeRobotWriter {
             extra: BTreeMap::new(),
         };
         let info = serde_json::to_value(&info).map_err(|e| DataError::Invalid(e.to_string()))?;
-        write_json(&self.staging.join("meta/info.json"), &info)?;
-        std::fs::rename(&self.staging, &self.out).map_err(DataError::io(&self.out))?;
-        Ok(self.out.clone())
+        write_json(&self.staging.path().join("meta/info.json"), &info)?;
+        Ok(self.staging.commit()?)
     }
 }

@@ -90,6 +90,13 @@ pub trait NoiseScheduler: Send + Sync + std::fmt::Debug {
     }
 }
 
+/// Shows the [`SchedulerConfig::label`], as command lines and reports spell a sampler.
+impl std::fmt::Display for SchedulerConfig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.label())
+    }
+}
+
 /// Scheduler settings, defaults as in Diffusion Policy's configs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SchedulerConfig {

@@ -6,30 +6,59 @@ use serde::{Deserialize, Serialize};
 use super::ConditionalUnet1D;
 use crate::DiffusionError;
 
-/// Named channel widths of the UNet levels.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum UnetPreset {
-    /// The paper's simulation setting: down_dims [512, 1024, 2048].
-    Paper,
-    /// The Diffusion Policy real-robot setting: [256, 512, 1024].
-    Real,
-    /// Small enough to train on a 2-core CPU in minutes: [64, 128, 256].
-    CpuSmall,
+/// The UNet's own hyperparameters: what a preset chooses. Its input and output widths (Da, G)
+/// and its length (T) come from the policy it serves ([`UnetArchitecture::config`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct UnetArchitecture {
+    /// Channel widths of the down levels.
+    pub down_dims: Vec<usize>,
+    /// Temporal conv kernel size.
+    pub kernel_size: usize,
+    /// GroupNorm groups of every Conv1dBlock.
+    pub n_groups: usize,
+    /// E: width of the sinusoidal diffusion-step embedding.
+    pub step_embed_dim: usize,
 }
 
-impl UnetPreset {
-    /// Channel widths of the down levels.
-    pub fn down_dims(self) -> Vec<usize> {
-        match self {
-            Self::Paper => vec![512, 1024, 2048],
-            Self::Real => vec![256, 512, 1024],
-            Self::CpuSmall => vec![64, 128, 256],
+impl UnetArchitecture {
+    /// The paper's simulation setting: down_dims [512, 1024, 2048] (Diffusion Policy's default).
+    pub fn paper() -> Self {
+        Self::with_down_dims(vec![512, 1024, 2048])
+    }
+
+    /// The Diffusion Policy real-robot setting: [256, 512, 1024].
+    pub fn real() -> Self {
+        Self::with_down_dims(vec![256, 512, 1024])
+    }
+
+    /// Small enough to train on a 2-core CPU in minutes: [64, 128, 256].
+    pub fn cpu_small() -> Self {
+        Self::with_down_dims(vec![64, 128, 256])
+    }
+
+    /// The reference's kernel 5, 8 groups and step embedding 128 with the given widths.
+    pub fn with_down_dims(down_dims: Vec<usize>) -> Self {
+        Self {
+            down_dims,
+            kernel_size: 5,
+            n_groups: 8,
+            step_embed_dim: 128,
+        }
+    }
+
+    /// The UNet for action chunks (B, `horizon`, `action_dim`) under a global condition (B,
+    /// `global_cond_dim`).
+    pub fn config(&self, action_dim: usize, global_cond_dim: usize, horizon: usize) -> UnetConfig {
+        UnetConfig {
+            action_dim,
+            global_cond_dim,
+            horizon,
+            architecture: self.clone(),
         }
     }
 }
 
-/// Configuration of a [`ConditionalUnet1D`]. Field defaults are the Diffusion Policy values.
+/// Configuration of a [`ConditionalUnet1D`]: its architecture and the widths it reads.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct UnetConfig {
     /// Da: action dimension (input and output channels).
@@ -37,114 +66,73 @@ pub struct UnetConfig {
     /// G: global condition dimension (obs features of To steps, concatenated).
     pub global_cond_dim: usize,
     /// T: prediction horizon; must be divisible by 2^(levels-1).
-    #[serde(default = "default_horizon")]
     pub horizon: usize,
-    /// Channel widths of the down levels.
-    pub down_dims: Vec<usize>,
-    /// Temporal conv kernel size.
-    #[serde(default = "default_kernel_size")]
-    pub kernel_size: usize,
-    /// GroupNorm groups of every Conv1dBlock.
-    #[serde(default = "default_n_groups")]
-    pub n_groups: usize,
-    /// Width of the sinusoidal diffusion-step embedding.
-    #[serde(default = "default_step_embed_dim")]
-    pub step_embed_dim: usize,
-}
-
-fn default_horizon() -> usize {
-    16
-}
-fn default_kernel_size() -> usize {
-    5
-}
-fn default_n_groups() -> usize {
-    8
-}
-fn default_step_embed_dim() -> usize {
-    128
+    pub architecture: UnetArchitecture,
 }
 
 impl UnetConfig {
-    /// A preset with the reference defaults (horizon 16, kernel 5, 8 groups, step embed 128).
-    pub fn preset(preset: UnetPreset, action_dim: usize, global_cond_dim: usize) -> Self {
-        Self {
-            action_dim,
-            global_cond_dim,
-            horizon: default_horizon(),
-            down_dims: preset.down_dims(),
-            kernel_size: default_kernel_size(),
-            n_groups: default_n_groups(),
-            step_embed_dim: default_step_embed_dim(),
-        }
-    }
-
-    /// The paper preset, [512, 1024, 2048].
-    pub fn paper(action_dim: usize, global_cond_dim: usize) -> Self {
-        Self::preset(UnetPreset::Paper, action_dim, global_cond_dim)
-    }
-
-    /// The `cpu-small` preset, [64, 128, 256].
-    pub fn cpu_small(action_dim: usize, global_cond_dim: usize) -> Self {
-        Self::preset(UnetPreset::CpuSmall, action_dim, global_cond_dim)
-    }
-
     /// FiLM input width: step embedding plus global condition.
     pub fn cond_dim(&self) -> usize {
-        self.step_embed_dim + self.global_cond_dim
+        self.architecture.step_embed_dim + self.global_cond_dim
     }
 
     /// Refuses configurations that cannot run, naming the field.
     pub fn validate(&self) -> Result<(), DiffusionError> {
+        let UnetArchitecture {
+            down_dims,
+            kernel_size,
+            n_groups,
+            step_embed_dim,
+        } = &self.architecture;
+        let (kernel_size, n_groups, step_embed_dim) = (*kernel_size, *n_groups, *step_embed_dim);
         if self.action_dim == 0 {
             return Err(DiffusionError::config("action_dim", "must be at least 1"));
         }
-        if self.down_dims.is_empty() {
+        if down_dims.is_empty() {
             return Err(DiffusionError::config(
                 "down_dims",
                 "must name at least one level",
             ));
         }
-        if let Some(&c) = self
-            .down_dims
+        if let Some(&c) = down_dims
             .iter()
-            .find(|&&c| self.n_groups == 0 || !c.is_multiple_of(self.n_groups))
+            .find(|&&c| n_groups == 0 || !c.is_multiple_of(n_groups))
         {
             return Err(DiffusionError::config(
                 "down_dims",
-                format!("width {c} is not divisible by n_groups = {}", self.n_groups),
+                format!("width {c} is not divisible by n_groups = {n_groups}"),
             ));
         }
-        if !self.down_dims[0].is_multiple_of(8) {
+        if !down_dims[0].is_multiple_of(8) {
             return Err(DiffusionError::config(
                 "down_dims",
                 format!(
                     "the first width {} must be divisible by 8 (the final block's groups)",
-                    self.down_dims[0]
+                    down_dims[0]
                 ),
             ));
         }
-        let factor = 1usize << (self.down_dims.len() - 1);
+        let factor = 1usize << (down_dims.len() - 1);
         if self.horizon == 0 || !self.horizon.is_multiple_of(factor) {
             return Err(DiffusionError::config(
                 "horizon",
                 format!(
                     "{} is not a positive multiple of 2^(levels-1) = {factor} for {} levels",
                     self.horizon,
-                    self.down_dims.len()
+                    down_dims.len()
                 ),
             ));
         }
-        if self.kernel_size.is_multiple_of(2) {
+        if kernel_size.is_multiple_of(2) {
             return Err(DiffusionError::config(
                 "kernel_size",
-                format!("{} must be odd (same-length padding)", self.kernel_size),
+                format!("{} must be odd (same-length padding)", kernel_size),
             ));
         }
-        if self.step_embed_dim < 4 || !self.step_embed_dim.is_multiple_of(2) {
+        if step_embed_dim < 4 || !step_embed_dim.is_multiple_of(2) {
             return Err(DiffusionError::config(
                 "step_embed_dim",
-                format!("{} must be even and at least 4", self.step_embed_dim),
+                format!("{} must be even and at least 4", step_embed_dim),
             ));
         }
         Ok(())
@@ -163,8 +151,7 @@ mod tests {
 
     #[test]
     fn refuses_horizon_not_divisible() {
-        let mut config = UnetConfig::cpu_small(2, 8);
-        config.horizon = 10;
+        let mut config = UnetArchitecture::cpu_small().config(2, 8, 10);
         let err = config.validate().unwrap_err().to_string();
         assert!(err.contains("horizon"), "{err}");
         config.horizon = 12;
@@ -173,10 +160,9 @@ mod tests {
 
     #[test]
     fn refuses_zero_action_dim_and_bad_groups() {
-        let config = UnetConfig::cpu_small(0, 8);
+        let config = UnetArchitecture::cpu_small().config(0, 8, 16);
         assert!(config.validate().unwrap_err().to_string().contains("action_dim"));
-        let mut config = UnetConfig::cpu_small(2, 8);
-        config.down_dims = vec![60, 128];
+        let config = UnetArchitecture::with_down_dims(vec![60, 128]).config(2, 8, 16);
         assert!(config.validate().unwrap_err().to_string().contains("down_dims"));
     }
 }

@@ -40,9 +40,6 @@ impl ConditionalUnet1D {
             rules: KEY_RULES,
             ignored: &[],
         };
-        load_pytorch_weights(self, source, keys).map_err(|e| DiffusionError::Checkpoint {
-            origin: e.origin,
-            reason: e.reason,
-        })
+        Ok(load_pytorch_weights(self, source, keys)?)
     }
 }

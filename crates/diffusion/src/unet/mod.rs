@@ -15,6 +15,6 @@ mod model;
 mod step_embedding;
 
 pub use blocks::{Conv1dBlock, FilmResidualBlock};
-pub use config::{UnetConfig, UnetPreset};
+pub use config::{UnetArchitecture, UnetConfig};
 pub use model::{ConditionalUnet1D, FilmCache, UnetParamCounts};
 pub use step_embedding::{StepEncoder, sinusoidal_embedding};

@@ -49,13 +49,6 @@ pub struct FilmCache {
     observation_parts: Vec<Tensor<2>>,
 }
 
-impl FilmCache {
-    /// The batch size the cache was prepared for.
-    pub fn batch_size(&self) -> usize {
-        self.observation_parts.first().map_or(0, |t| t.dims()[0])
-    }
-}
-
 /// Parameter counts per component, as `inspect unet` prints them.
 #[derive(Debug, Clone, Serialize)]
 pub struct UnetParamCounts {
@@ -71,10 +64,11 @@ impl ConditionalUnet1D {
     /// Builds the module; callers go through [`UnetConfig::init`], which validates first.
     pub(super) fn new(config: &UnetConfig, device: &Device) -> Self {
         let cond_dim = config.cond_dim();
-        let (k, g) = (config.kernel_size, config.n_groups);
+        let arch = &config.architecture;
+        let (k, g) = (arch.kernel_size, arch.n_groups);
         let block = |c_in, c_out| FilmResidualBlock::new(c_in, c_out, cond_dim, k, g, device);
         let mut all_dims = vec![config.action_dim];
-        all_dims.extend(&config.down_dims);
+        all_dims.extend(&arch.down_dims);
         let in_out: Vec<(usize, usize)> = all_dims.windows(2).map(|w| (w[0], w[1])).collect();
         let levels = in_out.len();
 
@@ -107,9 +101,9 @@ impl ConditionalUnet1D {
                     .init(device),
             })
             .collect();
-        let start = config.down_dims[0];
+        let start = arch.down_dims[0];
         Self {
-            diffusion_step_encoder: StepEncoder::new(config.step_embed_dim, device),
+            diffusion_step_encoder: StepEncoder::new(arch.step_embed_dim, device),
             down_modules,
             mid_modules,
             up_modules,
@@ -164,7 +158,7 @@ impl ConditionalUnet1D {
     /// Precomputes the observation half of every FiLM projection. global_cond (B, G).
     pub fn prepare_condition(&self, global_cond: Tensor<2>) -> FilmCache {
         let mish_global = mish(global_cond);
-        let e = self.config.step_embed_dim;
+        let e = self.config.architecture.step_embed_dim;
         let observation_parts = self
             .blocks()
             .map(|block| block.film_observation_part(mish_global.clone(), e))
@@ -252,7 +246,7 @@ mod tests {
     use burn::prelude::*;
     use burn::tensor::{DType, Distribution};
 
-    use crate::UnetConfig;
+    use crate::UnetArchitecture;
 
     struct ToF16;
     impl ModuleMapper for ToF16 {
@@ -268,8 +262,7 @@ mod tests {
     fn runs_in_f16_close_to_f32() {
         let device = Device::flex();
         device.seed(1);
-        let mut config = UnetConfig::cpu_small(3, 8);
-        config.down_dims = vec![16, 32];
+        let config = UnetArchitecture::with_down_dims(vec![16, 32]).config(3, 8, 16);
         let unet = config.init(&device).unwrap();
         let x = Tensor::<3>::random([2, 16, 3], Distribution::Normal(0.0, 1.0), &device);
         let t = Tensor::<1>::from_floats([3.0, 90.0], &device);

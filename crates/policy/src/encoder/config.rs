@@ -1,21 +1,12 @@
-//! Encoder configurations and presets (`paper`, `cpu-small`).
+//! Encoder configurations and their presets (`paper`, `cpu-small`), which whole-policy presets
+//! (`PolicyConfig::paper`, ...) compose.
 
 use serde::{Deserialize, Serialize};
-use sp_stereo::{Readout, StereoTransformerConfig};
+use sp_stereo::StereoTransformerConfig;
 use sp_vision::{NormKind, ResNet18Config};
 
 use super::DinoFeaturesConfig;
-use crate::PolicyError;
-
-/// Named sizes of the image encoders.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum EncoderPreset {
-    /// The paper: ResNet18 (64 base channels), FPN 256, P2 tokens, d 256, 8 heads, 2 layers.
-    Paper,
-    /// A CPU-sized encoder: 16 base channels, FPN 64, P3 tokens, d 64, 4 heads, 2 layers.
-    CpuSmall,
-}
+use crate::{PolicyError, Sides};
 
 /// Which observation encoder a policy uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -126,46 +117,43 @@ pub enum EncoderConfig {
 }
 
 impl EncoderConfig {
-    /// The encoder `variant` at size `preset` for `views` cameras of `image_size`. View 0 is the
-    /// external camera (DINOv2 features in the `paper` stereo preset); later views are wrist
-    /// cameras.
-    pub fn preset(
-        variant: EncoderVariant,
-        preset: EncoderPreset,
-        views: usize,
-        image_size: [usize; 2],
-    ) -> Self {
-        let images = ImageConfig::new(views, image_size);
-        let base_width = match preset {
-            EncoderPreset::Paper => 64,
-            EncoderPreset::CpuSmall => 16,
-        };
+    /// The paper's encoders (appendix A): ResNet18-GN (64 base channels); for `stereo`, FPN 256
+    /// at P2, the Stereo Transformer of [`StereoTransformerConfig::paper`] (RoPE only, as the
+    /// paper describes) and frozen DINOv2 ViT-S/14 features on view 0, the external camera
+    /// (later views are wrist cameras); for `rgb` / `multi-view`, Diffusion Policy's robomimic
+    /// encoder (32 keypoints, 64 features per camera).
+    pub fn paper(variant: EncoderVariant, images: ImageConfig) -> Self {
+        Self::sized(variant, images, &PAPER)
+    }
+
+    /// CPU-sized: 16 base channels; for `stereo`, FPN 64 at P3 and a Stereo Transformer of
+    /// d 64 with 4 heads. Without DINOv2 (whose own position embeddings tell the paper's
+    /// tokens where they are) the tokens get fixed sin-cos grid positions: RoPE on the
+    /// cross-attention alone leaves the CLS readout no way to locate what it reads.
+    pub fn cpu_small(variant: EncoderVariant, images: ImageConfig) -> Self {
+        Self::sized(variant, images, &CPU_SMALL)
+    }
+
+    fn sized(variant: EncoderVariant, images: ImageConfig, size: &EncoderSize) -> Self {
         let backbone = ResNet18Config {
             norm: NormKind::Group,
-            base_width,
+            base_width: size.base_width,
         };
         match variant {
             EncoderVariant::StateOnly => Self::StateOnly,
-            EncoderVariant::Stereo => {
-                let (fpn_width, token_level, dim, heads) = match preset {
-                    EncoderPreset::Paper => (256, TokenLevel::P2, 256, 8),
-                    EncoderPreset::CpuSmall => (64, TokenLevel::P3, 64, 4),
-                };
-                Self::Stereo(StereoEncoderConfig {
-                    images,
-                    backbone,
-                    fpn_width,
-                    token_level,
-                    transformer: StereoTransformerConfig {
-                        dim,
-                        heads,
-                        readout: Readout::Cls,
-                        absolute_positions: true,
-                        ..StereoTransformerConfig::paper(fpn_width)
-                    },
-                    dino: (preset == EncoderPreset::Paper).then(|| DinoFeaturesConfig::paper(vec![0])),
-                })
-            }
+            EncoderVariant::Stereo => Self::Stereo(StereoEncoderConfig {
+                images,
+                backbone,
+                fpn_width: size.fpn_width,
+                token_level: size.token_level,
+                transformer: StereoTransformerConfig {
+                    dim: size.token_dim,
+                    heads: size.heads,
+                    absolute_positions: !size.dino,
+                    ..StereoTransformerConfig::paper(size.fpn_width)
+                },
+                dino: size.dino.then(|| DinoFeaturesConfig::paper(vec![0])),
+            }),
             EncoderVariant::Rgb | EncoderVariant::MultiView => Self::Rgb(RgbEncoderConfig {
                 images,
                 backbone,
@@ -173,6 +161,16 @@ impl EncoderConfig {
                 feature_dim: 64,
                 right_as_camera: variant == EncoderVariant::MultiView,
             }),
+        }
+    }
+
+    /// The variant this config builds.
+    pub fn variant(&self) -> EncoderVariant {
+        match self {
+            Self::StateOnly => EncoderVariant::StateOnly,
+            Self::Stereo(_) => EncoderVariant::Stereo,
+            Self::Rgb(r) if r.right_as_camera => EncoderVariant::MultiView,
+            Self::Rgb(_) => EncoderVariant::Rgb,
         }
     }
 
@@ -185,13 +183,12 @@ impl EncoderConfig {
         }
     }
 
-    /// Whether every view must come with its right image (stereo pairs); monocular encoders
-    /// read the left image only.
-    pub fn needs_right_images(&self) -> bool {
+    /// Which images of each view the encoder reads: stereo pairs, or the left image alone.
+    pub fn sides(&self) -> Sides {
         match self {
-            Self::StateOnly => false,
-            Self::Stereo(_) => true,
-            Self::Rgb(c) => c.right_as_camera,
+            Self::Stereo(_) => Sides::Pair,
+            Self::Rgb(c) if c.right_as_camera => Sides::Pair,
+            Self::StateOnly | Self::Rgb(_) => Sides::Left,
         }
     }
 
@@ -220,10 +217,7 @@ impl EncoderConfig {
 
     /// Refuses configurations that cannot run, naming the field.
     pub fn validate(&self) -> Result<(), PolicyError> {
-        let bad = |field: &str, reason: String| PolicyError::Data {
-            field: field.to_string(),
-            reason,
-        };
+        let bad = |field: &str, reason: String| PolicyError::config(field, reason);
         if let Some(images) = self.images() {
             if images.views == 0 {
                 return Err(bad("encoder.images.views", "must be at least 1".into()));
@@ -255,11 +249,9 @@ impl EncoderConfig {
                         format!("must equal fpn_width {}", c.fpn_width),
                     ));
                 }
-                c.transformer
-                    .validate()
-                    .map_err(|e| bad("encoder.transformer", e))?;
+                c.transformer.validate()?;
                 if let Some(dino) = &c.dino {
-                    dino.vit.validate().map_err(|e| bad("encoder.dino.vit", e))?;
+                    dino.vit.validate()?;
                     if let Some(v) = dino.views.iter().find(|&&v| v >= c.images.views) {
                         return Err(bad(
                             "encoder.dino.views",
@@ -294,3 +286,31 @@ impl EncoderConfig {
         Ok(())
     }
 }
+
+/// The sizes that tell the encoder presets apart.
+struct EncoderSize {
+    base_width: usize,
+    fpn_width: usize,
+    token_level: TokenLevel,
+    token_dim: usize,
+    heads: usize,
+    dino: bool,
+}
+
+const PAPER: EncoderSize = EncoderSize {
+    base_width: 64,
+    fpn_width: 256,
+    token_level: TokenLevel::P2,
+    token_dim: 256,
+    heads: 8,
+    dino: true,
+};
+
+const CPU_SMALL: EncoderSize = EncoderSize {
+    base_width: 16,
+    fpn_width: 64,
+    token_level: TokenLevel::P3,
+    token_dim: 64,
+    heads: 4,
+    dino: false,
+};

@@ -4,19 +4,24 @@
 use burn::prelude::*;
 use rand::{Rng, RngCore};
 
-/// Crop offsets (row, col) of `n` samples: random with `rng`, centered without.
-pub fn crop_offsets(
-    n: usize,
-    size: [usize; 2],
-    crop: [usize; 2],
-    rng: Option<&mut (dyn RngCore + '_)>,
-) -> Vec<[usize; 2]> {
-    let range = [size[0] - crop[0], size[1] - crop[1]];
-    match rng {
-        Some(rng) => (0..n)
-            .map(|_| [rng.random_range(0..=range[0]), rng.random_range(0..=range[1])])
-            .collect(),
-        None => vec![[range[0] / 2, range[1] / 2]; n],
+/// Which crop an encoder takes of each image.
+pub enum Crop<'a> {
+    /// Train-time augmentation: offsets drawn from the RNG.
+    Random(&'a mut dyn RngCore),
+    /// Evaluation and deployment: the center crop.
+    Center,
+}
+
+impl Crop<'_> {
+    /// Crop offsets (row, col) of `n` samples of images of `size` cropped to `crop`.
+    pub fn offsets(&mut self, n: usize, size: [usize; 2], crop: [usize; 2]) -> Vec<[usize; 2]> {
+        let range = [size[0] - crop[0], size[1] - crop[1]];
+        match self {
+            Self::Random(rng) => (0..n)
+                .map(|_| [rng.random_range(0..=range[0]), rng.random_range(0..=range[1])])
+                .collect(),
+            Self::Center => vec![[range[0] / 2, range[1] / 2]; n],
+        }
     }
 }
 
@@ -55,7 +60,7 @@ mod tests {
     fn stereo_pair_shares_offsets_samples_differ() {
         let device = Device::flex();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-        let offsets = crop_offsets(8, [20, 20], [18, 18], Some(&mut rng));
+        let offsets = Crop::Random(&mut rng).offsets(8, [20, 20], [18, 18]);
         assert!(
             offsets.windows(2).any(|w| w[0] != w[1]),
             "samples should get different offsets"
@@ -79,6 +84,6 @@ mod tests {
         for (v, o) in first_col.iter().zip(&offsets) {
             assert_eq!(*v as usize, o[1]);
         }
-        assert_eq!(crop_offsets(3, [20, 20], [18, 18], None), vec![[1, 1]; 3]);
+        assert_eq!(Crop::Center.offsets(3, [20, 20], [18, 18]), vec![[1, 1]; 3]);
     }
 }

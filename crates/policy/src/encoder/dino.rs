@@ -49,7 +49,11 @@ pub struct DinoFeatures {
 
 impl DinoFeatures {
     /// `stride`: pixels per token of the grid the features go to.
-    pub fn new(config: &DinoFeaturesConfig, stride: usize, device: &Device) -> Result<Self, String> {
+    pub fn new(
+        config: &DinoFeaturesConfig,
+        stride: usize,
+        device: &Device,
+    ) -> Result<Self, sp_vision::VisionError> {
         let vit = config.vit.init(device)?.no_grad();
         Ok(Self {
             vit,

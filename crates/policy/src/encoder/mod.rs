@@ -8,23 +8,22 @@ mod rgb;
 mod stereo;
 
 pub use config::{
-    EncoderConfig, EncoderPreset, EncoderVariant, ImageConfig, RgbEncoderConfig, StereoEncoderConfig,
-    TokenLevel,
+    EncoderConfig, EncoderVariant, ImageConfig, RgbEncoderConfig, StereoEncoderConfig, TokenLevel,
 };
+pub use crop::Crop;
 pub use dino::{DinoFeatures, DinoFeaturesConfig};
 pub use rgb::{CameraEncoder, RgbEncoder};
 pub use stereo::{StereoEncoder, StereoViewEncoder};
 
 use burn::prelude::*;
-use rand::RngCore;
 
 use crate::{PolicyError, ViewFrames};
 
 /// Camera views -> per-step features.
 pub trait ObsEncoder {
-    /// views (V of (B, To, 3, H, W)) -> (B, To, F). With `rng`, train-time random crops; without,
-    /// center crops. Shapes are checked by the policy before this is called.
-    fn encode(&self, views: &[ViewFrames], rng: Option<&mut dyn RngCore>) -> Tensor<3>;
+    /// views (V of (B, To, 3, H, W)) -> (B, To, F), each image cropped as `crop` says. Shapes
+    /// are checked by the policy before this is called.
+    fn encode(&self, views: &[ViewFrames], crop: &mut Crop<'_>) -> Tensor<3>;
 }
 
 /// The encoder a configuration names (one factory for every variant).
@@ -47,10 +46,10 @@ impl ObsEncoderModule {
 }
 
 impl ObsEncoder for ObsEncoderModule {
-    fn encode(&self, views: &[ViewFrames], rng: Option<&mut dyn RngCore>) -> Tensor<3> {
+    fn encode(&self, views: &[ViewFrames], crop: &mut Crop<'_>) -> Tensor<3> {
         match self {
-            Self::Stereo(e) => e.encode(views, rng),
-            Self::Rgb(e) => e.encode(views, rng),
+            Self::Stereo(e) => e.encode(views, crop),
+            Self::Rgb(e) => e.encode(views, crop),
         }
     }
 }

@@ -5,10 +5,9 @@
 use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation::relu;
-use rand::RngCore;
 use sp_vision::{ResNet18, SpatialSoftmax};
 
-use super::crop::{crop_frames, crop_offsets};
+use super::crop::{Crop, crop_frames};
 use super::{ObsEncoder, RgbEncoderConfig};
 use crate::ViewFrames;
 
@@ -55,7 +54,7 @@ impl RgbEncoder {
 }
 
 impl ObsEncoder for RgbEncoder {
-    fn encode(&self, views: &[ViewFrames], mut rng: Option<&mut (dyn RngCore + '_)>) -> Tensor<3> {
+    fn encode(&self, views: &[ViewFrames], crop_mode: &mut Crop<'_>) -> Tensor<3> {
         let crop = self.config.images.crop_size;
         let mut images = Vec::new();
         for frames in views {
@@ -71,12 +70,7 @@ impl ObsEncoder for RgbEncoder {
                 let [b, to, _, h, w] = image.dims();
                 let n = b * to;
                 // Cameras are cropped independently, as in the reference.
-                let offsets = crop_offsets(
-                    n,
-                    [h, w],
-                    crop,
-                    rng.as_mut().map(|r| &mut **r as &mut dyn RngCore),
-                );
+                let offsets = crop_mode.offsets(n, [h, w], crop);
                 // (B, To, 3, H, W) -> (B*To, 3, h, w) -> (B*To, F) -> (B, To, F)
                 let z = net.forward(crop_frames(image, &offsets, crop));
                 z.reshape([b, to, self.config.feature_dim])

@@ -3,11 +3,10 @@
 //! Transformer, a 128-d vector per view.
 
 use burn::prelude::*;
-use rand::RngCore;
 use sp_stereo::StereoTransformer;
 use sp_vision::{Fpn, ResNet18};
 
-use super::crop::{crop_frames, crop_offsets};
+use super::crop::{Crop, crop_frames};
 use super::{DinoFeatures, ObsEncoder, StereoEncoderConfig};
 use crate::ViewFrames;
 
@@ -66,7 +65,7 @@ impl StereoEncoder {
 }
 
 impl ObsEncoder for StereoEncoder {
-    fn encode(&self, views: &[ViewFrames], mut rng: Option<&mut (dyn RngCore + '_)>) -> Tensor<3> {
+    fn encode(&self, views: &[ViewFrames], crop_mode: &mut Crop<'_>) -> Tensor<3> {
         let crop = self.config.images.crop_size;
         let level = self.config.token_level.index();
         let features = views
@@ -77,12 +76,7 @@ impl ObsEncoder for StereoEncoder {
                 let n = b * to;
                 let right = frames.right.clone().unwrap_or_else(|| frames.left.clone());
                 // One offset per sample, the same for its left and right image.
-                let offsets = crop_offsets(
-                    n,
-                    [h, w],
-                    crop,
-                    rng.as_mut().map(|r| &mut **r as &mut dyn RngCore),
-                );
+                let offsets = crop_mode.offsets(n, [h, w], crop);
                 // (B, To, 3, H, W) -> (B*To, 3, h, w)
                 let left = crop_frames(frames.left.clone(), &offsets, crop);
                 let right = crop_frames(right, &offsets, crop);

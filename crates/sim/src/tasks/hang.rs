@@ -23,7 +23,7 @@ use super::insert::YAW_90;
 use super::pick_script::{CARRY_Z, PickPhase, PickScript, PickTargets};
 use super::{Layout, Task, body_position, pick_start};
 use crate::pose::Pose;
-use crate::rig::{Vec3, norm, sub};
+use crate::vec3::{Vec3, norm, sub};
 use crate::{Data, SimError, StereoPair};
 
 /// Capsules that make up the ring.

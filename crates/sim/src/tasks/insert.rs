@@ -17,7 +17,7 @@ use rand_chacha::ChaCha8Rng;
 use super::pick_script::{CARRY_Z, PickPhase, PickScript, PickTargets};
 use super::{Layout, Task, body_position, pick_start, walls};
 use crate::pose::{MAX_OPENING, Mat3, Pose};
-use crate::rig::{Vec3, norm, sub};
+use crate::vec3::{Vec3, norm, sub};
 use crate::{Data, SimError, StereoPair};
 
 /// Clearance between the tile and each long wall of the slot (metres).

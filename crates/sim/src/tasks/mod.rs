@@ -18,7 +18,8 @@ pub use pick_place::PickPlace;
 pub use reach::Reach;
 
 use crate::pose::Pose;
-use crate::rig::{StereoPair, Vec3};
+use crate::rig::StereoPair;
+use crate::vec3::Vec3;
 use crate::{Data, SimError};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -57,6 +58,12 @@ impl TaskKind {
     }
 }
 
+impl std::fmt::Display for TaskKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// The objects a task adds to the scene, and where the gripper starts.
 #[derive(Debug, Clone)]
 pub struct Layout {
@@ -75,7 +82,23 @@ pub trait Task: Send {
     /// The expert's next absolute end-effector command, given the last command.
     fn expert(&mut self, data: &Data, last_command: &Pose) -> Pose;
     fn success(&self, data: &Data) -> bool;
+
+    /// Where a plan made before any feedback aims (`aim`: the gripper position that ends the
+    /// action chunk sampled from the episode's first observation), measured in the task's own
+    /// terms, by name. Empty (the default) for tasks judged by success alone.
+    fn aim_metrics(&self, _rig: &StereoPair, _aim: Vec3) -> AimMetrics {
+        AimMetrics::new()
+    }
+
+    /// What [`Task::aim_metrics`] measure, in a sentence for reports; None when it measures
+    /// nothing.
+    fn aim_metrics_doc(&self) -> Option<&'static str> {
+        None
+    }
 }
+
+/// A task's measures of an aim point, by name.
+pub type AimMetrics = std::collections::BTreeMap<&'static str, f64>;
 
 /// Id of a model object the scene is known to define (bodies and joints of the gripper and of
 /// the task's objects).
@@ -110,7 +133,7 @@ pub fn joint_position(data: &Data, name: &str) -> f64 {
 pub fn gripper_speed(data: &Data) -> f64 {
     let j = scene_id(data, MjtObjBase::mjOBJ_JOINT, "gripper_free");
     let at = data.model().jnt_dofadr()[j] as usize;
-    crate::rig::norm([data.qvel()[at], data.qvel()[at + 1], data.qvel()[at + 2]])
+    crate::vec3::norm([data.qvel()[at], data.qvel()[at + 1], data.qvel()[at + 2]])
 }
 
 /// Distance between the fingers (metres).
@@ -155,11 +178,11 @@ pub fn pick_start(rng: &mut ChaCha8Rng, rotation: crate::pose::Mat3) -> Pose {
 
 /// Moves `from` toward `to` by at most `max_step` metres.
 pub fn step_toward(from: Vec3, to: Vec3, max_step: f64) -> Vec3 {
-    let d = crate::rig::sub(to, from);
-    let n = crate::rig::norm(d);
+    let d = crate::vec3::sub(to, from);
+    let n = crate::vec3::norm(d);
     if n <= max_step {
         to
     } else {
-        crate::rig::add(from, crate::rig::scale(d, max_step / n))
+        crate::vec3::add(from, crate::vec3::scale(d, max_step / n))
     }
 }

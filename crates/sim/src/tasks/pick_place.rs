@@ -11,7 +11,7 @@ use rand_chacha::ChaCha8Rng;
 use super::pick_script::{CARRY_Z, PickPhase, PickScript, PickTargets};
 use super::{Layout, Task, body_position, pick_start, walls};
 use crate::pose::{IDENTITY, MAX_OPENING, Pose};
-use crate::rig::{Vec3, norm, sub};
+use crate::vec3::{Vec3, norm, sub};
 use crate::{Data, SimError, StereoPair};
 
 /// Inner half-width of the bin and the height of its walls (metres).

@@ -4,7 +4,7 @@
 
 use super::step_toward;
 use crate::pose::Pose;
-use crate::rig::{Vec3, norm, sub};
+use crate::vec3::{Vec3, norm, sub};
 
 /// Height the gripper carries objects at (metres; a hung ring's bottom then clears the tallest peg).
 pub(super) const CARRY_Z: f64 = 0.2;

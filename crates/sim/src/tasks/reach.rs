@@ -9,9 +9,9 @@
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::{HOME, Layout, Task, body_position, step_toward};
+use super::{AimMetrics, HOME, Layout, Task, body_position, step_toward};
 use crate::pose::{IDENTITY, MAX_OPENING, Pose};
-use crate::rig::{Vec3, add, dot, norm, scale, sub};
+use crate::vec3::{Vec3, add, dot, norm, scale, sub};
 use crate::{Data, SimError, StereoPair};
 
 #[derive(Debug, Clone)]
@@ -60,7 +60,7 @@ impl Task for Reach {
 
     fn sample(&mut self, rng: &mut ChaCha8Rng, rig: &StereoPair) -> Result<Layout, SimError> {
         let k = rig.intrinsics;
-        let rig_distance = crate::rig::norm(sub(crate::rig::WORKSPACE_CENTRE, rig.left.position));
+        let rig_distance = crate::vec3::norm(sub(crate::rig::WORKSPACE_CENTRE, rig.left.position));
         let near = rig_distance - self.depth_range;
         let far = rig_distance + self.depth_range;
         for _ in 0..1000 {
@@ -125,5 +125,20 @@ impl Task for Reach {
     fn success(&self, data: &Data) -> bool {
         norm(sub(body_position(data, "gripper"), self.target)) < self.radius
             && super::gripper_speed(data) < MAX_TOUCH_SPEED
+    }
+
+    /// The aim's error to the target along the left camera's optical axis (`depth`, positive
+    /// beyond the target) and across it (`lateral`), in target radii.
+    fn aim_metrics(&self, rig: &StereoPair, aim: Vec3) -> AimMetrics {
+        let d = sub(aim, self.target);
+        let along = dot(d, rig.left.forward());
+        let across = (dot(d, d) - along * along).max(0.0).sqrt();
+        AimMetrics::from([("depth", along / self.radius), ("lateral", across / self.radius)])
+    }
+
+    fn aim_metrics_doc(&self) -> Option<&'static str> {
+        Some(
+            "where the chunk sampled from the first observation ends, against the target: along the left camera's optical axis (depth) and across it (lateral), in target radii; a depth-blind policy spreads its depth errors over the task's depth interval (a median near 2 on the default rig) while its lateral errors stay small",
+        )
     }
 }

@@ -7,33 +7,78 @@
 //! (`sp_train::data_parallel`): forward and backward then overlap across the shards and are timed
 //! as one phase.
 //!
-//! Setup: UNet cpu-small, Ds 10, Da 10, To 2, T 16, AdamW lr 1e-4, random images in [-1, 1].
+//! Setup: the preset's encoder on the cpu-small UNet (as the PyTorch peer builds it; the
+//! paper's 255M-parameter UNet would time the optimizer, not the encoders), Ds 10, Da 10, To 2,
+//! T 16, AdamW lr 1e-4, random images in [-1, 1].
 
 use std::path::PathBuf;
 
 use anyhow::bail;
-
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
 use burn::tensor::Distribution;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::Value;
-use sp_diffusion::UnetPreset;
-use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant};
-use sp_policy::{ObsBatch, PolicyConfig, ViewFrames};
+use sp_diffusion::UnetArchitecture;
+use sp_policy::encoder::EncoderVariant;
+use sp_policy::{ObsBatch, PolicyConfig, PolicyPreset, ViewFrames};
 use sp_train::BatchSource;
 use sp_train::data_parallel::sharded_gradients;
 
-use crate::args::kebab_name;
-use crate::bench::{random_observation, run_peer, untrained_policy};
 use crate::device::DeviceChoice;
 use crate::memory::PeakRss;
+use crate::setup::{
+    STATE_DIM, TRAIN_ACTION_DIM as ACTION_DIM, policy_config, random_observation, serde_name,
+    untrained_policy,
+};
+use crate::{Peer, peer};
 
-/// Ds and Da of the benchmarked policies (the PyTorch peer uses the same).
-pub const STATE_DIM: usize = 10;
-pub const ACTION_DIM: usize = 10;
-const PHASES: [&str; 4] = ["forward", "backward", "optimizer", "step"];
+/// The policy whose step `bench train-step` and `train-parts` time: the preset's encoder of
+/// `variant` on the cpu-small UNet (see the module doc).
+pub fn bench_policy(
+    preset: PolicyPreset,
+    variant: EncoderVariant,
+    views: usize,
+    size: [usize; 2],
+) -> PolicyConfig {
+    PolicyConfig {
+        unet: UnetArchitecture::cpu_small(),
+        ..policy_config(preset, variant, views, size, ACTION_DIM)
+    }
+}
+
+/// A step's phases, as the rows name them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    Forward,
+    Backward,
+    /// Forward and backward together: data-parallel shards overlap them.
+    ForwardBackward,
+    Optimizer,
+    Step,
+}
+
+impl Phase {
+    fn name(self) -> &'static str {
+        match self {
+            Self::Forward => "forward",
+            Self::Backward => "backward",
+            Self::ForwardBackward => "forward + backward",
+            Self::Optimizer => "optimizer",
+            Self::Step => "step",
+        }
+    }
+
+    /// The peer's value of this phase for `variant`.
+    fn peer_ms(self, py: &Value, variant: &str) -> Option<f64> {
+        let phases = &py["phases_ms"][variant];
+        match self {
+            Self::ForwardBackward => Some(phases["forward"].as_f64()? + phases["backward"].as_f64()?),
+            phase => phases[phase.name()].as_f64(),
+        }
+    }
+}
 
 /// One fixed batch served as a dataset: `batch(indices)` picks its rows.
 struct FixedBatch {
@@ -73,24 +118,24 @@ struct Measured {
     peak_mib: Option<f64>,
 }
 
-fn measure(
-    variant: EncoderVariant,
-    preset: EncoderPreset,
-    batch: usize,
-    size: [usize; 2],
-    views: usize,
-    repeats: usize,
-    workers: usize,
-    device: &Device,
-) -> anyhow::Result<Measured> {
+fn measure(variant: EncoderVariant, setup: &TrainStepSetup, device: &Device) -> anyhow::Result<Measured> {
+    let TrainStepSetup {
+        preset,
+        batch,
+        size,
+        views,
+        repeats,
+        workers,
+        ..
+    } = *setup;
     let device = device.clone().autodiff();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let encoder = EncoderConfig::preset(variant, preset, views, size);
-    let config = PolicyConfig::new(encoder, STATE_DIM, ACTION_DIM, UnetPreset::CpuSmall);
+    let config = bench_policy(preset, variant, views, size);
+    let training = config.training.clone();
     let mut policy = untrained_policy(config, &device)?;
     let mut optimizer = AdamWConfig::new()
-        .with_epsilon(1e-8)
-        .with_weight_decay(1e-6)
+        .with_epsilon(training.epsilon as f32)
+        .with_weight_decay(training.weight_decay as f32)
         .init();
     let obs = random_observation(batch, views, STATE_DIM, size, &device);
     let actions = Tensor::<3>::random(
@@ -108,10 +153,10 @@ fn measure(
     let mut step = || -> anyhow::Result<[f64; 3]> {
         let start = std::time::Instant::now();
         let (forward, grads) = if workers > 1 {
-            let (_, grads) = sharded_gradients(&policy, &source, &all_rows, workers, 1, &mut rng)?;
+            let (_, grads) = sharded_gradients(&policy, &source, &all_rows, workers, &mut rng)?;
             (std::time::Duration::ZERO, grads)
         } else {
-            let loss = policy.loss(&source.obs, source.actions.clone(), 1, &mut rng)?;
+            let loss = policy.loss(&source.obs, source.actions.clone(), &mut rng)?;
             let _ = loss.clone().into_scalar::<f32>();
             let forward = start.elapsed();
             (forward, GradientsParams::from_grads(loss.backward(), &policy))
@@ -125,11 +170,7 @@ fn measure(
     };
     step()?; // warm-up, and the only place an error can surface
     let samples: Vec<[f64; 3]> = (0..repeats.max(1)).map(|_| step()).collect::<Result<_, _>>()?;
-    let median = |f: &dyn Fn(&[f64; 3]) -> f64| {
-        let mut v: Vec<f64> = samples.iter().map(f).collect();
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
+    let median = |f: &dyn Fn(&[f64; 3]) -> f64| crate::setup::median(samples.iter().map(f));
     Ok(Measured {
         params,
         ms: [
@@ -145,7 +186,7 @@ fn measure(
 /// What one `bench train-step` run measures, for every variant.
 #[derive(Debug, Clone, Copy, serde::Serialize)]
 pub struct TrainStepSetup {
-    pub preset: EncoderPreset,
+    pub preset: PolicyPreset,
     pub batch: usize,
     pub size: [usize; 2],
     pub views: usize,
@@ -154,10 +195,10 @@ pub struct TrainStepSetup {
     pub device: DeviceChoice,
 }
 
-pub fn bench_train_step(
+pub fn run(
     setup: TrainStepSetup,
     variants: &[EncoderVariant],
-    pytorch: Option<PathBuf>,
+    peer: Option<&Peer>,
     json_out: Option<PathBuf>,
 ) -> anyhow::Result<()> {
     let TrainStepSetup {
@@ -173,40 +214,37 @@ pub fn bench_train_step(
         bail!("--workers {workers} splits the batch over CPU cores; a GPU runs one worker (--workers 1)");
     }
     let device = choice.device()?;
-    let names: Vec<String> = variants.iter().map(kebab_name).collect();
+    let names: Vec<String> = variants.iter().map(serde_name).collect();
     // The peer runs first so that our rows print as they are measured.
-    let reference = match &pytorch {
-        Some(python) => {
-            let preset = kebab_name(&preset);
-            let (batch, repeats) = (batch.to_string(), repeats.to_string());
-            let (h, w) = (size[0].to_string(), size[1].to_string());
-            let views = views.to_string();
-            let args = [
-                "train",
-                "--variants",
+    let reference = match peer {
+        Some(peer) => {
+            let args = peer::args([
+                &"train",
+                &"--variants",
                 &names.join(","),
-                "--preset",
-                &preset,
-                "--batch-size",
+                &"--preset",
+                &serde_name(&preset),
+                &"--batch-size",
                 &batch,
-                "--image-size",
-                &h,
-                &w,
-                "--views",
+                &"--image-size",
+                &size[0],
+                &size[1],
+                &"--views",
                 &views,
-                "--repeats",
+                &"--repeats",
                 &repeats,
-                "--device",
-                choice.pytorch_device(),
-            ];
-            Some(run_peer(python, "policy_pytorch.py", &args)?)
+                &"--device",
+                &choice.pytorch_device(),
+            ]);
+            Some(peer.run(peer::POLICY_SCRIPT, &args)?)
         }
         None => None,
     };
     println!(
-        "training step, batch {batch}, {views} view(s) of {}x{} stereo pairs x To 2, encoder preset {preset:?}, UNet cpu-small, on {}, {workers} worker(s); median of {repeats}",
+        "training step, batch {batch}, {views} view(s) of {}x{} stereo pairs x To 2, encoder preset {}, UNet cpu-small, on {}, {workers} worker(s); median of {repeats}",
         size[0],
         size[1],
+        serde_name(&preset),
         choice.name()
     );
     match &reference {
@@ -220,28 +258,26 @@ pub fn bench_train_step(
     let mut summary = Vec::new();
     let mut ours = serde_json::Map::new();
     for (variant, name) in variants.iter().zip(&names) {
-        let m = measure(*variant, preset, batch, size, views, repeats, workers, &device)?;
+        let m = measure(*variant, &setup, &device)?;
         let mut phases = serde_json::Map::new();
-        for (phase, ms) in PHASES.iter().zip(m.ms) {
-            // Data-parallel shards overlap forward and backward: one "backward" row holds both.
-            let phase = match (workers > 1, *phase) {
-                (true, "forward") => continue,
-                (true, "backward") => "forward + backward",
-                (_, phase) => phase,
-            };
-            phases.insert(phase.to_string(), ms.into());
-            match reference.as_ref().and_then(|py| match phase {
-                "forward + backward" => Some(
-                    py["phases_ms"][name]["forward"].as_f64()?
-                        + py["phases_ms"][name]["backward"].as_f64()?,
-                ),
-                _ => py["phases_ms"][name][phase].as_f64(),
-            }) {
+        // Data-parallel shards overlap forward and backward: one row holds both.
+        let rows = if workers > 1 {
+            vec![(Phase::ForwardBackward, m.ms[1])]
+        } else {
+            vec![(Phase::Forward, m.ms[0]), (Phase::Backward, m.ms[1])]
+        };
+        for (phase, ms) in rows
+            .into_iter()
+            .chain([(Phase::Optimizer, m.ms[2]), (Phase::Step, m.ms[3])])
+        {
+            phases.insert(phase.name().to_string(), ms.into());
+            match reference.as_ref().and_then(|py| phase.peer_ms(py, name)) {
                 Some(theirs) => println!(
-                    "| {name} | {phase} | {ms:.0} | {theirs:.0} | {:.2} |",
+                    "| {name} | {} | {ms:.0} | {theirs:.0} | {:.2} |",
+                    phase.name(),
                     ms / theirs
                 ),
-                None => println!("| {name} | {phase} | {ms:.0} |"),
+                None => println!("| {name} | {} | {ms:.0} |", phase.name()),
             }
         }
         ours.insert(
@@ -283,7 +319,7 @@ pub fn bench_train_step(
     }
     if let Some(path) = json_out {
         let report = serde_json::json!({"setup": setup, "burn": ours, "pytorch": reference});
-        crate::bench::write_report(&path, &report)?;
+        crate::setup::write_report(&path, &report)?;
     }
     Ok(())
 }

@@ -8,43 +8,57 @@
 use std::path::PathBuf;
 
 use anyhow::bail;
-
-use crate::args::kebab_name;
-use crate::bench::{random_observation, run_peer, timed, untrained_policy};
-use crate::device::DeviceChoice;
 use burn::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::{Value, json};
-use sp_diffusion::{SchedulerConfig, UnetPreset, standard_normal};
-use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant};
-use sp_policy::{PolicyConfig, count_params};
+use sp_diffusion::{SchedulerConfig, standard_normal};
+use sp_policy::encoder::EncoderVariant;
+use sp_policy::{PolicyPreset, count_params};
 
-const STATE_DIM: usize = 10;
-const ACTION_DIM: usize = 7;
+use crate::device::DeviceChoice;
+use crate::setup::{
+    LATENCY_ACTION_DIM, STATE_DIM, policy_config, random_observation, serde_name as name, timed,
+    untrained_policy,
+};
+use crate::{Peer, peer};
+
+/// The paper's setup: an external and a wrist stereo view.
 const VIEWS: usize = 2;
+
+/// What one `bench latency` run measures.
+#[derive(Debug, Clone)]
+pub struct LatencySetup {
+    pub variants: Vec<EncoderVariant>,
+    pub preset: PolicyPreset,
+    pub size: [usize; 2],
+    pub repeats: usize,
+    /// End-to-end samplers to time.
+    pub samplers: Vec<SchedulerConfig>,
+    pub device: DeviceChoice,
+}
 
 /// One row of the table: (key as the PyTorch peer names it, label, median, p90).
 type Row = (String, String, f64, f64);
 
 fn measure(
     variant: EncoderVariant,
-    preset: EncoderPreset,
-    size: [usize; 2],
-    repeats: usize,
-    samplers: &[SchedulerConfig],
+    setup: &LatencySetup,
     device: &Device,
 ) -> anyhow::Result<(Vec<Row>, Value)> {
+    let LatencySetup {
+        preset,
+        size,
+        repeats,
+        ref samplers,
+        ..
+    } = *setup;
     let device = device.clone();
-    let encoder = EncoderConfig::preset(variant, preset, VIEWS, size);
-    let unet_preset = match preset {
-        EncoderPreset::Paper => UnetPreset::Paper,
-        EncoderPreset::CpuSmall => UnetPreset::CpuSmall,
-    };
-    let config = PolicyConfig::new(encoder, STATE_DIM, ACTION_DIM, unet_preset);
+    let config = policy_config(preset, variant, VIEWS, size, LATENCY_ACTION_DIM);
+    let horizon = config.horizon;
     let policy = untrained_policy(config, &device)?;
     let obs = random_observation(1, VIEWS, STATE_DIM, size, &device);
-    let name = kebab_name(&variant);
+    let name = name(&variant);
     let mut rows = Vec::new();
     let mut row = |key: &str, label: &str, (median, p90): (f64, f64)| {
         rows.push((format!("{name}/{key}"), format!("{name}: {label}"), median, p90));
@@ -59,7 +73,7 @@ fn measure(
     );
     let cache = policy.unet.prepare_condition(cond);
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let x = standard_normal([1, 16, ACTION_DIM], &device, &mut rng);
+    let x = standard_normal([1, horizon, LATENCY_ACTION_DIM], &device, &mut rng);
     let t = Tensor::<1>::from_floats([50.0], &device);
     row(
         "step",
@@ -93,29 +107,26 @@ fn measure(
     Ok((rows, serde_json::to_value(counts)?))
 }
 
-pub fn bench_latency(
-    variants: &[EncoderVariant],
-    preset: EncoderPreset,
-    size: [usize; 2],
-    repeats: usize,
-    samplers: &[SchedulerConfig],
-    pytorch: Option<PathBuf>,
-    json_out: Option<PathBuf>,
-    choice: DeviceChoice,
-) -> anyhow::Result<()> {
+pub fn run(setup: &LatencySetup, peer: Option<&Peer>, json_out: Option<PathBuf>) -> anyhow::Result<()> {
+    let LatencySetup {
+        ref variants,
+        preset,
+        size,
+        device: choice,
+        ..
+    } = *setup;
     let device = choice.device()?;
     println!(
-        "inference latency: batch 1, To 2, T 16, Da {ACTION_DIM}, {VIEWS} stereo views of {}x{}, preset {preset:?}; burn on {} ({} CPU threads available)",
+        "inference latency: batch 1, To 2, T 16, Da {LATENCY_ACTION_DIM}, {VIEWS} stereo views of {}x{}, preset {}; burn on {} ({} CPU threads available)",
         size[0],
         size[1],
+        name(&preset),
         choice.name(),
         std::thread::available_parallelism().map_or(1, |n| n.get())
     );
     // The peer runs first, so our rows print as they are measured, beside its numbers.
-    let reference = match &pytorch {
-        Some(python) => Some(run_pytorch(
-            python, variants, preset, size, repeats, samplers, choice,
-        )?),
+    let reference = match peer {
+        Some(peer) => Some(run_peer(peer, setup)?),
         None => None,
     };
     match &reference {
@@ -128,7 +139,7 @@ pub fn bench_latency(
     let mut rows = Vec::new();
     let mut params = serde_json::Map::new();
     for &variant in variants {
-        let (measured, counts) = measure(variant, preset, size, repeats, samplers, &device)?;
+        let (measured, counts) = measure(variant, setup, &device)?;
         for (key, label, median, p90) in &measured {
             match &reference {
                 Some(py) => {
@@ -142,7 +153,7 @@ pub fn bench_latency(
             }
         }
         rows.extend(measured);
-        params.insert(kebab_name(&variant), counts);
+        params.insert(name(&variant), counts);
     }
     if let Some(py) = &reference {
         println!(
@@ -157,42 +168,30 @@ pub fn bench_latency(
             .map(|(k, _, m, p)| (k.clone(), json!({"median_ms": m, "p90_ms": p})))
             .collect();
         let report = json!({"device": choice, "burn": ours, "params": params, "pytorch": reference});
-        crate::bench::write_report(&path, &report)?;
+        crate::setup::write_report(&path, &report)?;
     }
     Ok(())
 }
 
-fn run_pytorch(
-    python: &PathBuf,
-    variants: &[EncoderVariant],
-    preset: EncoderPreset,
-    size: [usize; 2],
-    repeats: usize,
-    samplers: &[SchedulerConfig],
-    device: DeviceChoice,
-) -> anyhow::Result<Value> {
-    let names: Vec<String> = variants.iter().map(kebab_name).collect();
-    if preset != EncoderPreset::Paper || size != [84, 84] {
+fn run_peer(peer: &Peer, setup: &LatencySetup) -> anyhow::Result<Value> {
+    if setup.preset != PolicyPreset::Paper || setup.size != [84, 84] {
         bail!("the PyTorch peer measures the paper setup only (--preset paper, 84x84 images)");
     }
-    let repeats = repeats.to_string();
+    let variants: Vec<String> = setup.variants.iter().map(name).collect();
     let rows: Vec<String> = ["encode".to_string(), "step".to_string()]
         .into_iter()
-        .chain(samplers.iter().map(SchedulerConfig::label))
+        .chain(setup.samplers.iter().map(SchedulerConfig::label))
         .collect();
-    run_peer(
-        python,
-        "policy_pytorch.py",
-        &[
-            "latency",
-            "--variants",
-            &names.join(","),
-            "--repeats",
-            &repeats,
-            "--rows",
-            &rows.join(","),
-            "--device",
-            device.pytorch_device(),
-        ],
-    )
+    let args = peer::args([
+        &"latency",
+        &"--variants",
+        &variants.join(","),
+        &"--repeats",
+        &setup.repeats,
+        &"--rows",
+        &rows.join(","),
+        &"--device",
+        &setup.device.pytorch_device(),
+    ]);
+    peer.run(peer::POLICY_SCRIPT, &args)
 }

@@ -7,16 +7,13 @@ use std::time::Instant;
 use burn::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use sp_diffusion::{SchedulerConfig, UnetPreset};
-use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant};
-use sp_policy::{DiffusionPolicy, PolicyConfig, StepInputs, ViewImages};
+use sp_diffusion::SchedulerConfig;
+use sp_policy::encoder::EncoderVariant;
+use sp_policy::{DiffusionPolicy, PolicyPreset, StepInputs, ViewImages};
 use sp_serve::{ObservationMapping, PolicyClient, ServerConfig};
 use sp_sim::scene::{EXTERNAL_VIEW, WRIST_VIEW};
 
-/// The value at quantile `q` of sorted `values` (nearest rank).
-fn quantile(sorted: &[f64], q: f64) -> f64 {
-    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
-}
+use crate::setup::{TRAIN_ACTION_DIM, policy_config, quantile, untrained_policy};
 
 /// A checkpoint, or an untrained cpu-small StereoPolicy-DP on one 64x64 view (latency does not
 /// depend on the weights' values).
@@ -24,16 +21,21 @@ fn policy(checkpoint: Option<&PathBuf>, device: &Device) -> anyhow::Result<(Diff
     if let Some(dir) = checkpoint {
         return Ok((DiffusionPolicy::load(dir, device)?, dir.display().to_string()));
     }
-    let encoder = EncoderConfig::preset(EncoderVariant::Stereo, EncoderPreset::CpuSmall, 1, [64, 64]);
-    let config = PolicyConfig::new(encoder, 10, 10, UnetPreset::CpuSmall);
-    let policy = crate::bench::untrained_policy(config, device)?;
+    let config = policy_config(
+        PolicyPreset::CpuSmall,
+        EncoderVariant::Stereo,
+        1,
+        [64, 64],
+        TRAIN_ACTION_DIM,
+    );
+    let policy = untrained_policy(config, device)?;
     Ok((
         policy,
         "untrained cpu-small StereoPolicy-DP, 1 view of 64x64".into(),
     ))
 }
 
-pub fn bench_serve(
+pub fn run(
     checkpoint: Option<PathBuf>,
     schedulers: &[SchedulerConfig],
     clients: &[usize],

@@ -16,20 +16,19 @@ use anyhow::bail;
 use burn::prelude::*;
 use burn::tensor::Distribution;
 use serde_json::Value;
-use sp_diffusion::UnetPreset;
-use sp_policy::PolicyConfig;
-use sp_policy::encoder::{EncoderConfig, EncoderPreset, EncoderVariant};
+use sp_policy::PolicyPreset;
+use sp_policy::encoder::{EncoderConfig, EncoderVariant};
 use sp_vision::Fpn;
 
-use crate::args::kebab_name;
-use crate::bench::run_peer;
-use crate::bench_train::{ACTION_DIM, STATE_DIM};
 use crate::device::DeviceChoice;
+use crate::setup::{TRAIN_ACTION_DIM as ACTION_DIM, serde_name};
+use crate::train_step::bench_policy;
+use crate::{Peer, peer};
 
 /// What one `bench train-parts` run measures.
 #[derive(Debug, Clone, Copy, serde::Serialize)]
 pub struct PartsSetup {
-    pub preset: EncoderPreset,
+    pub preset: PolicyPreset,
     pub batch: usize,
     pub size: [usize; 2],
     pub repeats: usize,
@@ -54,38 +53,33 @@ fn time_part(repeats: usize, loss: &dyn Fn() -> Tensor<1>) -> [f64; 2] {
     };
     run();
     let samples: Vec<[f64; 2]> = (0..repeats.max(1)).map(|_| run()).collect();
-    [0, 1].map(|phase| {
-        let mut v: Vec<f64> = samples.iter().map(|s| s[phase]).collect();
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    })
+    [0, 1].map(|phase| crate::setup::median(samples.iter().map(|s| s[phase])))
 }
 
 /// Times every part; (key, label, [forward, backward] ms) in step order.
 fn measure(setup: &PartsSetup) -> anyhow::Result<Vec<(&'static str, &'static str, [f64; 2])>> {
     let device = setup.device.device()?.autodiff();
     device.seed(0);
-    let encoder = EncoderConfig::preset(EncoderVariant::Stereo, setup.preset, 1, setup.size);
-    let policy = PolicyConfig::new(encoder.clone(), STATE_DIM, ACTION_DIM, UnetPreset::CpuSmall);
-    let EncoderConfig::Stereo(config) = encoder else {
-        bail!("the stereo preset {:?} is not a stereo encoder", setup.preset);
+    let policy = bench_policy(setup.preset, EncoderVariant::Stereo, 1, setup.size);
+    let EncoderConfig::Stereo(config) = policy.encoder.clone() else {
+        bail!(
+            "the stereo encoder of preset {} is not a stereo encoder",
+            serde_name(&setup.preset)
+        );
     };
     if config.dino.is_some() {
         bail!(
-            "train-parts times the CNN encoder; the {:?} preset adds DINOv2 features",
-            setup.preset
+            "train-parts times the CNN encoder; the {} preset adds DINOv2 features",
+            serde_name(&setup.preset)
         );
     }
     let pairs = setup.batch * policy.obs_steps;
     let [crop_h, crop_w] = config.images.crop_size;
     let backbone = config.backbone.init(&device);
     let fpn = Fpn::new(&config.backbone.stage_channels(), config.fpn_width, &device);
-    let transformer = config
-        .view_transformer(0)
-        .init(&device)
-        .map_err(anyhow::Error::msg)?;
+    let transformer = config.view_transformer(0).init(&device)?;
     let level = config.token_level.index();
-    let unet = policy.unet().init(&device)?;
+    let unet = policy.unet_config().init(&device)?;
 
     // Each part's inputs are the previous part's outputs on these shapes, cut from the graph.
     let crops = Tensor::<4>::random(
@@ -169,11 +163,7 @@ fn measure(setup: &PartsSetup) -> anyhow::Result<Vec<(&'static str, &'static str
         .collect())
 }
 
-pub fn bench_train_parts(
-    setup: PartsSetup,
-    pytorch: Option<PathBuf>,
-    json_out: Option<PathBuf>,
-) -> anyhow::Result<()> {
+pub fn run(setup: PartsSetup, peer: Option<&Peer>, json_out: Option<PathBuf>) -> anyhow::Result<()> {
     let PartsSetup {
         preset,
         batch,
@@ -182,37 +172,35 @@ pub fn bench_train_parts(
         threads,
         device,
     } = setup;
-    let reference = match &pytorch {
-        Some(python) => {
-            let preset = kebab_name(&preset);
-            let (batch, repeats, threads) = (batch.to_string(), repeats.to_string(), threads.to_string());
-            let (h, w) = (size[0].to_string(), size[1].to_string());
-            let args = [
-                "parts",
-                "--preset",
-                &preset,
-                "--batch-size",
+    let reference = match peer {
+        Some(peer) => {
+            let args = peer::args([
+                &"parts",
+                &"--preset",
+                &serde_name(&preset),
+                &"--batch-size",
                 &batch,
-                "--image-size",
-                &h,
-                &w,
-                "--repeats",
+                &"--image-size",
+                &size[0],
+                &size[1],
+                &"--repeats",
                 &repeats,
-                "--threads",
+                &"--threads",
                 &threads,
-                "--device",
-                device.pytorch_device(),
-            ];
-            Some(run_peer(python, "policy_pytorch.py", &args)?)
+                &"--device",
+                &device.pytorch_device(),
+            ]);
+            Some(peer.run(peer::POLICY_SCRIPT, &args)?)
         }
         None => None,
     };
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
     let rows = pool.install(|| measure(&setup))?;
     println!(
-        "StereoPolicy-DP training step by part: batch {batch} x To 2 stereo pairs of {}x{}, encoder preset {preset:?}, UNet cpu-small, on {}, {threads} thread(s); median of {repeats}",
+        "StereoPolicy-DP training step by part: batch {batch} x To 2 stereo pairs of {}x{}, encoder preset {}, UNet cpu-small, on {}, {threads} thread(s); median of {repeats}",
         size[0],
         size[1],
+        serde_name(&preset),
         device.name()
     );
     let theirs = |key: &str, phase: &str| -> Option<f64> {
@@ -231,17 +219,14 @@ pub fn bench_train_parts(
     let mut total = [0.0f64; 2];
     let mut total_theirs = Some([0.0f64; 2]);
     for (key, label, [forward, backward]) in &rows {
-        for (phase, ms) in [
-            ("forward", *forward),
-            ("backward", *backward),
-            ("forward + backward", forward + backward),
+        let both = theirs(key, "forward")
+            .zip(theirs(key, "backward"))
+            .map(|(f, b)| f + b);
+        for (phase, ms, peer) in [
+            ("forward", *forward, theirs(key, "forward")),
+            ("backward", *backward, theirs(key, "backward")),
+            ("forward + backward", forward + backward, both),
         ] {
-            let peer = match phase {
-                "forward + backward" => theirs(key, "forward")
-                    .zip(theirs(key, "backward"))
-                    .map(|(f, b)| f + b),
-                phase => theirs(key, phase),
-            };
             match peer {
                 Some(t) => println!("| {label} | {phase} | {ms:.1} | {t:.1} | {:.2} |", ms / t),
                 None => println!("| {label} | {phase} | {ms:.1} |"),
@@ -272,7 +257,7 @@ pub fn bench_train_parts(
             })
             .collect();
         let report = serde_json::json!({"setup": setup, "burn": ours, "pytorch": reference});
-        crate::bench::write_report(&path, &report)?;
+        crate::setup::write_report(&path, &report)?;
     }
     Ok(())
 }

@@ -17,12 +17,7 @@ fn rate(seconds: f64, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Resu
     Ok(calls as f64 / start.elapsed().as_secs_f64())
 }
 
-pub fn bench_sim(
-    tasks: &[TaskKind],
-    image_size: [usize; 2],
-    wrist: bool,
-    seconds: f64,
-) -> anyhow::Result<()> {
+pub fn run(tasks: &[TaskKind], image_size: [usize; 2], wrist: bool, seconds: f64) -> anyhow::Result<()> {
     let env_config = |task: TaskKind| EnvConfig {
         rig: RigConfig {
             image_size,

@@ -1,0 +1,115 @@
+//! What every policy bench shares: the benchmarked dimensions, untrained policies of a preset,
+//! random observations, and medians of repeated timings.
+
+use std::time::Instant;
+
+use burn::prelude::*;
+use burn::tensor::Distribution;
+use sp_policy::encoder::EncoderVariant;
+use sp_policy::{
+    DataShape, DiffusionPolicy, LinearNormalizer, ObsBatch, PolicyConfig, PolicyPreset, ViewFrames,
+};
+
+/// Ds of every benchmarked policy (the PyTorch peer uses the same).
+pub const STATE_DIM: usize = 10;
+/// Da of the training benches (the PyTorch peer uses the same).
+pub const TRAIN_ACTION_DIM: usize = 10;
+/// Da of the latency bench: the paper's setup (table 4).
+pub const LATENCY_ACTION_DIM: usize = 7;
+
+/// The preset's policy of `variant` for `views` stereo views of `size`, Ds [`STATE_DIM`].
+pub fn policy_config(
+    preset: PolicyPreset,
+    variant: EncoderVariant,
+    views: usize,
+    size: [usize; 2],
+    action_dim: usize,
+) -> PolicyConfig {
+    let shape = DataShape {
+        views,
+        image_size: size,
+        state_dim: STATE_DIM,
+        action_dim,
+    };
+    PolicyConfig::preset(preset, variant, shape)
+}
+
+/// A freshly initialised policy for `config` with identity normalizers (benches feed it data
+/// already in [-1, 1]).
+pub fn untrained_policy(config: PolicyConfig, device: &Device) -> anyhow::Result<DiffusionPolicy> {
+    let (ds, da) = (config.state_dim, config.action_dim);
+    Ok(DiffusionPolicy::new(
+        config,
+        LinearNormalizer::identity(ds),
+        LinearNormalizer::identity(da),
+        device,
+    )?)
+}
+
+/// Random observations: `views` stereo pairs (B, To 2, 3, H, W) in [-1, 1] and states
+/// (B, To 2, Ds), the input every bench feeds the policy.
+pub fn random_observation(
+    batch: usize,
+    views: usize,
+    state_dim: usize,
+    size: [usize; 2],
+    device: &Device,
+) -> ObsBatch {
+    let image = || {
+        Tensor::<5>::random(
+            [batch, 2, 3, size[0], size[1]],
+            Distribution::Uniform(-1.0, 1.0),
+            device,
+        )
+    };
+    ObsBatch {
+        views: (0..views)
+            .map(|_| ViewFrames {
+                left: image(),
+                right: Some(image()),
+            })
+            .collect(),
+        state: Tensor::random([batch, 2, state_dim], Distribution::Uniform(-1.0, 1.0), device),
+    }
+}
+
+/// The value at quantile `q` of sorted `values` (nearest rank).
+pub fn quantile(sorted: &[f64], q: f64) -> f64 {
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}
+
+/// (median, p90) wall time in milliseconds of `repeats` calls after one warm-up.
+pub fn timed(repeats: usize, mut f: impl FnMut()) -> (f64, f64) {
+    f();
+    let mut times: Vec<f64> = (0..repeats.max(1))
+        .map(|_| {
+            let start = Instant::now();
+            f();
+            start.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    times.sort_by(f64::total_cmp);
+    (quantile(&times, 0.5), quantile(&times, 0.9))
+}
+
+/// The median of `values` (upper median for even counts).
+pub fn median(values: impl IntoIterator<Item = f64>) -> f64 {
+    let mut v: Vec<f64> = values.into_iter().collect();
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+}
+
+/// Writes a bench report as pretty JSON to `path`.
+pub fn write_report(path: &std::path::Path, report: &serde_json::Value) -> anyhow::Result<()> {
+    use anyhow::Context;
+    std::fs::write(path, serde_json::to_string_pretty(report)?)
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+/// The serde (command-line) name of a unit variant: `multi-view`, `cpu-small`.
+pub fn serde_name(value: &impl serde::Serialize) -> String {
+    serde_json::to_value(value)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_string))
+        .unwrap_or_default()
+}

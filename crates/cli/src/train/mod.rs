@@ -1,0 +1,225 @@
+//! `stereopolicy train`: a diffusion policy on a recorded dataset, one code path for every
+//! encoder variant, from a recipe (preset, then `--config` file, then flags; [`crate::recipe`]).
+//! Writes the resolved recipe first (a killed run resumes from it), then the EMA policy as a
+//! checkpoint, metrics as JSONL and the loss curve as PNG.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use burn::prelude::*;
+use indicatif::ProgressBar;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use sp_data::LeRobotDataset;
+use sp_data::sampler::split_episodes;
+use sp_diffusion::PredictionType;
+use sp_policy::encoder::EncoderVariant;
+use sp_policy::{DiffusionPolicy, PolicyPreset};
+use sp_train::{BatchSource, Checkpointing, CosineWithWarmup, DatasetSource, FitConfig, FitHooks, fit};
+
+use crate::args::{SceneArgs, kebab};
+use crate::periodic_eval::PeriodicEval;
+use crate::recipe::{self, Given};
+
+#[cfg(test)]
+mod tests;
+mod train_recipe;
+
+pub use train_recipe::{TrainRecipe, resolve};
+
+#[derive(clap::Args, Debug, Clone, Serialize)]
+pub struct TrainArgs {
+    /// A recipe file (TOML, the fields of the `recipe.toml` every run writes); flags given here
+    /// override its values. With `--resume` and no `--config`, `<out>/recipe.toml`.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// A LeRobot v3 dataset (as `collect` writes) [recipe: dataset].
+    #[arg(long)]
+    pub dataset: Option<PathBuf>,
+    /// Observation encoder [default: the recipe's, else stereo].
+    #[arg(long, value_parser = kebab::<EncoderVariant>)]
+    pub variant: Option<EncoderVariant>,
+    /// Whole-policy preset: encoder, UNet, scheduler and training recipe [default: the
+    /// recipe's, else cpu-small].
+    #[arg(long, value_parser = kebab::<PolicyPreset>)]
+    pub preset: Option<PolicyPreset>,
+    /// Optimiser steps [default: the preset's; recipe: policy.training.steps].
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// [default: the preset's; recipe: policy.training.batch_size]
+    #[arg(long)]
+    pub batch_size: Option<usize>,
+    /// Peak learning rate [default: the preset's; recipe: policy.training.lr].
+    #[arg(long)]
+    pub lr: Option<f64>,
+    /// [default: the preset's; recipe: policy.training.warmup_steps]
+    #[arg(long)]
+    pub warmup_steps: Option<usize>,
+    /// What the UNet is trained to predict: `sample` (the clean action chunk) or `epsilon` (the
+    /// added noise, Diffusion Policy's default) [default: the preset's; recipe:
+    /// policy.scheduler.prediction_type].
+    #[arg(long, value_parser = kebab::<PredictionType>)]
+    pub prediction: Option<PredictionType>,
+    /// [default: 0; recipe: run.seed]
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Threads sharing each step's batch (data parallelism; Flex alone keeps about one core
+    /// busy). The random streams depend on it; the recipe records the number used [default:
+    /// this machine's cores, with at least 4 samples each; recipe: run.workers].
+    #[arg(long)]
+    pub workers: Option<usize>,
+    /// Output folder: recipe.toml, checkpoint/ (EMA policy), state/ (resumable),
+    /// metrics.jsonl, loss.png.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Steps between resumable checkpoints of the whole training state [default: 100; recipe:
+    /// run.checkpoint_every].
+    #[arg(long)]
+    pub checkpoint_every: Option<usize>,
+    /// Continue the run in `--out` from its last checkpoint (same step, LR, RNG, optimizer).
+    #[arg(long)]
+    pub resume: bool,
+    /// Closed-loop evaluation of the EMA policy every N steps, on the benchmark scene of the
+    /// recipe (its task must be the dataset's), on the held-out seeds `eval` uses; rows go to
+    /// evals.jsonl and the curve to evals.png. 0: never [default: 0; recipe: run.eval_every].
+    #[arg(long)]
+    pub eval_every: Option<usize>,
+    /// Episodes of each periodic evaluation [default: 20; recipe: run.eval_episodes].
+    #[arg(long)]
+    pub eval_episodes: Option<usize>,
+    /// The scene of periodic evaluations [recipe: scene].
+    #[command(flatten)]
+    pub scene: SceneArgs,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct TrainOutcome {
+    pub checkpoint: PathBuf,
+    pub variant: EncoderVariant,
+    pub steps: usize,
+    pub final_loss: f32,
+    pub validation_loss: f32,
+    pub wall_secs: f64,
+    pub samples_per_sec: f64,
+    #[serde(skip)]
+    pub losses: Vec<f32>,
+}
+
+/// Mean denoising loss of `policy` over `batches` fixed batches of `source`.
+fn mean_loss(
+    policy: &DiffusionPolicy,
+    source: &dyn BatchSource,
+    batches: usize,
+    batch_size: usize,
+    device: &Device,
+) -> anyhow::Result<f32> {
+    let mut rng = ChaCha8Rng::seed_from_u64(12345);
+    let mut total = 0.0;
+    for _ in 0..batches {
+        let (obs, actions) = source.sample_batch(batch_size, &mut rng, device);
+        total += policy.loss(&obs, actions, &mut rng)?.into_scalar::<f32>();
+    }
+    Ok(total / batches.max(1) as f32)
+}
+
+/// Trains the policy of `recipe` on `dataset` into `out` (`resume`: from its last checkpoint).
+pub fn train(
+    recipe: &TrainRecipe,
+    dataset: &LeRobotDataset,
+    out: &Path,
+    resume: bool,
+) -> anyhow::Result<TrainOutcome> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    recipe::write(out, recipe, "train")?;
+    let config = &recipe.policy;
+    let views = dataset.stereo_views();
+    let (train_eps, val_eps) = split_episodes(dataset.episodes.len(), 0.1);
+    let source = |eps: &[usize]| {
+        DatasetSource::new(
+            dataset,
+            eps,
+            &views,
+            config.horizon,
+            config.obs_steps,
+            config.action_steps,
+        )
+    };
+    let (train_source, val_source) = (source(&train_eps)?, source(&val_eps)?);
+    let (state_norm, action_norm) = train_source.normalizers()?;
+    let device = Device::flex().autodiff();
+    device.seed(recipe.run.seed);
+    let policy = DiffusionPolicy::new(config.clone(), state_norm, action_norm, &device)?;
+    let fit_config = FitConfig {
+        seed: recipe.run.seed,
+        workers: recipe.workers(),
+        stop_at: None,
+    };
+    let training = &config.training;
+    let bar = ProgressBar::new(training.steps as u64);
+    bar.set_message(format!("train {}", crate::args::kebab_name(&config.variant())));
+    let checkpoints = Checkpointing {
+        dir: out.to_path_buf(),
+        every: recipe.run.checkpoint_every,
+        resume,
+    };
+    let mut periodic = match recipe.run.eval_every {
+        0 => None,
+        _ => Some(PeriodicEval::new(
+            dataset,
+            &recipe.scene,
+            recipe.run.eval_episodes,
+            out,
+            &bar,
+        )?),
+    };
+    let hooks = FitHooks {
+        progress: Some(&bar),
+        checkpoints: Some(&checkpoints),
+        periodic: periodic.as_mut().map(|p| p.hook(recipe.run.eval_every)),
+    };
+    let (_, ema, report) = fit(policy, &train_source, &fit_config, hooks)?;
+    bar.finish();
+    let val = if val_source.is_empty() {
+        &train_source as &dyn BatchSource
+    } else {
+        &val_source
+    };
+    let validation_loss = mean_loss(ema.model(), val, 4, training.batch_size, &Device::flex())?;
+    let checkpoint = out.join("checkpoint");
+    ema.model().save(&checkpoint)?;
+    write_metrics(
+        &out.join("metrics.jsonl"),
+        &report.losses,
+        &CosineWithWarmup::from(training),
+    )?;
+    let plot = crate::plot::png_log_curves(&[(&report.losses, [30, 90, 200])], [240, 400]);
+    plot.write_png(&out.join("loss.png"))?;
+    let tail = &report.losses[report.losses.len().saturating_sub(50)..];
+    Ok(TrainOutcome {
+        checkpoint,
+        variant: config.variant(),
+        steps: training.steps,
+        final_loss: tail.iter().sum::<f32>() / tail.len().max(1) as f32,
+        validation_loss,
+        wall_secs: report.wall_secs,
+        samples_per_sec: report.samples_per_sec,
+        losses: report.losses,
+    })
+}
+
+/// One JSON object per step: step, loss, learning rate.
+fn write_metrics(path: &Path, losses: &[f32], schedule: &CosineWithWarmup) -> anyhow::Result<()> {
+    let rows = losses
+        .iter()
+        .enumerate()
+        .map(|(step, loss)| serde_json::json!({"step": step, "loss": loss, "lr": schedule.lr(step)}));
+    crate::jsonl::write_atomically(path, rows)
+}
+
+pub fn run(args: TrainArgs, given: &Given) -> anyhow::Result<()> {
+    let (recipe, dataset) = resolve(&args, given)?;
+    let outcome = train(&recipe, &dataset, &args.out, args.resume)?;
+    println!("{}", serde_json::to_string_pretty(&outcome)?);
+    Ok(())
+}

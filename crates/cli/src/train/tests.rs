@@ -1,0 +1,210 @@
+//! Recipes of `train`: the preset builds what it names, a recipe file and the flags override it
+//! in that order, a run's `recipe.toml` reproduces it, and bad recipes are refused by name.
+
+use std::path::{Path, PathBuf};
+
+use burn::module::Module;
+use clap::{CommandFactory, FromArgMatches};
+use sp_data::lerobot::Side;
+use sp_data::lerobot::keys::image_key;
+use sp_data::{CameraSpec, DatasetSpec, Episode, Frame, Image, LeRobotWriter};
+use sp_diffusion::{PredictionType, UnetArchitecture};
+use sp_policy::PolicyPreset;
+
+use super::{TrainArgs, TrainRecipe, resolve};
+use crate::recipe::Given;
+
+/// A fresh scratch folder for one test.
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("sp-train-recipe-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// A one-view stereo dataset of 36x36 images with Ds `state_dim` and Da 10.
+fn dataset(dir: &Path, state_dim: usize) -> PathBuf {
+    let size = [36, 36];
+    let camera = |side| CameraSpec {
+        key: image_key("front", side),
+        size,
+        calibration: None,
+    };
+    let names = |n: usize, p: &str| (0..n).map(|i| format!("{p}{i}")).collect();
+    let spec = DatasetSpec {
+        fps: 10,
+        robot_type: "test".into(),
+        cameras: vec![camera(Side::Left), camera(Side::Right)],
+        depth_cameras: Vec::new(),
+        state_names: names(state_dim, "s"),
+        action_names: names(10, "a"),
+    };
+    let image = Image {
+        width: size[1],
+        height: size[0],
+        rgb: vec![128; size[0] * size[1] * 3],
+    };
+    let frames = (0..4)
+        .map(|t| Frame {
+            images: vec![image.clone(), image.clone()],
+            depths: Vec::new(),
+            state: vec![t as f32; state_dim],
+            action: vec![t as f32; 10],
+            timestamp: t as f32 / 10.0,
+        })
+        .collect();
+    let root = dir.join("data");
+    let mut writer = LeRobotWriter::create(&root, spec).unwrap();
+    writer
+        .add_episode(&Episode {
+            task: "test".into(),
+            frames,
+        })
+        .unwrap();
+    writer.finish().unwrap()
+}
+
+/// `train <flags>` as the command line gives it: the arguments and which were given.
+fn parse(flags: &[&str]) -> (TrainArgs, Given) {
+    let argv = std::iter::once("stereopolicy")
+        .chain(std::iter::once("train"))
+        .chain(flags.iter().copied());
+    let matches = crate::Cli::command().try_get_matches_from(argv).unwrap();
+    let given = Given::from_matches(matches.subcommand().unwrap().1);
+    match crate::Cli::from_arg_matches(&matches).unwrap().command {
+        crate::Command::Train(args) => (args, given),
+        _ => unreachable!("parsed a train command"),
+    }
+}
+
+fn resolved(flags: &[&str]) -> anyhow::Result<TrainRecipe> {
+    let (args, given) = parse(flags);
+    resolve(&args, &given).map(|(recipe, _)| recipe)
+}
+
+#[test]
+fn train_preset_paper_builds_the_255m_parameter_unet() {
+    let dir = scratch("paper");
+    // Ds 9, Da 10, one view of 128-d features: G = 2 x (128 + 9) = 274, the reference setting.
+    let data = dataset(&dir, 9);
+    let recipe = resolved(&[
+        "--preset",
+        "paper",
+        "--dataset",
+        data.to_str().unwrap(),
+        "--out",
+        "x",
+    ])
+    .unwrap();
+    assert_eq!(recipe.policy.unet, UnetArchitecture::paper());
+    assert_eq!(recipe.policy.global_cond_dim(), 274);
+    let unet = recipe
+        .policy
+        .unet_config()
+        .init(&burn::prelude::Device::flex())
+        .unwrap();
+    assert_eq!(unet.num_params(), 255_612_042);
+    assert_eq!(recipe.policy.training.lr, 1e-4);
+    assert_eq!(recipe.policy.scheduler.prediction_type, PredictionType::Epsilon);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn flags_override_the_recipe_file_which_overrides_the_preset() {
+    let dir = scratch("order");
+    let data = dataset(&dir, 10);
+    let file = dir.join("recipe.toml");
+    let text = format!(
+        "dataset = {:?}\n[run]\nseed = 7\n[policy.training]\nsteps = 30\nlr = 0.002\n[scene]\nbaseline_m = 0.1\n",
+        data.display().to_string()
+    );
+    std::fs::write(&file, text).unwrap();
+    let config = file.to_str().unwrap();
+    let recipe = resolved(&["--config", config, "--lr", "0.005", "--out", "x"]).unwrap();
+    let preset = sp_policy::TrainingConfig::cpu_small();
+    assert_eq!(recipe.preset, PolicyPreset::CpuSmall);
+    assert_eq!(recipe.policy.training.steps, 30, "the file's");
+    assert_eq!(recipe.policy.training.lr, 0.005, "the flag's");
+    assert_eq!(
+        recipe.policy.training.batch_size, preset.batch_size,
+        "the preset's"
+    );
+    assert_eq!(recipe.run.seed, 7);
+    assert_eq!(
+        recipe.scene.baseline_m, 0.1,
+        "a scene flag left at its default keeps the file's"
+    );
+    let recipe = resolved(&["--config", config, "--baseline-m", "0.04", "--out", "x"]).unwrap();
+    assert_eq!(
+        recipe.scene.baseline_m, 0.04,
+        "a scene flag given overrides the file"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_written_recipe_resolves_to_itself_and_refuses_other_data() {
+    let dir = scratch("roundtrip");
+    let data = dataset(&dir, 10);
+    let data_arg = data.to_str().unwrap();
+    let first = resolved(&[
+        "--dataset",
+        data_arg,
+        "--variant",
+        "rgb",
+        "--steps",
+        "12",
+        "--out",
+        "x",
+    ])
+    .unwrap();
+    let written = crate::recipe::write(&dir, &first, "train").unwrap();
+    let again = resolved(&["--config", written.to_str().unwrap(), "--out", "y"]).unwrap();
+    assert_eq!(again, first);
+    // --resume without --config continues from the run folder's own recipe.
+    let resumed = resolved(&["--resume", "--out", dir.to_str().unwrap()]).unwrap();
+    assert_eq!(resumed, first);
+
+    // Other data under the same path: the recorded fingerprint no longer matches.
+    let frames = data.join("meta/info.json");
+    let info = std::fs::read_to_string(&frames).unwrap();
+    std::fs::write(&frames, info.replace("\"fps\": 10", "\"fps\": 10 ")).unwrap();
+    let err = resolved(&["--config", written.to_str().unwrap(), "--out", "y"])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("fingerprint") && err.contains("recipe.toml"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_recipes_are_refused_naming_the_file_and_key() {
+    let dir = scratch("bad");
+    let data = dataset(&dir, 10);
+    let file = dir.join("typo.toml");
+    let dataset_line = format!("dataset = {:?}\n", data.display().to_string());
+    let refuse = |body: &str| {
+        std::fs::write(&file, format!("{dataset_line}{body}")).unwrap();
+        format!(
+            "{:#}",
+            resolved(&["--config", file.to_str().unwrap(), "--out", "x"]).unwrap_err()
+        )
+    };
+    let err = refuse("[policy.training]\nstpes = 3\n");
+    assert!(
+        err.contains("typo.toml") && err.contains("unknown key `policy.training.stpes`"),
+        "{err}"
+    );
+    let err = refuse("[policy.training]\nbatch_size = 0\n");
+    assert!(
+        err.contains("invalid config") && err.contains("training.batch_size"),
+        "{err}"
+    );
+    let err = refuse("[policy.encoder.images]\nviews = 2\n");
+    assert!(err.contains("invalid config") && err.contains("views"), "{err}");
+    let err = refuse("preset = \"huge\"\n");
+    assert!(err.contains("preset") && err.contains("cpu-small"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
