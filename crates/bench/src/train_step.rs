@@ -119,18 +119,10 @@ struct Measured {
 }
 
 fn measure(variant: EncoderVariant, setup: &TrainStepSetup, device: &Device) -> anyhow::Result<Measured> {
-    let TrainStepSetup {
-        preset,
-        batch,
-        size,
-        views,
-        repeats,
-        workers,
-        ..
-    } = *setup;
+    let (batch, size, views, workers) = (setup.batch, setup.size, setup.views, setup.workers);
     let device = device.clone().autodiff();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let config = bench_policy(preset, variant, views, size);
+    let config = bench_policy(setup.preset, variant, views, size);
     let training = config.training.clone();
     let mut policy = untrained_policy(config, &device)?;
     let mut optimizer = AdamWConfig::new()
@@ -169,7 +161,9 @@ fn measure(variant: EncoderVariant, setup: &TrainStepSetup, device: &Device) -> 
         Ok([ms(forward), ms(backward - forward), ms(total - backward)])
     };
     step()?; // warm-up, and the only place an error can surface
-    let samples: Vec<[f64; 3]> = (0..repeats.max(1)).map(|_| step()).collect::<Result<_, _>>()?;
+    let samples: Vec<[f64; 3]> = (0..setup.repeats.max(1))
+        .map(|_| step())
+        .collect::<Result<_, _>>()?;
     let median = |f: &dyn Fn(&[f64; 3]) -> f64| crate::setup::median(samples.iter().map(f));
     Ok(Measured {
         params,

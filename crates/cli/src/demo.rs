@@ -15,36 +15,24 @@ use sp_eval::evaluate_expert;
 use sp_eval::first_chunk::{first_chunk_aims, median_abs};
 use sp_policy::encoder::EncoderVariant;
 use sp_policy::{DiffusionPolicy, PolicyPreset, TrainingConfig};
-use toml::{Table, Value};
+use toml::Value;
 
-use crate::args::{SceneArgs, kebab, kebab_name};
+use crate::args::{SceneArgs, kebab_name};
 use crate::eval::{EvalArgs, eval, eval_sampler};
-use crate::recipe::{self, Given, Provenance};
+use crate::recipe::{self, Given, Provenance, TrainingFlags};
 use crate::train::{TrainOutcome, TrainRecipe, train};
 
 #[derive(clap::Args, Debug, Serialize)]
 pub struct DemoArgs {
-    /// A recipe file (TOML, the fields of the `recipe.toml` the demo writes); flags given here
-    /// override its values.
-    #[arg(long)]
-    pub config: Option<PathBuf>,
+    /// The recipe file, the preset of both policies and their training fields [recipe:
+    /// preset, training.*, prediction].
+    #[command(flatten)]
+    pub training: TrainingFlags,
     #[command(flatten)]
     pub scene: SceneArgs,
     /// Expert demonstrations to record [default: 1000; recipe: episodes].
     #[arg(long)]
     pub episodes: Option<usize>,
-    /// Preset of both policies [default: cpu-small; recipe: preset].
-    #[arg(long, value_parser = kebab::<PolicyPreset>)]
-    pub preset: Option<PolicyPreset>,
-    /// Training steps per method [default: the preset's; recipe: training.steps].
-    #[arg(long)]
-    pub steps: Option<usize>,
-    /// [default: the preset's; recipe: training.batch_size]
-    #[arg(long)]
-    pub batch_size: Option<usize>,
-    /// What the UNet predicts, `epsilon` or `sample` [default: the preset's; recipe: prediction].
-    #[arg(long, value_parser = kebab::<PredictionType>)]
-    pub prediction: Option<PredictionType>,
     /// Held-out evaluation episodes per method [default: 50; recipe: eval_episodes].
     #[arg(long)]
     pub eval_episodes: Option<usize>,
@@ -80,28 +68,11 @@ const METHODS: [(EncoderVariant, &str); 2] = [
     (EncoderVariant::Rgb, "RGB-DP"),
 ];
 
-/// The flags of `demo` that set a recipe key, by clap id.
-const FLAG_KEYS: [(&str, &str); 5] = [
-    ("episodes", "episodes"),
-    ("steps", "training.steps"),
-    ("batch_size", "training.batch_size"),
-    ("prediction", "prediction"),
-    ("eval_episodes", "eval_episodes"),
-];
-
 /// The demo's recipe: the preset's, then the file's keys, then the flags in `given`.
 fn resolve(args: &DemoArgs, given: &Given) -> anyhow::Result<DemoRecipe> {
-    let file = args.config.as_deref().map(recipe::read_table).transpose()?;
-    let preset = match (
-        args.preset,
-        file.as_ref()
-            .and_then(|f| recipe::get(f, "preset"))
-            .and_then(Value::as_str),
-    ) {
-        (Some(p), _) => p,
-        (None, Some(name)) => kebab(name).map_err(|e| anyhow::anyhow!("recipe key `preset`: {e}"))?,
-        (None, None) => PolicyPreset::CpuSmall,
-    };
+    let config = args.training.config.as_deref();
+    let file = config.map(recipe::read_table).transpose()?;
+    let preset = args.training.preset(file.as_ref())?;
     let base = DemoRecipe {
         episodes: 1000,
         eval_episodes: 50,
@@ -111,29 +82,24 @@ fn resolve(args: &DemoArgs, given: &Given) -> anyhow::Result<DemoRecipe> {
         training: preset.training(),
         provenance: None,
     };
-    let mut table = match recipe::to_value(&base)? {
-        Value::Table(t) => t,
-        _ => Table::new(),
-    };
+    let mut table = recipe::to_table(&base)?;
     let mut file_keys = file.clone();
     if let Some(f) = file_keys.as_mut() {
-        if args.preset.is_some() {
+        // A preset chosen on the command line replaces the file's training recipe.
+        if args.training.preset.is_some() {
             recipe::remove(f, "training");
             recipe::remove(f, "prediction");
         }
         recipe::merge(&mut table, f.clone());
     }
-    let flags = recipe::to_value(args)?;
-    for (id, key) in FLAG_KEYS {
-        if let Some(value) = flags.get(id) {
-            recipe::set(&mut table, key, value.clone());
-        }
-    }
-    if let Value::Table(scene) = recipe::to_value(&args.scene)? {
-        for (id, value) in scene.into_iter().filter(|(id, _)| given.contains(id)) {
-            recipe::set(&mut table, &format!("scene.{id}"), value);
-        }
-    }
+    args.training.apply(&mut table, "training", "prediction")?;
+    recipe::set(&mut table, "episodes", recipe::to_value(&args.episodes)?);
+    recipe::set(
+        &mut table,
+        "eval_episodes",
+        recipe::to_value(&args.eval_episodes)?,
+    );
+    recipe::set_given_scene(&mut table, &args.scene, given)?;
     if args.quick {
         for (key, n) in [
             ("episodes", 8),
@@ -144,7 +110,7 @@ fn resolve(args: &DemoArgs, given: &Given) -> anyhow::Result<DemoRecipe> {
             recipe::set(&mut table, key, Value::Integer(n));
         }
     }
-    let resolved: DemoRecipe = recipe::resolve(table, args.config.as_deref().zip(file_keys.as_ref()))?;
+    let resolved: DemoRecipe = recipe::resolve(table, config.zip(file_keys.as_ref()))?;
     resolved.training.validate()?;
     Ok(resolved)
 }

@@ -13,7 +13,11 @@ use clap::ArgMatches;
 use clap::parser::ValueSource;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
+use sp_diffusion::PredictionType;
+use sp_policy::PolicyPreset;
 use toml::{Table, Value};
+
+use crate::args::{SceneArgs, kebab};
 
 /// The name every run gives its resolved recipe.
 pub const RECIPE_FILE: &str = "recipe.toml";
@@ -38,6 +42,91 @@ impl Given {
 
     pub fn contains(&self, id: &str) -> bool {
         self.0.contains(id)
+    }
+}
+
+/// The flags of `train` and `demo` that choose the recipe and override its training fields.
+#[derive(clap::Args, Debug, Clone, Default, Serialize)]
+pub struct TrainingFlags {
+    /// A recipe file (TOML, the fields of the `recipe.toml` every run writes); flags given here
+    /// override its values.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Whole-policy preset: encoder, UNet, scheduler and training recipe [default: the
+    /// recipe's, else cpu-small].
+    #[arg(long, value_parser = kebab::<PolicyPreset>)]
+    pub preset: Option<PolicyPreset>,
+    /// Optimiser steps [default: the preset's].
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// [default: the preset's]
+    #[arg(long)]
+    pub batch_size: Option<usize>,
+    /// Peak learning rate [default: the preset's].
+    #[arg(long)]
+    pub lr: Option<f64>,
+    /// [default: the preset's]
+    #[arg(long)]
+    pub warmup_steps: Option<usize>,
+    /// What the UNet is trained to predict: `sample` (the clean action chunk) or `epsilon` (the
+    /// added noise, Diffusion Policy's default) [default: the preset's].
+    #[arg(long, value_parser = kebab::<PredictionType>)]
+    pub prediction: Option<PredictionType>,
+}
+
+impl TrainingFlags {
+    /// The preset: the flag's, else the file's `preset`, else cpu-small.
+    pub fn preset(&self, file: Option<&Table>) -> anyhow::Result<PolicyPreset> {
+        Ok(self
+            .preset
+            .or(choice(file, "preset")?)
+            .unwrap_or(PolicyPreset::CpuSmall))
+    }
+
+    /// Sets the flags given in `table`: the training fields under `training` (the key of a
+    /// `TrainingConfig` table), the prediction type at `prediction`.
+    pub fn apply(&self, table: &mut Table, training: &str, prediction: &str) -> anyhow::Result<()> {
+        let fields = [
+            ("steps", to_value(&self.steps)?),
+            ("batch_size", to_value(&self.batch_size)?),
+            ("lr", to_value(&self.lr)?),
+            ("warmup_steps", to_value(&self.warmup_steps)?),
+        ];
+        for (field, value) in fields {
+            set(table, &format!("{training}.{field}"), value);
+        }
+        if let Some(p) = self.prediction {
+            set(table, prediction, to_value(&p)?);
+        }
+        Ok(())
+    }
+}
+
+/// The unit variant named at `key` of a recipe file, if it names one.
+pub fn choice<T: DeserializeOwned>(file: Option<&Table>, key: &str) -> anyhow::Result<Option<T>> {
+    match file.and_then(|f| get(f, key)).and_then(Value::as_str) {
+        Some(name) => Ok(Some(
+            kebab(name).map_err(|e| anyhow::anyhow!("recipe key `{key}`: {e}"))?,
+        )),
+        None => Ok(None),
+    }
+}
+
+/// Sets the scene flags given on the command line at `scene.<field>` of `table`.
+pub fn set_given_scene(table: &mut Table, scene: &SceneArgs, given: &Given) -> anyhow::Result<()> {
+    if let Some(Value::Table(fields)) = to_value(scene)? {
+        for (id, value) in fields.into_iter().filter(|(id, _)| given.contains(id)) {
+            set(table, &format!("scene.{id}"), value);
+        }
+    }
+    Ok(())
+}
+
+/// `value` as a table (a recipe struct serialises to one).
+pub fn to_table(value: &impl Serialize) -> anyhow::Result<Table> {
+    match to_value(value)? {
+        Some(Value::Table(t)) => Ok(t),
+        _ => bail!("a recipe serialises to a table"),
     }
 }
 
@@ -108,8 +197,10 @@ pub fn get<'a>(table: &'a Table, key: &str) -> Option<&'a Value> {
     Some(value)
 }
 
-/// Sets the dotted `key` of `table`, creating tables on the way.
-pub fn set(table: &mut Table, key: &str, value: Value) {
+/// Sets the dotted `key` of `table`, creating tables on the way; `value` None (an option not
+/// given) leaves it.
+pub fn set(table: &mut Table, key: &str, value: impl Into<Option<Value>>) {
+    let Some(value) = value.into() else { return };
     let mut parts: Vec<&str> = key.split('.').collect();
     let last = parts.pop().unwrap_or(key);
     let mut at = table;
@@ -153,9 +244,14 @@ pub fn merge(base: &mut Table, over: Table) {
     }
 }
 
-/// `value` as a TOML value.
-pub fn to_value(value: &impl Serialize) -> anyhow::Result<Value> {
-    Value::try_from(value).context("serialising a recipe value")
+/// `value` as a TOML value; None for an absent option.
+pub fn to_value<T: Serialize>(value: &T) -> anyhow::Result<Option<Value>> {
+    match Value::try_from(value) {
+        Ok(v) => Ok(Some(v)),
+        // TOML has no null: an absent option serialises to nothing.
+        Err(_) if serde_json::to_value(value).is_ok_and(|v| v.is_null()) => Ok(None),
+        Err(e) => Err(e).context("serialising a recipe value"),
+    }
 }
 
 /// Dotted paths of every leaf of `table`.
@@ -186,10 +282,7 @@ pub fn resolve<T: Serialize + DeserializeOwned>(
         .try_into()
         .with_context(|| format!("invalid config in {origin}"))?;
     if let Some((path, file)) = file {
-        let resolved = match to_value(&recipe)? {
-            Value::Table(t) => t,
-            _ => Table::new(),
-        };
+        let resolved = to_table(&recipe)?;
         let mut keys = Vec::new();
         leaf_keys(file, "", &mut keys);
         if let Some(unknown) = keys.iter().find(|k| get(&resolved, k).is_none()) {
@@ -233,10 +326,7 @@ mod tests {
             name: "a".into(),
             training: Inner { lr: 1e-4, steps: 10 },
         };
-        match to_value(&outer).unwrap() {
-            Value::Table(t) => t,
-            _ => unreachable!(),
-        }
+        to_table(&outer).unwrap()
     }
 
     #[test]

@@ -28,9 +28,12 @@ struct GridKey {
     autodiff: bool,
 }
 
+/// The tables of one grid and what they were built for.
+type Entry = (GridKey, Arc<GridTables>);
+
 /// The tables of the last grid, shared by clones of the transformer (data-parallel replicas).
 #[derive(Debug, Clone, Default)]
-pub(crate) struct GridCache(Arc<Mutex<Option<(GridKey, Arc<GridTables>)>>>);
+pub(crate) struct GridCache(Arc<Mutex<Option<Entry>>>);
 
 /// What the tables depend on besides the grid.
 pub(crate) struct GridSpec<'a> {

@@ -13,14 +13,13 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use sp_data::LeRobotDataset;
 use sp_data::sampler::split_episodes;
-use sp_diffusion::PredictionType;
+use sp_policy::DiffusionPolicy;
 use sp_policy::encoder::EncoderVariant;
-use sp_policy::{DiffusionPolicy, PolicyPreset};
 use sp_train::{BatchSource, Checkpointing, CosineWithWarmup, DatasetSource, FitConfig, FitHooks, fit};
 
 use crate::args::{SceneArgs, kebab};
 use crate::periodic_eval::PeriodicEval;
-use crate::recipe::{self, Given};
+use crate::recipe::{self, Given, TrainingFlags};
 
 #[cfg(test)]
 mod tests;
@@ -30,37 +29,16 @@ pub use train_recipe::{TrainRecipe, resolve};
 
 #[derive(clap::Args, Debug, Clone, Serialize)]
 pub struct TrainArgs {
-    /// A recipe file (TOML, the fields of the `recipe.toml` every run writes); flags given here
-    /// override its values. With `--resume` and no `--config`, `<out>/recipe.toml`.
-    #[arg(long)]
-    pub config: Option<PathBuf>,
+    /// The recipe file (with `--resume` and no `--config`: `<out>/recipe.toml`), the preset and
+    /// the training fields [recipe: preset, policy.training.*, policy.scheduler.prediction_type].
+    #[command(flatten)]
+    pub training: TrainingFlags,
     /// A LeRobot v3 dataset (as `collect` writes) [recipe: dataset].
     #[arg(long)]
     pub dataset: Option<PathBuf>,
-    /// Observation encoder [default: the recipe's, else stereo].
+    /// Observation encoder [default: the recipe's, else stereo; recipe: policy.encoder.variant].
     #[arg(long, value_parser = kebab::<EncoderVariant>)]
     pub variant: Option<EncoderVariant>,
-    /// Whole-policy preset: encoder, UNet, scheduler and training recipe [default: the
-    /// recipe's, else cpu-small].
-    #[arg(long, value_parser = kebab::<PolicyPreset>)]
-    pub preset: Option<PolicyPreset>,
-    /// Optimiser steps [default: the preset's; recipe: policy.training.steps].
-    #[arg(long)]
-    pub steps: Option<usize>,
-    /// [default: the preset's; recipe: policy.training.batch_size]
-    #[arg(long)]
-    pub batch_size: Option<usize>,
-    /// Peak learning rate [default: the preset's; recipe: policy.training.lr].
-    #[arg(long)]
-    pub lr: Option<f64>,
-    /// [default: the preset's; recipe: policy.training.warmup_steps]
-    #[arg(long)]
-    pub warmup_steps: Option<usize>,
-    /// What the UNet is trained to predict: `sample` (the clean action chunk) or `epsilon` (the
-    /// added noise, Diffusion Policy's default) [default: the preset's; recipe:
-    /// policy.scheduler.prediction_type].
-    #[arg(long, value_parser = kebab::<PredictionType>)]
-    pub prediction: Option<PredictionType>,
     /// [default: 0; recipe: run.seed]
     #[arg(long)]
     pub seed: Option<u64>,

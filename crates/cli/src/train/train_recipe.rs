@@ -4,16 +4,14 @@
 
 use std::path::PathBuf;
 
+use super::TrainArgs;
+use crate::args::SceneArgs;
+use crate::recipe::{self, Given, Provenance, RECIPE_FILE};
 use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
 use sp_data::LeRobotDataset;
 use sp_policy::encoder::EncoderVariant;
 use sp_policy::{DataShape, PolicyConfig, PolicyPreset};
-use toml::{Table, Value};
-
-use super::TrainArgs;
-use crate::args::{SceneArgs, kebab};
-use crate::recipe::{self, Given, Provenance, RECIPE_FILE};
 
 /// How this run is carried out (the policy's config holds what is learned and how).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -101,61 +99,34 @@ pub fn default_workers(batch_size: usize) -> usize {
     cores.clamp(1, (batch_size / 4).max(1))
 }
 
-/// The flags of `train` that set a recipe key, by clap id.
-const FLAG_KEYS: [(&str, &str); 10] = [
-    ("steps", "policy.training.steps"),
-    ("batch_size", "policy.training.batch_size"),
-    ("lr", "policy.training.lr"),
-    ("warmup_steps", "policy.training.warmup_steps"),
-    ("prediction", "policy.scheduler.prediction_type"),
-    ("seed", "run.seed"),
-    ("workers", "run.workers"),
-    ("checkpoint_every", "run.checkpoint_every"),
-    ("eval_every", "run.eval_every"),
-    ("eval_episodes", "run.eval_episodes"),
-];
-
 /// The recipe of `args` (preset, then the recipe file, then the flags in `given`), validated
 /// against its dataset, which is returned opened.
 pub fn resolve(args: &TrainArgs, given: &Given) -> anyhow::Result<(TrainRecipe, LeRobotDataset)> {
-    let config = args.config.clone().or_else(|| {
+    let config = args.training.config.clone().or_else(|| {
         args.resume
             .then(|| args.out.join(RECIPE_FILE))
             .filter(|p| p.exists())
     });
     let file = config.as_deref().map(recipe::read_table).transpose()?;
-    let file_str = |key: &str| {
-        file.as_ref()
-            .and_then(|f| recipe::get(f, key))
-            .and_then(Value::as_str)
-            .map(str::to_string)
-    };
-    let dataset_path = match (&args.dataset, file_str("dataset")) {
+    let dataset_path = match (
+        &args.dataset,
+        recipe::choice::<PathBuf>(file.as_ref(), "dataset")?,
+    ) {
         (Some(path), _) => path.clone(),
-        (None, Some(path)) => PathBuf::from(path),
+        (None, Some(path)) => path,
         (None, None) => bail!("give --dataset (or a recipe with `dataset`)"),
     };
     let dataset = LeRobotDataset::open(&dataset_path, None)?;
-    let preset = match (args.preset, file_str("preset")) {
-        (Some(p), _) => p,
-        (None, Some(name)) => kebab(&name).map_err(|e| anyhow::anyhow!("recipe key `preset`: {e}"))?,
-        (None, None) => PolicyPreset::CpuSmall,
-    };
-    let variant = match (args.variant, file_str("policy.encoder.variant")) {
-        (Some(v), _) => v,
-        (None, Some(name)) => {
-            kebab(&name).map_err(|e| anyhow::anyhow!("recipe key `policy.encoder.variant`: {e}"))?
-        }
-        (None, None) => EncoderVariant::Stereo,
-    };
-    let mut table = match recipe::to_value(&TrainRecipe::preset(preset, variant, &dataset)?)? {
-        Value::Table(t) => t,
-        _ => Table::new(),
-    };
+    let preset = args.training.preset(file.as_ref())?;
+    let variant = args
+        .variant
+        .or(recipe::choice(file.as_ref(), "policy.encoder.variant")?)
+        .unwrap_or(EncoderVariant::Stereo);
+    let mut table = recipe::to_table(&TrainRecipe::preset(preset, variant, &dataset)?)?;
     let mut file_keys = file.clone();
     if let Some(f) = file_keys.as_mut() {
         // A preset or encoder chosen on the command line replaces the file's own.
-        if args.preset.is_some() {
+        if args.training.preset.is_some() {
             recipe::remove(f, "policy");
         } else if args.variant.is_some() {
             recipe::remove(f, "policy.encoder");
@@ -164,17 +135,19 @@ pub fn resolve(args: &TrainArgs, given: &Given) -> anyhow::Result<(TrainRecipe, 
         recipe::merge(&mut table, f.clone());
     }
     recipe::set(&mut table, "dataset", recipe::to_value(&dataset_path)?);
-    let flags = recipe::to_value(args)?;
-    for (id, key) in FLAG_KEYS {
-        if let Some(value) = flags.get(id) {
-            recipe::set(&mut table, key, value.clone());
-        }
+    args.training
+        .apply(&mut table, "policy.training", "policy.scheduler.prediction_type")?;
+    let run = [
+        ("seed", recipe::to_value(&args.seed)?),
+        ("workers", recipe::to_value(&args.workers)?),
+        ("checkpoint_every", recipe::to_value(&args.checkpoint_every)?),
+        ("eval_every", recipe::to_value(&args.eval_every)?),
+        ("eval_episodes", recipe::to_value(&args.eval_episodes)?),
+    ];
+    for (field, value) in run {
+        recipe::set(&mut table, &format!("run.{field}"), value);
     }
-    if let Value::Table(scene) = recipe::to_value(&args.scene)? {
-        for (id, value) in scene.into_iter().filter(|(id, _)| given.contains(id)) {
-            recipe::set(&mut table, &format!("scene.{id}"), value);
-        }
-    }
+    recipe::set_given_scene(&mut table, &args.scene, given)?;
     let mut resolved: TrainRecipe = recipe::resolve(table, config.as_deref().zip(file_keys.as_ref()))?;
     resolved.run.workers = Some(resolved.workers());
     resolved.policy.validate()?;
