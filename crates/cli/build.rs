@@ -14,11 +14,16 @@ fn git(args: &[&str]) -> Option<String> {
 
 fn main() {
     sp_mujoco_link::rpath();
-    let commit = git(&["rev-parse", "HEAD"]).unwrap_or_else(|| "unknown".into());
+    // `<sha>-dirty` when tracked files differ from the commit, as of this script's last run
+    // (after a commit, a checkout or staging files).
+    let commit = git(&["describe", "--always", "--dirty", "--abbrev=40", "--match=NONE"])
+        .unwrap_or_else(|| "unknown".into());
     println!("cargo:rustc-env=STEREOPOLICY_COMMIT={commit}");
     if let Some(git_dir) = git(&["rev-parse", "--absolute-git-dir"]) {
-        // HEAD names the branch; logs/HEAD grows with every commit and checkout.
-        println!("cargo:rerun-if-changed={git_dir}/HEAD");
-        println!("cargo:rerun-if-changed={git_dir}/logs/HEAD");
+        // HEAD names the branch; logs/HEAD grows with every commit and checkout; the index
+        // changes when files are staged.
+        for file in ["HEAD", "logs/HEAD", "index"] {
+            println!("cargo:rerun-if-changed={git_dir}/{file}");
+        }
     }
 }

@@ -123,11 +123,12 @@ fn measure(variant: EncoderVariant, setup: &TrainStepSetup, device: &Device) -> 
     let device = device.clone().autodiff();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let config = bench_policy(setup.preset, variant, views, size);
-    let training = config.training.clone();
     let mut policy = untrained_policy(config, &device)?;
+    // The peer's optimizer: torch's AdamW defaults with our epsilon and weight decay (the
+    // moments' betas do not change the cost of a step).
     let mut optimizer = AdamWConfig::new()
-        .with_epsilon(training.epsilon as f32)
-        .with_weight_decay(training.weight_decay as f32)
+        .with_epsilon(1e-8)
+        .with_weight_decay(1e-6)
         .init();
     let obs = random_observation(batch, views, STATE_DIM, size, &device);
     let actions = Tensor::<3>::random(

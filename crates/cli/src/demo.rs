@@ -87,11 +87,12 @@ fn resolve(args: &DemoArgs, given: &Given) -> anyhow::Result<DemoRecipe> {
     if let Some(f) = file_keys.as_mut() {
         // A preset chosen on the command line replaces the file's training recipe.
         if args.training.preset.is_some() {
-            recipe::remove(f, "training");
-            recipe::remove(f, "prediction");
+            recipe::replace_by_flag(f, "training", "--preset");
+            recipe::replace_by_flag(f, "prediction", "--preset");
         }
         recipe::merge(&mut table, f.clone());
     }
+    recipe::set(&mut table, "preset", recipe::to_value(&preset)?);
     args.training.apply(&mut table, "training", "prediction")?;
     recipe::set(&mut table, "episodes", recipe::to_value(&args.episodes)?);
     recipe::set(

@@ -217,6 +217,23 @@ pub fn set(table: &mut Table, key: &str, value: impl Into<Option<Value>>) {
     at.insert(last.to_string(), value);
 }
 
+/// Removes the dotted `key` of a recipe file's `table` because `flag` on the command line
+/// replaces it; says so when the file had keys there.
+pub fn replace_by_flag(table: &mut Table, key: &str, flag: &str) {
+    if let Some(value) = get(table, key) {
+        let count = match value {
+            Value::Table(t) => {
+                let mut keys = Vec::new();
+                leaf_keys(t, "", &mut keys);
+                keys.len()
+            }
+            _ => 1,
+        };
+        eprintln!("note: {flag} on the command line replaces the recipe's `{key}` ({count} keys)");
+        remove(table, key);
+    }
+}
+
 /// Removes the dotted `key` of `table`.
 pub fn remove(table: &mut Table, key: &str) {
     let (parent, last) = key.rsplit_once('.').unwrap_or(("", key));
@@ -252,6 +269,20 @@ pub fn to_value<T: Serialize>(value: &T) -> anyhow::Result<Option<Value>> {
         Err(_) if serde_json::to_value(value).is_ok_and(|v| v.is_null()) => Ok(None),
         Err(e) => Err(e).context("serialising a recipe value"),
     }
+}
+
+/// The dotted keys (below `within`) whose values differ between `a` and `b`.
+pub fn differing_keys(a: &Table, b: &Table, within: &[&str]) -> Vec<String> {
+    let (mut keys, mut other) = (Vec::new(), Vec::new());
+    leaf_keys(a, "", &mut keys);
+    leaf_keys(b, "", &mut other);
+    keys.extend(other);
+    keys.sort();
+    keys.dedup();
+    keys.into_iter()
+        .filter(|k| within.iter().any(|w| k == w || k.starts_with(&format!("{w}."))))
+        .filter(|k| get(a, k) != get(b, k))
+        .collect()
 }
 
 /// Dotted paths of every leaf of `table`.

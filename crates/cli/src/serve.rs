@@ -2,6 +2,8 @@
 
 use std::path::PathBuf;
 
+use anyhow::Context;
+
 use burn::prelude::*;
 use sp_diffusion::SchedulerConfig;
 use sp_policy::DiffusionPolicy;
@@ -18,11 +20,16 @@ pub struct ServeArgs {
     pub host: String,
     #[arg(long, default_value_t = 8000)]
     pub port: u16,
-    /// Require `Authorization: Api-Key <KEY>` from every client.
-    #[arg(long)]
+    /// Require `Authorization: Api-Key <KEY>` from every client. A flag shows in `ps`: prefer
+    /// `--api-key-file` or the STEREOPOLICY_API_KEY variable. Plain ws sends the key in clear;
+    /// off loopback, put the server behind a TLS-terminating proxy (wss).
+    #[arg(long, conflicts_with = "api_key_file")]
     pub api_key: Option<String>,
+    /// Read the API key from this file (its first line).
+    #[arg(long)]
+    pub api_key_file: Option<PathBuf>,
     /// Denoising: `ddim-N` (N steps) or `ddpm` (the 100 training steps).
-    #[arg(long, default_value = "ddim-16", value_parser = crate::args::scheduler)]
+    #[arg(long, default_value_t = crate::eval::eval_sampler(), value_parser = crate::args::scheduler)]
     pub scheduler: SchedulerConfig,
     /// Camera view names in the policy's view order; requests send
     /// `observation.images.<name>_left` / `_right` (or a side-by-side `observation.images.<name>`).
@@ -36,24 +43,46 @@ pub struct ServeArgs {
     pub seed: u64,
 }
 
+/// The environment variable an API key may come from.
+const API_KEY_VARIABLE: &str = "STEREOPOLICY_API_KEY";
+
+/// The API key: the flag's, the file's first line, or the environment variable's.
+fn api_key(args: &ServeArgs) -> anyhow::Result<Option<String>> {
+    if let Some(key) = &args.api_key {
+        return Ok(Some(key.clone()));
+    }
+    if let Some(path) = &args.api_key_file {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("reading the API key from {}", path.display()))?;
+        let key = text.lines().next().unwrap_or_default().trim().to_string();
+        if key.is_empty() {
+            anyhow::bail!("{}: the API key file is empty", path.display());
+        }
+        return Ok(Some(key));
+    }
+    Ok(std::env::var(API_KEY_VARIABLE).ok().filter(|k| !k.is_empty()))
+}
+
 pub fn run(args: ServeArgs) -> anyhow::Result<()> {
+    let api_key = api_key(&args)?;
     let device = Device::flex();
     let policy = DiffusionPolicy::load(&args.checkpoint, &device)?.with_scheduler(args.scheduler.clone())?;
     let mapping = ObservationMapping::for_policy(&policy, &args.cameras)?;
     let config = ServerConfig {
         host: args.host.clone(),
         port: args.port,
-        api_key: args.api_key.clone(),
+        api_key: api_key.clone(),
         max_message_bytes: args.max_message_mib << 20,
         seed: args.seed,
     };
     let variant = policy.variant();
     let server = sp_serve::spawn(policy, mapping.clone(), config)?;
     println!(
-        "serving the {variant:?} policy of {} ({}) on ws://{addr} (health: http://{addr}/healthz){}",
+        "serving the {} policy of {} ({}) on ws://{addr} (health: http://{addr}/healthz){}",
+        crate::args::kebab_name(&variant),
         args.checkpoint.display(),
         args.scheduler.label(),
-        if args.api_key.is_some() {
+        if api_key.is_some() {
             ", API key required"
         } else {
             ""

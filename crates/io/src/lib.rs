@@ -1,8 +1,9 @@
 //! Atomic writes: a reader, or a run resumed after a kill, never sees half a file or half a
-//! folder. Files are written to a `.partial` sibling, synced and renamed over the target; folders
-//! are filled in a hidden staging sibling that replaces the target in one rename (an existing
-//! target is moved aside first and removed after). An interrupted write leaves only the hidden
-//! sibling, never something that looks complete.
+//! folder. Files are written to a `.partial` sibling, synced and renamed over the target (one
+//! rename). Folders are filled in a hidden staging sibling; replacing an existing target takes
+//! two renames (the old one aside to `.<name>.old-<pid>`, the staged one in), so a kill between
+//! them leaves the complete old folder aside, which [`recover_dir`] puts back. An interrupted
+//! write never leaves something at the target that looks complete but is not.
 
 use std::fs;
 use std::io::{self, Write};
@@ -45,7 +46,7 @@ pub fn write_file_atomically(
 ) -> Result<(), WriteError> {
     let (parent, name) = split(path)?;
     fs::create_dir_all(&parent).map_err(at(&parent))?;
-    let tmp = parent.join(format!(".{name}.partial"));
+    let tmp = parent.join(format!(".{name}.partial-{}", std::process::id()));
     let write = || -> io::Result<()> {
         let mut file = io::BufWriter::new(fs::File::create(&tmp)?);
         fill(&mut file)?;
@@ -57,7 +58,51 @@ pub fn write_file_atomically(
         let _ = fs::remove_file(&tmp);
         return Err(WriteError { path: tmp, source });
     }
-    fs::rename(&tmp, path).map_err(at(path))
+    if let Err(source) = fs::rename(&tmp, path) {
+        let _ = fs::remove_file(&tmp);
+        return Err(WriteError {
+            path: path.to_path_buf(),
+            source,
+        });
+    }
+    sync_dir(&parent)
+}
+
+/// Makes a rename in `dir` durable.
+fn sync_dir(dir: &Path) -> Result<(), WriteError> {
+    fs::File::open(dir).and_then(|d| d.sync_all()).map_err(at(dir))
+}
+
+/// Puts back a folder that a killed replacement left aside: when `target` is missing and a
+/// complete `.<name>.old-<pid>` sibling exists (the newest, if several), it is renamed to
+/// `target` and its old path returned. Leftover staging folders of dead writers are removed.
+pub fn recover_dir(target: &Path) -> Result<Option<PathBuf>, WriteError> {
+    let (parent, name) = split(target)?;
+    let Ok(entries) = fs::read_dir(&parent) else {
+        return Ok(None);
+    };
+    let mut aside = Vec::new();
+    for entry in entries.flatten() {
+        let file = entry.file_name().to_string_lossy().into_owned();
+        if file.starts_with(&format!(".{name}.old-")) {
+            let modified = entry.metadata().and_then(|m| m.modified()).ok();
+            aside.push((modified, entry.path()));
+        } else if file.starts_with(&format!(".{name}.partial-"))
+            && !file.ends_with(&std::process::id().to_string())
+        {
+            let _ = fs::remove_dir_all(entry.path()).or_else(|_| fs::remove_file(entry.path()));
+        }
+    }
+    if target.exists() {
+        return Ok(None);
+    }
+    aside.sort();
+    let Some((_, newest)) = aside.pop() else {
+        return Ok(None);
+    };
+    fs::rename(&newest, target).map_err(at(target))?;
+    sync_dir(&parent)?;
+    Ok(Some(newest))
 }
 
 /// Writes `bytes` as the file `path`, atomically.
@@ -104,9 +149,32 @@ impl StagedDir {
             let _ = fs::remove_dir_all(&old);
             fs::rename(&self.target, &old).map_err(at(&self.target))?;
         }
-        fs::rename(&self.staging, &self.target).map_err(at(&self.target))?;
+        if let Err(source) = fs::rename(&self.staging, &self.target) {
+            // Put the old folder back rather than leave none.
+            let _ = fs::rename(&old, &self.target);
+            return Err(WriteError {
+                path: self.target.clone(),
+                source,
+            });
+        }
+        sync_dir(&parent)?;
         let _ = fs::remove_dir_all(&old);
         Ok(self.target)
+    }
+
+    /// As [`Self::commit`], for a target that must not exist: refuses (and keeps the staged
+    /// folder) if something appeared there meanwhile, instead of replacing it.
+    pub fn commit_new(self) -> Result<PathBuf, WriteError> {
+        if self.target.exists() {
+            return Err(WriteError {
+                path: self.target.clone(),
+                source: io::Error::new(
+                    io::ErrorKind::AlreadyExists,
+                    "appeared while it was being written",
+                ),
+            });
+        }
+        self.commit()
     }
 
     /// Removes the staging folder.
@@ -167,7 +235,7 @@ mod tests {
             Err(io::Error::other("killed"))
         })
         .unwrap_err();
-        assert!(err.to_string().contains(".rows.jsonl.partial"), "{err}");
+        assert!(err.to_string().contains(".rows.jsonl.partial-"), "{err}");
         assert_eq!(fs::read(&path).unwrap(), b"old");
         assert_eq!(fs::read_dir(&dir).unwrap().count(), 1);
         write_bytes_atomically(&path, b"new").unwrap();

@@ -32,6 +32,14 @@ use crate::ndarray::{Dtype, NdArray};
 /// The key of the proprioceptive state.
 pub const STATE_KEY: &str = keys::STATE;
 
+/// The most frames a stacked history may carry; checked before any frame is decoded or resized
+/// (the policy reads the last To, 2 in every preset).
+pub const MAX_FRAMES: usize = 64;
+/// How deep observation maps may nest (`observation/images/front_left` is 3).
+pub const MAX_KEY_DEPTH: usize = 8;
+/// The longest flattened key accepted, in bytes.
+pub const MAX_KEY_BYTES: usize = 256;
+
 /// What the policy needs from each message.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ObservationMapping {
@@ -62,12 +70,28 @@ fn leaf<'a>(leaves: &'a [(String, Value)], key: &str) -> Option<&'a Value> {
     leaves.iter().find(|(k, _)| k == key).map(|(_, v)| v)
 }
 
-/// `(flattened key, value)` of every leaf; encoded arrays are leaves.
+/// `(flattened key, value)` of every leaf; encoded arrays are leaves. Nesting deeper than
+/// [`MAX_KEY_DEPTH`] or keys longer than [`MAX_KEY_BYTES`] are refused.
 fn flatten(value: &Value, prefix: &str, out: &mut Vec<(String, Value)>) -> Result<(), WireError> {
+    flatten_at(value, prefix, 0, out)
+}
+
+fn flatten_at(
+    value: &Value,
+    prefix: &str,
+    depth: usize,
+    out: &mut Vec<(String, Value)>,
+) -> Result<(), WireError> {
     let Value::Map(entries) = value else {
         out.push((prefix.to_string(), value.clone()));
         return Ok(());
     };
+    if depth >= MAX_KEY_DEPTH {
+        let start: String = prefix.chars().take(60).collect();
+        return Err(WireError::Message(format!(
+            "maps nest deeper than {MAX_KEY_DEPTH} levels under `{start}...`"
+        )));
+    }
     if !prefix.is_empty() && NdArray::from_value(value, prefix)?.is_some() {
         out.push((prefix.to_string(), value.clone()));
         return Ok(());
@@ -85,7 +109,14 @@ fn flatten(value: &Value, prefix: &str, out: &mut Vec<(String, Value)>) -> Resul
         } else {
             format!("{prefix}.{k}")
         };
-        flatten(v, &key, out)?;
+        if key.len() > MAX_KEY_BYTES {
+            let start: String = key.chars().take(60).collect();
+            return Err(WireError::Message(format!(
+                "key `{start}...` is {} bytes long; keys are at most {MAX_KEY_BYTES}",
+                key.len()
+            )));
+        }
+        flatten_at(v, &key, depth + 1, out)?;
     }
     Ok(())
 }
@@ -313,6 +344,11 @@ fn hwc_frames(key: &str, value: &Value) -> Result<(Vec<Vec<u8>>, [usize; 2]), Wi
     };
     if frames == 0 {
         return Err(bad("has no frames".into()));
+    }
+    if frames > MAX_FRAMES {
+        return Err(bad(format!(
+            "stacks {frames} frames; a history carries at most {MAX_FRAMES} (the policy reads the last To)"
+        )));
     }
     let frame_len = size[0] * size[1] * 3;
     let frames = array

@@ -72,6 +72,10 @@ pub struct NdArray {
     pub data: Vec<u8>,
 }
 
+/// The largest size of one dimension accepted from the wire (an image side, a frame count, a
+/// vector length): far above any camera, far below what overflows a size computation.
+pub const MAX_DIM: usize = 1 << 16;
+
 const NDARRAY: &[u8] = b"__ndarray__";
 const NPGENERIC: &[u8] = b"__npgeneric__";
 
@@ -156,12 +160,20 @@ impl NdArray {
             let shape = match lookup(map, b"shape") {
                 Some(Value::Array(dims)) => dims
                     .iter()
-                    .map(|d| d.as_u64().map(|d| d as usize))
+                    .map(|d| d.as_u64().and_then(|d| usize::try_from(d).ok()))
                     .collect::<Option<Vec<usize>>>()
                     .ok_or_else(|| bad("has a `shape` that is not a list of sizes".into()))?,
                 _ => return Err(bad("has no `shape` list".into())),
             };
-            let expected = shape.iter().product::<usize>() * dtype.size();
+            if let Some(d) = shape.iter().find(|&&d| d > MAX_DIM) {
+                return Err(bad(format!(
+                    "has a dimension of {d} in shape {shape:?}; at most {MAX_DIM} per dimension"
+                )));
+            }
+            let expected = shape
+                .iter()
+                .try_fold(dtype.size(), |bytes, &d| bytes.checked_mul(d))
+                .ok_or_else(|| bad(format!("has shape {shape:?}, whose size overflows")))?;
             if data.len() != expected {
                 return Err(bad(format!(
                     "has {} data bytes; shape {shape:?} of {} needs {expected}",
@@ -255,6 +267,42 @@ mod tests {
         let array = NdArray::from_value(&value, "x")?.ok_or(WireError::Message("not an array".into()))?;
         assert_eq!(array.to_f32(), Some(vec![1.5]));
         Ok(())
+    }
+
+    fn array(shape: &[u64], data: Vec<u8>) -> Value {
+        Value::Map(vec![
+            (bin(NDARRAY), Value::Boolean(true)),
+            (bin(b"data"), Value::Binary(data)),
+            (bin(b"dtype"), Value::from("|u1")),
+            (
+                bin(b"shape"),
+                Value::Array(shape.iter().map(|&d| Value::from(d)).collect()),
+            ),
+        ])
+    }
+
+    /// Shapes whose element count wraps around in 64 bits, or whose dimensions no camera has,
+    /// are refused by name before anything is allocated or indexed.
+    #[test]
+    fn overflowing_and_huge_shapes_are_refused_by_name() {
+        for (shape, data) in [
+            (vec![1 << 32, 1 << 32, 3], vec![]),
+            (vec![1 << 16, 1 << 16, 1 << 16, 1 << 16, 3], vec![]),
+            (vec![20, 922_337_203_685_477_581, 3], vec![0; 12]),
+            (vec![u64::MAX, 2], vec![]),
+            (vec![1 << 17, 1, 3], vec![0; 3 << 17]),
+        ] {
+            let err = NdArray::from_value(&array(&shape, data), "observation.images.front_left")
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains("observation.images.front_left"), "{err}");
+            assert!(
+                err.contains("overflows") || err.contains("per dimension"),
+                "{err}"
+            );
+        }
+        let fine = NdArray::from_value(&array(&[2, 2, 3], vec![0; 12]), "x").unwrap();
+        assert_eq!(fine.map(|a| a.len()), Some(12));
     }
 
     #[test]

@@ -162,9 +162,17 @@ async fn handle(stream: TcpStream, shared: Arc<Shared>) -> Result<(), ServeError
     if is_health_check(&stream).await {
         let mut buf = [0u8; 4096];
         let _ = tokio::time::timeout(Duration::from_secs(2), stream.read(&mut buf)).await;
-        let _ = stream
-            .write_all(b"HTTP/1.1 200 OK\r\nContent-Type: text/plain\r\nContent-Length: 2\r\nConnection: close\r\n\r\nOK")
-            .await;
+        // 503 once the inference worker is gone: a load balancer stops sending to this server.
+        let (status, body) = if shared.queue.is_alive() {
+            ("200 OK", "OK")
+        } else {
+            ("503 Service Unavailable", "inference worker stopped")
+        };
+        let response = format!(
+            "HTTP/1.1 {status}\r\nContent-Type: text/plain\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+            body.len()
+        );
+        let _ = stream.write_all(response.as_bytes()).await;
         let _ = stream.shutdown().await;
         return Ok(());
     }
@@ -177,8 +185,8 @@ async fn handle(stream: TcpStream, shared: Arc<Shared>) -> Result<(), ServeError
             let given = request
                 .headers()
                 .get("authorization")
-                .and_then(|v| v.to_str().ok());
-            if given == Some(format!("Api-Key {key}").as_str()) {
+                .map_or(&[][..], |v| v.as_bytes());
+            if constant_time_eq(given, format!("Api-Key {key}").as_bytes()) {
                 return Ok(response);
             }
             let mut refusal = ErrorResponse::new(Some(
@@ -290,6 +298,15 @@ async fn refuse(
     Ok(())
 }
 
+/// Whether `a == b`, taking the same time whatever their first difference (the API key check
+/// gives no timing hint of how much of a guess was right; only the length shows).
+fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
+    let diff = (0..a.len().max(b.len())).fold(u8::from(a.len() != b.len()), |acc, i| {
+        acc | (a.get(i).copied().unwrap_or(0) ^ b.get(i).copied().unwrap_or(0))
+    });
+    std::hint::black_box(diff) == 0
+}
+
 /// Whether the connection's first request line is `GET /healthz`.
 async fn is_health_check(stream: &TcpStream) -> bool {
     let mut buf = [0u8; 64];
@@ -310,5 +327,19 @@ async fn is_health_check(stream: &TcpStream) -> bool {
             return false;
         }
         tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::constant_time_eq;
+
+    #[test]
+    fn keys_compare_equal_only_when_equal() {
+        assert!(constant_time_eq(b"Api-Key secret", b"Api-Key secret"));
+        assert!(!constant_time_eq(b"Api-Key secreT", b"Api-Key secret"));
+        assert!(!constant_time_eq(b"Api-Key secret", b"Api-Key secret2"));
+        assert!(!constant_time_eq(b"", b"x"));
+        assert!(constant_time_eq(b"", b""));
     }
 }

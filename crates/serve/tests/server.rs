@@ -215,6 +215,27 @@ fn a_round_trip_returns_what_the_policy_computes_locally() {
     }
 }
 
+/// A msgpack-numpy uint8 array with any shape and data, consistent or not.
+fn raw_array(shape: &[u64], data: Vec<u8>) -> Value {
+    let bin = |k: &[u8]| Value::Binary(k.to_vec());
+    Value::Map(vec![
+        (bin(b"__ndarray__"), Value::Boolean(true)),
+        (bin(b"data"), Value::Binary(data)),
+        (bin(b"dtype"), Value::from("|u1")),
+        (
+            bin(b"shape"),
+            Value::Array(shape.iter().map(|&d| Value::from(d)).collect()),
+        ),
+    ])
+}
+
+/// `{"a": {"a": ... 1}}`, `depth` maps deep.
+fn nested(depth: usize) -> Value {
+    (0..depth).fold(Value::from(1), |inner, _| {
+        Value::Map(vec![(Value::from("a"), inner)])
+    })
+}
+
 /// Sends `bytes` on a fresh connection and returns the server's error text.
 fn error_for(url: &str, bytes: Vec<u8>) -> String {
     let mut client = PolicyClient::connect(url, None).unwrap();
@@ -318,6 +339,32 @@ fn bad_input_gets_an_error_naming_the_key_and_other_clients_are_still_served() {
             &["has 1 frames but `observation.state` has 2"],
         ),
         ("oversize", vec![0u8; 200_000], &["limit is 100000 bytes"]),
+        // Hostile shapes: the element count wraps around, or indexes past the data.
+        (
+            "overflowing shape",
+            with(LEFT, raw_array(&[1 << 16, 1 << 16, 1 << 16, 1 << 16, 3], vec![])),
+            &[LEFT, "overflows"],
+        ),
+        (
+            "huge dimension",
+            with(LEFT, raw_array(&[20, 922_337_203_685_477_581, 3], vec![0; 12])),
+            &[LEFT, "per dimension"],
+        ),
+        // A long stacked history of 1x1 images would be resized frame by frame.
+        (
+            "endless history",
+            with(
+                LEFT,
+                NdArray::from_u8(vec![5000, 1, 1, 3], vec![0; 15_000]).to_value(),
+            ),
+            &[LEFT, "5000 frames"],
+        ),
+        ("deep nesting", encode(&nested(200)), &["nest deeper than"]),
+        (
+            "long key",
+            encode(&Value::Map(vec![(Value::from("k".repeat(5000)), Value::from(1))])),
+            &["5000 bytes long"],
+        ),
     ];
     for (name, bytes, needles) in cases {
         let error = error_for(&url, bytes);

@@ -74,3 +74,49 @@ impl GridCache {
         tables
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tables_are_built_once_per_grid_and_device_kind() {
+        let rope = Rope2d::new(8, 100.0);
+        let spec = || GridSpec {
+            rope: &rope,
+            cls: true,
+            absolute_dim: Some(16),
+        };
+        let cache = GridCache::default();
+        let plain = Device::flex();
+        let first = cache.get([2, 3], &plain, spec());
+        assert!(
+            Arc::ptr_eq(&first, &cache.get([2, 3], &plain, spec())),
+            "same grid: cached"
+        );
+        assert_eq!(first.absolute.as_ref().map(|t| t.dims()), Some([1, 6, 16]));
+        let other = cache.get([3, 3], &plain, spec());
+        assert!(!Arc::ptr_eq(&first, &other), "another grid: rebuilt");
+        let autodiff = plain.clone().autodiff();
+        let on_autodiff = cache.get([3, 3], &autodiff, spec());
+        assert!(
+            !Arc::ptr_eq(&other, &on_autodiff),
+            "the autodiff device gets its own tensors"
+        );
+        assert!(
+            on_autodiff
+                .absolute
+                .as_ref()
+                .is_some_and(|t| t.device().is_autodiff())
+        );
+        // The left stream leads with the CLS token, unrotated: its tables there are cos 1, sin 0.
+        let fresh = rope.tables(&[[0, 0]], &plain);
+        let x = Tensor::<4>::ones([1, 1, 1, 8], &plain);
+        let rotated = first.left.slice(0..1).apply(x.clone());
+        let error = (rotated - fresh.apply(x.clone()))
+            .abs()
+            .max()
+            .into_scalar::<f32>();
+        assert!(error < 1e-7, "{error}");
+    }
+}

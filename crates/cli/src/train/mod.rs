@@ -25,7 +25,7 @@ use crate::recipe::{self, Given, TrainingFlags};
 mod tests;
 mod train_recipe;
 
-pub use train_recipe::{TrainRecipe, resolve};
+pub use train_recipe::{TrainRecipe, check_resumable, resolve};
 
 #[derive(clap::Args, Debug, Clone, Serialize)]
 pub struct TrainArgs {
@@ -109,6 +109,9 @@ pub fn train(
     resume: bool,
 ) -> anyhow::Result<TrainOutcome> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    if resume {
+        check_resumable(recipe, out)?;
+    }
     recipe::write(out, recipe, "train")?;
     let config = &recipe.policy;
     let views = dataset.stereo_views();

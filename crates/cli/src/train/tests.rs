@@ -165,6 +165,12 @@ fn a_written_recipe_resolves_to_itself_and_refuses_other_data() {
     let resumed = resolved(&["--resume", "--out", dir.to_str().unwrap()]).unwrap();
     assert_eq!(resumed, first);
 
+    // Resuming that run with another step count is refused before its recipe is touched.
+    let longer = resolved(&["--resume", "--steps", "13", "--out", dir.to_str().unwrap()]).unwrap();
+    let err = super::check_resumable(&longer, &dir).unwrap_err().to_string();
+    assert!(err.contains("policy.training.steps"), "{err}");
+    super::check_resumable(&first, &dir).unwrap();
+
     // Other data under the same path: the recorded fingerprint no longer matches.
     let frames = data.join("meta/info.json");
     let info = std::fs::read_to_string(&frames).unwrap();

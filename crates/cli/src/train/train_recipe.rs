@@ -127,13 +127,14 @@ pub fn resolve(args: &TrainArgs, given: &Given) -> anyhow::Result<(TrainRecipe, 
     if let Some(f) = file_keys.as_mut() {
         // A preset or encoder chosen on the command line replaces the file's own.
         if args.training.preset.is_some() {
-            recipe::remove(f, "policy");
+            recipe::replace_by_flag(f, "policy", "--preset");
         } else if args.variant.is_some() {
-            recipe::remove(f, "policy.encoder");
+            recipe::replace_by_flag(f, "policy.encoder", "--variant");
         }
         recipe::remove(f, "dataset");
         recipe::merge(&mut table, f.clone());
     }
+    recipe::set(&mut table, "preset", recipe::to_value(&preset)?);
     recipe::set(&mut table, "dataset", recipe::to_value(&dataset_path)?);
     args.training
         .apply(&mut table, "policy.training", "policy.scheduler.prediction_type")?;
@@ -167,4 +168,28 @@ pub fn resolve(args: &TrainArgs, given: &Given) -> anyhow::Result<(TrainRecipe, 
     }
     resolved.provenance = Some(current);
     Ok((resolved, dataset))
+}
+
+/// The recipe keys a resumed run must share with the run it continues: everything that changes
+/// what is learned (the checkpoint and evaluation intervals and the scene do not).
+const RESUMED_KEYS: [&str; 4] = ["dataset", "policy", "run.seed", "run.workers"];
+
+/// Refuses to resume the run in `out` with a recipe that would not continue it, naming the
+/// keys that differ, before anything in `out` is overwritten.
+pub fn check_resumable(recipe: &TrainRecipe, out: &std::path::Path) -> anyhow::Result<()> {
+    let path = out.join(RECIPE_FILE);
+    if !path.exists() {
+        return Ok(());
+    }
+    let previous = recipe::read_table(&path)?;
+    let differing = recipe::differing_keys(&previous, &recipe::to_table(recipe)?, &RESUMED_KEYS);
+    if let Some(first) = differing.first() {
+        bail!(
+            "--resume: the run in {} was trained with other values of {} (first: `{first}`); \
+             resume it with its own recipe, or train into a new --out",
+            out.display(),
+            differing.join(", ")
+        );
+    }
+    Ok(())
 }

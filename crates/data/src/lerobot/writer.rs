@@ -410,6 +410,6 @@ impl LeRobotWriter {
         };
         let info = serde_json::to_value(&info).map_err(|e| DataError::Invalid(e.to_string()))?;
         write_json(&self.staging.path().join("meta/info.json"), &info)?;
-        Ok(self.staging.commit()?)
+        Ok(self.staging.commit_new()?)
     }
 }

@@ -1,7 +1,7 @@
 //! Conv1d as one matrix product (im2col), for the UNet's stride-1 "same" convolutions.
 //!
-//! burn Flex's conv1d runs as a direct conv3d loop: at batch 1 with the paper's 2048 channels it
-//! spent 56% of a denoising step outside GEMM (`perf`, `bench latency`). Unfolding the input to
+//! burn Flex's conv1d runs as a direct conv3d loop, which at batch 1 with the paper's 2048
+//! channels leaves most of a denoising step outside GEMM. Unfolding the input to
 //! (C_in*K, B*T) and multiplying by the weight viewed as (C_out, C_in*K) reads each weight once,
 //! through the GEMM kernels.
 

@@ -76,6 +76,12 @@ impl RunState {
         config: &FitConfig,
     ) -> Result<Run, TrainError> {
         let dir = dir.join(STATE_DIR);
+        if let Some(aside) = sp_io::recover_dir(&dir)? {
+            eprintln!(
+                "resume: {} was left aside by an interrupted checkpoint; continuing from it",
+                aside.display()
+            );
+        }
         if !dir.exists() {
             return Ok(fresh);
         }

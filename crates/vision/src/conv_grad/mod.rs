@@ -3,15 +3,10 @@
 //!
 //!   y = W (O, C*kh*kw) @ columns,   dW = dY (O, B*Ho*Wo) @ columns^T,   dX = col2im(W^T @ dY).
 //!
-//! burn Flex runs the forward pass through a general conv3d path whose NHWC im2col took about
-//! half of its time at the backbone's shapes, the weight gradient as another convolution (the
-//! input with batch and channels swapped, the output gradient as the kernel) and the input
-//! gradient as a transposed convolution; each of the three took about as long as the others.
-//! Measured on one thread for 128 inputs (forward + backward of one convolution, burn -> these
-//! kernels): 16->16 at 15x15 31.9 -> 23.9 ms, 16->32 stride 2 17.6 -> 14.2, 128->128 at 2x2
-//! 31.6 -> 15.8; 32->32 at 8x8 is even (25.1 -> 25.4: rows of 8 values make im2col the cost).
-//! The ResNet18-GN backbone of the cpu-small encoder, 128 crops of 58x58, forward + backward on
-//! one thread: 633 -> 464 ms.
+//! Why: burn Flex runs the forward pass through a general conv3d path whose NHWC im2col is most
+//! of its time at the backbone's shapes, the weight gradient as another convolution and the input
+//! gradient as a transposed convolution, each about as slow as the others, so all three are
+//! replaced. What it gained, shape by shape: docs/results/train-step-cpu.md.
 //!
 //! The operation is a burn backend extension: its autodiff implementation carries the backward
 //! pass and calls the backend's gradient methods. On Flex with f32 those are these kernels; on
