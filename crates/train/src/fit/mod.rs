@@ -102,6 +102,11 @@ struct Run {
 
 impl Run {
     fn fresh(policy: DiffusionPolicy, training: &TrainingConfig, config: &FitConfig) -> Self {
+        // burn draws a parameter's initial values from the seeded device when the parameter is
+        // first read, so the order of first reads decides the initial weights. It is fixed
+        // here: the UNet's final convolution first, then every other parameter in visiting
+        // order (the EMA's copy), the order runs have always used, so seeded runs reproduce.
+        let _ = policy.device();
         let optimizer = AdamWConfig::new()
             .with_beta_1(training.betas[0] as f32)
             .with_beta_2(training.betas[1] as f32)
