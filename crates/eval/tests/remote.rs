@@ -14,8 +14,7 @@ use sp_sim::{EnvConfig, TaskKind};
 #[test]
 fn rollouts_through_the_server_equal_local_rollouts() {
     let env_config = EnvConfig::new(TaskKind::Reach);
-    if !sp_sim::Env::new(&env_config, 0).unwrap().can_render() {
-        eprintln!("SKIPPED: no EGL renderer on this machine");
+    if !sp_sim::test_support::renders_or_skip(&sp_sim::Env::new(&env_config, 0).unwrap()) {
         return;
     }
     let device = Device::flex();

@@ -23,6 +23,7 @@ pub mod rig;
 pub mod scene;
 pub mod sheet;
 pub mod tasks;
+pub mod test_support;
 pub mod vec3;
 
 pub use env::{Env, EnvConfig, Observation, StepOutcome};

@@ -17,8 +17,7 @@ fn target_pixels_back_project_onto_the_target_sphere() {
     config.depth = true;
     config.wrist = true;
     let mut env = Env::new(&config, 3).unwrap();
-    if !env.can_render() {
-        eprintln!("SKIPPED: no EGL renderer on this machine");
+    if !sp_sim::test_support::renders_or_skip(&env) {
         return;
     }
     let obs = env.observe().unwrap();

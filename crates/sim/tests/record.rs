@@ -15,8 +15,7 @@ fn a_recorded_episode_with_depth_reads_back_to_the_millimetre() {
         ..EnvConfig::new(TaskKind::Reach)
     };
     let mut env = Env::new(&config, 3).unwrap();
-    if !env.can_render() {
-        eprintln!("SKIPPED: no EGL renderer on this machine");
+    if !sp_sim::test_support::renders_or_skip(&env) {
         return;
     }
     let rendered = env.observe().unwrap();

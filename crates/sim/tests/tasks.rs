@@ -45,8 +45,7 @@ fn red_centroid(rgb: &[u8], width: usize) -> Option<(f64, f64)> {
 #[test]
 fn cameras_see_the_target_with_the_disparity_of_its_depth() {
     let mut env = Env::new(&config(), 3).unwrap();
-    if !env.can_render() {
-        eprintln!("SKIPPED: no EGL renderer on this machine");
+    if !sp_sim::test_support::renders_or_skip(&env) {
         return;
     }
     let obs = env.observe().unwrap();
@@ -96,8 +95,7 @@ fn expert_succeeds_on_95_percent_of_50_seeds(task: TaskKind) {
     let mut env: Option<Env> = None;
     for seed in 0..50 {
         let mut e = Env::next(env.take(), &config, seed).unwrap();
-        if !e.can_render() {
-            eprintln!("SKIPPED: no EGL renderer on this machine");
+        if !sp_sim::test_support::renders_or_skip(&e) {
             return;
         }
         results.push(expert_episode(&mut e));
@@ -197,7 +195,7 @@ fn episode_hash(task: TaskKind, seed: u64, steps: usize) -> Option<u64> {
     let mut config = EnvConfig::new(task);
     config.wrist = true;
     let mut env = Env::new(&config, seed).unwrap();
-    if !env.can_render() {
+    if !sp_sim::test_support::renders_or_skip(&env) {
         return None;
     }
     let mut hasher = std::collections::hash_map::DefaultHasher::new();
@@ -223,7 +221,6 @@ fn the_same_seed_gives_the_same_states_and_images() {
         TaskKind::Hang,
     ] {
         let Some(first) = episode_hash(task, 7, 12) else {
-            eprintln!("SKIPPED: no EGL renderer on this machine");
             return;
         };
         assert_eq!(

@@ -47,6 +47,21 @@ fn hooks(checkpoints: &Checkpointing) -> FitHooks<'_> {
     }
 }
 
+/// Every parameter's values as bits, in visiting order.
+fn weights(policy: &DiffusionPolicy) -> Vec<u32> {
+    use burn::module::{Module, ModuleVisitor, Param};
+    struct Bits(Vec<u32>);
+    impl ModuleVisitor for Bits {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            let values = param.val().into_data().try_to_vec::<f32>().unwrap();
+            self.0.extend(values.iter().map(|v| v.to_bits()));
+        }
+    }
+    let mut bits = Bits(Vec::new());
+    policy.visit(&mut bits);
+    bits.0
+}
+
 fn tmp(name: &str) -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!("sp-resume-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -66,7 +81,8 @@ fn a_resumed_data_parallel_run_continues_the_loss_curve_exactly() {
 fn resumes_exactly(workers: usize) {
     let _serial = SERIAL.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     let data = SyntheticTrajectories::generate(2, 24, 2, 16, 3);
-    let (_, _, straight) = fit(policy(16), &data, &with_workers(workers), FitHooks::default()).unwrap();
+    let (_, straight_ema, straight) =
+        fit(policy(16), &data, &with_workers(workers), FitHooks::default()).unwrap();
 
     let dir = tmp(&format!("exact-{workers}"));
     let checkpoints = Checkpointing {
@@ -85,13 +101,12 @@ fn resumes_exactly(workers: usize) {
     let (_, ema, resumed) = fit(policy(16), &data, &resume, hooks(&checkpoints)).unwrap();
     assert_eq!(resumed.resumed_from, 10);
     assert_eq!(resumed.losses.len(), 24);
+    // Bit for bit: the loss of every step, and the EMA weights that are evaluated and served.
     for (step, (a, b)) in straight.losses.iter().zip(&resumed.losses).enumerate() {
-        assert!(
-            (a - b).abs() <= 1e-5 * a.abs().max(1.0),
-            "step {step}: straight {a}, resumed {b}"
-        );
+        assert_eq!(a.to_bits(), b.to_bits(), "step {step}: straight {a}, resumed {b}");
     }
     assert_eq!(ema.optimization_step(), 24);
+    assert_eq!(weights(straight_ema.model()), weights(ema.model()), "EMA weights");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
