@@ -3,6 +3,12 @@
 
 use std::path::Path;
 
+use arrow_array::cast::AsArray;
+use arrow_array::types::{Float32Type, Int64Type};
+use arrow_array::{Array, ArrayRef, FixedSizeListArray, Float32Array, Int64Array, RecordBatch};
+use parquet::arrow::ArrowWriter;
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+
 use sp_data::lerobot::Side;
 use sp_data::lerobot::keys::image_key;
 use sp_data::{
@@ -242,4 +248,150 @@ fn a_corrupt_data_file_or_info_names_the_file() {
         err.contains("codebase_version") && err.contains("info.json"),
         "{err}"
     );
+}
+
+/// Rewrites the dataset's data file with arrow (not our writer): `edit` gets each column by
+/// name and returns its replacement (or the column itself).
+fn rewrite_data(root: &Path, edit: &ColumnEdit) {
+    let path = root.join("data/chunk-000/file-000.parquet");
+    let file = std::fs::File::open(&path).unwrap();
+    let reader = ParquetRecordBatchReaderBuilder::try_new(file)
+        .unwrap()
+        .build()
+        .unwrap();
+    let batches: Vec<RecordBatch> = reader.map(Result::unwrap).collect();
+    let schema = batches[0].schema();
+    let batch = arrow_select_concat(&schema, &batches);
+    let columns: Vec<ArrayRef> = schema
+        .fields()
+        .iter()
+        .zip(batch.columns())
+        .map(|(field, column)| edit(field.name(), column))
+        .collect();
+    let batch = RecordBatch::try_new(schema.clone(), columns).unwrap();
+    let mut writer = ArrowWriter::try_new(std::fs::File::create(&path).unwrap(), schema, None).unwrap();
+    writer.write(&batch).unwrap();
+    writer.close().unwrap();
+}
+
+/// One batch of all `batches` (the reader hands out batches of 1024 rows).
+fn arrow_select_concat(
+    schema: &std::sync::Arc<arrow_schema::Schema>,
+    batches: &[RecordBatch],
+) -> RecordBatch {
+    let columns = (0..schema.fields().len())
+        .map(|c| {
+            let parts: Vec<&dyn Array> = batches.iter().map(|b| b.column(c).as_ref()).collect();
+            arrow_select::concat::concat(&parts).unwrap()
+        })
+        .collect();
+    RecordBatch::try_new(schema.clone(), columns).unwrap()
+}
+
+/// What `rewrite_data` does to each column: (name, column) -> the column to write.
+type ColumnEdit = dyn Fn(&str, &ArrayRef) -> ArrayRef;
+
+/// An int64 column with row `row` set to `value`.
+fn int_with(column: &ArrayRef, row: usize, value: i64) -> ArrayRef {
+    let mut values = column.as_primitive::<Int64Type>().values().to_vec();
+    values[row] = value;
+    std::sync::Arc::new(Int64Array::from(values))
+}
+
+/// Bad rows are refused naming the column, the row of the file (beyond the reader's first
+/// batch of 1024) and the episode: nulls, frames out of order, timestamps off `frame_index /
+/// fps`, task indices that name no task.
+#[test]
+fn bad_rows_are_refused_naming_column_file_row_and_episode() {
+    // 3 episodes of 500 frames: rows 0..1500, so row 1200 lies in the second batch.
+    let episodes: Vec<Episode> = (0..3).map(|s| episode(s, 500)).collect();
+    let cases: Vec<(&str, Box<ColumnEdit>, &[&str])> = vec![
+        (
+            "frame out of order",
+            Box::new(|name, c| {
+                if name == "frame_index" {
+                    int_with(c, 1200, 7)
+                } else {
+                    c.clone()
+                }
+            }),
+            &["frame_index", "row 1200", "episode 2", "expected 200"],
+        ),
+        (
+            "task out of range",
+            Box::new(|name, c| {
+                if name == "task_index" {
+                    int_with(c, 1000, 9)
+                } else {
+                    c.clone()
+                }
+            }),
+            &["task_index", "row 1000", "episode 2", "is 9"],
+        ),
+        (
+            "timestamp off",
+            Box::new(|name, c| {
+                if name != "timestamp" {
+                    return c.clone();
+                }
+                let mut values = c.as_primitive::<Float32Type>().values().to_vec();
+                values[1100] += 0.01;
+                std::sync::Arc::new(Float32Array::from(values))
+            }),
+            &["timestamp", "row 1100", "episode 2", "frame 100"],
+        ),
+        (
+            "null state value",
+            Box::new(|name, c| {
+                if name != "observation.state" {
+                    return c.clone();
+                }
+                let list = c.as_fixed_size_list();
+                let mut values: Vec<Option<f32>> =
+                    list.values().as_primitive::<Float32Type>().iter().collect();
+                values[1300 * 3 + 1] = None;
+                let item = std::sync::Arc::new(arrow_schema::Field::new(
+                    "item",
+                    arrow_schema::DataType::Float32,
+                    true,
+                ));
+                std::sync::Arc::new(
+                    FixedSizeListArray::try_new(
+                        item,
+                        3,
+                        std::sync::Arc::new(Float32Array::from(values)),
+                        None,
+                    )
+                    .unwrap(),
+                )
+            }),
+            &["observation.state", "row 1300, dimension 1 is null"],
+        ),
+        (
+            "null timestamp",
+            Box::new(|name, c| {
+                if name != "timestamp" {
+                    return c.clone();
+                }
+                let mut values: Vec<Option<f32>> = c.as_primitive::<Float32Type>().iter().collect();
+                values[1400] = None;
+                std::sync::Arc::new(Float32Array::from(values))
+            }),
+            &["timestamp", "row 1400 is null"],
+        ),
+    ];
+    for (name, edit, needles) in cases {
+        let dir = tmp(&format!("bad-rows-{}", name.replace(' ', "-")));
+        let root = write(&dir, &episodes);
+        rewrite_data(&root, edit.as_ref());
+        let err = LeRobotDataset::open(&root, None).unwrap_err().to_string();
+        for needle in needles {
+            assert!(err.contains(needle), "{name}: `{err}` should mention `{needle}`");
+        }
+    }
+    // Unedited, the same data reads.
+    let dir = tmp("bad-rows-none");
+    let root = write(&dir, &episodes);
+    rewrite_data(&root, &|_, c| c.clone());
+    assert_eq!(LeRobotDataset::open(&root, None).unwrap().episodes.len(), 3);
 }

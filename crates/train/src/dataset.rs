@@ -11,13 +11,29 @@ use sp_policy::{LinearNormalizer, ObsBatch, PolicyError, ViewFrames};
 
 use crate::BatchSource;
 
-/// Dimensions 3..9 of the pose layout hold the rotation 6D, already in [-1, 1]: not rescaled.
-pub const ROTATION_DIMS: [usize; 6] = [3, 4, 5, 6, 7, 8];
+/// The dimensions of a vector feature that are rotation-matrix entries, by the names the
+/// dataset stores (`ee_r11` ... `ee_r23`: a name ending in `r<row><col>`): they already lie in
+/// [-1, 1] and are not rescaled. Never decided from the width alone.
+pub fn rotation_dims(names: &[String]) -> Vec<usize> {
+    let is_entry = |name: &str| {
+        let last = name.rsplit(['_', '.']).next().unwrap_or(name);
+        let b = last.as_bytes();
+        b.len() == 3 && b[0] == b'r' && (b'1'..=b'3').contains(&b[1]) && (b'1'..=b'3').contains(&b[2])
+    };
+    names
+        .iter()
+        .enumerate()
+        .filter(|(_, n)| is_entry(n))
+        .map(|(i, _)| i)
+        .collect()
+}
 
 /// Windows over a subset of a dataset's episodes.
 #[derive(Debug)]
 pub struct DatasetSource<'a> {
     episodes: Vec<&'a Episode>,
+    /// Names of the state and action dimensions.
+    names: (&'a [String], &'a [String]),
     sampler: SequenceSampler,
     /// Per view, the image indices (within a frame) of its left and right camera.
     views: Vec<(usize, Option<usize>)>,
@@ -69,29 +85,24 @@ impl<'a> DatasetSource<'a> {
                 action_steps.saturating_sub(1),
             ),
             episodes,
+            names: (&dataset.spec.state_names, &dataset.spec.action_names),
             views,
             obs_steps,
             size,
         })
     }
 
-    /// Min-max normalizers of state and action over these episodes (rotation dims kept).
+    /// Min-max normalizers of state and action over these episodes; rotation entries (by
+    /// name, [`rotation_dims`]) are kept as they are.
     pub fn normalizers(&self) -> Result<(LinearNormalizer, LinearNormalizer), PolicyError> {
         let frames = self.episodes.iter().flat_map(|e| &e.frames);
         let states: Vec<f32> = frames.clone().flat_map(|f| f.state.iter().copied()).collect();
         let actions: Vec<f32> = frames.clone().flat_map(|f| f.action.iter().copied()).collect();
-        let first = self.episodes.first().and_then(|e| e.frames.first());
-        let (ds, da) = first.map_or((0, 0), |f| (f.state.len(), f.action.len()));
-        let keep = |d: usize| {
-            if d == 10 {
-                ROTATION_DIMS.to_vec()
-            } else {
-                Vec::new()
-            }
-        };
+        let (state_names, action_names) = self.names;
+        let (ds, da) = (state_names.len(), action_names.len());
         Ok((
-            LinearNormalizer::fit("observation.state", &states, ds, &keep(ds))?,
-            LinearNormalizer::fit("action", &actions, da, &keep(da))?,
+            LinearNormalizer::fit("observation.state", &states, ds, &rotation_dims(state_names))?,
+            LinearNormalizer::fit("action", &actions, da, &rotation_dims(action_names))?,
         ))
     }
 }
@@ -144,5 +155,32 @@ impl BatchSource for DatasetSource<'_> {
             },
             Tensor::from_data(TensorData::new(action, [b, t, da]), device),
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::rotation_dims;
+
+    #[test]
+    fn rotation_entries_are_found_by_name_not_by_width() {
+        let names = |list: &[&str]| list.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let pose = names(&[
+            "ee_x",
+            "ee_y",
+            "ee_z",
+            "ee_r11",
+            "ee_r12",
+            "ee_r13",
+            "ee_r21",
+            "ee_r22",
+            "ee_r23",
+            "ee_gripper",
+        ]);
+        assert_eq!(rotation_dims(&pose), [3, 4, 5, 6, 7, 8]);
+        // Ten dimensions that are not a pose keep every one rescaled.
+        let joints = names(&["j0", "j1", "j2", "j3", "j4", "j5", "j6", "j7", "j8", "j9"]);
+        assert!(rotation_dims(&joints).is_empty());
+        assert!(rotation_dims(&names(&["r1", "rx4", "arm_r34"])).is_empty());
     }
 }

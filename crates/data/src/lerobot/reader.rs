@@ -22,9 +22,40 @@ pub struct LeRobotDataset {
     pub episodes: Vec<Episode>,
 }
 
+/// LeRobot's tolerance between a frame's `timestamp` and `frame_index / fps`, in seconds.
+pub const TIMESTAMP_TOLERANCE_S: f32 = 1e-4;
+
+/// Where a record batch sits in its data file: errors name the file's row, not the batch's.
+#[derive(Debug, Clone, Copy)]
+struct Rows<'a> {
+    path: &'a Path,
+    /// The file row of the batch's first row.
+    first: usize,
+}
+
+impl Rows<'_> {
+    fn bad(&self, key: &str, reason: String) -> DataError {
+        DataError::key(self.path, key, reason)
+    }
+
+    /// Refuses a column with null cells, naming the first one's file row.
+    fn no_nulls(&self, column: &dyn Array, key: &str) -> Result<(), DataError> {
+        match (0..column.len()).find(|&i| column.is_null(i)) {
+            Some(i) => Err(self.bad(key, format!("row {} is null", self.first + i))),
+            None => Ok(()),
+        }
+    }
+}
+
 /// Values of a vector column (fixed-size list, list or large list of f32/f64), row by row.
-fn vectors(column: &ArrayRef, width: usize, path: &Path, key: &str) -> Result<Vec<Vec<f32>>, DataError> {
-    let bad = |reason: String| DataError::key(path, key, reason);
+fn vectors(
+    column: &ArrayRef,
+    width: usize,
+    rows_at: Rows<'_>,
+    key: &str,
+) -> Result<Vec<Vec<f32>>, DataError> {
+    let bad = |reason: String| rows_at.bad(key, reason);
+    rows_at.no_nulls(column.as_ref(), key)?;
     let rows: Vec<ArrayRef> = match column.data_type() {
         DataType::FixedSizeList(_, _) => column
             .as_fixed_size_list()
@@ -47,6 +78,10 @@ fn vectors(column: &ArrayRef, width: usize, path: &Path, key: &str) -> Result<Ve
     rows.iter()
         .enumerate()
         .map(|(i, r)| {
+            let i = rows_at.first + i;
+            if let Some(j) = (0..r.len()).find(|&j| r.is_null(j)) {
+                return Err(bad(format!("row {i}, dimension {j} is null")));
+            }
             let values: Vec<f32> = match r.data_type() {
                 DataType::Float32 => r.as_primitive::<Float32Type>().values().to_vec(),
                 DataType::Float64 => r
@@ -71,14 +106,16 @@ fn vectors(column: &ArrayRef, width: usize, path: &Path, key: &str) -> Result<Ve
         .collect()
 }
 
-fn integers(column: &ArrayRef, path: &Path, key: &str) -> Result<Vec<i64>, DataError> {
+fn integers(column: &ArrayRef, rows: Rows<'_>, key: &str) -> Result<Vec<i64>, DataError> {
+    rows.no_nulls(column.as_ref(), key)?;
     match column.data_type() {
         DataType::Int64 => Ok(column.as_primitive::<Int64Type>().values().to_vec()),
-        other => Err(DataError::key(path, key, format!("is {other}, expected int64"))),
+        other => Err(rows.bad(key, format!("is {other}, expected int64"))),
     }
 }
 
-fn floats(column: &ArrayRef, path: &Path, key: &str) -> Result<Vec<f32>, DataError> {
+fn floats(column: &ArrayRef, rows: Rows<'_>, key: &str) -> Result<Vec<f32>, DataError> {
+    rows.no_nulls(column.as_ref(), key)?;
     match column.data_type() {
         DataType::Float32 => Ok(column.as_primitive::<Float32Type>().values().to_vec()),
         DataType::Float64 => Ok(column
@@ -87,7 +124,7 @@ fn floats(column: &ArrayRef, path: &Path, key: &str) -> Result<Vec<f32>, DataErr
             .iter()
             .map(|&v| v as f32)
             .collect()),
-        other => Err(DataError::key(path, key, format!("is {other}, expected a float"))),
+        other => Err(rows.bad(key, format!("is {other}, expected a float"))),
     }
 }
 
@@ -120,10 +157,10 @@ impl PngCell for DepthImage {
 fn pngs<T: PngCell>(
     column: &ArrayRef,
     size: [usize; 2],
-    path: &Path,
+    rows: Rows<'_>,
     key: &str,
 ) -> Result<Vec<T>, DataError> {
-    let bad = |reason: String| DataError::key(path, key, reason);
+    let bad = |reason: String| rows.bad(key, reason);
     let bytes = match column.data_type() {
         DataType::Struct(_) => column
             .as_struct()
@@ -142,6 +179,7 @@ fn pngs<T: PngCell>(
         .into_iter()
         .enumerate()
         .map(|(i, cell)| {
+            let i = rows.first + i;
             let cell = cell.ok_or_else(|| {
                 bad(format!(
                     "row {i} has no image bytes (external image paths are not supported)"
@@ -203,9 +241,12 @@ impl LeRobotDataset {
             let reader = ParquetRecordBatchReaderBuilder::try_new(file)
                 .and_then(|b| b.build())
                 .map_err(|e| DataError::format(&path, e.to_string()))?;
+            let mut first = 0;
             for batch in reader {
                 let batch = batch.map_err(|e| DataError::format(&path, e.to_string()))?;
-                append_rows(&batch, &path, &spec, &tasks, &mut current, &mut episodes)?;
+                let rows = Rows { path: &path, first };
+                append_rows(&batch, rows, &spec, &tasks, &mut current, &mut episodes)?;
+                first += batch.num_rows();
             }
         }
         if episodes.len() != info.total_episodes {
@@ -292,49 +333,83 @@ fn read_spec(
     })
 }
 
-/// The rows of one record batch of the data file `path`, appended as frames of `episodes`: a
-/// new episode where `episode_index` differs from the last row's (`current`, carried across
-/// batches and files).
+/// The rows of one record batch of a data file, appended as frames of `episodes`: a new
+/// episode where `episode_index` differs from the last row's (`current`, carried across batches
+/// and files). Within an episode, `frame_index` must count up from 0 and `timestamp` must be
+/// `frame_index / fps` within [`TIMESTAMP_TOLERANCE_S`]; every `task_index` must name a task.
 fn append_rows(
     batch: &RecordBatch,
-    path: &Path,
+    rows: Rows<'_>,
     spec: &DatasetSpec,
     tasks: &[String],
     current: &mut Option<i64>,
     episodes: &mut Vec<Episode>,
 ) -> Result<(), DataError> {
-    let state = vectors(column(batch, path, STATE)?, spec.state_names.len(), path, STATE)?;
+    let path = rows.path;
+    let state = vectors(column(batch, path, STATE)?, spec.state_names.len(), rows, STATE)?;
     let action = vectors(
         column(batch, path, ACTION)?,
         spec.action_names.len(),
-        path,
+        rows,
         ACTION,
     )?;
-    let timestamp = floats(column(batch, path, "timestamp")?, path, "timestamp")?;
-    let episode_index = integers(column(batch, path, "episode_index")?, path, "episode_index")?;
-    let task_index = integers(column(batch, path, "task_index")?, path, "task_index")?;
+    let timestamp = floats(column(batch, path, "timestamp")?, rows, "timestamp")?;
+    let frame_index = integers(column(batch, path, "frame_index")?, rows, "frame_index")?;
+    let episode_index = integers(column(batch, path, "episode_index")?, rows, "episode_index")?;
+    let task_index = integers(column(batch, path, "task_index")?, rows, "task_index")?;
     let mut camera_images = spec
         .cameras
         .iter()
-        .map(|c| pngs::<Image>(column(batch, path, &c.key)?, c.size, path, &c.key).map(Vec::into_iter))
+        .map(|c| pngs::<Image>(column(batch, path, &c.key)?, c.size, rows, &c.key).map(Vec::into_iter))
         .collect::<Result<Vec<_>, _>>()?;
     let mut depth_images = spec
         .depth_cameras
         .iter()
-        .map(|c| pngs::<DepthImage>(column(batch, path, &c.key)?, c.size, path, &c.key).map(Vec::into_iter))
+        .map(|c| pngs::<DepthImage>(column(batch, path, &c.key)?, c.size, rows, &c.key).map(Vec::into_iter))
         .collect::<Result<Vec<_>, _>>()?;
     for (row, ((state, action), timestamp)) in state.into_iter().zip(action).zip(timestamp).enumerate() {
-        if *current != Some(episode_index[row]) {
-            *current = Some(episode_index[row]);
+        let file_row = rows.first + row;
+        let episode = episode_index[row];
+        if *current != Some(episode) {
+            *current = Some(episode);
             let task = usize::try_from(task_index[row])
                 .ok()
                 .and_then(|t| tasks.get(t))
                 .cloned()
-                .unwrap_or_default();
+                .ok_or_else(|| {
+                    rows.bad(
+                        "task_index",
+                        format!(
+                            "row {file_row} (episode {episode}) is {}; meta/tasks.parquet has {} tasks",
+                            task_index[row],
+                            tasks.len()
+                        ),
+                    )
+                })?;
             episodes.push(Episode {
                 task,
                 frames: Vec::new(),
             });
+        }
+        let expected_frame = episodes.last().map_or(0, |e| e.frames.len());
+        if frame_index[row] != expected_frame as i64 {
+            return Err(rows.bad(
+                "frame_index",
+                format!(
+                    "row {file_row} (episode {episode}) is {}, expected {expected_frame}: frames must be in order",
+                    frame_index[row]
+                ),
+            ));
+        }
+        let expected_time = expected_frame as f32 / spec.fps.max(1) as f32;
+        if (timestamp - expected_time).abs() > TIMESTAMP_TOLERANCE_S {
+            return Err(rows.bad(
+                "timestamp",
+                format!(
+                    "row {file_row} (episode {episode}, frame {expected_frame}) is {timestamp} s, \
+                     frame_index / fps is {expected_time} s (tolerance {TIMESTAMP_TOLERANCE_S} s)"
+                ),
+            ));
         }
         let images = camera_images
             .iter_mut()
@@ -368,9 +443,12 @@ fn read_tasks(root: &Path) -> Result<Vec<String>, DataError> {
         .and_then(|b| b.build())
         .map_err(|e| DataError::format(&path, e.to_string()))?;
     let mut tasks: Vec<(i64, String)> = Vec::new();
+    let mut first = 0;
     for batch in reader {
         let batch = batch.map_err(|e| DataError::format(&path, e.to_string()))?;
-        let index = integers(column(&batch, &path, "task_index")?, &path, "task_index")?;
+        let rows = Rows { path: &path, first };
+        first += batch.num_rows();
+        let index = integers(column(&batch, &path, "task_index")?, rows, "task_index")?;
         let names = column(&batch, &path, "task")?;
         let names: Vec<String> = match names.data_type() {
             DataType::Utf8 => names
