@@ -41,6 +41,15 @@ pub struct ServeArgs {
     /// Seeds the sampling noise of requests that carry no `seed`.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Connections served at once; more are refused with a 503 naming the limit.
+    #[arg(long, default_value_t = sp_serve::server::DEFAULT_MAX_CONNECTIONS)]
+    pub max_connections: usize,
+    /// Seconds a new connection has to finish its websocket handshake.
+    #[arg(long, default_value_t = ServerConfig::default().handshake_timeout.as_secs())]
+    pub handshake_timeout_secs: u64,
+    /// A connection that sends nothing for this many seconds is closed.
+    #[arg(long, default_value_t = ServerConfig::default().idle_timeout.as_secs())]
+    pub idle_timeout_secs: u64,
 }
 
 /// The environment variable an API key may come from.
@@ -74,6 +83,9 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
         api_key: api_key.clone(),
         max_message_bytes: args.max_message_mib << 20,
         seed: args.seed,
+        max_connections: args.max_connections.max(1),
+        handshake_timeout: std::time::Duration::from_secs(args.handshake_timeout_secs),
+        idle_timeout: std::time::Duration::from_secs(args.idle_timeout_secs),
     };
     let variant = policy.variant();
     let server = sp_serve::spawn(policy, mapping.clone(), config)?;

@@ -15,7 +15,8 @@ use rmpv::Value;
 use sp_policy::{DiffusionPolicy, ObsHistory};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream};
-use tokio::sync::oneshot;
+use tokio::sync::{Semaphore, oneshot};
+use tokio_tungstenite::WebSocketStream;
 use tokio_tungstenite::tungstenite::protocol::WebSocketConfig;
 use tokio_tungstenite::tungstenite::protocol::frame::CloseFrame;
 use tokio_tungstenite::tungstenite::protocol::frame::coding::CloseCode;
@@ -30,6 +31,8 @@ use crate::{ServeError, msgpack};
 
 /// Enough for four 480x640 stereo pairs (7.4 MB of pixels) with room to spare.
 pub const DEFAULT_MAX_MESSAGE_BYTES: usize = 32 << 20;
+/// Connections served at once; more are refused with a 503 naming the limit.
+pub const DEFAULT_MAX_CONNECTIONS: usize = 64;
 
 #[derive(Debug, Clone)]
 pub struct ServerConfig {
@@ -42,6 +45,13 @@ pub struct ServerConfig {
     /// Seeds each connection's sampling noise (connection k uses stream k) unless a request
     /// carries its own `seed`.
     pub seed: u64,
+    /// Connections served at once. Buffered partial messages are bounded by
+    /// `max_connections x max_message_bytes` (2 GiB with the defaults).
+    pub max_connections: usize,
+    /// Time a new connection has to finish its websocket handshake (or health check).
+    pub handshake_timeout: Duration,
+    /// A connection that sends nothing for this long is closed.
+    pub idle_timeout: Duration,
 }
 
 impl Default for ServerConfig {
@@ -52,6 +62,9 @@ impl Default for ServerConfig {
             api_key: None,
             max_message_bytes: DEFAULT_MAX_MESSAGE_BYTES,
             seed: 0,
+            max_connections: DEFAULT_MAX_CONNECTIONS,
+            handshake_timeout: Duration::from_secs(10),
+            idle_timeout: Duration::from_secs(600),
         }
     }
 }
@@ -144,20 +157,61 @@ pub fn spawn(
 }
 
 async fn accept_loop(listener: TcpListener, shared: Arc<Shared>) {
+    let slots = Arc::new(Semaphore::new(shared.config.max_connections));
+    let mut backoff = ACCEPT_BACKOFF_MIN;
     loop {
-        let Ok((stream, _peer)) = listener.accept().await else {
+        let mut stream = match listener.accept().await {
+            Ok((stream, _peer)) => stream,
+            Err(e) => {
+                // Out of file descriptors and the like: wait instead of spinning.
+                eprintln!("serve: accept failed ({e}); retrying in {backoff:?}");
+                tokio::time::sleep(backoff).await;
+                backoff = (backoff * 2).min(ACCEPT_BACKOFF_MAX);
+                continue;
+            }
+        };
+        backoff = ACCEPT_BACKOFF_MIN;
+        let _ = stream.set_nodelay(true);
+        let Ok(slot) = slots.clone().try_acquire_owned() else {
+            let limit = shared.config.max_connections;
+            tokio::spawn(async move {
+                let body = format!("too many connections: this server serves at most {limit} at once");
+                let response = format!(
+                    "HTTP/1.1 503 Service Unavailable\r\nContent-Type: text/plain\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+                    body.len()
+                );
+                let _ =
+                    tokio::time::timeout(Duration::from_secs(2), stream.write_all(response.as_bytes())).await;
+                let _ = stream.shutdown().await;
+            });
             continue;
         };
-        let _ = stream.set_nodelay(true);
         let shared = shared.clone();
         tokio::spawn(async move {
             let _ = handle(stream, shared).await;
+            drop(slot);
         });
     }
 }
 
-/// Answers `GET /healthz` itself; anything else is a websocket handshake.
+const ACCEPT_BACKOFF_MIN: Duration = Duration::from_millis(10);
+const ACCEPT_BACKOFF_MAX: Duration = Duration::from_secs(1);
+
+/// Answers `GET /healthz` itself; anything else is a websocket handshake, which must end
+/// within the handshake timeout.
 async fn handle(stream: TcpStream, shared: Arc<Shared>) -> Result<(), ServeError> {
+    let timeout = shared.config.handshake_timeout;
+    let Ok(socket) = tokio::time::timeout(timeout, open(stream, &shared)).await else {
+        return Ok(()); // dropped: the client took too long
+    };
+    match socket? {
+        Some(socket) => serve(socket, shared).await,
+        None => Ok(()),
+    }
+}
+
+/// The health check's answer (None), or the websocket after its handshake.
+async fn open(stream: TcpStream, shared: &Shared) -> Result<Option<WebSocketStream<TcpStream>>, ServeError> {
     let mut stream = stream;
     if is_health_check(&stream).await {
         let mut buf = [0u8; 4096];
@@ -174,7 +228,7 @@ async fn handle(stream: TcpStream, shared: Arc<Shared>) -> Result<(), ServeError
         );
         let _ = stream.write_all(response.as_bytes()).await;
         let _ = stream.shutdown().await;
-        return Ok(());
+        return Ok(None);
     }
     let api_key = shared.config.api_key.clone();
     let authorize =
@@ -199,8 +253,14 @@ async fn handle(stream: TcpStream, shared: Arc<Shared>) -> Result<(), ServeError
     let ws_config = WebSocketConfig::default()
         .max_message_size(Some(limit))
         .max_frame_size(Some(limit));
-    let mut socket =
-        tokio_tungstenite::accept_hdr_async_with_config(stream, authorize, Some(ws_config)).await?;
+    let socket = tokio_tungstenite::accept_hdr_async_with_config(stream, authorize, Some(ws_config)).await?;
+    Ok(Some(socket))
+}
+
+/// The request-reply loop of one connection.
+async fn serve(mut socket: WebSocketStream<TcpStream>, shared: Arc<Shared>) -> Result<(), ServeError> {
+    let limit = shared.config.max_message_bytes;
+    let idle = shared.config.idle_timeout;
     let connection = shared.connections.fetch_add(1, Ordering::Relaxed);
     let mut rng = ChaCha8Rng::seed_from_u64(shared.config.seed);
     rng.set_stream(connection);
@@ -208,7 +268,15 @@ async fn handle(stream: TcpStream, shared: Arc<Shared>) -> Result<(), ServeError
 
     let mut history = ObsHistory::new(shared.obs_steps);
     let mut previous_total_ms = 0.0f64;
-    while let Some(message) = socket.next().await {
+    loop {
+        let message = match tokio::time::timeout(idle, socket.next()).await {
+            Ok(Some(message)) => message,
+            Ok(None) => break,
+            Err(_) => {
+                let reason = format!("idle for {} s; reconnect to go on", idle.as_secs());
+                return refuse(&mut socket, CloseCode::Policy, &reason).await;
+            }
+        };
         let started = Instant::now();
         let bytes = match message {
             Ok(Message::Binary(bytes)) => bytes,
@@ -282,7 +350,7 @@ pub fn reply_map(actions: &[Vec<f32>], infer_ms: f64, prev_total_ms: f64) -> Val
 
 /// Sends the error text (the openpi client raises it) and closes with `code`.
 async fn refuse(
-    socket: &mut tokio_tungstenite::WebSocketStream<TcpStream>,
+    socket: &mut WebSocketStream<TcpStream>,
     code: CloseCode,
     reason: &str,
 ) -> Result<(), ServeError> {

@@ -478,3 +478,58 @@ fn eight_concurrent_clients_lose_no_request_and_get_their_own_replies() {
     let answered: usize = handles.into_iter().map(|h| h.join().unwrap()).sum();
     assert_eq!(answered, CLIENTS * REQUESTS);
 }
+
+/// The connection limit refuses the next client with a 503 that names it, and frees its slot
+/// when a client leaves; a silent connection is dropped after the handshake timeout and an
+/// idle one after the idle timeout, while the others are served.
+#[test]
+fn connections_are_limited_and_silent_or_idle_ones_are_dropped() {
+    let policy = stereo_policy();
+    let mapping = ObservationMapping::for_policy(&policy, &cameras()).unwrap();
+    let server = spawn(
+        policy,
+        mapping.clone(),
+        ServerConfig {
+            max_connections: 2,
+            handshake_timeout: std::time::Duration::from_millis(500),
+            idle_timeout: std::time::Duration::from_secs(1),
+            ..config(0)
+        },
+    )
+    .unwrap();
+    let url = format!("ws://{}", server.addr);
+    let message = mapping.message(&[random_step(&mut ChaCha8Rng::seed_from_u64(4))], Some(1));
+    let mut first = PolicyClient::connect(&url, None).unwrap();
+    let second = PolicyClient::connect(&url, None).unwrap();
+    let refused = PolicyClient::connect(&url, None)
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+    assert!(refused.contains("503"), "a third client: {refused}");
+    drop(second);
+    std::thread::sleep(std::time::Duration::from_millis(200));
+    let mut third = PolicyClient::connect(&url, None).unwrap();
+    assert!(third.infer(&message).is_ok());
+    drop(third);
+
+    // A socket that never handshakes holds its slot only until the timeout.
+    let mut silent = std::net::TcpStream::connect(server.addr).unwrap();
+    silent
+        .set_read_timeout(Some(std::time::Duration::from_secs(5)))
+        .unwrap();
+    let started = std::time::Instant::now();
+    let mut byte = [0u8; 1];
+    let read = silent.read(&mut byte).unwrap_or(0);
+    assert_eq!(read, 0, "the server closes a connection that sends nothing");
+    assert!(started.elapsed() < std::time::Duration::from_secs(3));
+
+    // An idle websocket gets an error frame naming the timeout; others go on.
+    std::thread::sleep(std::time::Duration::from_millis(1300));
+    let idle = match first.receive() {
+        Err(ServeError::Server(text)) => text,
+        other => panic!("expected an idle error frame, got {other:?}"),
+    };
+    assert!(idle.contains("idle for 1 s"), "{idle}");
+    let mut fresh = PolicyClient::connect(&url, None).unwrap();
+    assert!(fresh.infer(&message).is_ok());
+}
