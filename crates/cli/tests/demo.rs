@@ -4,6 +4,9 @@
 
 use std::process::Command;
 
+mod common;
+use common::collected;
+
 #[test]
 fn quick_demo_writes_a_report_with_every_method() {
     let out = std::env::temp_dir().join(format!("sp-demo-quick-{}", std::process::id()));
@@ -63,23 +66,6 @@ fn quick_demo_writes_a_report_with_every_method() {
         "{method}"
     );
     let _ = std::fs::remove_dir_all(&out);
-}
-
-/// A fresh folder holding `dir/data`, a `reach` dataset of `episodes` expert episodes.
-fn collected(name: &str, episodes: usize) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("sp-demo-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let collect = Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
-        .args(["collect", "--episodes", &episodes.to_string(), "--out"])
-        .arg(dir.join("data"))
-        .output()
-        .unwrap();
-    assert!(
-        collect.status.success(),
-        "{}",
-        String::from_utf8_lossy(&collect.stderr)
-    );
-    dir
 }
 
 #[test]

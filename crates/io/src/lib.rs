@@ -75,7 +75,8 @@ fn sync_dir(dir: &Path) -> Result<(), WriteError> {
 
 /// Puts back a folder that a killed replacement left aside: when `target` is missing and a
 /// complete `.<name>.old-<pid>` sibling exists (the newest, if several), it is renamed to
-/// `target` and its old path returned. Leftover staging folders of dead writers are removed.
+/// `target` and its old path returned. When `target` exists, folders set aside are stale and
+/// removed, as are leftover staging folders of dead writers.
 pub fn recover_dir(target: &Path) -> Result<Option<PathBuf>, WriteError> {
     let (parent, name) = split(target)?;
     let Ok(entries) = fs::read_dir(&parent) else {
@@ -94,6 +95,10 @@ pub fn recover_dir(target: &Path) -> Result<Option<PathBuf>, WriteError> {
         }
     }
     if target.exists() {
+        // The replacement finished; what it set aside is stale.
+        for (_, old) in aside {
+            let _ = fs::remove_dir_all(old);
+        }
         return Ok(None);
     }
     aside.sort();
