@@ -277,4 +277,34 @@ mod tests {
         assert_eq!(names, ["state"], "no staging or old folder is left");
         fs::remove_dir_all(&dir).unwrap();
     }
+
+    /// A kill between the two renames of a replacement leaves the old folder aside: recovery
+    /// puts it back, removes a dead writer's staging, and, once the target exists, treats
+    /// folders set aside as stale.
+    #[test]
+    fn a_folder_left_aside_by_a_kill_is_recovered() {
+        let dir = scratch("recover");
+        let target = dir.join("state");
+        let aside = dir.join(".state.old-4242");
+        fs::create_dir_all(&aside).unwrap();
+        write_bytes_atomically(&aside.join("step"), b"10").unwrap();
+        fs::create_dir_all(dir.join(".state.partial-4242")).unwrap();
+        assert_eq!(recover_dir(&target).unwrap(), Some(aside));
+        assert_eq!(fs::read(target.join("step")).unwrap(), b"10");
+        assert!(
+            !dir.join(".state.partial-4242").exists(),
+            "a dead writer's staging is removed"
+        );
+        fs::create_dir_all(dir.join(".state.old-4243")).unwrap();
+        assert_eq!(recover_dir(&target).unwrap(), None);
+        assert!(
+            !dir.join(".state.old-4243").exists(),
+            "stale once the target exists"
+        );
+        // A target that appears meanwhile is not replaced by a new folder.
+        let staged = StagedDir::new(&target).unwrap();
+        assert!(staged.commit_new().is_err());
+        assert_eq!(fs::read(target.join("step")).unwrap(), b"10");
+        fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -139,6 +139,13 @@ fn flags_override_the_recipe_file_which_overrides_the_preset() {
         recipe.scene.baseline_m, 0.04,
         "a scene flag given overrides the file"
     );
+    // A preset given on the command line wins over the file's, and is recorded as such.
+    let text = std::fs::read_to_string(&file).unwrap();
+    std::fs::write(&file, format!("preset = \"cpu-small\"\n{text}")).unwrap();
+    let recipe = resolved(&["--config", config, "--preset", "real", "--out", "x"]).unwrap();
+    assert_eq!(recipe.preset, PolicyPreset::Real);
+    assert_eq!(recipe.policy.unet, UnetArchitecture::real());
+    assert_eq!(recipe.run.seed, 7, "the file's other tables still apply");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
