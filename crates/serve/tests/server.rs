@@ -533,3 +533,134 @@ fn connections_are_limited_and_silent_or_idle_ones_are_dropped() {
     let mut fresh = PolicyClient::connect(&url, None).unwrap();
     assert!(fresh.infer(&message).is_ok());
 }
+
+/// Peak resident memory of this process so far (Linux), in MiB.
+fn peak_rss_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    Some(line.split_whitespace().nth(1)?.parse::<f64>().ok()? / 1024.0)
+}
+
+/// While 8 well-behaved clients make 100 requests each, other clients send every hostile kind
+/// of message, open 200 connections that never handshake, and trickle a handshake byte by
+/// byte: every well-behaved reply arrives and equals the local answer, memory stays bounded,
+/// and the server serves afterwards. The figures go to stderr.
+#[test]
+fn well_behaved_clients_are_served_while_others_attack() {
+    let policy = stereo_policy();
+    let mapping = ObservationMapping::for_policy(&policy, &cameras()).unwrap();
+    let server = spawn(
+        policy,
+        mapping.clone(),
+        ServerConfig {
+            handshake_timeout: std::time::Duration::from_secs(2),
+            ..config(0)
+        },
+    )
+    .unwrap();
+    let url = format!("ws://{}", server.addr);
+    let addr = server.addr;
+    const CLIENTS: usize = 8;
+    const REQUESTS: usize = 100;
+    let message = mapping.message(&[random_step(&mut ChaCha8Rng::seed_from_u64(5))], Some(3));
+    let expected = PolicyClient::connect(&url, None)
+        .unwrap()
+        .infer(&message)
+        .unwrap()
+        .actions;
+    let good: Vec<PolicyClient> = (0..CLIENTS)
+        .map(|_| PolicyClient::connect(&url, None).unwrap())
+        .collect();
+
+    const LEFT: &str = "observation.images.front_left";
+    let with = |key: &str, value: Value| {
+        let mut m = message.clone();
+        set(&mut m, key, value);
+        encode(&m)
+    };
+    let hostile: Vec<Vec<u8>> = vec![
+        with(LEFT, raw_array(&[1 << 32, 1 << 32, 3], vec![])),
+        with(LEFT, raw_array(&[1 << 16, 1 << 16, 1 << 16, 1 << 16, 3], vec![])),
+        with(LEFT, raw_array(&[20, 922_337_203_685_477_581, 3], vec![0; 12])),
+        with(
+            LEFT,
+            NdArray::from_u8(vec![5000, 1, 1, 3], vec![0; 15_000]).to_value(),
+        ),
+        encode(&nested(200)),
+        encode(&Value::Map(vec![(Value::from("k".repeat(5000)), Value::from(1))])),
+        vec![0xde, 0xad, 0xbe, 0xef],
+    ];
+    let served = std::sync::atomic::AtomicUsize::new(0);
+    let rejected = std::sync::atomic::AtomicUsize::new(0);
+    let refused = std::sync::atomic::AtomicUsize::new(0);
+    std::thread::scope(|scope| {
+        for mut client in good {
+            let (message, expected, served) = (&message, &expected, &served);
+            scope.spawn(move || {
+                for _ in 0..REQUESTS {
+                    assert_eq!(&client.infer(message).unwrap().actions, expected);
+                    served.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                }
+            });
+        }
+        // Hostile messages, each on its own connection, until the good clients are done; a
+        // connection refused for want of a slot (the idle ones below hold them) is retried.
+        let (url, hostile, rejected, refused, served) = (&url, &hostile, &rejected, &refused, &served);
+        scope.spawn(move || {
+            let done = || served.load(std::sync::atomic::Ordering::Relaxed) == CLIENTS * REQUESTS;
+            for bytes in hostile.iter().cycle() {
+                if done() {
+                    break;
+                }
+                let Ok(mut client) = PolicyClient::connect(url, None) else {
+                    refused.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    std::thread::sleep(std::time::Duration::from_millis(10));
+                    continue;
+                };
+                client.send_bytes(bytes.clone()).unwrap();
+                match client.receive() {
+                    Err(ServeError::Server(_)) => {
+                        rejected.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    }
+                    other => panic!("a hostile message got {other:?}"),
+                }
+            }
+        });
+        // 200 connections that never handshake: the first ones wait out the handshake
+        // timeout in a slot, the rest are refused at once.
+        scope.spawn(move || {
+            let idle: Vec<std::net::TcpStream> = (0..200)
+                .filter_map(|_| std::net::TcpStream::connect(addr).ok())
+                .collect();
+            std::thread::sleep(std::time::Duration::from_secs(3));
+            drop(idle);
+        });
+        // A handshake trickled a byte every 50 ms: dropped at the handshake timeout.
+        scope.spawn(move || {
+            let mut slow = std::net::TcpStream::connect(addr).unwrap();
+            for byte in b"GET / HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\n".iter() {
+                if slow.write_all(&[*byte]).is_err() {
+                    return;
+                }
+                std::thread::sleep(std::time::Duration::from_millis(50));
+            }
+        });
+    });
+    let served = served.into_inner();
+    let (rejected, refused) = (rejected.into_inner(), refused.into_inner());
+    let peak = peak_rss_mib();
+    eprintln!(
+        "abuse: {served} well-behaved replies; {rejected} hostile messages rejected by name; \
+         {refused} hostile connections refused while idle ones held the slots; peak RSS of the \
+         test process {peak:?} MiB"
+    );
+    assert_eq!(served, CLIENTS * REQUESTS);
+    assert!(
+        rejected >= hostile.len(),
+        "every hostile kind at least once: {rejected}"
+    );
+    assert!(peak.is_none_or(|p| p < 1024.0), "peak RSS {peak:?} MiB");
+    // And it still serves.
+    let mut after = PolicyClient::connect(&url, None).unwrap();
+    assert_eq!(after.infer(&message).unwrap().actions, expected);
+}
