@@ -44,6 +44,10 @@ pub struct ServeArgs {
     /// Connections served at once; more are refused with a 503 naming the limit.
     #[arg(long, default_value_t = sp_serve::server::DEFAULT_MAX_CONNECTIONS)]
     pub max_connections: usize,
+    /// The most memory all connections' partly received messages may hold together, in MiB
+    /// (at least --max-connections x --max-message-mib).
+    #[arg(long, default_value_t = ServerConfig::default().memory_budget_bytes >> 20)]
+    pub memory_budget_mib: usize,
     /// Seconds a new connection has to finish its websocket handshake.
     #[arg(long, default_value_t = ServerConfig::default().handshake_timeout.as_secs())]
     pub handshake_timeout_secs: u64,
@@ -83,7 +87,8 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
         api_key: api_key.clone(),
         max_message_bytes: args.max_message_mib << 20,
         seed: args.seed,
-        max_connections: args.max_connections.max(1),
+        max_connections: args.max_connections,
+        memory_budget_bytes: args.memory_budget_mib << 20,
         handshake_timeout: std::time::Duration::from_secs(args.handshake_timeout_secs),
         idle_timeout: std::time::Duration::from_secs(args.idle_timeout_secs),
     };

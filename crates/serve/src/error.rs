@@ -39,4 +39,6 @@ pub enum ServeError {
     Server(String),
     #[error("the inference worker has stopped")]
     WorkerGone,
+    #[error("invalid config: {0}")]
+    Config(String),
 }

@@ -45,9 +45,11 @@ pub struct ServerConfig {
     /// Seeds each connection's sampling noise (connection k uses stream k) unless a request
     /// carries its own `seed`.
     pub seed: u64,
-    /// Connections served at once. Buffered partial messages are bounded by
-    /// `max_connections x max_message_bytes` (2 GiB with the defaults).
+    /// Connections served at once.
     pub max_connections: usize,
+    /// The most memory all connections' partly received messages may hold together: the
+    /// server refuses to start when `max_connections x max_message_bytes` exceeds it.
+    pub memory_budget_bytes: usize,
     /// Time a new connection has to finish its websocket handshake (or health check).
     pub handshake_timeout: Duration,
     /// A connection that sends nothing for this long is closed.
@@ -63,6 +65,7 @@ impl Default for ServerConfig {
             max_message_bytes: DEFAULT_MAX_MESSAGE_BYTES,
             seed: 0,
             max_connections: DEFAULT_MAX_CONNECTIONS,
+            memory_budget_bytes: DEFAULT_MAX_CONNECTIONS * DEFAULT_MAX_MESSAGE_BYTES,
             handshake_timeout: Duration::from_secs(10),
             idle_timeout: Duration::from_secs(600),
         }
@@ -107,12 +110,32 @@ struct Shared {
     connections: AtomicU64,
 }
 
+/// Refuses a configuration whose connections could buffer more than the memory budget.
+fn check_budget(config: &ServerConfig) -> Result<(), ServeError> {
+    if config.max_connections == 0 {
+        return Err(ServeError::Config("max_connections must be at least 1".into()));
+    }
+    let worst_case = config.max_connections.saturating_mul(config.max_message_bytes);
+    if worst_case > config.memory_budget_bytes {
+        return Err(ServeError::Config(format!(
+            "{} connections x {} MiB messages may buffer {} MiB, over the memory budget of {} MiB; \
+             lower --max-connections or --max-message-mib, or raise --memory-budget-mib",
+            config.max_connections,
+            config.max_message_bytes >> 20,
+            worst_case >> 20,
+            config.memory_budget_bytes >> 20
+        )));
+    }
+    Ok(())
+}
+
 /// Binds `config.host:config.port` and serves `policy` until the returned handle is dropped.
 pub fn spawn(
     policy: DiffusionPolicy,
     mapping: ObservationMapping,
     config: ServerConfig,
 ) -> Result<RunningServer, ServeError> {
+    check_budget(&config)?;
     let meta = msgpack::encode(&metadata(&policy, &mapping));
     let io = |what: String| move |source| ServeError::Io { what, source };
     let runtime = tokio::runtime::Builder::new_multi_thread()
@@ -409,5 +432,28 @@ mod tests {
         assert!(!constant_time_eq(b"Api-Key secret", b"Api-Key secret2"));
         assert!(!constant_time_eq(b"", b"x"));
         assert!(constant_time_eq(b"", b""));
+    }
+}
+
+#[cfg(test)]
+mod budget_tests {
+    use super::*;
+
+    #[test]
+    fn a_configuration_over_the_memory_budget_is_refused_by_name() {
+        let config = ServerConfig {
+            max_connections: 64,
+            max_message_bytes: 32 << 20,
+            memory_budget_bytes: 1 << 30,
+            ..ServerConfig::default()
+        };
+        let err = check_budget(&config).unwrap_err().to_string();
+        assert!(err.contains("2048 MiB") && err.contains("1024 MiB"), "{err}");
+        let none = ServerConfig {
+            max_connections: 0,
+            ..ServerConfig::default()
+        };
+        assert!(check_budget(&none).is_err());
+        assert!(check_budget(&ServerConfig::default()).is_ok());
     }
 }

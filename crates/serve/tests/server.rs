@@ -534,6 +534,39 @@ fn connections_are_limited_and_silent_or_idle_ones_are_dropped() {
     assert!(fresh.infer(&message).is_ok());
 }
 
+/// Opens a websocket by hand and starts one binary message of 30 MiB, sending 64 KiB every
+/// 20 ms until the server closes the connection or `patience` passes; returns the bytes sent.
+fn trickle_30_mib_message(addr: std::net::SocketAddr, patience: std::time::Duration) -> usize {
+    let mut tcp = std::net::TcpStream::connect(addr).unwrap();
+    tcp.write_all(
+        b"GET / HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
+          Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n",
+    )
+    .unwrap();
+    let mut response = Vec::new();
+    let mut byte = [0u8; 1];
+    while !response.ends_with(b"\r\n\r\n") && tcp.read(&mut byte).unwrap_or(0) == 1 {
+        response.push(byte[0]);
+    }
+    assert!(
+        response.starts_with(b"HTTP/1.1 101"),
+        "{}",
+        String::from_utf8_lossy(&response)
+    );
+    // A final binary frame, masked as clients must, of 30 MiB (64-bit length).
+    let mut header = vec![0x82, 0x80 | 127];
+    header.extend_from_slice(&(30u64 << 20).to_be_bytes());
+    header.extend_from_slice(&[1, 2, 3, 4]);
+    tcp.write_all(&header).unwrap();
+    let (started, chunk) = (std::time::Instant::now(), vec![0x5a; 64 << 10]);
+    let mut sent = 0;
+    while started.elapsed() < patience && tcp.write_all(&chunk).is_ok() {
+        sent += chunk.len();
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    sent
+}
+
 /// Peak resident memory of this process so far (Linux), in MiB.
 fn peak_rss_mib() -> Option<f64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
@@ -554,6 +587,7 @@ fn well_behaved_clients_are_served_while_others_attack() {
         mapping.clone(),
         ServerConfig {
             handshake_timeout: std::time::Duration::from_secs(2),
+            idle_timeout: std::time::Duration::from_secs(2),
             ..config(0)
         },
     )
@@ -562,6 +596,7 @@ fn well_behaved_clients_are_served_while_others_attack() {
     let addr = server.addr;
     const CLIENTS: usize = 8;
     const REQUESTS: usize = 100;
+    let trickled = std::sync::atomic::AtomicUsize::new(0);
     let message = mapping.message(&[random_step(&mut ChaCha8Rng::seed_from_u64(5))], Some(3));
     let expected = PolicyClient::connect(&url, None)
         .unwrap()
@@ -635,6 +670,12 @@ fn well_behaved_clients_are_served_while_others_attack() {
             std::thread::sleep(std::time::Duration::from_secs(3));
             drop(idle);
         });
+        // A 30 MiB message sent slowly: cut off at the idle timeout, long before it is whole.
+        let trickled = &trickled;
+        scope.spawn(move || {
+            let sent = trickle_30_mib_message(addr, std::time::Duration::from_secs(8));
+            trickled.store(sent, std::sync::atomic::Ordering::Relaxed);
+        });
         // A handshake trickled a byte every 50 ms: dropped at the handshake timeout.
         scope.spawn(move || {
             let mut slow = std::net::TcpStream::connect(addr).unwrap();
@@ -648,11 +689,17 @@ fn well_behaved_clients_are_served_while_others_attack() {
     });
     let served = served.into_inner();
     let (rejected, refused) = (rejected.into_inner(), refused.into_inner());
+    let trickled = trickled.into_inner();
     let peak = peak_rss_mib();
     eprintln!(
         "abuse: {served} well-behaved replies; {rejected} hostile messages rejected by name; \
-         {refused} hostile connections refused while idle ones held the slots; peak RSS of the \
-         test process {peak:?} MiB"
+         {refused} hostile connections refused while idle ones held the slots; a slow 30 MiB \
+         message cut off after {:.1} MiB; peak RSS of the test process {peak:?} MiB",
+        trickled as f64 / (1 << 20) as f64
+    );
+    assert!(
+        trickled < 20 << 20,
+        "the slow message was not cut off: {trickled} bytes taken"
     );
     assert_eq!(served, CLIENTS * REQUESTS);
     assert!(
