@@ -177,6 +177,13 @@ fn a_written_recipe_resolves_to_itself_and_refuses_other_data() {
     let err = super::check_resumable(&longer, &dir).unwrap_err().to_string();
     assert!(err.contains("policy.training.steps"), "{err}");
     super::check_resumable(&first, &dir).unwrap();
+    // ... and with the same settings on other data under the same path.
+    let mut other_data = first.clone();
+    if let Some(p) = other_data.provenance.as_mut() {
+        p.dataset_sha256 = Some("0".repeat(64));
+    }
+    let err = super::check_resumable(&other_data, &dir).unwrap_err().to_string();
+    assert!(err.contains("dataset_sha256"), "{err}");
 
     // Other data under the same path: the recorded fingerprint no longer matches.
     let frames = data.join("meta/info.json");

@@ -172,7 +172,13 @@ pub fn resolve(args: &TrainArgs, given: &Given) -> anyhow::Result<(TrainRecipe, 
 
 /// The recipe keys a resumed run must share with the run it continues: everything that changes
 /// what is learned (the checkpoint and evaluation intervals and the scene do not).
-const RESUMED_KEYS: [&str; 4] = ["dataset", "policy", "run.seed", "run.workers"];
+const RESUMED_KEYS: [&str; 5] = [
+    "dataset",
+    "provenance.dataset_sha256",
+    "policy",
+    "run.seed",
+    "run.workers",
+];
 
 /// Refuses to resume the run in `out` with a recipe that would not continue it, naming the
 /// keys that differ, before anything in `out` is overwritten.
