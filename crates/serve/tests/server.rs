@@ -236,6 +236,41 @@ fn nested(depth: usize) -> Value {
     })
 }
 
+/// Messages built to break a server (sizes that wrap around in 64 bits or index past their
+/// data, a history that would be resized frame by frame, deep nesting, a long key), made from a
+/// good `message`: (name, bytes, what the error must mention).
+fn hostile_cases(message: &Value) -> Vec<(&'static str, Vec<u8>, &'static [&'static str])> {
+    const LEFT: &str = "observation.images.front_left";
+    let with = |value: Value| {
+        let mut m = message.clone();
+        set(&mut m, LEFT, value);
+        encode(&m)
+    };
+    vec![
+        (
+            "overflowing shape",
+            with(raw_array(&[1 << 16, 1 << 16, 1 << 16, 1 << 16, 3], vec![])),
+            &[LEFT, "overflows"],
+        ),
+        (
+            "huge dimension",
+            with(raw_array(&[20, 922_337_203_685_477_581, 3], vec![0; 12])),
+            &[LEFT, "per dimension"],
+        ),
+        (
+            "endless history",
+            with(NdArray::from_u8(vec![5000, 1, 1, 3], vec![0; 15_000]).to_value()),
+            &[LEFT, "5000 frames"],
+        ),
+        ("deep nesting", encode(&nested(200)), &["nest deeper than"]),
+        (
+            "long key",
+            encode(&Value::Map(vec![(Value::from("k".repeat(5000)), Value::from(1))])),
+            &["5000 bytes long"],
+        ),
+    ]
+}
+
 /// Sends `bytes` on a fresh connection and returns the server's error text.
 fn error_for(url: &str, bytes: Vec<u8>) -> String {
     let mut client = PolicyClient::connect(url, None).unwrap();
@@ -279,7 +314,7 @@ fn bad_input_gets_an_error_naming_the_key_and_other_clients_are_still_served() {
         encode(&m)
     };
     const LEFT: &str = "observation.images.front_left";
-    let cases: Vec<(&str, Vec<u8>, &[&str])> = vec![
+    let mut cases: Vec<(&str, Vec<u8>, &[&str])> = vec![
         ("truncated", vec![0x92, 0x01], &["not valid msgpack"]),
         ("trailing bytes", vec![0x80, 0x01], &["1 bytes follow"]),
         (
@@ -339,33 +374,8 @@ fn bad_input_gets_an_error_naming_the_key_and_other_clients_are_still_served() {
             &["has 1 frames but `observation.state` has 2"],
         ),
         ("oversize", vec![0u8; 200_000], &["limit is 100000 bytes"]),
-        // Hostile shapes: the element count wraps around, or indexes past the data.
-        (
-            "overflowing shape",
-            with(LEFT, raw_array(&[1 << 16, 1 << 16, 1 << 16, 1 << 16, 3], vec![])),
-            &[LEFT, "overflows"],
-        ),
-        (
-            "huge dimension",
-            with(LEFT, raw_array(&[20, 922_337_203_685_477_581, 3], vec![0; 12])),
-            &[LEFT, "per dimension"],
-        ),
-        // A long stacked history of 1x1 images would be resized frame by frame.
-        (
-            "endless history",
-            with(
-                LEFT,
-                NdArray::from_u8(vec![5000, 1, 1, 3], vec![0; 15_000]).to_value(),
-            ),
-            &[LEFT, "5000 frames"],
-        ),
-        ("deep nesting", encode(&nested(200)), &["nest deeper than"]),
-        (
-            "long key",
-            encode(&Value::Map(vec![(Value::from("k".repeat(5000)), Value::from(1))])),
-            &["5000 bytes long"],
-        ),
     ];
+    cases.extend(hostile_cases(&good_message));
     for (name, bytes, needles) in cases {
         let error = error_for(&url, bytes);
         for needle in needles {
@@ -537,22 +547,31 @@ fn connections_are_limited_and_silent_or_idle_ones_are_dropped() {
 /// Opens a websocket by hand and starts one binary message of 30 MiB, sending 64 KiB every
 /// 20 ms until the server closes the connection or `patience` passes; returns the bytes sent.
 fn trickle_30_mib_message(addr: std::net::SocketAddr, patience: std::time::Duration) -> usize {
-    let mut tcp = std::net::TcpStream::connect(addr).unwrap();
-    tcp.write_all(
-        b"GET / HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
-          Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n",
-    )
-    .unwrap();
-    let mut response = Vec::new();
-    let mut byte = [0u8; 1];
-    while !response.ends_with(b"\r\n\r\n") && tcp.read(&mut byte).unwrap_or(0) == 1 {
-        response.push(byte[0]);
-    }
-    assert!(
-        response.starts_with(b"HTTP/1.1 101"),
-        "{}",
-        String::from_utf8_lossy(&response)
-    );
+    let started = std::time::Instant::now();
+    // A slot may be taken by stalled connections for a while: retry until the handshake is
+    // accepted (101).
+    let mut tcp = loop {
+        let mut tcp = std::net::TcpStream::connect(addr).unwrap();
+        tcp.write_all(
+            b"GET / HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
+              Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n",
+        )
+        .unwrap();
+        let mut response = Vec::new();
+        let mut byte = [0u8; 1];
+        while !response.ends_with(b"\r\n\r\n") && tcp.read(&mut byte).unwrap_or(0) == 1 {
+            response.push(byte[0]);
+        }
+        if response.starts_with(b"HTTP/1.1 101") {
+            break tcp;
+        }
+        assert!(
+            started.elapsed() < patience,
+            "{}",
+            String::from_utf8_lossy(&response)
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
     // A final binary frame, masked as clients must, of 30 MiB (64-bit length).
     let mut header = vec![0x82, 0x80 | 127];
     header.extend_from_slice(&(30u64 << 20).to_be_bytes());
@@ -607,24 +626,11 @@ fn well_behaved_clients_are_served_while_others_attack() {
         .map(|_| PolicyClient::connect(&url, None).unwrap())
         .collect();
 
-    const LEFT: &str = "observation.images.front_left";
-    let with = |key: &str, value: Value| {
-        let mut m = message.clone();
-        set(&mut m, key, value);
-        encode(&m)
-    };
-    let hostile: Vec<Vec<u8>> = vec![
-        with(LEFT, raw_array(&[1 << 32, 1 << 32, 3], vec![])),
-        with(LEFT, raw_array(&[1 << 16, 1 << 16, 1 << 16, 1 << 16, 3], vec![])),
-        with(LEFT, raw_array(&[20, 922_337_203_685_477_581, 3], vec![0; 12])),
-        with(
-            LEFT,
-            NdArray::from_u8(vec![5000, 1, 1, 3], vec![0; 15_000]).to_value(),
-        ),
-        encode(&nested(200)),
-        encode(&Value::Map(vec![(Value::from("k".repeat(5000)), Value::from(1))])),
-        vec![0xde, 0xad, 0xbe, 0xef],
-    ];
+    let mut hostile: Vec<Vec<u8>> = hostile_cases(&message)
+        .into_iter()
+        .map(|(_, bytes, _)| bytes)
+        .collect();
+    hostile.push(vec![0xde, 0xad, 0xbe, 0xef]);
     let served = std::sync::atomic::AtomicUsize::new(0);
     let rejected = std::sync::atomic::AtomicUsize::new(0);
     let refused = std::sync::atomic::AtomicUsize::new(0);
