@@ -110,3 +110,51 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
     server.wait();
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use clap::{CommandFactory, FromArgMatches};
+
+    use super::*;
+
+    fn serve_args(flags: &[&str]) -> ServeArgs {
+        let argv = ["stereopolicy", "serve", "--checkpoint", "c"]
+            .into_iter()
+            .chain(flags.iter().copied());
+        let matches = crate::Cli::command().try_get_matches_from(argv).unwrap();
+        match crate::Cli::from_arg_matches(&matches).unwrap().command {
+            crate::Command::Serve(args) => args,
+            _ => unreachable!("parsed a serve command"),
+        }
+    }
+
+    #[test]
+    fn the_api_key_comes_from_the_flag_or_a_file_and_an_empty_file_is_refused() {
+        assert_eq!(
+            api_key(&serve_args(&["--api-key", "k1"])).unwrap().as_deref(),
+            Some("k1")
+        );
+        let file = std::env::temp_dir().join(format!("sp-api-key-{}", std::process::id()));
+        std::fs::write(&file, "  s3cret \nignored\n").unwrap();
+        let from_file = api_key(&serve_args(&["--api-key-file", file.to_str().unwrap()])).unwrap();
+        assert_eq!(from_file.as_deref(), Some("s3cret"));
+        std::fs::write(&file, "\n").unwrap();
+        let err = api_key(&serve_args(&["--api-key-file", file.to_str().unwrap()])).unwrap_err();
+        assert!(err.to_string().contains("empty"), "{err}");
+        let _ = std::fs::remove_file(&file);
+        assert!(
+            crate::Cli::command()
+                .try_get_matches_from([
+                    "stereopolicy",
+                    "serve",
+                    "--checkpoint",
+                    "c",
+                    "--api-key",
+                    "a",
+                    "--api-key-file",
+                    "f"
+                ])
+                .is_err()
+        );
+    }
+}

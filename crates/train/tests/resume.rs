@@ -132,5 +132,28 @@ fn a_checkpoint_of_another_configuration_is_refused() {
         err.contains("policy.json") && err.contains("another policy configuration"),
         "{err}"
     );
+    // Another warmup or seed: the state names the setting.
+    let longer_warmup = |warmup| {
+        let mut p = policy(16);
+        let mut config = p.config().clone();
+        config.training.warmup_steps = warmup;
+        p = DiffusionPolicy::new(
+            config,
+            LinearNormalizer::identity(OBS_DIM),
+            LinearNormalizer::identity(ACTION_DIM),
+            &Device::flex().autodiff(),
+        )
+        .unwrap();
+        p
+    };
+    let err = fit(longer_warmup(9), &data, &config(), hooks(&checkpoints))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("training.warmup_steps (saved 4, now 9)"), "{err}");
+    let other_seed = FitConfig { seed: 5, ..config() };
+    let err = fit(policy(16), &data, &other_seed, hooks(&checkpoints))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("seed (saved 0, now 5)"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -83,16 +83,17 @@ impl RunState {
             );
         }
         if !dir.exists() {
+            eprintln!("resume: no saved state in {}; starting at step 0", dir.display());
             return Ok(fresh);
         }
         let state_path = dir.join(STATE_FILE);
         let text = std::fs::read_to_string(&state_path).map_err(|e| TrainError::state(&state_path, e))?;
         let state: Self = serde_json::from_str(&text).map_err(|e| TrainError::state(&state_path, e))?;
-        if &state.training != training || state.run.seed != config.seed || state.run.workers != config.workers
-        {
+        let differing = differing_settings(&state, training, config);
+        if !differing.is_empty() {
             return Err(TrainError::state(
                 &state_path,
-                "was written by a run with another training recipe, seed or number of workers",
+                format!("was written by a run with other {}", differing.join(", ")),
             ));
         }
         let loaded = fresh.policy.load_weights(&dir.join("policy"))?;
@@ -122,8 +123,36 @@ impl RunState {
         fresh.policy = policy;
         fresh.step = state.step;
         fresh.losses = state.losses;
+        eprintln!("resume: continuing from step {} of {}", fresh.step, dir.display());
         Ok(fresh)
     }
+}
+
+/// The settings (`training.<field>`, `seed`, `workers`) of `state` that differ from this run's.
+fn differing_settings(state: &RunState, training: &TrainingConfig, config: &FitConfig) -> Vec<String> {
+    let as_map = |t: &TrainingConfig| match serde_json::to_value(t) {
+        Ok(serde_json::Value::Object(map)) => map,
+        _ => serde_json::Map::new(),
+    };
+    let (saved, now) = (as_map(&state.training), as_map(training));
+    let mut differing: Vec<String> = now
+        .iter()
+        .filter(|(k, v)| saved.get(*k) != Some(*v))
+        .map(|(k, v)| {
+            let before = saved.get(k).unwrap_or(&serde_json::Value::Null);
+            format!("training.{k} (saved {before}, now {v})")
+        })
+        .collect();
+    if state.run.seed != config.seed {
+        differing.push(format!("seed (saved {}, now {})", state.run.seed, config.seed));
+    }
+    if state.run.workers != config.workers {
+        differing.push(format!(
+            "workers (saved {}, now {})",
+            state.run.workers, config.workers
+        ));
+    }
+    differing
 }
 
 /// Parameter ids of a module in visiting order.
