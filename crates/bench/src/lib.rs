@@ -8,6 +8,7 @@
 
 pub mod device;
 pub mod latency;
+pub mod machine;
 pub mod memory;
 pub mod peer;
 pub mod serve;

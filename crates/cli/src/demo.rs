@@ -260,6 +260,32 @@ fn table(task: &str, demos: usize, results: &[MethodResult]) -> String {
     t
 }
 
+/// The one sentence a reader takes away: each policy's success, and the stereo lead or deficit.
+fn headline(task: &str, episodes: usize, results: &[MethodResult]) -> String {
+    let policies: Vec<&MethodResult> = results.iter().filter(|r| r.train.is_some()).collect();
+    let rates: Vec<String> = policies
+        .iter()
+        .map(|r| format!("{} {:.0}%", r.name, 100.0 * r.success))
+        .collect();
+    let lead = match policies.as_slice() {
+        [stereo, rgb, ..] => {
+            let points = 100.0 * (stereo.success - rgb.success);
+            if points >= 0.5 {
+                format!("; stereo leads by {points:.0} points")
+            } else if points <= -0.5 {
+                format!("; stereo trails by {:.0} points", -points)
+            } else {
+                "; level".to_string()
+            }
+        }
+        _ => String::new(),
+    };
+    format!(
+        "{} on `{task}` ({episodes} held-out episodes each){lead}",
+        rates.join(" vs ")
+    )
+}
+
 fn write_report(
     args: &DemoArgs,
     recipe: &DemoRecipe,
@@ -283,15 +309,20 @@ fn write_report(
     crate::plot::png_bars(&bars, [240, 300]).write_png(&out.join("success.png"))?;
     let task = recipe.scene.task;
     let mut md = format!(
-        "# StereoPolicy demo: {task}\n\n{table}\nTotal wall time: {:.1} min on this machine, commit {}. The recipe is `recipe.toml` (rerun it with `stereopolicy demo --config recipe.toml`); each method's training recipe is `<method>/recipe.toml`. Both policies: {} presets, AdamW lr {:e}, {} steps of batch {}, {} prediction, EMA, {} at evaluation.\n\n",
-        wall / 60.0,
+        "# StereoPolicy demo: {task}\n\n**{}**\n\nRun: `stereopolicy demo --config recipe.toml` (this folder's resolved recipe; each method's \
+         training recipe is `<method>/recipe.toml`), commit {}, on {}, {:.1} min in all. Both policies: {} presets, \
+         AdamW lr {:e}, {} steps of batch {}, {} prediction, EMA, {} at evaluation, the same {} held-out seeds.\n\n{table}\n",
+        headline(task.name(), recipe.eval_episodes, results),
         crate::recipe::COMMIT,
+        sp_bench::machine::describe(),
+        wall / 60.0,
         kebab_name(&recipe.preset),
         recipe.training.lr,
         recipe.training.steps,
         recipe.training.batch_size,
         kebab_name(&recipe.prediction),
         eval_sampler(),
+        recipe.eval_episodes,
     );
     if let Some(doc) = task.build().aim_metrics_doc() {
         let _ = writeln!(

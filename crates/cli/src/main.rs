@@ -31,22 +31,47 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Print a configuration's structure as JSON (parameter counts, schedules).
+    #[command(
+        after_long_help = "Examples:\n  stereopolicy inspect unet --preset paper --action-dim 10 --cond-dim 274\n  stereopolicy inspect encoder --variant stereo --preset paper --image-size 84 84"
+    )]
     Inspect(inspect::InspectArgs),
     /// Train a low-dim diffusion policy on synthetic reaching trajectories and evaluate it.
+    #[command(after_long_help = "Example:\n  stereopolicy train-synthetic --steps 1000 --prediction epsilon")]
     TrainSynthetic(train_synthetic::TrainSyntheticArgs),
     /// Measure latency and throughput; prints a table.
+    #[command(
+        after_long_help = "Examples:\n  stereopolicy bench latency --pytorch .venv/bin/python     # the paper setup beside PyTorch\n  stereopolicy bench train-step --workers 2 --variants stereo,rgb"
+    )]
     Bench(bench::BenchArgs),
     /// Record expert demonstrations on a benchmark task as a LeRobot v3 dataset.
+    #[command(
+        after_long_help = "Examples:\n  stereopolicy collect --task reach --episodes 100 --out data/reach\n  stereopolicy collect --task pick-place --episodes 200 --depth --wrist --out data/pick"
+    )]
     Collect(collect::CollectArgs),
     /// The main job: collect demonstrations, train StereoPolicy-DP and RGB-DP, evaluate both.
+    #[command(
+        after_long_help = "Examples:\n  stereopolicy demo                                  # reach, 1000 demos, about 19 min on 2 cores\n  stereopolicy demo --quick                          # a half-minute smoke run\n  stereopolicy demo --config out/demo/recipe.toml    # rerun a demo from its recipe"
+    )]
     Demo(demo::DemoArgs),
     /// Train a diffusion policy (any encoder variant) on a recorded dataset.
+    #[command(
+        after_long_help = "Examples:\n  stereopolicy train --dataset data/reach --variant stereo --out runs/stereo\n  stereopolicy train --dataset data/reach --preset paper --steps 200000 --out runs/paper\n  stereopolicy train --config runs/stereo/recipe.toml --out runs/again   # the same run\n  stereopolicy train --resume --out runs/stereo                          # after a kill"
+    )]
     Train(train::TrainArgs),
     /// Closed-loop success rate of a checkpoint on held-out seeds of a benchmark task.
+    #[command(
+        after_long_help = "Examples:\n  stereopolicy eval --checkpoint runs/stereo/checkpoint --episodes 50 --out runs/stereo/eval\n  stereopolicy eval --server ws://127.0.0.1:8000 --episodes 50 --out runs/served"
+    )]
     Eval(eval::EvalArgs),
     /// Serve a checkpoint over the openpi websocket protocol (robots and simulators connect).
+    #[command(
+        after_long_help = "Examples:\n  stereopolicy serve --checkpoint runs/stereo/checkpoint --scheduler ddim-8\n  STEREOPOLICY_API_KEY=... stereopolicy serve --checkpoint runs/stereo/checkpoint --host 0.0.0.0"
+    )]
     Serve(serve::ServeArgs),
     /// Render a benchmark scene's cameras as a contact sheet (left, right, depth, wrist).
+    #[command(
+        after_long_help = "Example:\n  stereopolicy render --task hang --wrist --baseline-m 0.1 --out scene.png"
+    )]
     Render(render::RenderArgs),
 }
 
