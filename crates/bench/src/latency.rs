@@ -108,6 +108,7 @@ fn measure(
 }
 
 pub fn run(setup: &LatencySetup, peer: Option<&Peer>, json_out: Option<PathBuf>) -> anyhow::Result<()> {
+    let context = crate::setup::RunContext::start();
     let LatencySetup {
         ref variants,
         preset,
@@ -168,7 +169,7 @@ pub fn run(setup: &LatencySetup, peer: Option<&Peer>, json_out: Option<PathBuf>)
             .map(|(k, _, m, p)| (k.clone(), json!({"median_ms": m, "p90_ms": p})))
             .collect();
         let report = json!({"device": choice, "burn": ours, "params": params, "pytorch": reference});
-        crate::setup::write_report(&path, &report)?;
+        crate::setup::write_report(&path, &report, &context)?;
     }
     Ok(())
 }

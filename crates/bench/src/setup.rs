@@ -99,10 +99,45 @@ pub fn median(values: impl IntoIterator<Item = f64>) -> f64 {
     v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
 }
 
-/// Writes a bench report as pretty JSON to `path`.
-pub fn write_report(path: &std::path::Path, report: &serde_json::Value) -> anyhow::Result<()> {
+/// Where and when a bench ran: the machine, and its load when the bench started.
+#[derive(Debug, Clone)]
+pub struct RunContext {
+    cpu: String,
+    load_at_start: Option<f64>,
+}
+
+impl RunContext {
+    /// Taken as a bench starts.
+    pub fn start() -> Self {
+        Self {
+            cpu: crate::machine::describe(),
+            load_at_start: crate::machine::load_average(),
+        }
+    }
+
+    /// The machine, the 1-minute load average at the start and now, and our thread count.
+    fn to_json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "cpu": self.cpu,
+            "load_average_start": self.load_at_start,
+            "load_average_end": crate::machine::load_average(),
+            "rayon_threads": rayon::current_num_threads(),
+        })
+    }
+}
+
+/// Writes a bench report as pretty JSON to `path`, with the machine it ran on (`machine`).
+pub fn write_report(
+    path: &std::path::Path,
+    report: &serde_json::Value,
+    context: &RunContext,
+) -> anyhow::Result<()> {
     use anyhow::Context;
-    std::fs::write(path, serde_json::to_string_pretty(report)?)
+    let mut report = report.clone();
+    if let Some(map) = report.as_object_mut() {
+        map.insert("machine".into(), context.to_json());
+    }
+    std::fs::write(path, serde_json::to_string_pretty(&report)?)
         .with_context(|| format!("writing {}", path.display()))
 }
 

@@ -164,6 +164,7 @@ fn measure(setup: &PartsSetup) -> anyhow::Result<Vec<(&'static str, &'static str
 }
 
 pub fn run(setup: PartsSetup, peer: Option<&Peer>, json_out: Option<PathBuf>) -> anyhow::Result<()> {
+    let context = crate::setup::RunContext::start();
     let PartsSetup {
         preset,
         batch,
@@ -257,7 +258,7 @@ pub fn run(setup: PartsSetup, peer: Option<&Peer>, json_out: Option<PathBuf>) ->
             })
             .collect();
         let report = serde_json::json!({"setup": setup, "burn": ours, "pytorch": reference});
-        crate::setup::write_report(&path, &report)?;
+        crate::setup::write_report(&path, &report, &context)?;
     }
     Ok(())
 }

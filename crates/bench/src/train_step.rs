@@ -196,6 +196,7 @@ pub fn run(
     peer: Option<&Peer>,
     json_out: Option<PathBuf>,
 ) -> anyhow::Result<()> {
+    let context = crate::setup::RunContext::start();
     let TrainStepSetup {
         preset,
         batch,
@@ -314,7 +315,7 @@ pub fn run(
     }
     if let Some(path) = json_out {
         let report = serde_json::json!({"setup": setup, "burn": ours, "pytorch": reference});
-        crate::setup::write_report(&path, &report)?;
+        crate::setup::write_report(&path, &report, &context)?;
     }
     Ok(())
 }
