@@ -202,5 +202,9 @@ pub fn run(args: TrainArgs, given: &Given) -> anyhow::Result<()> {
     let (recipe, dataset) = resolve(&args, given)?;
     let outcome = train(&recipe, &dataset, &args.out, args.resume)?;
     println!("{}", serde_json::to_string_pretty(&outcome)?);
+    println!(
+        "outputs in {}: recipe.toml, checkpoint/, state/, metrics.jsonl, loss.png",
+        args.out.display()
+    );
     Ok(())
 }
