@@ -271,6 +271,15 @@ fn hostile_cases(message: &Value) -> Vec<(&'static str, Vec<u8>, &'static [&'sta
     ]
 }
 
+/// The stereo test policy served with `config`: the server, its mapping and its URL.
+fn serve_stereo(config: ServerConfig) -> (sp_serve::RunningServer, ObservationMapping, String) {
+    let policy = stereo_policy();
+    let mapping = ObservationMapping::for_policy(&policy, &cameras()).unwrap();
+    let server = spawn(policy, mapping.clone(), config).unwrap();
+    let url = format!("ws://{}", server.addr);
+    (server, mapping, url)
+}
+
 /// Sends `bytes` on a fresh connection and returns the server's error text.
 fn error_for(url: &str, bytes: Vec<u8>) -> String {
     let mut client = PolicyClient::connect(url, None).unwrap();
@@ -286,18 +295,10 @@ fn error_for(url: &str, bytes: Vec<u8>) -> String {
 
 #[test]
 fn bad_input_gets_an_error_naming_the_key_and_other_clients_are_still_served() {
-    let policy = stereo_policy();
-    let mapping = ObservationMapping::for_policy(&policy, &cameras()).unwrap();
-    let server = spawn(
-        policy,
-        mapping.clone(),
-        ServerConfig {
-            max_message_bytes: 100_000,
-            ..config(0)
-        },
-    )
-    .unwrap();
-    let url = format!("ws://{}", server.addr);
+    let (server, mapping, url) = serve_stereo(ServerConfig {
+        max_message_bytes: 100_000,
+        ..config(0)
+    });
     let mut good = PolicyClient::connect(&url, None).unwrap();
     let step = random_step(&mut ChaCha8Rng::seed_from_u64(2));
     let good_message = mapping.message(std::slice::from_ref(&step), Some(1));
@@ -494,20 +495,12 @@ fn eight_concurrent_clients_lose_no_request_and_get_their_own_replies() {
 /// idle one after the idle timeout, while the others are served.
 #[test]
 fn connections_are_limited_and_silent_or_idle_ones_are_dropped() {
-    let policy = stereo_policy();
-    let mapping = ObservationMapping::for_policy(&policy, &cameras()).unwrap();
-    let server = spawn(
-        policy,
-        mapping.clone(),
-        ServerConfig {
-            max_connections: 2,
-            handshake_timeout: std::time::Duration::from_millis(500),
-            idle_timeout: std::time::Duration::from_secs(1),
-            ..config(0)
-        },
-    )
-    .unwrap();
-    let url = format!("ws://{}", server.addr);
+    let (server, mapping, url) = serve_stereo(ServerConfig {
+        max_connections: 2,
+        handshake_timeout: std::time::Duration::from_millis(500),
+        idle_timeout: std::time::Duration::from_secs(1),
+        ..config(0)
+    });
     let message = mapping.message(&[random_step(&mut ChaCha8Rng::seed_from_u64(4))], Some(1));
     let mut first = PolicyClient::connect(&url, None).unwrap();
     let second = PolicyClient::connect(&url, None).unwrap();
@@ -599,19 +592,11 @@ fn peak_rss_mib() -> Option<f64> {
 /// and the server serves afterwards. The figures go to stderr.
 #[test]
 fn well_behaved_clients_are_served_while_others_attack() {
-    let policy = stereo_policy();
-    let mapping = ObservationMapping::for_policy(&policy, &cameras()).unwrap();
-    let server = spawn(
-        policy,
-        mapping.clone(),
-        ServerConfig {
-            handshake_timeout: std::time::Duration::from_secs(2),
-            idle_timeout: std::time::Duration::from_secs(2),
-            ..config(0)
-        },
-    )
-    .unwrap();
-    let url = format!("ws://{}", server.addr);
+    let (server, mapping, url) = serve_stereo(ServerConfig {
+        handshake_timeout: std::time::Duration::from_secs(2),
+        idle_timeout: std::time::Duration::from_secs(2),
+        ..config(0)
+    });
     let addr = server.addr;
     const CLIENTS: usize = 8;
     const REQUESTS: usize = 100;
