@@ -60,6 +60,30 @@ pub fn args<const N: usize>(values: [&dyn std::fmt::Display; N]) -> Vec<String> 
     values.iter().map(|v| v.to_string()).collect()
 }
 
+/// The peer's flags for the shape of a training bench: `--preset`, `--batch-size`,
+/// `--image-size H W`, `--repeats` and `--device`.
+pub fn training_shape(
+    preset: &str,
+    batch: usize,
+    size: [usize; 2],
+    repeats: usize,
+    device: &str,
+) -> Vec<String> {
+    args([
+        &"--preset",
+        &preset,
+        &"--batch-size",
+        &batch,
+        &"--image-size",
+        &size[0],
+        &size[1],
+        &"--repeats",
+        &repeats,
+        &"--device",
+        &device,
+    ])
+}
+
 fn find_scripts() -> anyhow::Result<PathBuf> {
     let exe = std::env::current_exe().context("locating this executable")?;
     let beside_exe = exe

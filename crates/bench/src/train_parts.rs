@@ -175,22 +175,14 @@ pub fn run(setup: PartsSetup, peer: Option<&Peer>, json_out: Option<PathBuf>) ->
     } = setup;
     let reference = match peer {
         Some(peer) => {
-            let args = peer::args([
-                &"parts",
-                &"--preset",
+            let mut args = peer::args([&"parts", &"--threads", &threads]);
+            args.extend(peer::training_shape(
                 &serde_name(&preset),
-                &"--batch-size",
-                &batch,
-                &"--image-size",
-                &size[0],
-                &size[1],
-                &"--repeats",
-                &repeats,
-                &"--threads",
-                &threads,
-                &"--device",
-                &device.pytorch_device(),
-            ]);
+                batch,
+                size,
+                repeats,
+                device.pytorch_device(),
+            ));
             Some(peer.run(peer::POLICY_SCRIPT, &args)?)
         }
         None => None,

@@ -214,24 +214,14 @@ pub fn run(
     // The peer runs first so that our rows print as they are measured.
     let reference = match peer {
         Some(peer) => {
-            let args = peer::args([
-                &"train",
-                &"--variants",
-                &names.join(","),
-                &"--preset",
+            let mut args = peer::args([&"train", &"--variants", &names.join(","), &"--views", &views]);
+            args.extend(peer::training_shape(
                 &serde_name(&preset),
-                &"--batch-size",
-                &batch,
-                &"--image-size",
-                &size[0],
-                &size[1],
-                &"--views",
-                &views,
-                &"--repeats",
-                &repeats,
-                &"--device",
-                &choice.pytorch_device(),
-            ]);
+                batch,
+                size,
+                repeats,
+                choice.pytorch_device(),
+            ));
             Some(peer.run(peer::POLICY_SCRIPT, &args)?)
         }
         None => None,
