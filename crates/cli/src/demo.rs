@@ -36,6 +36,10 @@ pub struct DemoArgs {
     /// Held-out evaluation episodes per method [default: 50; recipe: eval_episodes].
     #[arg(long)]
     pub eval_episodes: Option<usize>,
+    /// Offset of the held-out evaluation seeds [default: 500000, the report seeds, which no
+    /// recipe is tuned on; recipe: eval_seed]. Tune on other offsets (`eval --seed`).
+    #[arg(long)]
+    pub eval_seed: Option<u64>,
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
     /// A minute-long smoke run (tests use it): 8 demos, 10 steps, 3 evaluation episodes.
@@ -50,6 +54,9 @@ pub struct DemoRecipe {
     pub episodes: usize,
     /// Held-out evaluation episodes per method (and the expert).
     pub eval_episodes: usize,
+    /// Their seed offset (from `sp_eval::EVAL_SEED_BASE`).
+    #[serde(default = "report_seed")]
+    pub eval_seed: u64,
     /// The preset of both policies.
     pub preset: PolicyPreset,
     /// What both UNets predict.
@@ -60,6 +67,10 @@ pub struct DemoRecipe {
     /// The commit, and the fingerprint of the demonstrations it recorded.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub provenance: Option<Provenance>,
+}
+
+fn report_seed() -> u64 {
+    sp_eval::REPORT_SEED_OFFSET
 }
 
 /// The methods the demo compares, by the encoder each policy uses.
@@ -76,6 +87,7 @@ fn resolve(args: &DemoArgs, given: &Given) -> anyhow::Result<DemoRecipe> {
     let base = DemoRecipe {
         episodes: 1000,
         eval_episodes: 50,
+        eval_seed: report_seed(),
         preset,
         prediction: preset.scheduler().prediction_type,
         scene: SceneArgs::default(),
@@ -100,6 +112,7 @@ fn resolve(args: &DemoArgs, given: &Given) -> anyhow::Result<DemoRecipe> {
         "eval_episodes",
         recipe::to_value(&args.eval_episodes)?,
     );
+    recipe::set(&mut table, "eval_seed", recipe::to_value(&args.eval_seed)?);
     recipe::set_given_scene(&mut table, &args.scene, given)?;
     if args.quick {
         for (key, n) in [
@@ -163,7 +176,7 @@ pub fn run(args: DemoArgs, given: &Given) -> anyhow::Result<()> {
     recipe::write(out, &recipe, "demo")?;
     let dataset = LeRobotDataset::open(&data_dir, None)?;
 
-    let expert = evaluate_expert(&env_config, recipe.eval_episodes, 0)?;
+    let expert = evaluate_expert(&env_config, recipe.eval_episodes, recipe.eval_seed)?;
     let mut results = vec![MethodResult {
         name: "expert (scripted, privileged state)",
         train: None,
@@ -196,7 +209,7 @@ pub fn run(args: DemoArgs, given: &Given) -> anyhow::Result<()> {
             api_key: None,
             scene: recipe.scene.clone(),
             episodes: recipe.eval_episodes,
-            seed: 0,
+            seed: recipe.eval_seed,
             scheduler: eval_sampler(),
             out: dir.join("eval"),
         };
@@ -208,7 +221,7 @@ pub fn run(args: DemoArgs, given: &Given) -> anyhow::Result<()> {
         );
         let policy =
             DiffusionPolicy::load(&outcome.checkpoint, &Device::flex())?.with_scheduler(eval_sampler())?;
-        let aims = first_chunk_aims(&policy, &env_config, recipe.eval_episodes, 0)?;
+        let aims = first_chunk_aims(&policy, &env_config, recipe.eval_episodes, recipe.eval_seed)?;
         if !aims.is_empty() {
             std::fs::write(dir.join("eval/aim.json"), serde_json::to_string_pretty(&aims)?)?;
         }
@@ -311,7 +324,7 @@ fn write_report(
     let mut md = format!(
         "# StereoPolicy demo: {task}\n\n**{}**\n\nRun: `stereopolicy demo --config recipe.toml` (this folder's resolved recipe; each method's \
          training recipe is `<method>/recipe.toml`), commit {}, on {}, {:.1} min in all. Both policies: {} presets, \
-         AdamW lr {:e}, {} steps of batch {}, {} prediction, EMA, {} at evaluation, the same {} held-out seeds.\n\n{table}\n",
+         AdamW lr {:e}, {} steps of batch {}, {} prediction, EMA, {} at evaluation, the same {} held-out seeds (offset {}, the report seeds, which no recipe was chosen on).\n\n{table}\n",
         headline(task.name(), recipe.eval_episodes, results),
         crate::recipe::COMMIT,
         sp_bench::machine::describe(),
@@ -323,6 +336,7 @@ fn write_report(
         kebab_name(&recipe.prediction),
         eval_sampler(),
         recipe.eval_episodes,
+        recipe.eval_seed,
     );
     if let Some(doc) = task.build().aim_metrics_doc() {
         let _ = writeln!(

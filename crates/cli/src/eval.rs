@@ -29,7 +29,8 @@ pub struct EvalArgs {
     pub scene: SceneArgs,
     #[arg(long, default_value_t = 50)]
     pub episodes: usize,
-    /// Offset of the held-out seeds (from sp_eval::EVAL_SEED_BASE).
+    /// Offset of the held-out seeds (from sp_eval::EVAL_SEED_BASE): 0, the development seeds, by
+    /// default; `demo` reports on 500000, which no recipe may be tuned on.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Sampler at inference, `ddim-N` or `ddpm` (policies are trained with DDPM-100).

@@ -18,6 +18,11 @@ pub use actor::{Actor, LocalActor, RemoteActor};
 /// Evaluation seeds start here; demonstrations use seeds below it.
 pub const EVAL_SEED_BASE: u64 = 1_000_000;
 
+/// The seed offset (from [`EVAL_SEED_BASE`]) that reports are measured on: `demo` and the studies
+/// evaluate here by default. No recipe may be chosen on these seeds; `eval` and
+/// `train --eval-every` default to offset 0, the development seeds, for that.
+pub const REPORT_SEED_OFFSET: u64 = 500_000;
+
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
     #[error(transparent)]

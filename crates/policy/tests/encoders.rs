@@ -158,3 +158,59 @@ fn dino_features_on_the_external_view_are_frozen_and_used() {
         .into_scalar::<f32>();
     assert!(changed > 1e-6, "DINOv2 features do not reach the output");
 }
+
+/// How much the stereo encoder's features (config changed by `edit`) differ between two
+/// observations; one encoder encodes both.
+fn stereo_change(
+    edit: impl Fn(&mut sp_policy::encoder::StereoEncoderConfig),
+    a: &[ViewFrames],
+    b: &[ViewFrames],
+) -> f32 {
+    use sp_policy::encoder::{ObsEncoder, ObsEncoderModule};
+    let device = Device::flex();
+    let mut config = EncoderConfig::cpu_small(EncoderVariant::Stereo, ImageConfig::new(1, SIZE));
+    if let EncoderConfig::Stereo(c) = &mut config {
+        edit(c);
+    }
+    config.validate().unwrap();
+    let encoder = ObsEncoderModule::new(&config, &device).unwrap().unwrap();
+    let (za, zb) = (
+        encoder.encode(a, &mut Crop::Center),
+        encoder.encode(b, &mut Crop::Center),
+    );
+    assert_eq!(za.dims()[2], config.feature_dim());
+    (za - zb).abs().max().into_scalar::<f32>()
+}
+
+#[test]
+fn c5_keypoints_and_the_left_only_ablation_read_what_they_say() {
+    let device = Device::flex();
+    let left = images(1, SIZE, &device);
+    let pair = |right: Tensor<5>| {
+        vec![ViewFrames {
+            left: left.clone(),
+            right: Some(right),
+        }]
+    };
+    let (a, b) = (pair(images(1, SIZE, &device)), pair(images(1, SIZE, &device)));
+    let keypoints = |c: &mut sp_policy::encoder::StereoEncoderConfig| c.keypoints = 8;
+    assert!(
+        stereo_change(keypoints, &a, &b) > 1e-4,
+        "with keypoints, another right image changes the features"
+    );
+    let left_only = |c: &mut sp_policy::encoder::StereoEncoderConfig| {
+        c.keypoints = 8;
+        c.left_only = true;
+    };
+    assert_eq!(
+        stereo_change(left_only, &a, &b),
+        0.0,
+        "left-only ignores the right image"
+    );
+    let mut config = EncoderConfig::cpu_small(EncoderVariant::Stereo, ImageConfig::new(1, SIZE));
+    if let EncoderConfig::Stereo(c) = &mut config {
+        c.transformer.extra_dim = 4;
+    }
+    let error = config.validate().unwrap_err().to_string();
+    assert!(error.contains("extra_dim"), "{error}");
+}

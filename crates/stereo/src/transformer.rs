@@ -39,6 +39,10 @@ pub struct StereoTransformerConfig {
     /// (see [`crate::position`]); `dim` must then be a multiple of 4.
     #[serde(default)]
     pub absolute_positions: bool,
+    /// Width of per-pair features the caller joins to the readout before the head (see
+    /// [`StereoTransformer::forward_with`]); 0 for none, the paper's setting.
+    #[serde(default)]
+    pub extra_dim: usize,
 }
 
 impl StereoTransformerConfig {
@@ -55,6 +59,7 @@ impl StereoTransformerConfig {
             rope_base: 100.0,
             rope_in_self_attention: false,
             absolute_positions: false,
+            extra_dim: 0,
         }
     }
 
@@ -112,7 +117,7 @@ impl StereoTransformerConfig {
                 .map(|_| StereoLayer::new(d, self.heads, self.mlp_ratio, device))
                 .collect(),
             norm: LayerNormConfig::new(d).init(device),
-            head: Mlp::new(d, d, self.out_dim, device),
+            head: Mlp::new(d + self.extra_dim, d, self.out_dim, device),
             rope: Rope2d::new(d / self.heads, self.rope_base),
             grids: GridCache::default(),
             config: self.clone(),
@@ -128,7 +133,7 @@ pub struct StereoTransformer {
     pub cls: Option<Param<Tensor<3>>>,
     pub layers: Vec<StereoLayer>,
     pub norm: LayerNorm,
-    /// Linear(d, d) - GELU - Linear(d, out).
+    /// Linear(d + extra_dim, d) - GELU - Linear(d, out).
     pub head: Mlp,
     #[module(skip)]
     rope: Rope2d,
@@ -148,6 +153,12 @@ impl StereoTransformer {
     ///
     /// left, right (B, C_in, h, w) -> (B, out_dim)
     pub fn forward(&self, left: Tensor<4>, right: Tensor<4>) -> Tensor<2> {
+        self.forward_with(left, right, None)
+    }
+
+    /// [`Self::forward`], with `extra` (B, extra_dim) features of the same pair joined to the
+    /// readout before the head; `None` exactly when the config's `extra_dim` is 0.
+    pub fn forward_with(&self, left: Tensor<4>, right: Tensor<4>, extra: Option<Tensor<2>>) -> Tensor<2> {
         let [b, c, h, w] = left.dims();
         let device = left.device();
         // (B, C, h, w) -> (B, h*w, C), row-major tokens
@@ -197,6 +208,11 @@ impl StereoTransformer {
                 // (B, Nl + Nr, d) -> (B, d)
                 Tensor::cat(vec![l, r], 1).mean_dim(1).reshape([b, d])
             }
+        };
+        let pooled = match extra {
+            // (B, d) ++ (B, extra_dim)
+            Some(extra) => Tensor::cat(vec![pooled, extra], 1),
+            None => pooled,
         };
         self.head.forward(pooled)
     }

@@ -78,6 +78,15 @@ pub struct StereoEncoderConfig {
     /// Frozen DINOv2 features concatenated with the CNN's on external views.
     #[serde(default)]
     pub dino: Option<DinoFeaturesConfig>,
+    /// Ablation: the left image stands in for the right one, so the architecture runs without
+    /// stereo (what the right image adds, measured).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub left_only: bool,
+    /// K spatial-softmax keypoints of the backbone's C5 (the RGB encoder's readout), taken from
+    /// the left and the right image with shared weights and joined to the Stereo Transformer's
+    /// readout before its head (ours, not the paper's; see [`super::stereo`]); 0 for none.
+    #[serde(default)]
+    pub keypoints: usize,
 }
 
 impl StereoEncoderConfig {
@@ -90,6 +99,7 @@ impl StereoEncoderConfig {
             .map_or(0, |d| d.channels);
         StereoTransformerConfig {
             in_channels: self.fpn_width + extra,
+            extra_dim: 4 * self.keypoints,
             ..self.transformer.clone()
         }
     }
@@ -153,6 +163,8 @@ impl EncoderConfig {
                     ..StereoTransformerConfig::paper(size.fpn_width)
                 },
                 dino: size.dino.then(|| DinoFeaturesConfig::paper(vec![0])),
+                left_only: false,
+                keypoints: size.keypoints,
             }),
             EncoderVariant::Rgb | EncoderVariant::MultiView => Self::Rgb(RgbEncoderConfig {
                 images,
@@ -186,6 +198,7 @@ impl EncoderConfig {
     /// Which images of each view the encoder reads: stereo pairs, or the left image alone.
     pub fn sides(&self) -> Sides {
         match self {
+            Self::Stereo(c) if c.left_only => Sides::Left,
             Self::Stereo(_) => Sides::Pair,
             Self::Rgb(c) if c.right_as_camera => Sides::Pair,
             Self::StateOnly | Self::Rgb(_) => Sides::Left,
@@ -249,6 +262,12 @@ impl EncoderConfig {
                         format!("must equal fpn_width {}", c.fpn_width),
                     ));
                 }
+                if c.transformer.extra_dim != 0 {
+                    return Err(bad(
+                        "encoder.transformer.extra_dim",
+                        "must be 0: the encoder sets it from `encoder.keypoints`".into(),
+                    ));
+                }
                 c.transformer.validate()?;
                 if let Some(dino) = &c.dino {
                     dino.vit.validate()?;
@@ -295,6 +314,8 @@ struct EncoderSize {
     token_dim: usize,
     heads: usize,
     dino: bool,
+    /// C5 keypoints beside the stereo readout.
+    keypoints: usize,
 }
 
 const PAPER: EncoderSize = EncoderSize {
@@ -304,6 +325,7 @@ const PAPER: EncoderSize = EncoderSize {
     token_dim: 256,
     heads: 8,
     dino: true,
+    keypoints: 0,
 };
 
 const CPU_SMALL: EncoderSize = EncoderSize {
@@ -313,4 +335,5 @@ const CPU_SMALL: EncoderSize = EncoderSize {
     token_dim: 64,
     heads: 4,
     dino: false,
+    keypoints: 0,
 };

@@ -4,7 +4,7 @@
 
 use burn::prelude::*;
 use sp_stereo::StereoTransformer;
-use sp_vision::{Fpn, ResNet18};
+use sp_vision::{Fpn, ResNet18, SpatialSoftmax};
 
 use super::crop::{Crop, crop_frames};
 use super::{DinoFeatures, ObsEncoder, StereoEncoderConfig};
@@ -16,6 +16,8 @@ pub struct StereoViewEncoder {
     pub fpn: Fpn,
     /// On external views only.
     pub dino: Option<DinoFeatures>,
+    /// With `keypoints` K > 0: C5 keypoints of both images, shared by left and right.
+    pub keypoints: Option<SpatialSoftmax>,
     pub transformer: StereoTransformer,
 }
 
@@ -38,6 +40,9 @@ impl StereoEncoder {
                 dino: config.dino.as_ref().filter(|d| d.views.contains(&view)).map(|d| {
                     DinoFeatures::new(d, stride, device)
                         .unwrap_or_else(|e| unreachable!("validated DINOv2 config: {e}"))
+                }),
+                keypoints: (config.keypoints > 0).then(|| {
+                    SpatialSoftmax::new(config.backbone.stage_channels()[3], config.keypoints, device)
                 }),
                 transformer: config
                     .view_transformer(view)
@@ -74,7 +79,10 @@ impl ObsEncoder for StereoEncoder {
             .map(|(frames, net)| {
                 let [b, to, _, h, w] = frames.left.dims();
                 let n = b * to;
-                let right = frames.right.clone().unwrap_or_else(|| frames.left.clone());
+                let right = match &frames.right {
+                    Some(right) if !self.config.left_only => right.clone(),
+                    _ => frames.left.clone(),
+                };
                 // One offset per sample, the same for its left and right image.
                 let offsets = crop_mode.offsets(n, [h, w], crop);
                 // (B, To, 3, H, W) -> (B*To, 3, h, w)
@@ -83,6 +91,18 @@ impl ObsEncoder for StereoEncoder {
                 // Shared weights: left and right go through the backbone as one batch of 2N.
                 let pair = Tensor::cat(vec![left, right], 0);
                 let stages = net.backbone.forward(pair.clone());
+                // C5 keypoints of left and right: (2N, 2K) -> (N, 4K) as [left | right].
+                let keypoints = net.keypoints.as_ref().map(|pool| {
+                    let points = pool.forward(stages[3].clone());
+                    let k2 = points.dims()[1];
+                    Tensor::cat(
+                        vec![
+                            points.clone().slice([0..n, 0..k2]),
+                            points.slice([n..2 * n, 0..k2]),
+                        ],
+                        1,
+                    )
+                });
                 let mut tokens = net.fpn.level(&stages, level);
                 let [_, _, th, tw] = tokens.dims();
                 if let Some(dino) = &net.dino {
@@ -92,7 +112,7 @@ impl ObsEncoder for StereoEncoder {
                 let l = tokens.clone().slice([0..n, 0..d, 0..th, 0..tw]);
                 let r = tokens.slice([n..2 * n, 0..d, 0..th, 0..tw]);
                 // (B*To, out) -> (B, To, out)
-                let z = net.transformer.forward(l, r);
+                let z = net.transformer.forward_with(l, r, keypoints);
                 let out = z.dims()[1];
                 z.reshape([b, to, out])
             })
