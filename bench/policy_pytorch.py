@@ -71,8 +71,8 @@ from reference_vision import FPN, BasicBlock, SpatialSoftmax  # noqa: E402
 # crates/policy/src/encoder/config.rs `EncoderConfig::paper` / `::cpu_small` (`PAPER`, `CPU_SMALL`);
 # `real` has the paper's encoder. Sin-cos absolute positions where no DINOv2 brings its own.
 ENCODER_PRESETS = {
-    "paper": dict(base_width=64, fpn_width=256, token_level=0, dim=256, heads=8, dino=True),
-    "cpu-small": dict(base_width=16, fpn_width=64, token_level=1, dim=64, heads=4, dino=False),
+    "paper": dict(base_width=64, fpn_width=256, token_level=0, dim=256, heads=8, dino=True, keypoints=0),
+    "cpu-small": dict(base_width=16, fpn_width=64, token_level=1, dim=64, heads=4, dino=False, keypoints=32),
 }
 ENCODER_PRESETS["real"] = ENCODER_PRESETS["paper"]
 # StereoTransformerConfig::paper
@@ -185,17 +185,17 @@ def stereo_layer(layer, left, right, left_rope, right_rope):
 class StereoTransformer(nn.Module):
     """stereo/transformer.rs with the `cls` readout."""
 
-    def __init__(self, in_channels, dim, heads, layers, mlp_ratio, out_dim, rope_base, absolute_positions):
+    def __init__(self, in_channels, dim, heads, layers, mlp_ratio, out_dim, rope_base, absolute_positions, extra_dim=0):
         super().__init__()
         self.token_mlp = Mlp(in_channels, dim, dim)
         self.cls = nn.Parameter(0.02 * torch.randn(1, 1, dim))
         self.layers = nn.ModuleList([StereoLayer(dim, heads, mlp_ratio) for _ in range(layers)])
         self.norm = nn.LayerNorm(dim)
-        self.head = Mlp(dim, dim, out_dim)
+        self.head = Mlp(dim + extra_dim, dim, out_dim)
         self.dim, self.heads, self.rope_base, self.absolute_positions = dim, heads, rope_base, absolute_positions
 
-    def forward(self, left, right):
-        """left, right (B, C_in, h, w) -> (B, out_dim)"""
+    def forward(self, left, right, extra=None):
+        """left, right (B, C_in, h, w), extra (B, extra_dim) or None -> (B, out_dim)"""
         b, c, h, w = left.shape
         tokens = lambda x: self.token_mlp(x.reshape(b, c, h * w).transpose(1, 2))
         l, r = tokens(left), tokens(right)
@@ -212,7 +212,8 @@ class StereoTransformer(nn.Module):
         for layer in self.layers:
             l, r = stereo_layer(layer, l, r, left_rope, right_rope)
         l = self.norm(l)  # ours norms the right stream too; the CLS readout never reads it
-        return self.head(l[:, 0])
+        pooled = l[:, 0] if extra is None else torch.cat([l[:, 0], extra], 1)
+        return self.head(pooled)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -265,14 +266,18 @@ def crop_frames(frames, offsets, crop):
 
 
 class StereoViewEncoder(nn.Module):
-    def __init__(self, p, view):
+    def __init__(self, p, view, crop):
         super().__init__()
         self.backbone = ResNet18(p["base_width"])
         self.fpn = FPN(self.backbone.stage_channels, p["fpn_width"])
         self.dino = DinoFeatures(4 << p["token_level"]) if p["dino"] and view in DINO["views"] else None
         extra = DINO["channels"] if self.dino is not None else 0
+        k = p["keypoints"]
+        # policy/encoder/stereo.rs: C5 keypoints of both images (shared) join the readout
+        c5 = (c5_size(crop[0]), c5_size(crop[1]))
+        self.keypoints = SpatialSoftmax(self.backbone.stage_channels[3], *c5, k) if k else None
         self.transformer = StereoTransformer(p["fpn_width"] + extra, p["dim"], p["heads"], **TRANSFORMER,
-                                             absolute_positions=not p["dino"])
+                                             absolute_positions=not p["dino"], extra_dim=4 * k)
 
 
 class StereoEncoder(nn.Module):
@@ -281,8 +286,8 @@ class StereoEncoder(nn.Module):
     def __init__(self, preset, views, image_size):
         super().__init__()
         self.p = ENCODER_PRESETS[preset]
-        self.views = nn.ModuleList([StereoViewEncoder(self.p, v) for v in range(views)])
         self.image_size, self.crop = image_size, crop_size(image_size)
+        self.views = nn.ModuleList([StereoViewEncoder(self.p, v, self.crop) for v in range(views)])
         self.feature_dim = views * TRANSFORMER["out_dim"]
 
     def forward(self, views, gen=None):
@@ -293,11 +298,16 @@ class StereoEncoder(nn.Module):
             n = b * to
             offsets = crop_offsets(n, (h, w), self.crop, gen)  # the same for left and right
             pair = torch.cat([crop_frames(left, offsets, self.crop), crop_frames(right, offsets, self.crop)], 0)
-            tokens = fpn_level(net.fpn, net.backbone(pair), self.p["token_level"])
+            stages = net.backbone(pair)
+            tokens = fpn_level(net.fpn, stages, self.p["token_level"])
             th, tw = tokens.shape[-2:]
             if net.dino is not None:
                 tokens = torch.cat([tokens, net.dino(pair, (th, tw))], 1)
-            feats.append(net.transformer(tokens[:n], tokens[n:]).reshape(b, to, -1))
+            points = None
+            if net.keypoints is not None:
+                kp = net.keypoints(stages[3])  # (2N, 2K)
+                points = torch.cat([kp[:n], kp[n:]], 1)
+            feats.append(net.transformer(tokens[:n], tokens[n:], points).reshape(b, to, -1))
         return torch.cat(feats, 2)
 
 
@@ -638,7 +648,7 @@ def parts(a, device):
         sys.exit(f"parts times the CNN encoder; the {a.preset} preset adds DINOv2 features")
     torch.manual_seed(0)
     n, crop = a.batch_size * OBS_STEPS, crop_size(a.image_size)
-    net = StereoViewEncoder(p, 1).to(device).train()
+    net = StereoViewEncoder(p, 1, crop).to(device).train()
     level = p["token_level"]
     cond_dim = OBS_STEPS * (TRANSFORMER["out_dim"] + 10)
     unet = CachedUnet(10, cond_dim, down_dims=UNET_PRESETS["cpu-small"]).to(device).train()
@@ -647,6 +657,11 @@ def parts(a, device):
         stages = [s.clone().requires_grad_() for s in net.backbone(crops)]
         tokens = fpn_level(net.fpn, stages, level)
     left, right = tokens[:n].clone().requires_grad_(), tokens[n:].clone().requires_grad_()
+    points = None
+    if net.keypoints is not None:  # the keypoints time with the transformer, as in train_parts.rs
+        with torch.no_grad():
+            kp = net.keypoints(stages[3])
+        points = torch.cat([kp[:n], kp[n:]], 1).requires_grad_()
     cond = torch.randn(a.batch_size, cond_dim, device=device, requires_grad=True)
     noisy = torch.randn(a.batch_size, HORIZON, 10, device=device)
     noise = torch.randn(a.batch_size, HORIZON, 10, device=device)
@@ -654,7 +669,7 @@ def parts(a, device):
     losses = {
         "backbone": lambda: sum(s.sum() for s in net.backbone(crops)),
         "fpn": lambda: fpn_level(net.fpn, stages, level).sum(),
-        "transformer": lambda: net.transformer(left, right).sum(),
+        "transformer": lambda: net.transformer(left, right, points).sum(),
         "unet": lambda: F.mse_loss(unet(noisy, t, cond), noise),
     }
     result = {}

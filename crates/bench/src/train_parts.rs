@@ -101,6 +101,15 @@ fn measure(setup: &PartsSetup) -> anyhow::Result<Vec<(&'static str, &'static str
     let right = tokens
         .slice([pairs..2 * pairs, 0..d, 0..th, 0..tw])
         .require_grad();
+    // The C5 keypoints the readout is joined with (their spatial softmax is not timed).
+    let points = (config.keypoints > 0).then(|| {
+        Tensor::<2>::random(
+            [pairs, 4 * config.keypoints],
+            Distribution::Uniform(-1.0, 1.0),
+            &device,
+        )
+        .require_grad()
+    });
     let cond = Tensor::<2>::random(
         [setup.batch, policy.global_cond_dim()],
         Distribution::Normal(0.0, 1.0),
@@ -146,7 +155,11 @@ fn measure(setup: &PartsSetup) -> anyhow::Result<Vec<(&'static str, &'static str
         (
             "transformer",
             "Stereo Transformer",
-            Box::new(|| transformer.forward(left.clone(), right.clone()).sum()),
+            Box::new(|| {
+                transformer
+                    .forward_with(left.clone(), right.clone(), points.clone())
+                    .sum()
+            }),
         ),
         (
             "unet",

@@ -139,7 +139,10 @@ impl EncoderConfig {
     /// CPU-sized: 16 base channels; for `stereo`, FPN 64 at P3 and a Stereo Transformer of
     /// d 64 with 4 heads. Without DINOv2 (whose own position embeddings tell the paper's
     /// tokens where they are) the tokens get fixed sin-cos grid positions: RoPE on the
-    /// cross-attention alone leaves the CLS readout no way to locate what it reads.
+    /// cross-attention alone leaves the CLS readout no way to locate what it reads. 32 C5
+    /// keypoints of each image join the readout (ours): without them the CLS token located
+    /// small objects too coarsely and StereoPolicy-DP lost to RGB-DP on pick-place (22-24% vs
+    /// 64-68%; docs/results/issue-25-diagnosis.md).
     pub fn cpu_small(variant: EncoderVariant, images: ImageConfig) -> Self {
         Self::sized(variant, images, &CPU_SMALL)
     }
@@ -335,5 +338,5 @@ const CPU_SMALL: EncoderSize = EncoderSize {
     token_dim: 64,
     heads: 4,
     dino: false,
-    keypoints: 0,
+    keypoints: 32,
 };
