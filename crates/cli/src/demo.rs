@@ -299,6 +299,56 @@ fn headline(task: &str, episodes: usize, results: &[MethodResult]) -> String {
     )
 }
 
+/// success.png / .svg (a bar per method) and loss.png / .svg (each policy's training loss and its
+/// final validation loss).
+fn write_figures(
+    out: &std::path::Path,
+    task: &str,
+    recipe: &DemoRecipe,
+    results: &[MethodResult],
+) -> anyhow::Result<()> {
+    use crate::figure::{Bar, PALETTE, Series, method_colour};
+    let colour = |r: &MethodResult| r.train.as_ref().map_or(PALETTE[0], |t| method_colour(t.variant));
+    let bars: Vec<Bar> = results
+        .iter()
+        .map(|r| Bar {
+            label: r.name.split(" (").next().unwrap_or(r.name).to_string(),
+            rate: r.success,
+            stderr: r.stderr,
+            colour: colour(r),
+        })
+        .collect();
+    crate::figure::success_bars(
+        &out.join("success"),
+        &format!("{task}: success on {} held-out seeds", recipe.eval_episodes),
+        &bars,
+    )?;
+    let mut curves = Vec::new();
+    for r in results {
+        if let Some(t) = &r.train {
+            curves.push(Series::binned_loss(
+                format!("{} training", r.name),
+                &t.losses,
+                colour(r),
+            ));
+            let validation = Series::marker(
+                format!("{} validation", r.name),
+                t.steps,
+                f64::from(t.validation_loss),
+                colour(r),
+            );
+            curves.push(validation);
+        }
+    }
+    crate::figure::log_curves(
+        &out.join("loss"),
+        &format!("{task}: training loss (mean per bin) and final validation loss"),
+        "training step",
+        "loss (MSE, log scale)",
+        &curves,
+    )
+}
+
 fn write_report(
     args: &DemoArgs,
     recipe: &DemoRecipe,
@@ -307,20 +357,8 @@ fn write_report(
     wall: f64,
 ) -> anyhow::Result<()> {
     let out = &args.out;
-    const COLOURS: [[u8; 3]; 3] = [[120, 120, 120], [30, 90, 200], [220, 120, 30]];
-    let curves: Vec<(&[f32], [u8; 3])> = results
-        .iter()
-        .zip(COLOURS)
-        .filter_map(|(r, c)| r.train.as_ref().map(|t| (t.losses.as_slice(), c)))
-        .collect();
-    crate::plot::png_log_curves(&curves, [300, 500]).write_png(&out.join("loss.png"))?;
-    let bars: Vec<(f64, f64, [u8; 3])> = results
-        .iter()
-        .zip(COLOURS)
-        .map(|(r, c)| (r.success, r.stderr, c))
-        .collect();
-    crate::plot::png_bars(&bars, [240, 300]).write_png(&out.join("success.png"))?;
     let task = recipe.scene.task;
+    write_figures(out, task.name(), recipe, results)?;
     let mut md = format!(
         "# StereoPolicy demo: {task}\n\n**{}**\n\nRun: `stereopolicy demo --config recipe.toml` (this folder's resolved recipe; each method's \
          training recipe is `<method>/recipe.toml`), commit {}, on {}, {:.1} min in all. Both policies: {} presets, \
@@ -344,8 +382,8 @@ fn write_report(
             "First-chunk aim: {doc}. Median over the held-out seeds; per seed in `<method>/eval/aim.json`.\n"
         );
     }
-    md.push_str("![success rates: expert (grey), StereoPolicy-DP (blue), RGB-DP (orange); bars are +- one standard error](success.png)\n\n");
-    md.push_str("![training loss (log scale): StereoPolicy-DP (blue), RGB-DP (orange)](loss.png)\n\n");
+    md.push_str("![success rates with +- one standard error](success.png)\n\n");
+    md.push_str("![training loss per method, validation loss at the end](loss.png)\n\n");
     for r in results.iter().filter(|r| r.train.is_some()) {
         let dir = r
             .train

@@ -69,7 +69,16 @@ pub fn eval(args: &EvalArgs, label: &str) -> anyhow::Result<EvalReport> {
         args.out.join("results.json"),
         serde_json::to_string_pretty(&report)?,
     )?;
-    rollout_sheet(&kept).write_png(&args.out.join("rollouts.png"))?;
+    let rows: Vec<(String, sp_data::Image)> = kept
+        .iter()
+        .map(|episode| {
+            let (result, _) = episode;
+            let outcome = if result.success { "success" } else { "failure" };
+            let label = format!("seed {}: {outcome} after {} steps", result.seed, result.steps);
+            (label, rollout_sheet(std::slice::from_ref(episode)))
+        })
+        .collect();
+    crate::figure::labelled_rows(&rows)?.write_png(&args.out.join("rollouts.png"))?;
     Ok(report)
 }
 

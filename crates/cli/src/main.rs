@@ -5,6 +5,7 @@ mod bench;
 mod collect;
 mod demo;
 mod eval;
+mod figure;
 mod inspect;
 mod jsonl;
 mod periodic_eval;

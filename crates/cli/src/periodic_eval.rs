@@ -130,13 +130,18 @@ impl<'a> PeriodicEval<'a> {
             self.bar.println(line);
         }
         crate::jsonl::write_atomically(&self.out.join("evals.jsonl"), &self.rows)?;
-        let bars: Vec<(f64, f64, [u8; 3])> = self
+        let points: Vec<(f64, f64, f64)> = self
             .rows
             .iter()
-            .map(|r| (r.success_rate, r.stderr, [30, 90, 200]))
+            .map(|r| (r.step as f64, r.success_rate, r.stderr))
             .collect();
-        let plot = crate::plot::png_bars(&bars, [200, 60 + 40 * bars.len()]);
-        plot.write_png(&self.out.join("evals.png"))?;
+        let episodes = self.rows.last().map_or(0, |r| r.episodes);
+        crate::figure::success_curve(
+            &self.out.join("evals"),
+            &format!("Success while training ({episodes} held-out episodes each, +- 1 s.e.)"),
+            &points,
+            crate::figure::PALETTE[1],
+        )?;
         Ok(())
     }
 }

@@ -174,8 +174,25 @@ pub fn train(
         &report.losses,
         &CosineWithWarmup::from(training),
     )?;
-    let plot = crate::plot::png_log_curves(&[(&report.losses, [30, 90, 200])], [240, 400]);
-    plot.write_png(&out.join("loss.png"))?;
+    let colour = crate::figure::method_colour(config.variant());
+    crate::figure::log_curves(
+        &out.join("loss"),
+        &format!(
+            "Training loss ({} steps of batch {})",
+            training.steps, training.batch_size
+        ),
+        "training step",
+        "loss (MSE, log scale)",
+        &[
+            crate::figure::Series::binned_loss("training (mean per bin)", &report.losses, colour),
+            crate::figure::Series::marker(
+                "validation (EMA policy, end)",
+                training.steps,
+                f64::from(validation_loss),
+                crate::figure::PALETTE[4],
+            ),
+        ],
+    )?;
     let tail = &report.losses[report.losses.len().saturating_sub(50)..];
     Ok(TrainOutcome {
         checkpoint,
