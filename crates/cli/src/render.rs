@@ -29,18 +29,19 @@ pub fn run(args: RenderArgs) -> anyhow::Result<()> {
     };
     let mut env = Env::new(&config, args.seed)?;
     let obs = env.observe()?;
-    // Row per view: left, right, depth of the left camera.
-    let mut tiles = Vec::new();
-    for frame in &obs.frames {
+    // A labelled row per view: left, right, depth of the left camera.
+    let mut rows = Vec::new();
+    for (view, frame) in config.views().iter().zip(&obs.frames) {
         let (w, h) = (frame.left.width, frame.left.height);
-        tiles.push(frame.left.clone());
-        tiles.push(frame.right.clone());
         let depth = frame.depth.as_deref().context("the renderer returned no depth")?;
-        tiles.push(depth_image(depth, w, h));
+        let tiles: Vec<_> = [frame.left.clone(), frame.right.clone(), depth_image(depth, w, h)]
+            .iter()
+            .map(|t| upscale(t, args.zoom.max(1)))
+            .collect();
+        let label = format!("{view}: left | right | left depth (near bright)");
+        rows.push((label, contact_sheet(&tiles, 3)));
     }
-    let tiles: Vec<_> = tiles.iter().map(|t| upscale(t, args.zoom.max(1))).collect();
-    let sheet = contact_sheet(&tiles, 3);
-    sheet
+    crate::figure::labelled_rows(&rows)?
         .write_png(&args.out)
         .with_context(|| format!("writing {}", args.out.display()))?;
     let rig = env.rig();
