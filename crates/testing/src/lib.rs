@@ -156,3 +156,43 @@ pub fn hash_weights(name: &str, shape: &[usize]) -> Vec<f32> {
         })
         .collect()
 }
+
+/// Loads into `module` the hash weights (see [`hash_weights`]) of every tensor under `prefix`
+/// named in the fixture's `weights` metadata (PyTorch names and shapes), with the prefix cut
+/// and `rules` (regex pattern, replacement) mapping the rest to ours. Panics on any missing,
+/// unused or mis-shaped tensor.
+pub fn load_hashed_weights<M: burn::store::ModuleSnapshot>(
+    module: &mut M,
+    fixture: PathBuf,
+    prefix: &str,
+    rules: &[(&str, &str)],
+) {
+    use burn::store::{KeyRemapper, PyTorchToBurnAdapter, SafetensorsStore};
+    let shapes: std::collections::BTreeMap<String, Vec<usize>> =
+        serde_json::from_str(&metadata_json(fixture, "weights")).expect("weights metadata");
+    let dict: Vec<_> = shapes
+        .iter()
+        .filter_map(|(k, shape)| {
+            Some((
+                k.strip_prefix(prefix)?.to_string(),
+                shape.clone(),
+                hash_weights(k, shape),
+            ))
+        })
+        .collect();
+    let remap = rules.iter().fold(KeyRemapper::new(), |r, (a, b)| {
+        r.add_pattern(*a, *b).expect("valid pattern")
+    });
+    let mut store = SafetensorsStore::from_bytes(Some(serialize_f32(&dict)))
+        .with_from_adapter(PyTorchToBurnAdapter)
+        .remap(remap)
+        .skip_enum_variants(true);
+    let result = module.load_from(&mut store).expect("loads");
+    assert!(result.errors.is_empty(), "{:?}", result.errors);
+    assert!(
+        result.missing.is_empty() && result.unused.is_empty(),
+        "missing {:?} unused {:?}",
+        result.missing,
+        result.unused
+    );
+}

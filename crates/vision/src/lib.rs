@@ -6,6 +6,8 @@
 //! - [`Fpn`]: torchvision's FeaturePyramidNetwork over C2..C5 -> P2..P5 of one width.
 //! - [`SpatialSoftmax`]: robomimic's keypoint pooling, (B, C, H, W) -> (B, 2K).
 //! - [`DinoV2`]: DINOv2's ViT (ViT-S/14), frozen patch features from a local checkpoint.
+//! - [`PointNet`]: the point-cloud encoders of the PCD-PointNet and DP3 baselines,
+//!   (B, N, C) -> (B, out).
 //!
 //! Field names are torchvision's, so its state dicts load with few remappings.
 
@@ -14,6 +16,7 @@ pub mod dinov2;
 pub mod error;
 pub mod fpn;
 pub mod norm;
+pub mod point_net;
 pub mod resnet;
 pub mod spatial_softmax;
 
@@ -21,5 +24,6 @@ pub use dinov2::{DinoV2, DinoV2Config};
 pub use error::VisionError;
 pub use fpn::Fpn;
 pub use norm::{FrozenBatchNorm2d, Norm2d, NormKind};
+pub use point_net::{PointMlpStyle, PointNet, PointNetConfig};
 pub use resnet::{ResNet18, ResNet18Config};
 pub use spatial_softmax::SpatialSoftmax;

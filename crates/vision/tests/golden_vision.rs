@@ -4,52 +4,20 @@
 //! 1e-4 relative to the largest magnitude of each output.
 #![allow(clippy::unwrap_used)] // a failing unwrap is a failing test
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::HashMap;
 
 use burn::prelude::*;
-use burn::store::{KeyRemapper, ModuleSnapshot, PyTorchToBurnAdapter, SafetensorsStore};
-use sp_testing::{
-    Array, fixture_path, hash_weights, load, max_abs_diff, metadata_json, serialize_f32, values,
-};
+use sp_testing::{Array, fixture_path, load, load_hashed_weights, max_abs_diff, values};
 use sp_vision::{Fpn, NormKind, ResNet18Config, SpatialSoftmax};
 
 const FIXTURE: &str = "vision.safetensors";
 
-/// The reference weights under `prefix`, regenerated, as a safetensors file (PyTorch names).
-fn weights(prefix: &str) -> Vec<u8> {
-    let shapes: BTreeMap<String, Vec<usize>> = serde_json::from_str(&metadata_json(
+fn load_into<M: burn::store::ModuleSnapshot>(module: &mut M, prefix: &str, rules: &[(&str, &str)]) {
+    load_hashed_weights(
+        module,
         fixture_path(env!("CARGO_MANIFEST_DIR"), FIXTURE),
-        "weights",
-    ))
-    .unwrap();
-    let dict: Vec<_> = shapes
-        .iter()
-        .filter_map(|(k, shape)| {
-            Some((
-                k.strip_prefix(prefix)?.to_string(),
-                shape.clone(),
-                hash_weights(k, shape),
-            ))
-        })
-        .collect();
-    serialize_f32(&dict)
-}
-
-fn load_into<M: ModuleSnapshot>(module: &mut M, prefix: &str, rules: &[(&str, &str)]) {
-    let remap = rules
-        .iter()
-        .fold(KeyRemapper::new(), |r, (a, b)| r.add_pattern(*a, *b).unwrap());
-    let mut store = SafetensorsStore::from_bytes(Some(weights(prefix)))
-        .with_from_adapter(PyTorchToBurnAdapter)
-        .remap(remap)
-        .skip_enum_variants(true);
-    let result = module.load_from(&mut store).unwrap();
-    assert!(result.errors.is_empty(), "{:?}", result.errors);
-    assert!(
-        result.missing.is_empty() && result.unused.is_empty(),
-        "missing {:?} unused {:?}",
-        result.missing,
-        result.unused
+        prefix,
+        rules,
     );
 }
 
