@@ -6,7 +6,6 @@ use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 
 use anyhow::Context;
-use indicatif::{ProgressBar, ProgressStyle};
 use sp_data::{Episode, LeRobotWriter};
 use sp_sim::EnvConfig;
 use sp_sim::record::{dataset_spec, expert_episode};
@@ -46,17 +45,6 @@ pub struct Collected {
     pub seconds: f64,
 }
 
-pub fn progress_bar(len: u64, what: &str) -> ProgressBar {
-    let bar = ProgressBar::new(len);
-    bar.set_style(
-        ProgressStyle::with_template(&format!(
-            "{what} {{bar:30}} {{pos}}/{{len}} [{{elapsed_precise}} < {{eta_precise}}, {{per_sec}}] {{msg}}"
-        ))
-        .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    bar
-}
-
 /// Records `episodes` successful expert episodes from seeds `first_seed..`, in seed order.
 pub fn collect(
     config: &EnvConfig,
@@ -67,7 +55,7 @@ pub fn collect(
 ) -> anyhow::Result<Collected> {
     let started = std::time::Instant::now();
     let mut writer = LeRobotWriter::create(out, dataset_spec(config))?;
-    let bar = progress_bar(episodes as u64, "collect");
+    let bar = crate::progress::progress_bar(episodes as u64, "collect");
     let workers = workers.max(1);
     // Seeds are dealt round-robin; results come back in any order and are written in seed order.
     let (tx, rx) = mpsc::channel::<(u64, Result<Option<Episode>, sp_sim::SimError>)>();

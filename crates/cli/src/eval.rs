@@ -43,7 +43,7 @@ pub struct EvalArgs {
 
 pub fn eval(args: &EvalArgs, label: &str) -> anyhow::Result<EvalReport> {
     let env_config = args.scene.env_config();
-    let bar = crate::collect::progress_bar(args.episodes as u64, &format!("eval {label}"));
+    let bar = crate::progress::progress_bar(args.episodes as u64, &format!("eval {label}"));
     let policy = match &args.checkpoint {
         Some(dir) => {
             Some(DiffusionPolicy::load(dir, &Device::flex())?.with_scheduler(args.scheduler.clone())?)

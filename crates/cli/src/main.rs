@@ -10,6 +10,7 @@ mod inspect;
 mod jsonl;
 mod periodic_eval;
 mod plot;
+mod progress;
 mod recipe;
 mod render;
 mod serve;
