@@ -13,20 +13,10 @@ import pathlib
 import torch
 from safetensors.torch import save_file
 
-from hash_weights import value
+from make_vision_fixtures import fill  # hash weights into every parameter, by name
 from reference_pointnet import PcdPointNet, PointNetEncoderXYZ
 
 OUT = pathlib.Path(__file__).resolve().parents[2] / "crates" / "vision" / "tests" / "fixtures"
-
-
-def fill(module, prefix):
-    shapes = {}
-    with torch.no_grad():
-        for name, p in module.named_parameters():
-            key = prefix + name
-            p.copy_(torch.from_numpy(value(key, tuple(p.shape))))
-            shapes[key] = list(p.shape)
-    return shapes
 
 
 def main():
