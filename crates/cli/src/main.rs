@@ -52,7 +52,7 @@ enum Command {
     Collect(collect::CollectArgs),
     /// The main job: collect demonstrations, train StereoPolicy-DP and RGB-DP, evaluate both.
     #[command(
-        after_long_help = "Examples:\n  stereopolicy demo                                  # reach, 1000 demos, about 19 min on 2 cores\n  stereopolicy demo --quick                          # a half-minute smoke run\n  stereopolicy demo --config out/demo/recipe.toml    # rerun a demo from its recipe"
+        after_long_help = "Examples:\n  stereopolicy demo                                  # reach, 1000 demos, about 16 min on 2 cores\n  stereopolicy demo --quick                          # a half-minute smoke run\n  stereopolicy demo --config out/demo/recipe.toml    # rerun a demo from its recipe"
     )]
     Demo(demo::DemoArgs),
     /// Train a diffusion policy (any encoder variant) on a recorded dataset.

@@ -142,7 +142,8 @@ impl EncoderConfig {
     /// cross-attention alone leaves the CLS readout no way to locate what it reads. 32 C5
     /// keypoints of each image join the readout (ours): without them the CLS token located
     /// small objects too coarsely and StereoPolicy-DP lost to RGB-DP on pick-place (22-24% vs
-    /// 64-68%; docs/results/issue-25-diagnosis.md).
+    /// 64-68%; docs/results/issue-25-diagnosis.md). They cost reach about 12 points (92% -> 80%
+    /// on its development seeds), which is still open.
     pub fn cpu_small(variant: EncoderVariant, images: ImageConfig) -> Self {
         Self::sized(variant, images, &CPU_SMALL)
     }
