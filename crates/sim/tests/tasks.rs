@@ -6,6 +6,17 @@
 use sp_sim::render::ray_depth_and_segmentation;
 use sp_sim::{Env, EnvConfig, TaskKind};
 
+/// Held by every test of this file: they render one at a time. With several renderers of this
+/// process rendering at once, this binary died with SIGSEGV inside Mesa in one run of about five
+/// (session 9, after the creation/destruction lock in sp_sim::render); the cause is not found.
+static ONE_RENDERER: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    ONE_RENDERER
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 fn config() -> EnvConfig {
     let mut c = EnvConfig::new(TaskKind::Reach);
     c.depth = true;
@@ -26,6 +37,7 @@ fn expert_episode(env: &mut Env) -> (bool, usize) {
 
 #[test]
 fn the_reach_expert_touches_the_target() {
+    let _one = one_at_a_time();
     expert_succeeds_on_95_percent_of_50_seeds(TaskKind::Reach);
 }
 
@@ -44,6 +56,7 @@ fn red_centroid(rgb: &[u8], width: usize) -> Option<(f64, f64)> {
 
 #[test]
 fn cameras_see_the_target_with_the_disparity_of_its_depth() {
+    let _one = one_at_a_time();
     let mut env = Env::new(&config(), 3).unwrap();
     if !sp_sim::test_support::renders_or_skip(&env) {
         return;
@@ -120,16 +133,19 @@ fn expert_succeeds_on_95_percent_of_50_seeds(task: TaskKind) {
 
 #[test]
 fn the_pick_place_expert_puts_the_block_in_the_bin() {
+    let _one = one_at_a_time();
     expert_succeeds_on_95_percent_of_50_seeds(TaskKind::PickPlace);
 }
 
 #[test]
 fn the_insert_expert_puts_the_tile_into_the_slot() {
+    let _one = one_at_a_time();
     expert_succeeds_on_95_percent_of_50_seeds(TaskKind::Insert);
 }
 
 #[test]
 fn the_hang_expert_hangs_the_ring_on_the_peg() {
+    let _one = one_at_a_time();
     expert_succeeds_on_95_percent_of_50_seeds(TaskKind::Hang);
 }
 
@@ -148,6 +164,7 @@ fn correlation(a: &[f64], b: &[f64]) -> f64 {
 
 #[test]
 fn the_reach_target_looks_the_same_at_every_depth_in_the_left_image() {
+    let _one = one_at_a_time();
     use rand::SeedableRng;
     use sp_sim::tasks::{Reach, Task};
     let rig = sp_sim::StereoPair::external(&config().rig);
@@ -214,6 +231,7 @@ fn episode_hash(task: TaskKind, seed: u64, steps: usize) -> Option<u64> {
 
 #[test]
 fn the_same_seed_gives_the_same_states_and_images() {
+    let _one = one_at_a_time();
     for task in [
         TaskKind::Reach,
         TaskKind::PickPlace,
