@@ -22,6 +22,7 @@ use sp_policy::encoder::{
 };
 use sp_policy::observation::push_chw;
 use sp_sim::tasks::body_position;
+use sp_sim::vec3::{cross, dot, norm, sub};
 use sp_sim::{Env, EnvConfig, RigConfig, TaskKind};
 
 #[derive(Module, Debug)]
@@ -38,18 +39,6 @@ impl Probe {
     }
 }
 
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-/// (left, right) CHW floats and [z_norm, x/z, y/z] of each seed's first frame.
 /// The bodies whose positions the probe regresses: the object, then the goal.
 fn bodies(task: TaskKind) -> &'static [&'static str] {
     match task {
@@ -76,11 +65,7 @@ fn frames(config: &EnvConfig, seeds: std::ops::Range<u64>) -> (Vec<f32>, Vec<f32
         let mut row = Vec::new();
         for name in bodies(config.task) {
             let p = body_position(e.data_mut(), name);
-            let d = [
-                p[0] - cam.position[0],
-                p[1] - cam.position[1],
-                p[2] - cam.position[2],
-            ];
+            let d = sub(p, cam.position);
             let forward = cross(cam.y_axis, cam.x_axis);
             let z = dot(d, forward);
             row.extend([
@@ -205,8 +190,7 @@ fn main() {
         }
         for (body, errors) in errors_mm.iter_mut().enumerate() {
             let (a, b) = (metres(&p[3 * body..]), metres(&ey[i][3 * body..]));
-            let d = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
-            errors.push(1000.0 * dot(d, d).sqrt());
+            errors.push(1000.0 * norm(sub(a, b)));
         }
         let z_true = config.rig.distance_m + 0.2 * ey[i][0] as f64;
         let z_err = 0.2 * (p[0] - ey[i][0]).abs() as f64;
