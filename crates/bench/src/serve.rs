@@ -55,6 +55,7 @@ pub fn run(
             .map(|_| ViewImages {
                 left: image(),
                 right: mapping.stereo.then(&mut image),
+                depth: None,
             })
             .collect(),
         state: vec![0.0; mapping.state_dim],

@@ -67,6 +67,7 @@ pub fn random_observation(
             .map(|_| ViewFrames {
                 left: image(),
                 right: Some(image()),
+                depth: None,
             })
             .collect(),
         state: Tensor::random([batch, 2, state_dim], Distribution::Uniform(-1.0, 1.0), device),

@@ -103,6 +103,7 @@ impl BatchSource for FixedBatch {
                 .map(|v| ViewFrames {
                     left: pick5(&v.left),
                     right: v.right.as_ref().map(pick5),
+                    depth: None,
                 })
                 .collect(),
             state: self.obs.state.clone().select(0, rows.clone()),

@@ -141,6 +141,7 @@ fn main() {
         let views = vec![ViewFrames {
             left: image(pick(l)),
             right: Some(image(pick(r))),
+            depth: None,
         }];
         let t: Vec<f32> = idx.iter().flat_map(|&i| y[i].iter().copied()).collect();
         (

@@ -11,13 +11,16 @@ use plotters::prelude::*;
 use plotters::style::FontStyle;
 
 /// Method colours, the same in every chart: expert, StereoPolicy-DP, RGB-DP, then others.
-pub const PALETTE: [RGBColor; 6] = [
+pub const PALETTE: [RGBColor; 9] = [
     RGBColor(120, 120, 120),
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),
     RGBColor(214, 39, 40),
     RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(188, 189, 34),
 ];
 
 const FONT: &str = "sans-serif";
@@ -29,7 +32,10 @@ pub fn method_colour(variant: sp_policy::encoder::EncoderVariant) -> RGBColor {
         EncoderVariant::Stereo => PALETTE[1],
         EncoderVariant::Rgb => PALETTE[2],
         EncoderVariant::MultiView => PALETTE[3],
+        EncoderVariant::Rgbd => PALETTE[4],
         EncoderVariant::StateOnly => PALETTE[5],
+        EncoderVariant::PcdPointnet => PALETTE[6],
+        EncoderVariant::PcdDp3 => PALETTE[7],
     }
 }
 

@@ -14,6 +14,7 @@ mod progress;
 mod recipe;
 mod render;
 mod serve;
+mod study;
 mod train;
 mod train_synthetic;
 
@@ -70,6 +71,11 @@ enum Command {
         after_long_help = "Examples:\n  stereopolicy serve --checkpoint runs/stereo/checkpoint --scheduler ddim-8\n  STEREOPOLICY_API_KEY=... stereopolicy serve --checkpoint runs/stereo/checkpoint --host 0.0.0.0"
     )]
     Serve(serve::ServeArgs),
+    /// The paper's studies on the built-in benchmark (resumable; report.md + PNG + JSON).
+    #[command(
+        after_long_help = "Examples:\n  stereopolicy study modalities --task reach                      # six methods, about 1-2 h on 2 cores\n  stereopolicy study modalities --task hang --budget full         # 3 training seeds, 5 checkpoints each\n  stereopolicy study modalities --methods stereo,rgb,pcd-dp3 --demos 200 --steps 500"
+    )]
+    Study(study::StudyArgs),
     /// Render a benchmark scene's cameras as a contact sheet (left, right, depth, wrist).
     #[command(
         after_long_help = "Example:\n  stereopolicy render --task hang --wrist --baseline-m 0.1 --out scene.png"
@@ -93,5 +99,6 @@ fn main() -> anyhow::Result<()> {
         Command::Demo(args) => demo::run(args, &given),
         Command::Eval(args) => eval::run(args),
         Command::Serve(args) => serve::run(args),
+        Command::Study(args) => study::run(args),
     }
 }

@@ -24,9 +24,35 @@ struct EvalRow {
     episodes: usize,
 }
 
+fn read_rows(out: &Path) -> anyhow::Result<Vec<EvalRow>> {
+    let path = out.join("evals.jsonl");
+    match std::fs::read_to_string(&path) {
+        Ok(text) => text
+            .lines()
+            .map(serde_json::from_str)
+            .collect::<Result<Vec<EvalRow>, _>>()
+            .with_context(|| format!("reading {}", path.display())),
+        Err(_) => Ok(Vec::new()),
+    }
+}
+
+/// The evaluations a run with `--eval-every` wrote into `out`, in step order.
+pub fn rows(out: &Path) -> anyhow::Result<Vec<crate::study::CheckpointEval>> {
+    Ok(read_rows(out)?
+        .into_iter()
+        .map(|r| crate::study::CheckpointEval {
+            step: r.step,
+            success_rate: r.success_rate,
+            stderr: r.stderr,
+        })
+        .collect())
+}
+
 pub struct PeriodicEval<'a> {
     env_config: EnvConfig,
     episodes: usize,
+    /// Offset of the evaluation seeds (0: the development seeds).
+    seed_offset: u64,
     out: PathBuf,
     bar: &'a ProgressBar,
     /// Evaluations so far (those before a resume included), in step order.
@@ -40,6 +66,7 @@ impl<'a> PeriodicEval<'a> {
         dataset: &LeRobotDataset,
         scene: &SceneArgs,
         episodes: usize,
+        seed_offset: u64,
         out: &Path,
         bar: &'a ProgressBar,
     ) -> anyhow::Result<Self> {
@@ -78,18 +105,11 @@ impl<'a> PeriodicEval<'a> {
             );
         }
         std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-        let path = out.join("evals.jsonl");
-        let rows = match std::fs::read_to_string(&path) {
-            Ok(text) => text
-                .lines()
-                .map(serde_json::from_str)
-                .collect::<Result<Vec<EvalRow>, _>>()
-                .with_context(|| format!("reading {}", path.display()))?,
-            Err(_) => Vec::new(),
-        };
+        let rows = read_rows(out)?;
         Ok(Self {
             env_config,
             episodes,
+            seed_offset,
             out: out.to_path_buf(),
             bar,
             rows,
@@ -107,7 +127,14 @@ impl<'a> PeriodicEval<'a> {
     fn evaluate(&mut self, step: usize, policy: &DiffusionPolicy) -> anyhow::Result<()> {
         let policy = policy.clone().with_scheduler(eval_sampler())?;
         let mut actor = LocalActor::new(&policy, 0);
-        let (report, _) = evaluate(&mut actor, &self.env_config, self.episodes, 0, 0, None)?;
+        let (report, _) = evaluate(
+            &mut actor,
+            &self.env_config,
+            self.episodes,
+            self.seed_offset,
+            0,
+            None,
+        )?;
         // A resumed run evaluates again the steps it redoes.
         self.rows.retain(|r| r.step < step);
         self.rows.push(EvalRow {

@@ -17,6 +17,21 @@ pub struct StereoCalibration {
     pub intrinsics: [f64; 4],
     /// The right camera's pose in the left camera's frame (4x4, row-major, metres).
     pub left_from_right: [[f64; 4]; 4],
+    /// This camera's pose in the world (4x4 row-major, metres, OpenCV axes: x right, y down,
+    /// z forward), for cameras fixed in the world; absent for cameras that move (a wrist
+    /// camera). Point clouds are fused in this frame.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub world_from_camera: Option<[[f64; 4]; 4]>,
+}
+
+impl StereoCalibration {
+    /// The calibrated pinhole camera, when its pose in the world is known.
+    pub fn pinhole(&self) -> Option<crate::point_cloud::PinholeCamera> {
+        Some(crate::point_cloud::PinholeCamera {
+            intrinsics: self.intrinsics,
+            world_from_camera: self.world_from_camera?,
+        })
+    }
 }
 
 /// One camera stream of a dataset.

@@ -6,6 +6,7 @@
 //! - [`episode`]: the in-memory form of recorded episodes.
 //! - [`fingerprint`]: SHA-256 of a dataset folder, recorded in recipes.
 //! - [`stats`]: per-feature statistics (stats.json) and the normaliser ranges.
+//! - [`point_cloud`]: depth and calibration to fused, cropped, farthest-point sampled clouds.
 //! - [`sampler`]: (T, To)-windows over episodes with edge padding, split by episode.
 
 pub mod depth;
@@ -14,6 +15,7 @@ pub mod error;
 pub mod fingerprint;
 pub mod image;
 pub mod lerobot;
+pub mod point_cloud;
 pub mod sampler;
 pub mod stats;
 

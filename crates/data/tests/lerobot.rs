@@ -31,6 +31,13 @@ fn spec() -> DatasetSpec {
             [0.0, 0.0, 1.0, 0.0],
             [0.0, 0.0, 0.0, 1.0],
         ],
+        // Stored for a fixed camera, round-tripped through the feature's `info`.
+        world_from_camera: Some([
+            [1.0, 0.0, 0.0, 0.1],
+            [0.0, -1.0, 0.0, 0.0],
+            [0.0, 0.0, -1.0, 1.0],
+            [0.0, 0.0, 0.0, 1.0],
+        ]),
     };
     let (l, r) = (image_key("front", Side::Left), image_key("front", Side::Right));
     DatasetSpec {

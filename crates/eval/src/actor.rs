@@ -13,6 +13,10 @@ use crate::EvalError;
 pub trait Actor {
     /// To: how many observations the history keeps.
     fn obs_steps(&self) -> usize;
+    /// Whether the observations must carry depth (the rig then renders it).
+    fn reads_depth(&self) -> bool {
+        false
+    }
     fn act(&mut self, history: &ObsHistory) -> Result<Vec<Vec<f32>>, EvalError>;
 }
 
@@ -34,6 +38,10 @@ impl<'a> LocalActor<'a> {
 impl Actor for LocalActor<'_> {
     fn obs_steps(&self) -> usize {
         self.policy.config().obs_steps
+    }
+
+    fn reads_depth(&self) -> bool {
+        self.policy.config().encoder.reads_depth()
     }
 
     fn act(&mut self, history: &ObsHistory) -> Result<Vec<Vec<f32>>, EvalError> {
@@ -65,6 +73,10 @@ impl RemoteActor {
 impl Actor for RemoteActor {
     fn obs_steps(&self) -> usize {
         self.obs_steps
+    }
+
+    fn reads_depth(&self) -> bool {
+        self.mapping.depth
     }
 
     fn act(&mut self, history: &ObsHistory) -> Result<Vec<Vec<f32>>, EvalError> {

@@ -6,7 +6,7 @@
 
 use indicatif::ProgressBar;
 use serde::Serialize;
-use sp_data::Image;
+use sp_data::{DepthImage, Image};
 use sp_policy::{ObsHistory, PolicyError, StepInputs, ViewImages};
 use sp_sim::{Env, EnvConfig, Observation, SimError};
 
@@ -22,6 +22,10 @@ pub const EVAL_SEED_BASE: u64 = 1_000_000;
 /// evaluate here by default. No recipe may be chosen on these seeds; `eval` and
 /// `train --eval-every` default to offset 0, the development seeds, for that.
 pub const REPORT_SEED_OFFSET: u64 = 500_000;
+
+/// The seed offset the studies (`study modalities`, ...) evaluate on: no recipe was chosen on
+/// it, and neither `demo`, `eval`'s default nor `train --eval-every` uses it.
+pub const STUDY_SEED_OFFSET: u64 = 700_000;
 
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
@@ -87,6 +91,13 @@ pub(crate) fn step_inputs(observation: &Observation) -> StepInputs {
             .map(|f| ViewImages {
                 left: f.left.rgb.clone(),
                 right: Some(f.right.rgb.clone()),
+                // As datasets store it (whole millimetres), so live and recorded depth agree.
+                depth: f.depth.as_ref().map(|d| {
+                    DepthImage::from_metres(f.left.width, f.left.height, d)
+                        .metres()
+                        .map(|m| m.unwrap_or(0.0) as f32)
+                        .collect()
+                }),
             })
             .collect(),
         state: observation.state.to_vec(),
@@ -134,6 +145,10 @@ pub fn evaluate(
     let mut results = Vec::new();
     let mut kept = Vec::new();
     let mut env: Option<Env> = None;
+    let env_config = &EnvConfig {
+        depth: env_config.depth || actor.reads_depth(),
+        ..env_config.clone()
+    };
     for i in 0..episodes {
         let seed = EVAL_SEED_BASE + seed_offset + i as u64;
         let mut e = Env::next(env.take(), env_config, seed)?;

@@ -15,6 +15,8 @@ pub struct ViewImages {
     pub left: Vec<u8>,
     /// Absent for monocular cameras.
     pub right: Option<Vec<u8>>,
+    /// The left camera's z-depth (H * W, metres, 0 for no return), when the rig has it.
+    pub depth: Option<Vec<f32>>,
 }
 
 /// Everything observed at one control step.
@@ -80,6 +82,14 @@ impl ObsHistory {
             Tensor::<5>::from_data(TensorData::new(v, [1, to, 3, h, w]), device)
         };
         let has_right = |i: usize| self.steps.iter().all(|s| s.views[i].right.is_some());
+        let depth = |i: usize| {
+            let steps: Option<Vec<&Vec<f32>>> =
+                self.steps.iter().map(|s| s.views[i].depth.as_ref()).collect();
+            steps.map(|steps| {
+                let v: Vec<f32> = steps.into_iter().flatten().copied().collect();
+                Tensor::<4>::from_data(TensorData::new(v, [1, to, h, w]), device)
+            })
+        };
         let state_dim = self.steps.front().map_or(0, |s| s.state.len());
         ObsBatch {
             views: (0..views)
@@ -87,6 +97,7 @@ impl ObsHistory {
                     left: stack(&|s: &StepInputs| &s.views[i].left),
                     right: has_right(i)
                         .then(|| stack(&|s: &StepInputs| s.views[i].right.as_deref().unwrap_or_default())),
+                    depth: depth(i),
                 })
                 .collect(),
             state: Tensor::from_data(
@@ -112,6 +123,7 @@ mod tests {
             views: vec![ViewImages {
                 left: vec![value; 3],
                 right: Some(vec![255 - value; 3]),
+                depth: Some(vec![f32::from(value)]),
             }],
             state: vec![f32::from(value)],
         }
@@ -154,6 +166,11 @@ mod tests {
             .clone()
             .map(|r| r.into_data().try_to_vec::<f32>().unwrap_or_default());
         assert_eq!(right, Some(vec![1.0, 1.0, 1.0, -1.0, -1.0, -1.0]));
+        let depth = batch.views[0]
+            .depth
+            .clone()
+            .map(|d| (d.dims(), d.into_data().try_to_vec::<f32>().unwrap_or_default()));
+        assert_eq!(depth, Some(([1, 2, 1, 1], vec![0.0, 255.0])));
         assert_eq!(batch.state.dims(), [1, 2, 1]);
     }
 }

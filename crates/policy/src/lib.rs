@@ -1,7 +1,8 @@
 //! Policies: observation encoding, the diffusion head and the normalizer, put together.
 //!
 //! - [`DiffusionPolicy`]: an observation encoder ([`encoder`]: StereoPolicy's stereo encoder,
-//!   the RGB and Multi-View baselines, or state only) conditioning the Diffusion Policy head.
+//!   the RGB, Multi-View, RGB-D and point-cloud baselines, or state only) conditioning the
+//!   Diffusion Policy head.
 //! - [`LinearNormalizer`]: min-max normalisation, fitted from data and saved with the policy.
 
 pub mod checkpoint;

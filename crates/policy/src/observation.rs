@@ -19,6 +19,20 @@ pub struct ViewFrames {
     pub left: Tensor<5>,
     /// Absent for monocular cameras; stereo encoders refuse a view without it.
     pub right: Option<Tensor<5>>,
+    /// The left camera's z-depth, (B, To, H, W) in metres, 0 where the sensor had no return;
+    /// read by the depth and point-cloud encoders only (absent unless recorded).
+    pub depth: Option<Tensor<4>>,
+}
+
+impl ViewFrames {
+    /// A view of colour images only.
+    pub fn new(left: Tensor<5>, right: Option<Tensor<5>>) -> Self {
+        Self {
+            left,
+            right,
+            depth: None,
+        }
+    }
 }
 
 /// Camera views and proprioceptive state of B samples over To steps.
@@ -42,12 +56,14 @@ impl ObsBatch {
         self.state.dims()[0]
     }
 
-    /// Checks every view against the expected count and image size, naming the view and shape.
+    /// Checks every view against the expected count and image size (and its depth, when the
+    /// encoder reads depth), naming the view and shape.
     pub fn check_views(
         &self,
         expected_views: usize,
         image_size: [usize; 2],
         sides: Sides,
+        reads_depth: bool,
     ) -> Result<(), PolicyError> {
         if self.views.len() != expected_views {
             return Err(PolicyError::Shape {
@@ -76,6 +92,22 @@ impl ObsBatch {
                         name: format!("view {v} {side} image (B, To, 3, H, W)"),
                         expected: expected.to_vec(),
                         found: image.dims().to_vec(),
+                    });
+                }
+            }
+            if reads_depth {
+                let depth = view.depth.as_ref().ok_or_else(|| PolicyError::Data {
+                    field: format!("view {v} depth"),
+                    reason: "is missing; this encoder reads the left camera's depth of every view \
+                             (record datasets with `collect --depth`)"
+                        .into(),
+                })?;
+                let expected = [b, to, image_size[0], image_size[1]];
+                if depth.dims() != expected {
+                    return Err(PolicyError::Shape {
+                        name: format!("view {v} depth (B, To, H, W)"),
+                        expected: expected.to_vec(),
+                        found: depth.dims().to_vec(),
                     });
                 }
             }

@@ -105,7 +105,12 @@ impl DiffusionPolicy {
         let [b, to, ds] = obs.state.dims();
         self.check("state (B, To, Ds)", &[b, to, ds], &[b, c.obs_steps, c.state_dim])?;
         if let Some(images) = c.encoder.images() {
-            obs.check_views(images.views, images.image_size, c.encoder.sides())?;
+            obs.check_views(
+                images.views,
+                images.image_size,
+                c.encoder.sides(),
+                c.encoder.reads_depth(),
+            )?;
         }
         let state = self.state_normalizer.normalize(obs.state.clone());
         let per_step = match &self.encoder {

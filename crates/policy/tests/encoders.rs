@@ -6,8 +6,9 @@ use burn::prelude::*;
 use burn::tensor::Distribution;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use sp_data::point_cloud::PinholeCamera;
 use sp_diffusion::UnetArchitecture;
-use sp_policy::encoder::{Crop, EncoderConfig, EncoderVariant, ImageConfig};
+use sp_policy::encoder::{Crop, EncoderConfig, EncoderVariant, ImageConfig, PointCloudEncoder, ViewCamera};
 use sp_policy::{DataShape, DiffusionPolicy, LinearNormalizer, ObsBatch, PolicyConfig, ViewFrames};
 
 const SIZE: [usize; 2] = [40, 40];
@@ -19,10 +20,16 @@ fn policy(variant: EncoderVariant, device: &Device) -> DiffusionPolicy {
         state_dim: 3,
         action_dim: 2,
     };
-    let config = PolicyConfig {
+    let mut config = PolicyConfig {
         unet: UnetArchitecture::with_down_dims(vec![16, 32]),
         ..PolicyConfig::cpu_small(variant, shape)
     };
+    if let EncoderConfig::PcdPointnet(c) | EncoderConfig::PcdDp3(c) = &mut config.encoder {
+        c.cameras = vec![ViewCamera {
+            view: 0,
+            camera: down_camera(),
+        }];
+    }
     DiffusionPolicy::new(
         config,
         LinearNormalizer::identity(3),
@@ -30,6 +37,25 @@ fn policy(variant: EncoderVariant, device: &Device) -> DiffusionPolicy {
         device,
     )
     .unwrap()
+}
+
+/// 1 m above the workspace centre looking straight down (OpenCV axes: y down the image is
+/// world -y), the principal point at the image centre.
+fn down_camera() -> PinholeCamera {
+    PinholeCamera {
+        intrinsics: [40.0, 40.0, 20.0, 20.0],
+        world_from_camera: [
+            [1.0, 0.0, 0.0, 0.0],
+            [0.0, -1.0, 0.0, 0.0],
+            [0.0, 0.0, -1.0, 1.0],
+            [0.0, 0.0, 0.0, 1.0],
+        ],
+    }
+}
+
+/// Depth (B, 2, H, W): a random height field between 0.6 and 1.1 m from the camera.
+fn depth(b: usize, device: &Device) -> Tensor<4> {
+    Tensor::random([b, 2, SIZE[0], SIZE[1]], Distribution::Uniform(0.6, 1.1), device)
 }
 
 fn images(b: usize, size: [usize; 2], device: &Device) -> Tensor<5> {
@@ -45,6 +71,7 @@ fn obs(b: usize, device: &Device) -> ObsBatch {
         views: vec![ViewFrames {
             left: images(b, SIZE, device),
             right: Some(images(b, SIZE, device)),
+            depth: Some(depth(b, device)),
         }],
         state: Tensor::random([b, 2, 3], Distribution::Uniform(-1.0, 1.0), device),
     }
@@ -57,6 +84,9 @@ fn every_variant_trains_and_samples_through_one_path() {
         EncoderVariant::Stereo,
         EncoderVariant::Rgb,
         EncoderVariant::MultiView,
+        EncoderVariant::Rgbd,
+        EncoderVariant::PcdPointnet,
+        EncoderVariant::PcdDp3,
     ] {
         let p = policy(variant, &device);
         assert_eq!(p.variant(), variant);
@@ -190,6 +220,7 @@ fn c5_keypoints_and_the_left_only_ablation_read_what_they_say() {
         vec![ViewFrames {
             left: left.clone(),
             right: Some(right),
+            depth: None,
         }]
     };
     let (a, b) = (pair(images(1, SIZE, &device)), pair(images(1, SIZE, &device)));
@@ -213,4 +244,96 @@ fn c5_keypoints_and_the_left_only_ablation_read_what_they_say() {
     }
     let error = config.validate().unwrap_err().to_string();
     assert!(error.contains("extra_dim"), "{error}");
+}
+
+#[test]
+fn depth_encoders_refuse_observations_without_depth() {
+    let device = Device::flex();
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    for variant in [EncoderVariant::Rgbd, EncoderVariant::PcdDp3] {
+        let p = policy(variant, &device);
+        let mut batch = obs(1, &device);
+        batch.views[0].depth = None;
+        let err = p.sample(&batch, &mut rng).unwrap_err().to_string();
+        assert!(
+            err.contains("view 0 depth") && err.contains("collect --depth"),
+            "{err}"
+        );
+        let mut batch = obs(1, &device);
+        batch.views[0].depth = Some(Tensor::zeros([1, 2, 8, 8], &device));
+        let err = p.sample(&batch, &mut rng).unwrap_err().to_string();
+        assert!(
+            err.contains("depth (B, To, H, W)") && err.contains("[1, 2, 8, 8]"),
+            "{err}"
+        );
+    }
+    // A point-cloud encoder without a calibrated camera is refused when it is built.
+    let shape = DataShape {
+        views: 1,
+        image_size: SIZE,
+        state_dim: 3,
+        action_dim: 2,
+    };
+    let config = PolicyConfig::cpu_small(EncoderVariant::PcdDp3, shape);
+    let err = DiffusionPolicy::new(
+        config,
+        LinearNormalizer::identity(3),
+        LinearNormalizer::identity(2),
+        &device,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("encoder.cameras") && err.contains("world_from_camera"),
+        "{err}"
+    );
+}
+
+#[test]
+fn point_clouds_are_built_from_depth_and_calibration() {
+    let device = Device::flex();
+    let EncoderConfig::PcdPointnet(mut config) = PolicyConfig::cpu_small(
+        EncoderVariant::PcdPointnet,
+        DataShape {
+            views: 1,
+            image_size: SIZE,
+            state_dim: 3,
+            action_dim: 2,
+        },
+    )
+    .encoder
+    else {
+        unreachable!()
+    };
+    config.cameras = vec![ViewCamera {
+        view: 0,
+        camera: down_camera(),
+    }];
+    config.points = 64;
+    let encoder = PointCloudEncoder::new(&config, &device);
+    // A flat surface 0.8 m below the camera (20 cm above the table) in the left half of the
+    // image, the table (outside the workspace) in the right half; the left half is red.
+    let [h, w] = SIZE;
+    let mut depth = vec![1.0f32; h * w];
+    let mut colour = vec![-1.0f32; 3 * h * w];
+    for i in 0..h * w {
+        if i % w < w / 2 {
+            depth[i] = 0.8;
+            colour[i] = 1.0;
+        }
+    }
+    let views = vec![ViewFrames {
+        left: Tensor::from_data(TensorData::new(colour, [1, 1, 3, h, w]), &device),
+        right: None,
+        depth: Some(Tensor::from_data(TensorData::new(depth, [1, 1, h, w]), &device)),
+    }];
+    let cloud = encoder.clouds(&views);
+    assert_eq!(cloud.dims(), [1, 64, 6]);
+    let points = cloud.into_data().try_to_vec::<f32>().unwrap();
+    for p in points.chunks(6) {
+        assert!((p[2] - 0.2).abs() < 1e-5, "z {} off the surface", p[2]);
+        // Left half of the image is world x < 0 (x right), at most w/2 pixels of 0.8/40 m.
+        assert!(p[0] <= 0.0 && p[0] >= -0.41, "x {}", p[0]);
+        assert_eq!(&p[3..], &[1.0, 0.0, 0.0], "colour of the red half");
+    }
 }

@@ -67,6 +67,7 @@ fn batch(n: usize, rng: &mut impl Rng, device: &Device) -> (Vec<ViewFrames>, Ten
     let views = vec![ViewFrames {
         left: image(left),
         right: Some(image(right)),
+        depth: None,
     }];
     (views, Tensor::from_data(TensorData::new(targets, [n, 1]), device))
 }
@@ -130,6 +131,7 @@ fn train_and_eval(variant: EncoderVariant, steps: usize) -> f32 {
         .map(|v| ViewFrames {
             left: v.left.inner(),
             right: v.right.map(|r| r.inner()),
+            depth: v.depth.map(|d| d.inner()),
         })
         .collect();
     (probe.forward(&views, Crop::Center) - targets.inner())

@@ -11,6 +11,10 @@
 //! Images are uint8 (H, W, 3) or (3, H, W), resized bilinearly when they differ from the
 //! training size. `observation.state` is a float or integer vector of Ds values.
 //!
+//! Depth (policies whose encoder reads it: RGB-D, point clouds): `observation.depth.V_left`, the
+//! left camera's z-depth as floats in metres (0 for no return), (H, W) or stacked (T, H, W), at
+//! the training size (depth is not resized: interpolating across an edge invents surfaces).
+//!
 //! History: the policy sees the last To frames. A message with one frame appends it to the
 //! connection's history (send one per control step, or the history skips steps). A message may
 //! instead carry the whole history stacked, images (T, H, W, 3) and state (T, Ds), oldest first:
@@ -22,7 +26,7 @@
 
 use rmpv::Value;
 use sp_data::lerobot::Side;
-use sp_data::lerobot::keys::{self, camera_key, image_key};
+use sp_data::lerobot::keys::{self, camera_key, depth_key, image_key};
 use sp_policy::{Sides, StepInputs, ViewImages};
 
 use crate::WireError;
@@ -49,6 +53,8 @@ pub struct ObservationMapping {
     pub image_size: [usize; 2],
     /// Whether each view needs its right image.
     pub stereo: bool,
+    /// Whether each view needs its left camera's depth.
+    pub depth: bool,
     /// Ds.
     pub state_dim: usize,
 }
@@ -130,6 +136,9 @@ impl ObservationMapping {
             if self.stereo {
                 keys.push(image_key(camera, Side::Right));
             }
+            if self.depth {
+                keys.push(depth_key(camera));
+            }
         }
         keys.push(STATE_KEY.to_string());
         keys
@@ -186,8 +195,66 @@ impl ObservationMapping {
         Ok(Request::Infer { steps, seed })
     }
 
-    /// The frames of one camera view (one, or a stacked history).
+    /// The frames of one camera view (one, or a stacked history), with its depth when the
+    /// policy reads depth.
     fn view(&self, camera: &str, leaves: &[(String, Value)]) -> Result<Vec<ViewImages>, WireError> {
+        let mut frames = self.view_images(camera, leaves)?;
+        if self.depth {
+            let key = depth_key(camera);
+            let value = leaf(leaves, &key).ok_or_else(|| WireError::Key {
+                key: key.clone(),
+                reason: "is missing: the policy reads depth (float metres, (H, W) or (T, H, W))".into(),
+            })?;
+            let depths = self.depth_frames(&key, value)?;
+            if depths.len() != frames.len() {
+                return Err(WireError::Key {
+                    key,
+                    reason: format!("has {} frames; the images have {}", depths.len(), frames.len()),
+                });
+            }
+            for (frame, depth) in frames.iter_mut().zip(depths) {
+                frame.depth = Some(depth);
+            }
+        }
+        Ok(frames)
+    }
+
+    /// Depth frames of `key`: float metres, (H, W) or (T, H, W) at the training size.
+    fn depth_frames(&self, key: &str, value: &Value) -> Result<Vec<Vec<f32>>, WireError> {
+        let bad = |reason: String| WireError::Key {
+            key: key.into(),
+            reason,
+        };
+        let array = NdArray::from_value(value, key)?
+            .ok_or_else(|| bad("is not an array; send float metres, (H, W) or (T, H, W)".into()))?;
+        let [h, w] = self.image_size;
+        let frames = match array.shape[..] {
+            [ah, aw] if [ah, aw] == [h, w] => 1,
+            [t, ah, aw] if [ah, aw] == [h, w] && t <= MAX_FRAMES => t,
+            _ => {
+                return Err(bad(format!(
+                    "has shape {:?}; send ({h}, {w}) or (T, {h}, {w}) with T at most {MAX_FRAMES} (depth is not resized)",
+                    array.shape
+                )));
+            }
+        };
+        if !matches!(array.dtype, Dtype::F32 | Dtype::F64) {
+            return Err(bad(format!(
+                "has dtype {}; send float metres (millimetre integers: divide by 1000)",
+                array.dtype.numpy_str()
+            )));
+        }
+        let values = array.to_f32().unwrap_or_default();
+        if let Some(v) = values.iter().find(|v| !v.is_finite() || **v < 0.0) {
+            return Err(bad(format!(
+                "holds {v}; depths are finite metres, 0 for no return"
+            )));
+        }
+        Ok(values.chunks(h * w).take(frames).map(<[f32]>::to_vec).collect())
+    }
+
+    /// The colour images of one camera view (one, or a stacked history).
+    fn view_images(&self, camera: &str, leaves: &[(String, Value)]) -> Result<Vec<ViewImages>, WireError> {
         let get = |key: &str| leaf(leaves, key);
         let (left_key, right_key, pair_key) = (
             image_key(camera, Side::Left),
@@ -215,7 +282,11 @@ impl ObservationMapping {
             return Ok(left
                 .into_iter()
                 .zip(right)
-                .map(|(left, right)| ViewImages { left, right })
+                .map(|(left, right)| ViewImages {
+                    left,
+                    right,
+                    depth: None,
+                })
                 .collect());
         }
         let Some(pair) = get(&pair_key) else {
@@ -235,7 +306,11 @@ impl ObservationMapping {
             return Ok(self
                 .frames(&pair_key, pair)?
                 .into_iter()
-                .map(|left| ViewImages { left, right: None })
+                .map(|left| ViewImages {
+                    left,
+                    right: None,
+                    depth: None,
+                })
                 .collect());
         }
         let (frames, [h, w]) = hwc_frames(&pair_key, pair)?;
@@ -252,6 +327,7 @@ impl ObservationMapping {
                 ViewImages {
                     left: resize_rgb(&left, [h, w / 2], self.image_size),
                     right: Some(resize_rgb(&right, [h, w / 2], self.image_size)),
+                    depth: None,
                 }
             })
             .collect())
@@ -391,6 +467,7 @@ impl ObservationMapping {
             cameras: cameras[..views].to_vec(),
             image_size,
             stereo: config.encoder.sides() == Sides::Pair,
+            depth: config.encoder.reads_depth(),
             state_dim: config.state_dim,
         })
     }
@@ -421,6 +498,16 @@ impl ObservationMapping {
                 map.push((
                     Value::from(image_key(camera, Side::Right)),
                     images(&|s: &StepInputs| s.views[i].right.as_deref().unwrap_or_default()),
+                ));
+            }
+            if self.depth {
+                let depth: Vec<f32> = steps
+                    .iter()
+                    .flat_map(|s| s.views[i].depth.iter().flatten().copied())
+                    .collect();
+                map.push((
+                    Value::from(depth_key(camera)),
+                    NdArray::from_f32(lead(&[h, w]), &depth).to_value(),
                 ));
             }
         }

@@ -25,6 +25,7 @@ pub fn metadata(policy: &DiffusionPolicy, mapping: &ObservationMapping) -> Value
                 .as_str()),
         ),
         (s("stereo_pairs"), Value::Boolean(mapping.stereo)),
+        (s("depth"), Value::Boolean(mapping.depth)),
         (s("action_dim"), n(config.action_dim)),
         (s("action_horizon"), n(config.action_steps)),
         (s("prediction_horizon"), n(config.horizon)),
@@ -93,6 +94,10 @@ pub fn client_mapping(meta: &Value) -> Result<(ObservationMapping, usize), WireE
         cameras,
         image_size: [h, w],
         stereo: field("stereo_pairs")?.as_bool().unwrap_or(false),
+        // Servers from before depth policies send no `depth`: their policies read none.
+        depth: crate::msgpack::get(meta, "depth")
+            .and_then(Value::as_bool)
+            .unwrap_or(false),
         state_dim: number("state_dim")?,
     };
     Ok((mapping, number("obs_steps")?))

@@ -34,6 +34,7 @@ fn mapping() -> ObservationMapping {
         cameras: vec!["front".into()],
         image_size: [8, 8],
         stereo: true,
+        depth: false,
         state_dim: 3,
     }
 }

@@ -69,6 +69,7 @@ fn random_step(rng: &mut ChaCha8Rng) -> StepInputs {
         views: vec![ViewImages {
             left,
             right: Some(right),
+            depth: None,
         }],
         state: vec![0.1, -0.2, 0.3],
     }

@@ -32,6 +32,7 @@ fn a_python_client_request_decodes_to_the_arrays_it_was_made_from() {
         cameras: vec!["front".into()],
         image_size: [4, 6],
         stereo: true,
+        depth: false,
         state_dim: 10,
     };
     let Request::Infer { steps, seed } = mapping.parse(&message).unwrap() else {
@@ -56,4 +57,71 @@ fn our_reply_is_byte_for_byte_what_openpi_encodes() {
     let mut ours = Vec::new();
     rmpv::encode::write_value(&mut ours, &reply_map(&actions, 12.5, 30.25)).unwrap();
     assert_eq!(ours, fixture("openpi_reply.msgpack"));
+}
+
+/// A message's (key, value) entries.
+type MessageMap = Vec<(Value, Value)>;
+
+#[test]
+fn depth_travels_as_float_metres_and_bad_depth_is_refused_by_key() {
+    use sp_policy::{StepInputs, ViewImages};
+    let mapping = ObservationMapping {
+        cameras: vec!["front".into()],
+        image_size: [2, 3],
+        stereo: false,
+        depth: true,
+        state_dim: 1,
+    };
+    assert!(
+        mapping
+            .expected_keys()
+            .contains(&"observation.depth.front_left".to_string())
+    );
+    let step = |d: f32| StepInputs {
+        views: vec![ViewImages {
+            left: vec![7; 18],
+            right: None,
+            depth: Some((0..6).map(|i| d + i as f32 * 0.01).collect()),
+        }],
+        state: vec![0.5],
+    };
+    // One frame and a stacked history both come back as they were sent.
+    for steps in [vec![step(0.8)], vec![step(0.8), step(1.2)]] {
+        let Request::Infer { steps: parsed, .. } = mapping.parse(&mapping.message(&steps, None)).unwrap()
+        else {
+            panic!("read as a reset");
+        };
+        assert_eq!(parsed, steps);
+    }
+    let error = |edit: &dyn Fn(&mut MessageMap)| {
+        let Value::Map(mut map) = mapping.message(&[step(0.8)], None) else {
+            unreachable!()
+        };
+        edit(&mut map);
+        mapping.parse(&Value::Map(map)).unwrap_err().to_string()
+    };
+    let key = "observation.depth.front_left";
+    let set = |value: Value| {
+        move |map: &mut MessageMap| {
+            for (k, v) in map.iter_mut() {
+                if k.as_str() == Some(key) {
+                    *v = value.clone();
+                }
+            }
+        }
+    };
+    let missing = error(&|map| map.retain(|(k, _)| k.as_str() != Some(key)));
+    assert!(
+        missing.contains(key) && missing.contains("is missing"),
+        "{missing}"
+    );
+    let resized = error(&set(NdArray::from_f32(vec![3, 2], &[1.0; 6]).to_value()));
+    assert!(
+        resized.contains(key) && resized.contains("not resized"),
+        "{resized}"
+    );
+    let bytes = error(&set(NdArray::from_u8(vec![2, 3], vec![1; 6]).to_value()));
+    assert!(bytes.contains(key) && bytes.contains("float metres"), "{bytes}");
+    let nan = error(&set(NdArray::from_f32(vec![2, 3], &[f32::NAN; 6]).to_value()));
+    assert!(nan.contains(key) && nan.contains("NaN"), "{nan}");
 }

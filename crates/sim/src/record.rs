@@ -8,8 +8,13 @@ use crate::pose::POSE_NAMES;
 use crate::scene::wrist_pair;
 use crate::{Env, EnvConfig, SimError, StereoPair};
 
-fn calibration(view: &str, side: Side, pair: &StereoPair) -> StereoCalibration {
+/// `fixed`: the pair does not move in the world (its extrinsics are stored).
+fn calibration(view: &str, side: Side, pair: &StereoPair, fixed: bool) -> StereoCalibration {
     let k = pair.intrinsics;
+    let pose = match side {
+        Side::Left => pair.left,
+        Side::Right => pair.right,
+    };
     StereoCalibration {
         view: view.into(),
         side,
@@ -17,6 +22,7 @@ fn calibration(view: &str, side: Side, pair: &StereoPair) -> StereoCalibration {
         baseline_m: pair.baseline_m,
         intrinsics: [k.fx, k.fy, k.cx, k.cy],
         left_from_right: pair.left_from_right(),
+        world_from_camera: fixed.then(|| pose.pinhole(&k).world_from_camera),
     }
 }
 
@@ -24,17 +30,17 @@ fn calibration(view: &str, side: Side, pair: &StereoPair) -> StereoCalibration {
 /// renders depth), state and action names, fps of datasets recorded with `config`.
 pub fn dataset_spec(config: &EnvConfig) -> DatasetSpec {
     let external = StereoPair::external(&config.rig);
-    let pair = |view: &str| {
-        if view == crate::scene::WRIST_VIEW {
-            wrist_pair(external.intrinsics)
+    let camera = |key: String, view: &str, side: Side| {
+        let calibration = if view == crate::scene::WRIST_VIEW {
+            calibration(view, side, &wrist_pair(external.intrinsics), false)
         } else {
-            external
+            calibration(view, side, &external, true)
+        };
+        CameraSpec {
+            key,
+            size: config.rig.image_size,
+            calibration: Some(calibration),
         }
-    };
-    let camera = |key: String, view: &str, side: Side| CameraSpec {
-        key,
-        size: config.rig.image_size,
-        calibration: Some(calibration(view, side, &pair(view))),
     };
     let views = config.views();
     let cameras = views

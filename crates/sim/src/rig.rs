@@ -91,6 +91,17 @@ impl CameraPose {
         ]
     }
 
+    /// This camera as a calibrated pinhole camera with OpenCV axes (x right, y down, z
+    /// forward), the convention datasets store extrinsics in.
+    pub fn pinhole(&self, k: &Intrinsics) -> sp_data::point_cloud::PinholeCamera {
+        let (down, forward) = (scale(self.y_axis, -1.0), self.forward());
+        let row = |r: usize| [self.x_axis[r], down[r], forward[r], self.position[r]];
+        sp_data::point_cloud::PinholeCamera {
+            intrinsics: [k.fx, k.fy, k.cx, k.cy],
+            world_from_camera: [row(0), row(1), row(2), [0.0, 0.0, 0.0, 1.0]],
+        }
+    }
+
     /// MJCF attributes `pos="..." xyaxes="..."`.
     pub fn mjcf(&self) -> String {
         let f = |v: Vec3| format!("{:.6} {:.6} {:.6}", v[0], v[1], v[2]);
@@ -279,6 +290,16 @@ mod tests {
         let point = add(pair.left.position, scale(ray, 0.7));
         let [u, v, z] = pair.left.project(&k, point);
         assert!((u - 10.5).abs() < 1e-9 && (v - 50.25).abs() < 1e-9 && (z - 0.7).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_pinhole_calibration_back_projects_what_the_pose_projects() {
+        let pair = StereoPair::external(&RigConfig::default());
+        let k = pair.intrinsics;
+        let point = [0.05, -0.07, 0.12];
+        let [u, v, z] = pair.left.project(&k, point);
+        let back = pair.left.pinhole(&k).back_project(u, v, z);
+        assert!(norm(sub(back, point)) < 1e-12, "{back:?}");
     }
 
     #[test]

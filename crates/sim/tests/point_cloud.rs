@@ -5,7 +5,8 @@
 #![allow(clippy::unwrap_used)] // a failing unwrap is a failing test
 
 use mujoco_rs::prelude::MjtObjBase;
-use sp_sim::point_cloud::{Bounds, DepthView, back_project, camera_pose, fused_cloud};
+use sp_data::point_cloud::{Bounds, DepthView, fused_cloud};
+use sp_sim::point_cloud::camera_pose;
 use sp_sim::render::ray_depth_and_segmentation;
 use sp_sim::tasks::body_position;
 use sp_sim::vec3::{norm, sub};
@@ -46,7 +47,7 @@ fn target_pixels_back_project_onto_the_target_sphere() {
         .filter(|(_, g)| **g == geom)
         .map(|(i, _)| {
             let (u, v) = ((i % k.width) as f64 + 0.5, (i / k.width) as f64 + 0.5);
-            let p = back_project(&front, &k, u, v, depth[i] as f64);
+            let p = front.pinhole(&k).back_project(u, v, depth[i] as f64);
             (norm(sub(p, centre)) - radius).abs()
         })
         .collect();
@@ -94,21 +95,23 @@ fn target_pixels_back_project_onto_the_target_sphere() {
     let views = [
         DepthView {
             depth,
-            intrinsics: k,
-            pose: front,
+            rgb: None,
+            width: k.width,
+            camera: front.pinhole(&k),
         },
         DepthView {
             depth: obs.frames[1].depth.as_ref().unwrap(),
-            intrinsics: k,
-            pose: wrist,
+            rgb: None,
+            width: k.width,
+            camera: wrist.pinhole(&k),
         },
     ];
     let cloud = fused_cloud(&views, &Bounds::WORKSPACE, 512);
     assert_eq!(cloud.len(), 512);
-    assert!(cloud.iter().all(|p| Bounds::WORKSPACE.contains(*p)));
+    assert!(cloud.iter().all(|p| Bounds::WORKSPACE.contains(p.xyz)));
     let near_target = cloud
         .iter()
-        .filter(|p| (norm(sub(**p, centre)) - radius).abs() < 0.005)
+        .filter(|p| (norm(sub(p.xyz, centre)) - radius).abs() < 0.005)
         .count();
     eprintln!("fused cloud: 512 points, {near_target} on the target sphere");
     assert!(near_target > 0, "the fused cloud misses the target");

@@ -3,7 +3,7 @@
 
 use burn::prelude::*;
 use sp_data::lerobot::Side;
-use sp_data::lerobot::keys::image_key;
+use sp_data::lerobot::keys::{depth_key, image_key};
 use sp_data::sampler::SequenceSampler;
 use sp_data::{Episode, LeRobotDataset};
 use sp_policy::observation::push_chw;
@@ -37,23 +37,51 @@ pub struct DatasetSource<'a> {
     sampler: SequenceSampler,
     /// Per view, the image indices (within a frame) of its left and right camera.
     views: Vec<(usize, Option<usize>)>,
+    /// Per view, the index (within a frame's depths) of its left camera's depth, when the
+    /// encoder reads depth.
+    depths: Option<Vec<usize>>,
     obs_steps: usize,
     size: [usize; 2],
 }
 
 impl<'a> DatasetSource<'a> {
     /// `views`: view names whose `<view>_left` / `<view>_right` images the dataset read (in the
-    /// order of `dataset.spec.cameras`); a view without a right camera is monocular.
+    /// order of `dataset.spec.cameras`); a view without a right camera is monocular. With
+    /// `depth`, each view's `observation.depth.<view>_left` is read too (refused when absent).
     pub fn new(
         dataset: &'a LeRobotDataset,
         episodes: &[usize],
         views: &[String],
-        horizon: usize,
-        obs_steps: usize,
-        action_steps: usize,
+        depth: bool,
+        [horizon, obs_steps, action_steps]: [usize; 3],
     ) -> Result<Self, PolicyError> {
         let keys: Vec<&str> = dataset.spec.cameras.iter().map(|c| c.key.as_str()).collect();
         let find = |key: &str| keys.iter().position(|k| *k == key);
+        let depth_keys: Vec<&str> = dataset
+            .spec
+            .depth_cameras
+            .iter()
+            .map(|c| c.key.as_str())
+            .collect();
+        let depths =
+            depth
+                .then(|| {
+                    views
+                        .iter()
+                        .map(|v| {
+                            let key = depth_key(v);
+                            depth_keys.iter().position(|k| *k == key).ok_or_else(|| PolicyError::Data {
+                            field: key,
+                            reason: format!(
+                                "depth missing from {} (has {depth_keys:?}); the encoder reads depth: \
+                                 record with `collect --depth`",
+                                dataset.root.display()
+                            ),
+                        })
+                        })
+                        .collect::<Result<Vec<_>, _>>()
+                })
+                .transpose()?;
         let views = views
             .iter()
             .map(|v| {
@@ -87,6 +115,7 @@ impl<'a> DatasetSource<'a> {
             episodes,
             names: (&dataset.spec.state_names, &dataset.spec.action_names),
             views,
+            depths,
             obs_steps,
             size,
         })
@@ -118,6 +147,7 @@ impl BatchSource for DatasetSource<'_> {
         let [h, w] = self.size;
         let mut lefts = vec![Vec::with_capacity(b * to * 3 * h * w); self.views.len()];
         let mut rights = vec![Vec::with_capacity(b * to * 3 * h * w); self.views.len()];
+        let mut depths = vec![Vec::<f32>::new(); self.views.len()];
         let (mut state, mut action) = (Vec::<f32>::new(), Vec::<f32>::new());
         let (mut ds, mut da, mut t) = (0, 0, 0);
         for &i in indices {
@@ -136,6 +166,10 @@ impl BatchSource for DatasetSource<'_> {
                             push_chw(&frame.images[r].rgb, self.size, &mut rights[v]);
                         }
                     }
+                    for (v, &d) in self.depths.iter().flatten().enumerate() {
+                        let metres = frame.depths[d].metres().map(|m| m.unwrap_or(0.0) as f32);
+                        depths[v].extend(metres);
+                    }
                 }
             }
         }
@@ -143,9 +177,14 @@ impl BatchSource for DatasetSource<'_> {
         let views = lefts
             .into_iter()
             .zip(rights)
-            .map(|(l, r)| ViewFrames {
+            .zip(depths)
+            .map(|((l, r), d)| ViewFrames {
                 left: image(l),
                 right: (!r.is_empty()).then(|| image(r)),
+                depth: self
+                    .depths
+                    .is_some()
+                    .then(|| Tensor::<4>::from_data(TensorData::new(d, [b, to, h, w]), device)),
             })
             .collect();
         (

@@ -66,6 +66,10 @@ pub struct TrainArgs {
     /// Episodes of each periodic evaluation [default: 20; recipe: run.eval_episodes].
     #[arg(long)]
     pub eval_episodes: Option<usize>,
+    /// Seed offset of the periodic evaluations [default: 0, the development seeds; recipe:
+    /// run.eval_seed].
+    #[arg(long)]
+    pub eval_seed: Option<u64>,
     /// The scene of periodic evaluations [recipe: scene].
     #[command(flatten)]
     pub scene: SceneArgs,
@@ -121,9 +125,8 @@ pub fn train(
             dataset,
             eps,
             &views,
-            config.horizon,
-            config.obs_steps,
-            config.action_steps,
+            config.encoder.reads_depth(),
+            [config.horizon, config.obs_steps, config.action_steps],
         )
     };
     let (train_source, val_source) = (source(&train_eps)?, source(&val_eps)?);
@@ -150,6 +153,7 @@ pub fn train(
             dataset,
             &recipe.scene,
             recipe.run.eval_episodes,
+            recipe.run.eval_seed,
             out,
             &bar,
         )?),

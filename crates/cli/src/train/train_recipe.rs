@@ -11,6 +11,7 @@ use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
 use sp_data::LeRobotDataset;
 use sp_policy::encoder::EncoderVariant;
+use sp_policy::encoder::{EncoderConfig, ViewCamera};
 use sp_policy::{DataShape, PolicyConfig, PolicyPreset};
 
 /// How this run is carried out (the policy's config holds what is learned and how).
@@ -23,6 +24,10 @@ pub struct RunSettings {
     pub checkpoint_every: usize,
     pub eval_every: usize,
     pub eval_episodes: usize,
+    /// Seed offset of the periodic evaluations: 0, the development seeds, unless a study
+    /// evaluates on its own.
+    #[serde(default)]
+    pub eval_seed: u64,
 }
 
 impl Default for RunSettings {
@@ -33,6 +38,7 @@ impl Default for RunSettings {
             checkpoint_every: 100,
             eval_every: 0,
             eval_episodes: 20,
+            eval_seed: 0,
         }
     }
 }
@@ -65,15 +71,37 @@ impl TrainRecipe {
         variant: EncoderVariant,
         dataset: &LeRobotDataset,
     ) -> anyhow::Result<Self> {
+        let mut policy = PolicyConfig::preset(preset, variant, data_shape(dataset)?);
+        if let EncoderConfig::PcdPointnet(c) | EncoderConfig::PcdDp3(c) = &mut policy.encoder {
+            c.cameras = cloud_cameras(dataset);
+        }
         Ok(Self {
             dataset: dataset.root.clone(),
             preset,
             run: RunSettings::default(),
-            policy: PolicyConfig::preset(preset, variant, data_shape(dataset)?),
+            policy,
             scene: SceneArgs::default(),
             provenance: None,
         })
     }
+}
+
+/// The dataset's depth cameras that are calibrated in the world (fixed cameras), by view
+/// index: what the point-cloud encoders fuse.
+pub fn cloud_cameras(dataset: &LeRobotDataset) -> Vec<ViewCamera> {
+    let views = dataset.stereo_views();
+    dataset
+        .spec
+        .depth_cameras
+        .iter()
+        .filter_map(|c| {
+            let calibration = c.calibration.as_ref()?;
+            Some(ViewCamera {
+                view: views.iter().position(|v| *v == calibration.view)?,
+                camera: calibration.pinhole()?,
+            })
+        })
+        .collect()
 }
 
 /// What the dataset gives a policy: its stereo views, image size, state and action widths.
@@ -144,6 +172,7 @@ pub fn resolve(args: &TrainArgs, given: &Given) -> anyhow::Result<(TrainRecipe, 
         ("checkpoint_every", recipe::to_value(&args.checkpoint_every)?),
         ("eval_every", recipe::to_value(&args.eval_every)?),
         ("eval_episodes", recipe::to_value(&args.eval_episodes)?),
+        ("eval_seed", recipe::to_value(&args.eval_seed)?),
     ];
     for (field, value) in run {
         recipe::set(&mut table, &format!("run.{field}"), value);

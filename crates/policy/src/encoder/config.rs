@@ -5,8 +5,10 @@ use serde::{Deserialize, Serialize};
 use sp_stereo::StereoTransformerConfig;
 use sp_vision::{NormKind, ResNet18Config};
 
-use super::DinoFeaturesConfig;
+use super::{DinoFeaturesConfig, PointCloudEncoderConfig, RgbdEncoderConfig};
 use crate::{PolicyError, Sides};
+use sp_data::point_cloud::Bounds;
+use sp_vision::PointNetConfig;
 
 /// Which observation encoder a policy uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -20,6 +22,19 @@ pub enum EncoderVariant {
     Rgb,
     /// Left and right as two separate cameras through the RGB encoder; no fusion.
     MultiView,
+    /// The RGB encoder plus a second network on the left camera's depth.
+    Rgbd,
+    /// The fused point cloud (xyz + rgb) of the calibrated views through a PointNet.
+    PcdPointnet,
+    /// DP3: the fused cloud's xyz through DP3's PointNetEncoderXYZ.
+    PcdDp3,
+}
+
+impl EncoderVariant {
+    /// Whether the encoder reads depth (datasets must be recorded with it).
+    pub fn reads_depth(self) -> bool {
+        matches!(self, Self::Rgbd | Self::PcdPointnet | Self::PcdDp3)
+    }
 }
 
 /// The camera images an encoder expects, and its crop.
@@ -124,6 +139,9 @@ pub enum EncoderConfig {
     StateOnly,
     Stereo(StereoEncoderConfig),
     Rgb(RgbEncoderConfig),
+    Rgbd(RgbdEncoderConfig),
+    PcdPointnet(PointCloudEncoderConfig),
+    PcdDp3(PointCloudEncoderConfig),
 }
 
 impl EncoderConfig {
@@ -153,6 +171,20 @@ impl EncoderConfig {
             norm: NormKind::Group,
             base_width: size.base_width,
         };
+        let rgb = |right_as_camera| RgbEncoderConfig {
+            images,
+            backbone,
+            keypoints: 32,
+            feature_dim: 64,
+            right_as_camera,
+        };
+        let cloud = |net| PointCloudEncoderConfig {
+            images,
+            cameras: Vec::new(),
+            bounds: Bounds::WORKSPACE,
+            points: size.cloud_points,
+            net,
+        };
         match variant {
             EncoderVariant::StateOnly => Self::StateOnly,
             EncoderVariant::Stereo => Self::Stereo(StereoEncoderConfig {
@@ -170,13 +202,14 @@ impl EncoderConfig {
                 left_only: false,
                 keypoints: size.keypoints,
             }),
-            EncoderVariant::Rgb | EncoderVariant::MultiView => Self::Rgb(RgbEncoderConfig {
-                images,
-                backbone,
-                keypoints: 32,
-                feature_dim: 64,
-                right_as_camera: variant == EncoderVariant::MultiView,
+            EncoderVariant::Rgb => Self::Rgb(rgb(false)),
+            EncoderVariant::MultiView => Self::Rgb(rgb(true)),
+            EncoderVariant::Rgbd => Self::Rgbd(RgbdEncoderConfig {
+                rgb: rgb(false),
+                max_depth_m: MAX_DEPTH_M,
             }),
+            EncoderVariant::PcdPointnet => Self::PcdPointnet(cloud(PointNetConfig::pcd_pointnet())),
+            EncoderVariant::PcdDp3 => Self::PcdDp3(cloud(PointNetConfig::dp3())),
         }
     }
 
@@ -187,7 +220,15 @@ impl EncoderConfig {
             Self::Stereo(_) => EncoderVariant::Stereo,
             Self::Rgb(r) if r.right_as_camera => EncoderVariant::MultiView,
             Self::Rgb(_) => EncoderVariant::Rgb,
+            Self::Rgbd(_) => EncoderVariant::Rgbd,
+            Self::PcdPointnet(_) => EncoderVariant::PcdPointnet,
+            Self::PcdDp3(_) => EncoderVariant::PcdDp3,
         }
+    }
+
+    /// Whether the encoder reads each view's depth.
+    pub fn reads_depth(&self) -> bool {
+        self.variant().reads_depth()
     }
 
     /// The images this encoder reads, if any.
@@ -196,6 +237,8 @@ impl EncoderConfig {
             Self::StateOnly => None,
             Self::Stereo(c) => Some(&c.images),
             Self::Rgb(c) => Some(&c.images),
+            Self::Rgbd(c) => Some(&c.rgb.images),
+            Self::PcdPointnet(c) | Self::PcdDp3(c) => Some(&c.images),
         }
     }
 
@@ -205,7 +248,8 @@ impl EncoderConfig {
             Self::Stereo(c) if c.left_only => Sides::Left,
             Self::Stereo(_) => Sides::Pair,
             Self::Rgb(c) if c.right_as_camera => Sides::Pair,
-            Self::StateOnly | Self::Rgb(_) => Sides::Left,
+            Self::StateOnly | Self::Rgb(_) | Self::Rgbd(_) => Sides::Left,
+            Self::PcdPointnet(_) | Self::PcdDp3(_) => Sides::Left,
         }
     }
 
@@ -215,6 +259,9 @@ impl EncoderConfig {
             Self::StateOnly => 0,
             Self::Stereo(c) => c.images.views * c.transformer.out_dim,
             Self::Rgb(c) => c.images.views * c.feature_dim * if c.right_as_camera { 2 } else { 1 },
+            Self::Rgbd(c) => c.rgb.images.views * 2 * c.rgb.feature_dim,
+            // One fused cloud per step, whatever the number of views.
+            Self::PcdPointnet(c) | Self::PcdDp3(c) => c.net.out_dim,
         }
     }
 
@@ -290,15 +337,23 @@ impl EncoderConfig {
                 }
                 &c.backbone
             }
-            Self::Rgb(c) => {
-                if c.keypoints == 0 || c.feature_dim == 0 {
+            Self::Rgb(c) => validate_rgb(c)?,
+            Self::Rgbd(c) => {
+                if c.rgb.right_as_camera {
                     return Err(bad(
-                        "encoder.keypoints",
-                        "keypoints and feature_dim must be at least 1".into(),
+                        "encoder.rgb.right_as_camera",
+                        "must be false for rgbd".into(),
                     ));
                 }
-                &c.backbone
+                if !(c.max_depth_m.is_finite() && c.max_depth_m > 0.0) {
+                    return Err(bad(
+                        "encoder.max_depth_m",
+                        format!("{} must be a positive range in metres", c.max_depth_m),
+                    ));
+                }
+                validate_rgb(&c.rgb)?
             }
+            Self::PcdPointnet(c) | Self::PcdDp3(c) => return validate_cloud(c),
         };
         if backbone.base_width == 0 || !backbone.base_width.is_multiple_of(16) {
             return Err(bad(
@@ -310,6 +365,54 @@ impl EncoderConfig {
     }
 }
 
+fn validate_rgb(c: &RgbEncoderConfig) -> Result<&ResNet18Config, PolicyError> {
+    if c.keypoints == 0 || c.feature_dim == 0 {
+        return Err(PolicyError::config(
+            "encoder.keypoints",
+            "keypoints and feature_dim must be at least 1",
+        ));
+    }
+    Ok(&c.backbone)
+}
+
+fn validate_cloud(c: &PointCloudEncoderConfig) -> Result<(), PolicyError> {
+    let bad = |field: &str, reason: String| Err(PolicyError::config(field, reason));
+    if c.cameras.is_empty() {
+        return bad(
+            "encoder.cameras",
+            "no camera to build the point cloud from: the dataset needs depth and a camera \
+             calibrated in the world (`world_from_camera` in its stereo calibration)"
+                .into(),
+        );
+    }
+    if let Some(cam) = c.cameras.iter().find(|cam| cam.view >= c.images.views) {
+        return bad(
+            "encoder.cameras",
+            format!("view {} does not exist ({} views)", cam.view, c.images.views),
+        );
+    }
+    if c.points == 0 {
+        return bad("encoder.points", "must be at least 1".into());
+    }
+    if !matches!(c.net.in_channels, 3 | 6) || c.net.widths.is_empty() || c.net.out_dim == 0 {
+        return bad(
+            "encoder.net",
+            format!(
+                "in_channels {} must be 3 (xyz) or 6 (xyz + rgb), with at least one layer and out_dim",
+                c.net.in_channels
+            ),
+        );
+    }
+    if (0..3).any(|i| c.bounds.min[i] >= c.bounds.max[i]) {
+        return bad("encoder.bounds", format!("{:?} is empty", c.bounds));
+    }
+    Ok(())
+}
+
+/// Depth range of the RGB-D baseline's normalisation (metres): beyond every benchmark camera's
+/// far side of the workspace.
+const MAX_DEPTH_M: f64 = 2.0;
+
 /// The sizes that tell the encoder presets apart.
 struct EncoderSize {
     base_width: usize,
@@ -320,6 +423,8 @@ struct EncoderSize {
     dino: bool,
     /// C5 keypoints beside the stereo readout.
     keypoints: usize,
+    /// Points per cloud of the point-cloud baselines.
+    cloud_points: usize,
 }
 
 const PAPER: EncoderSize = EncoderSize {
@@ -330,6 +435,7 @@ const PAPER: EncoderSize = EncoderSize {
     heads: 8,
     dino: true,
     keypoints: 0,
+    cloud_points: 4096,
 };
 
 const CPU_SMALL: EncoderSize = EncoderSize {
@@ -340,4 +446,5 @@ const CPU_SMALL: EncoderSize = EncoderSize {
     heads: 4,
     dino: false,
     keypoints: 32,
+    cloud_points: 512,
 };

@@ -3,16 +3,22 @@
 
 mod config;
 pub mod crop;
+mod depth_config;
 mod dino;
+mod point_cloud;
 mod rgb;
+mod rgbd;
 mod stereo;
 
 pub use config::{
     EncoderConfig, EncoderVariant, ImageConfig, RgbEncoderConfig, StereoEncoderConfig, TokenLevel,
 };
 pub use crop::Crop;
+pub use depth_config::{PointCloudEncoderConfig, RgbdEncoderConfig, ViewCamera};
 pub use dino::{DinoFeatures, DinoFeaturesConfig};
+pub use point_cloud::PointCloudEncoder;
 pub use rgb::{CameraEncoder, RgbEncoder};
+pub use rgbd::RgbdEncoder;
 pub use stereo::{StereoEncoder, StereoViewEncoder};
 
 use burn::prelude::*;
@@ -27,10 +33,14 @@ pub trait ObsEncoder {
 }
 
 /// The encoder a configuration names (one factory for every variant).
+// One per policy, built once: the size of its largest variant costs nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Module, Debug)]
 pub enum ObsEncoderModule {
     Stereo(StereoEncoder),
     Rgb(RgbEncoder),
+    Rgbd(RgbdEncoder),
+    PointCloud(PointCloudEncoder),
 }
 
 impl ObsEncoderModule {
@@ -41,6 +51,10 @@ impl ObsEncoderModule {
             EncoderConfig::StateOnly => None,
             EncoderConfig::Stereo(c) => Some(Self::Stereo(StereoEncoder::new(c, device))),
             EncoderConfig::Rgb(c) => Some(Self::Rgb(RgbEncoder::new(c, device))),
+            EncoderConfig::Rgbd(c) => Some(Self::Rgbd(RgbdEncoder::new(c, device))),
+            EncoderConfig::PcdPointnet(c) | EncoderConfig::PcdDp3(c) => {
+                Some(Self::PointCloud(PointCloudEncoder::new(c, device)))
+            }
         })
     }
 }
@@ -50,6 +64,8 @@ impl ObsEncoder for ObsEncoderModule {
         match self {
             Self::Stereo(e) => e.encode(views, crop),
             Self::Rgb(e) => e.encode(views, crop),
+            Self::Rgbd(e) => e.encode(views, crop),
+            Self::PointCloud(e) => e.encode(views, crop),
         }
     }
 }

@@ -19,6 +19,15 @@ pub struct CameraEncoder {
 }
 
 impl CameraEncoder {
+    /// ResNet18 -> SpatialSoftmax(K) -> Linear(2K, F) of `config`'s sizes.
+    pub fn init(config: &RgbEncoderConfig, device: &Device) -> Self {
+        Self {
+            backbone: config.backbone.init(device),
+            pool: SpatialSoftmax::new(config.backbone.stage_channels()[3], config.keypoints, device),
+            linear: LinearConfig::new(2 * config.keypoints, config.feature_dim).init(device),
+        }
+    }
+
     /// images (N, 3, h, w) -> (N, F)
     pub fn forward(&self, images: Tensor<4>) -> Tensor<2> {
         let [_, _, _, c5] = self.backbone.forward(images);
@@ -38,13 +47,8 @@ impl RgbEncoder {
     /// From a config that `EncoderConfig::validate` accepted.
     pub fn new(config: &RgbEncoderConfig, device: &Device) -> Self {
         let per_view = if config.right_as_camera { 2 } else { 1 };
-        let c5 = config.backbone.stage_channels()[3];
         let cameras = (0..config.images.views * per_view)
-            .map(|_| CameraEncoder {
-                backbone: config.backbone.init(device),
-                pool: SpatialSoftmax::new(c5, config.keypoints, device),
-                linear: LinearConfig::new(2 * config.keypoints, config.feature_dim).init(device),
-            })
+            .map(|_| CameraEncoder::init(config, device))
             .collect();
         Self {
             cameras,

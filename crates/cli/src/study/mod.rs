@@ -1,0 +1,124 @@
+//! `stereopolicy study ...`: the paper's comparisons as commands on the built-in benchmark, on
+//! one shared runner ([`runner`]): one dataset, every run trained with one recipe, evaluated on
+//! the study seeds ([`sp_eval::STUDY_SEED_OFFSET`]), resumable, with a report (Markdown, PNG,
+//! JSON with the commit).
+
+mod modalities;
+mod runner;
+
+pub use runner::CheckpointEval;
+
+use serde::{Deserialize, Serialize};
+use sp_policy::PolicyPreset;
+
+use crate::args::SceneArgs;
+use runner::StudyRecipe;
+
+#[derive(clap::Args, Debug)]
+pub struct StudyArgs {
+    #[command(subcommand)]
+    pub study: Study,
+}
+
+#[derive(clap::Subcommand, Debug)]
+pub enum Study {
+    /// The paper's main comparison: RGB, RGB-D, point clouds (PointNet, DP3), Multi-View and
+    /// StereoPolicy-DP with one recipe on one dataset.
+    Modalities(modalities::ModalitiesArgs),
+}
+
+/// How much a study spends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Budget {
+    /// The demo's recipe (1000 demos, 2000 steps of batch 16), one training seed, the final
+    /// checkpoint: about 1-2 hours for six methods on 2 cores.
+    Quick,
+    /// Three training seeds per method and five evaluated checkpoints per run (the paper's
+    /// protocol), the same recipe.
+    Full,
+}
+
+/// What every study takes: the scene, the budget and its overrides.
+#[derive(clap::Args, Debug)]
+pub struct StudyFlags {
+    #[command(flatten)]
+    pub scene: SceneArgs,
+    #[arg(long, value_enum, default_value_t = Budget::Quick)]
+    pub budget: Budget,
+    /// Expert demonstrations [default: 1000].
+    #[arg(long)]
+    pub demos: Option<usize>,
+    /// Training seeds per method [default: 1 quick, 3 full].
+    #[arg(long)]
+    pub seeds: Option<usize>,
+    /// Training steps per run [default: the preset's].
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// Evaluated checkpoints per run, the last one final [default: 1 quick, 5 full].
+    #[arg(long)]
+    pub checkpoints: Option<usize>,
+    /// Evaluation episodes per checkpoint [default: 50].
+    #[arg(long)]
+    pub eval_episodes: Option<usize>,
+    /// Offset of the evaluation seeds [default: the study seeds, 700000].
+    #[arg(long)]
+    pub eval_seed: Option<u64>,
+}
+
+impl StudyFlags {
+    /// The shared recipe of the study's runs (cpu-small preset and its training recipe).
+    fn recipe(&self, depth: bool) -> StudyRecipe {
+        let preset = PolicyPreset::CpuSmall;
+        let mut training = preset.training();
+        if let Some(steps) = self.steps {
+            training.steps = steps;
+            training.warmup_steps = training.warmup_steps.min(steps / 4).max(1);
+        }
+        let full = self.budget == Budget::Full;
+        StudyRecipe {
+            demos: self.demos.unwrap_or(1000),
+            depth,
+            preset,
+            training,
+            scene: self.scene.clone(),
+            eval_episodes: self.eval_episodes.unwrap_or(50),
+            eval_seed: self.eval_seed.unwrap_or(sp_eval::STUDY_SEED_OFFSET),
+            checkpoints: self.checkpoints.unwrap_or(if full { 5 } else { 1 }),
+        }
+    }
+
+    fn seeds(&self) -> usize {
+        self.seeds
+            .unwrap_or(if self.budget == Budget::Full { 3 } else { 1 })
+            .max(1)
+    }
+
+    /// The flags that changed the budget's defaults, as given (for the report's command line).
+    fn overrides(&self) -> String {
+        let mut s = String::new();
+        let flags = [
+            ("--demos", self.demos.map(|v| v.to_string())),
+            ("--seeds", self.seeds.map(|v| v.to_string())),
+            ("--steps", self.steps.map(|v| v.to_string())),
+            ("--checkpoints", self.checkpoints.map(|v| v.to_string())),
+            ("--eval-episodes", self.eval_episodes.map(|v| v.to_string())),
+            ("--eval-seed", self.eval_seed.map(|v| v.to_string())),
+        ];
+        for (flag, value) in flags {
+            if let Some(v) = value {
+                s.push_str(&format!(" {flag} {v}"));
+            }
+        }
+        if self.scene.wrist {
+            s.push_str(" --wrist");
+        }
+        s
+    }
+}
+
+pub fn run(args: StudyArgs) -> anyhow::Result<()> {
+    match args.study {
+        Study::Modalities(args) => modalities::run(args),
+    }
+}

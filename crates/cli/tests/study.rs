@@ -1,0 +1,75 @@
+//! `study modalities`, shortened: the depth methods train and evaluate beside the image ones on
+//! one dataset recorded with depth, a second invocation continues (finished runs are not
+//! redone), and one with another recipe is refused.
+#![allow(clippy::unwrap_used)] // a failing unwrap is a failing test
+
+use std::process::{Command, Output};
+
+fn study(out: &std::path::Path, steps: &str) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
+        .args(["study", "modalities", "--methods", "rgbd,pcd-dp3", "--demos", "4"])
+        .args([
+            "--steps",
+            steps,
+            "--eval-episodes",
+            "2",
+            "--checkpoints",
+            "2",
+            "--out",
+        ])
+        .arg(out)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn a_study_runs_continues_and_refuses_another_recipe() {
+    let out = std::env::temp_dir().join(format!("sp-study-{}", std::process::id()));
+    let first = study(&out, "4");
+    let stdout = String::from_utf8_lossy(&first.stdout);
+    assert!(
+        first.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+    for method in ["RGBD-DP", "PCD-DP3"] {
+        assert!(
+            stdout.contains(&format!("| {method} | 1 |")),
+            "{method} missing from\n{stdout}"
+        );
+    }
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("study.json")).unwrap()).unwrap();
+    let runs = json["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 2);
+    // The step-2 checkpoint and the final one were evaluated.
+    let steps: Vec<u64> = runs[1]["checkpoints"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["step"].as_u64().unwrap())
+        .collect();
+    assert_eq!(steps, [2, 4]);
+    for file in [
+        "report.md",
+        "success.png",
+        "study.toml",
+        "runs/pcd-dp3/seed-0/eval/rollouts.png",
+    ] {
+        assert!(out.join(file).exists(), "{file} missing");
+    }
+
+    let again = study(&out, "4");
+    let stdout = String::from_utf8_lossy(&again.stdout);
+    assert!(again.status.success(), "{stdout}");
+    assert_eq!(stdout.matches("done before, skipped").count(), 2, "{stdout}");
+
+    let other = study(&out, "6");
+    let stderr = String::from_utf8_lossy(&other.stderr);
+    assert!(!other.status.success());
+    assert!(
+        stderr.contains("training.steps") && stderr.contains("another --out"),
+        "{stderr}"
+    );
+    std::fs::remove_dir_all(&out).unwrap();
+}
