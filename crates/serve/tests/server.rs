@@ -515,6 +515,8 @@ fn connections_are_limited_and_silent_or_idle_ones_are_dropped() {
     let mut third = PolicyClient::connect(&url, None).unwrap();
     assert!(third.infer(&message).is_ok());
     drop(third);
+    // Its slot is free once the server has seen the close (as for `second` above).
+    std::thread::sleep(std::time::Duration::from_millis(200));
 
     // A socket that never handshakes holds its slot only until the timeout.
     let mut silent = std::net::TcpStream::connect(server.addr).unwrap();
