@@ -3,6 +3,7 @@
 
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
+use sp_sim::depth_sensor::DepthModel;
 use sp_sim::{EnvConfig, RigConfig, TaskKind, ViewAngle};
 
 /// Parses `s` as the serde name of a `T` variant; the error lists the accepted names.
@@ -45,6 +46,12 @@ pub struct SceneArgs {
     /// Add the wrist stereo camera (2 cm baseline) as a second view.
     #[arg(long)]
     pub wrist: bool,
+    /// The depth recorded and observed (depth and point-cloud policies read it): `perfect` as
+    /// rendered, or `sensor`, an Intel RealSense D435's range, depth-squared noise and edge
+    /// dropouts (sp_sim::depth_sensor).
+    #[arg(long, default_value_t = SceneArgs::default().depth_model, value_parser = kebab::<DepthModel>)]
+    #[serde(default)]
+    pub depth_model: DepthModel,
 }
 
 impl Default for SceneArgs {
@@ -58,6 +65,7 @@ impl Default for SceneArgs {
             angle: rig.angle,
             image_size: rig.image_size.to_vec(),
             wrist: false,
+            depth_model: DepthModel::Perfect,
         }
     }
 }
@@ -74,6 +82,7 @@ impl SceneArgs {
                 ..RigConfig::default()
             },
             wrist: self.wrist,
+            depth_model: self.depth_model,
             ..EnvConfig::new(self.task)
         }
     }

@@ -38,7 +38,7 @@ pub fn run(args: RenderArgs) -> anyhow::Result<()> {
             .iter()
             .map(|t| upscale(t, args.zoom.max(1)))
             .collect();
-        let label = format!("{view}: left | right | left depth (near bright)");
+        let label = format!("{view}: left | right | left depth (near bright, no return red)");
         rows.push((label, contact_sheet(&tiles, 3)));
     }
     crate::figure::labelled_rows(&rows)?

@@ -8,6 +8,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::depth_sensor::DepthModel;
 use crate::pose::{MAX_OPENING, POSE_DIM, Pose, matrix_from_xmat};
 use crate::render::{Cameras, StereoFrame};
 use crate::rig::{RigConfig, StereoPair};
@@ -23,6 +24,9 @@ pub struct EnvConfig {
     pub wrist: bool,
     /// Render the left camera's depth too.
     pub depth: bool,
+    /// The depth the observations carry: as rendered, or as a depth sensor reads it.
+    #[serde(default)]
+    pub depth_model: DepthModel,
     /// Control steps per second (actions are held for 1 / control_hz).
     pub control_hz: f64,
 }
@@ -34,6 +38,7 @@ impl EnvConfig {
             rig: RigConfig::default(),
             wrist: false,
             depth: false,
+            depth_model: DepthModel::Perfect,
             control_hz: 10.0,
         }
     }
@@ -74,6 +79,8 @@ pub struct Env {
     command: Pose,
     steps: usize,
     physics_per_step: usize,
+    /// The depth sensor's noise, its own stream of the episode's seed.
+    sensor_rng: ChaCha8Rng,
 }
 
 impl std::fmt::Debug for Env {
@@ -84,6 +91,10 @@ impl std::fmt::Debug for Env {
             .finish()
     }
 }
+
+/// Mixed into the episode seed for the depth sensor's stream (its noise does not shift the
+/// layout's random draws).
+const SENSOR_STREAM: u64 = 0x5e45_0d3e_9a11_7c01;
 
 /// Physics steps the gripper gets to settle on its start pose before the first observation.
 const SETTLE_STEPS: usize = 100;
@@ -131,6 +142,7 @@ impl Env {
             command: layout.gripper_start,
             steps: 0,
             physics_per_step,
+            sensor_rng: ChaCha8Rng::seed_from_u64(seed ^ SENSOR_STREAM),
         };
         env.apply(layout.gripper_start);
         for _ in 0..SETTLE_STEPS {
@@ -197,7 +209,18 @@ impl Env {
 
     /// Renders every view (fails with [`SimError::NoRenderer`] without EGL).
     pub fn observe(&mut self) -> Result<Observation, SimError> {
-        let frames = self.cameras.render(&mut self.data)?;
+        let mut frames = self.cameras.render(&mut self.data)?;
+        if self.config.depth_model != DepthModel::Perfect {
+            for frame in &mut frames {
+                if let Some(depth) = &frame.depth {
+                    let read = self
+                        .config
+                        .depth_model
+                        .apply(depth, frame.left.width, &mut self.sensor_rng);
+                    frame.depth = Some(read);
+                }
+            }
+        }
         Ok(Observation {
             frames,
             state: self.state(),

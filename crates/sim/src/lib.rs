@@ -7,13 +7,15 @@
 //! - [`render`]: EGL rendering (RGB, depth) and ray-cast depth/segmentation.
 //! - [`tasks`]: what to do, how an expert does it, when it succeeded.
 //! - [`env`]: reset from a seed, step with an action, observe.
-//! - [`point_cloud`]: depth back-projected to the world, fused, cropped, farthest-point sampled.
+//! - [`depth_sensor`]: depth as a depth camera reads it (range, noise, edge dropouts).
+//! - [`point_cloud`]: camera poses from the simulation, as the calibration point clouds use.
 //! - [`record`]: expert episodes and the dataset spec (LeRobot keys, calibration).
 
 use std::sync::Arc;
 
 use mujoco_rs::prelude::{MjData, MjModel};
 
+pub mod depth_sensor;
 pub mod env;
 pub mod point_cloud;
 pub mod pose;

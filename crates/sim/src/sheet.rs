@@ -25,11 +25,13 @@ pub fn contact_sheet(tiles: &[Image], columns: usize) -> Image {
     }
 }
 
-/// A depth map (metres) as a grey image, near bright, over the 2nd..98th percentile of its
-/// values nearer than 3 m (the sky and the far ground would otherwise flatten the workspace).
+/// A depth map (metres) as a grey image, near bright, no return (0) red, over the 2nd..98th
+/// percentile of its returned values nearer than 3 m (the sky and the far ground would
+/// otherwise flatten the workspace).
 pub fn depth_image(depth: &[f32], width: usize, height: usize) -> Image {
     const FAR: f32 = 3.0;
-    let mut finite: Vec<f32> = depth.iter().copied().filter(|&d| d < FAR).collect();
+    let returned = |d: f32| d > 0.0 && d < FAR;
+    let mut finite: Vec<f32> = depth.iter().copied().filter(|&d| returned(d)).collect();
     finite.sort_by(f32::total_cmp);
     let at = |q: f64| {
         finite
@@ -42,7 +44,11 @@ pub fn depth_image(depth: &[f32], width: usize, height: usize) -> Image {
     let rgb = depth
         .iter()
         .flat_map(|&d| {
-            let g = if d < FAR {
+            if d == 0.0 {
+                // A sensor's "no return".
+                return [200, 30, 30];
+            }
+            let g = if returned(d) {
                 (255.0 * (1.0 - (d - lo) / span)).clamp(0.0, 255.0) as u8
             } else {
                 0

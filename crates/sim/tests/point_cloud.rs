@@ -12,8 +12,12 @@ use sp_sim::tasks::body_position;
 use sp_sim::vec3::{norm, sub};
 use sp_sim::{Env, EnvConfig, TaskKind};
 
+/// Renderers of one test binary render one at a time (as in tests/tasks.rs).
+static ONE_RENDERER: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 #[test]
 fn target_pixels_back_project_onto_the_target_sphere() {
+    let _one = ONE_RENDERER.lock().unwrap_or_else(|p| p.into_inner());
     let mut config = EnvConfig::new(TaskKind::Reach);
     config.depth = true;
     config.wrist = true;
@@ -115,4 +119,45 @@ fn target_pixels_back_project_onto_the_target_sphere() {
         .count();
     eprintln!("fused cloud: 512 points, {near_target} on the target sphere");
     assert!(near_target > 0, "the fused cloud misses the target");
+}
+
+#[test]
+fn sensor_depth_is_the_rendered_depth_with_the_sensor_errors() {
+    use sp_sim::depth_sensor::{DepthModel, SensorParams};
+    let _one = ONE_RENDERER.lock().unwrap_or_else(|p| p.into_inner());
+    let observe = |depth_model| {
+        let mut config = EnvConfig::new(TaskKind::PickPlace);
+        config.depth = true;
+        config.depth_model = depth_model;
+        let mut env = Env::new(&config, 11).unwrap();
+        sp_sim::test_support::renders_or_skip(&env).then(|| env.observe().unwrap())
+    };
+    let (Some(perfect), Some(sensor)) = (observe(DepthModel::Perfect), observe(DepthModel::Sensor)) else {
+        return;
+    };
+    let (p, s) = (&perfect.frames[0], &sensor.frames[0]);
+    assert_eq!(p.left.rgb, s.left.rgb, "images are not touched");
+    let (pd, sd) = (p.depth.as_ref().unwrap(), s.depth.as_ref().unwrap());
+    let in_range: Vec<usize> = (0..pd.len())
+        .filter(|&i| pd[i] > SensorParams::D435.min_depth_m && pd[i] < SensorParams::D435.max_depth_m)
+        .collect();
+    let kept: Vec<usize> = in_range.iter().copied().filter(|&i| sd[i] > 0.0).collect();
+    let lost = 1.0 - kept.len() as f64 / in_range.len() as f64;
+    // Errors relative to the RMS the sensor has at each pixel's depth: about 1 RMS on average.
+    let relative: f64 = kept
+        .iter()
+        .map(|&i| f64::from(((sd[i] - pd[i]) / SensorParams::D435.rms_at(pd[i])).powi(2)))
+        .sum::<f64>()
+        / kept.len() as f64;
+    eprintln!(
+        "sensor depth: {:.1}% of in-range pixels lost (edges), error {:.2} RMS",
+        100.0 * lost,
+        relative.sqrt()
+    );
+    assert!(lost > 0.005 && lost < 0.3, "lost {lost}");
+    assert!(
+        (relative.sqrt() - 1.0).abs() < 0.1,
+        "relative error {}",
+        relative.sqrt()
+    );
 }

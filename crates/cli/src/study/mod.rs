@@ -113,6 +113,9 @@ impl StudyFlags {
         if self.scene.wrist {
             s.push_str(" --wrist");
         }
+        if self.scene.depth_model != sp_sim::depth_sensor::DepthModel::Perfect {
+            s.push_str(&format!(" --depth-model {}", self.scene.depth_model));
+        }
         s
     }
 }

@@ -164,7 +164,7 @@ fn write_report(
     let md = format!(
         "# Modalities study: {task}\n\nRun: `stereopolicy study modalities --task {task} --budget {}{}` at commit {}, on {}; \
          training and evaluation took {:.1} min in all (the runs' own times, whichever invocation ran them).\n\n\
-         Every method: preset {}, {} demonstrations (recorded with depth, perfect depth as rendered, quantised to the millimetre), \
+         Every method: preset {}, {} demonstrations (recorded with depth: {}, quantised to the millimetre), \
          {} steps of batch {} at lr {:e}, {} at evaluation, {} episodes per checkpoint on the study seeds (offset {}, \
          which no recipe was chosen on). Success is the final checkpoint's; the bars show its mean over training seeds with \
          +- one standard error (over seeds when there are several, else the binomial one). \"Best over checkpoints\" is the \
@@ -179,6 +179,11 @@ fn write_report(
         compute / 60.0,
         kebab_name(&recipe.preset),
         recipe.demos,
+        match recipe.scene.depth_model {
+            sp_sim::depth_sensor::DepthModel::Perfect => "perfect depth as rendered",
+            sp_sim::depth_sensor::DepthModel::Sensor =>
+                "as an Intel RealSense D435 reads it (range, depth-squared noise, edge dropouts; sp_sim::depth_sensor)",
+        },
         recipe.training.steps,
         recipe.training.batch_size,
         recipe.training.lr,
