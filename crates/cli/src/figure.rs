@@ -33,6 +33,7 @@ pub fn method_colour(variant: sp_policy::encoder::EncoderVariant) -> RGBColor {
         EncoderVariant::Rgb => PALETTE[2],
         EncoderVariant::MultiView => PALETTE[3],
         EncoderVariant::Rgbd => PALETTE[4],
+        EncoderVariant::Rgbd3dda => PALETTE[8],
         EncoderVariant::StateOnly => PALETTE[5],
         EncoderVariant::PcdPointnet => PALETTE[6],
         EncoderVariant::PcdDp3 => PALETTE[7],

@@ -53,6 +53,18 @@ enum What {
     },
 }
 
+/// A camera at the origin (identity pose) for view `view`, for counting parameters.
+fn placeholder_camera(view: usize) -> sp_policy::encoder::ViewCamera {
+    let identity = std::array::from_fn(|r| std::array::from_fn(|c| if r == c { 1.0 } else { 0.0 }));
+    sp_policy::encoder::ViewCamera {
+        view,
+        camera: sp_data::point_cloud::PinholeCamera {
+            intrinsics: [1.0, 1.0, 0.0, 0.0],
+            world_from_camera: identity,
+        },
+    }
+}
+
 pub fn run(args: InspectArgs) -> anyhow::Result<()> {
     let value = match args.what {
         What::Unet {
@@ -72,7 +84,12 @@ pub fn run(args: InspectArgs) -> anyhow::Result<()> {
             views,
         } => {
             let size = [image_size[0], image_size[1]];
-            let config = preset.encoder(variant, ImageConfig::new(views, size));
+            let mut config = preset.encoder(variant, ImageConfig::new(views, size));
+            // Encoders that lift depth are counted with every view calibrated (a dataset's
+            // calibration fills these when training).
+            if let Some(cameras) = config.world_cameras_mut() {
+                *cameras = (0..views).map(placeholder_camera).collect();
+            }
             let device = Device::flex().autodiff();
             let encoder = ObsEncoderModule::new(&config, &device).context("building the encoder")?;
             let params = encoder.as_ref().map(count_params).unwrap_or_default();

@@ -8,7 +8,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use sp_data::point_cloud::PinholeCamera;
 use sp_diffusion::UnetArchitecture;
-use sp_policy::encoder::{Crop, EncoderConfig, EncoderVariant, ImageConfig, PointCloudEncoder, ViewCamera};
+use sp_policy::encoder::{
+    Crop, EncoderConfig, EncoderVariant, ImageConfig, PointCloudEncoder, ViewCamera, lift_tokens,
+};
 use sp_policy::{DataShape, DiffusionPolicy, LinearNormalizer, ObsBatch, PolicyConfig, ViewFrames};
 
 const SIZE: [usize; 2] = [40, 40];
@@ -24,8 +26,8 @@ fn policy(variant: EncoderVariant, device: &Device) -> DiffusionPolicy {
         unet: UnetArchitecture::with_down_dims(vec![16, 32]),
         ..PolicyConfig::cpu_small(variant, shape)
     };
-    if let EncoderConfig::PcdPointnet(c) | EncoderConfig::PcdDp3(c) = &mut config.encoder {
-        c.cameras = vec![ViewCamera {
+    if let Some(cameras) = config.encoder.world_cameras_mut() {
+        *cameras = vec![ViewCamera {
             view: 0,
             camera: down_camera(),
         }];
@@ -85,6 +87,7 @@ fn every_variant_trains_and_samples_through_one_path() {
         EncoderVariant::Rgb,
         EncoderVariant::MultiView,
         EncoderVariant::Rgbd,
+        EncoderVariant::Rgbd3dda,
         EncoderVariant::PcdPointnet,
         EncoderVariant::PcdDp3,
     ] {
@@ -250,7 +253,11 @@ fn c5_keypoints_and_the_left_only_ablation_read_what_they_say() {
 fn depth_encoders_refuse_observations_without_depth() {
     let device = Device::flex();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    for variant in [EncoderVariant::Rgbd, EncoderVariant::PcdDp3] {
+    for variant in [
+        EncoderVariant::Rgbd,
+        EncoderVariant::Rgbd3dda,
+        EncoderVariant::PcdDp3,
+    ] {
         let p = policy(variant, &device);
         let mut batch = obs(1, &device);
         batch.views[0].depth = None;
@@ -335,5 +342,31 @@ fn point_clouds_are_built_from_depth_and_calibration() {
         // Left half of the image is world x < 0 (x right), at most w/2 pixels of 0.8/40 m.
         assert!(p[0] <= 0.0 && p[0] >= -0.41, "x {}", p[0]);
         assert_eq!(&p[3..], &[1.0, 0.0, 0.0], "colour of the red half");
+    }
+}
+
+#[test]
+fn rgbd_3dda_tokens_lift_to_the_world_point_of_their_pixel() {
+    let device = Device::flex();
+    let camera = ViewCamera {
+        view: 0,
+        camera: down_camera(),
+    };
+    // 8x8 depth at 0.8 m, one pixel without a return; tokens of stride 4 read pixels (2, 2),
+    // (2, 6), (6, 2), (6, 6).
+    let mut depth = vec![0.8f32; 64];
+    depth[6 * 8 + 6] = 0.0;
+    let depth = Tensor::<3>::from_data(TensorData::new(depth, [1, 8, 8]), &device);
+    let (xyz, valid) = lift_tokens(depth, &camera, [2, 2], 4);
+    assert_eq!(
+        valid.into_data().try_to_vec::<f32>().unwrap(),
+        [1.0, 1.0, 1.0, 0.0]
+    );
+    let xyz = xyz.into_data().try_to_vec::<f32>().unwrap();
+    // Pixel (2, 6) is u 6.5, v 2.5: camera x (6.5 - 20) / 40 * 0.8, y (2.5 - 20) / 40 * 0.8;
+    // world y is minus camera y, world z 1 - 0.8.
+    let expected = [(6.5f32 - 20.0) / 40.0 * 0.8, (20.0 - 2.5f32) / 40.0 * 0.8, 0.2];
+    for (a, e) in xyz[3..6].iter().zip(expected) {
+        assert!((a - e).abs() < 1e-5, "{:?} vs {expected:?}", &xyz[3..6]);
     }
 }

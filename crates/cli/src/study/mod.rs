@@ -22,8 +22,8 @@ pub struct StudyArgs {
 
 #[derive(clap::Subcommand, Debug)]
 pub enum Study {
-    /// The paper's main comparison: RGB, RGB-D, point clouds (PointNet, DP3), Multi-View and
-    /// StereoPolicy-DP with one recipe on one dataset.
+    /// The paper's main comparison: RGB, RGB-D, RGBD-3DDA, point clouds (PointNet, DP3),
+    /// Multi-View and StereoPolicy-DP with one recipe on one dataset.
     Modalities(modalities::ModalitiesArgs),
 }
 
@@ -32,7 +32,7 @@ pub enum Study {
 #[serde(rename_all = "kebab-case")]
 pub enum Budget {
     /// The demo's recipe (1000 demos, 2000 steps of batch 16), one training seed, the final
-    /// checkpoint: about 1-2 hours for six methods on 2 cores.
+    /// checkpoint: about 1-2 hours for the seven methods on 2 cores.
     Quick,
     /// Three training seeds per method and five evaluated checkpoints per run (the paper's
     /// protocol), the same recipe.

@@ -11,11 +11,11 @@ use super::StudyFlags;
 use super::runner::{self, RunResult, RunSpec, StudyRecipe, mean_and_spread};
 use crate::args::kebab_name;
 
-/// The methods of the paper's comparison that exist here, in its table's order (RGBD-3DDA is not
-/// built yet).
-pub const METHODS: [(EncoderVariant, &str); 6] = [
+/// The methods of the paper's comparison, in its table's order.
+pub const METHODS: [(EncoderVariant, &str); 7] = [
     (EncoderVariant::Rgb, "RGB-DP"),
     (EncoderVariant::Rgbd, "RGBD-DP"),
+    (EncoderVariant::Rgbd3dda, "RGBD-3DDA"),
     (EncoderVariant::PcdPointnet, "PCD-PointNet"),
     (EncoderVariant::PcdDp3, "PCD-DP3"),
     (EncoderVariant::MultiView, "Multi-View-DP"),
@@ -26,7 +26,7 @@ pub const METHODS: [(EncoderVariant, &str); 6] = [
 pub struct ModalitiesArgs {
     #[command(flatten)]
     pub study: StudyFlags,
-    /// Methods to compare, by encoder variant [default: all six].
+    /// Methods to compare, by encoder variant [default: all seven].
     #[arg(long, value_delimiter = ',', value_parser = crate::args::kebab::<EncoderVariant>)]
     pub methods: Vec<EncoderVariant>,
     #[arg(long, default_value = "out/study-modalities")]

@@ -11,7 +11,7 @@ use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
 use sp_data::LeRobotDataset;
 use sp_policy::encoder::EncoderVariant;
-use sp_policy::encoder::{EncoderConfig, ViewCamera};
+use sp_policy::encoder::ViewCamera;
 use sp_policy::{DataShape, PolicyConfig, PolicyPreset};
 
 /// How this run is carried out (the policy's config holds what is learned and how).
@@ -72,8 +72,8 @@ impl TrainRecipe {
         dataset: &LeRobotDataset,
     ) -> anyhow::Result<Self> {
         let mut policy = PolicyConfig::preset(preset, variant, data_shape(dataset)?);
-        if let EncoderConfig::PcdPointnet(c) | EncoderConfig::PcdDp3(c) = &mut policy.encoder {
-            c.cameras = cloud_cameras(dataset);
+        if let Some(cameras) = policy.encoder.world_cameras_mut() {
+            *cameras = world_cameras(dataset);
         }
         Ok(Self {
             dataset: dataset.root.clone(),
@@ -87,8 +87,8 @@ impl TrainRecipe {
 }
 
 /// The dataset's depth cameras that are calibrated in the world (fixed cameras), by view
-/// index: what the point-cloud encoders fuse.
-pub fn cloud_cameras(dataset: &LeRobotDataset) -> Vec<ViewCamera> {
+/// index: what the point-cloud and RGBD-3DDA encoders lift depth with.
+pub fn world_cameras(dataset: &LeRobotDataset) -> Vec<ViewCamera> {
     let views = dataset.stereo_views();
     dataset
         .spec

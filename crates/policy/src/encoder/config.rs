@@ -5,7 +5,9 @@ use serde::{Deserialize, Serialize};
 use sp_stereo::StereoTransformerConfig;
 use sp_vision::{NormKind, ResNet18Config};
 
-use super::{DinoFeaturesConfig, PointCloudEncoderConfig, RgbdEncoderConfig};
+use super::{
+    DinoFeaturesConfig, PointCloudEncoderConfig, Rgbd3ddaEncoderConfig, RgbdEncoderConfig, ViewCamera,
+};
 use crate::{PolicyError, Sides};
 use sp_data::point_cloud::Bounds;
 use sp_vision::PointNetConfig;
@@ -24,6 +26,9 @@ pub enum EncoderVariant {
     MultiView,
     /// The RGB encoder plus a second network on the left camera's depth.
     Rgbd,
+    /// Image features lifted to 3-D with depth (3D Diffuser Actor, as the paper adapts it).
+    #[serde(rename = "rgbd-3dda")]
+    Rgbd3dda,
     /// The fused point cloud (xyz + rgb) of the calibrated views through a PointNet.
     PcdPointnet,
     /// DP3: the fused cloud's xyz through DP3's PointNetEncoderXYZ.
@@ -33,7 +38,10 @@ pub enum EncoderVariant {
 impl EncoderVariant {
     /// Whether the encoder reads depth (datasets must be recorded with it).
     pub fn reads_depth(self) -> bool {
-        matches!(self, Self::Rgbd | Self::PcdPointnet | Self::PcdDp3)
+        matches!(
+            self,
+            Self::Rgbd | Self::Rgbd3dda | Self::PcdPointnet | Self::PcdDp3
+        )
     }
 }
 
@@ -140,6 +148,8 @@ pub enum EncoderConfig {
     Stereo(StereoEncoderConfig),
     Rgb(RgbEncoderConfig),
     Rgbd(RgbdEncoderConfig),
+    #[serde(rename = "rgbd-3dda")]
+    Rgbd3dda(Rgbd3ddaEncoderConfig),
     PcdPointnet(PointCloudEncoderConfig),
     PcdDp3(PointCloudEncoderConfig),
 }
@@ -208,6 +218,15 @@ impl EncoderConfig {
                 rgb: rgb(false),
                 max_depth_m: MAX_DEPTH_M,
             }),
+            EncoderVariant::Rgbd3dda => Self::Rgbd3dda(Rgbd3ddaEncoderConfig {
+                images,
+                backbone,
+                fpn_width: size.fpn_width,
+                token_level: size.token_level,
+                cameras: Vec::new(),
+                mlp: vec![size.token_dim * 2; 2],
+                out_dim: 128,
+            }),
             EncoderVariant::PcdPointnet => Self::PcdPointnet(cloud(PointNetConfig::pcd_pointnet())),
             EncoderVariant::PcdDp3 => Self::PcdDp3(cloud(PointNetConfig::dp3())),
         }
@@ -221,6 +240,7 @@ impl EncoderConfig {
             Self::Rgb(r) if r.right_as_camera => EncoderVariant::MultiView,
             Self::Rgb(_) => EncoderVariant::Rgb,
             Self::Rgbd(_) => EncoderVariant::Rgbd,
+            Self::Rgbd3dda(_) => EncoderVariant::Rgbd3dda,
             Self::PcdPointnet(_) => EncoderVariant::PcdPointnet,
             Self::PcdDp3(_) => EncoderVariant::PcdDp3,
         }
@@ -231,6 +251,16 @@ impl EncoderConfig {
         self.variant().reads_depth()
     }
 
+    /// The calibrated cameras an encoder that lifts depth to the world reads (point clouds,
+    /// RGBD-3DDA), for filling from a dataset's calibration; None for the others.
+    pub fn world_cameras_mut(&mut self) -> Option<&mut Vec<ViewCamera>> {
+        match self {
+            Self::PcdPointnet(c) | Self::PcdDp3(c) => Some(&mut c.cameras),
+            Self::Rgbd3dda(c) => Some(&mut c.cameras),
+            _ => None,
+        }
+    }
+
     /// The images this encoder reads, if any.
     pub fn images(&self) -> Option<&ImageConfig> {
         match self {
@@ -238,6 +268,7 @@ impl EncoderConfig {
             Self::Stereo(c) => Some(&c.images),
             Self::Rgb(c) => Some(&c.images),
             Self::Rgbd(c) => Some(&c.rgb.images),
+            Self::Rgbd3dda(c) => Some(&c.images),
             Self::PcdPointnet(c) | Self::PcdDp3(c) => Some(&c.images),
         }
     }
@@ -248,7 +279,7 @@ impl EncoderConfig {
             Self::Stereo(c) if c.left_only => Sides::Left,
             Self::Stereo(_) => Sides::Pair,
             Self::Rgb(c) if c.right_as_camera => Sides::Pair,
-            Self::StateOnly | Self::Rgb(_) | Self::Rgbd(_) => Sides::Left,
+            Self::StateOnly | Self::Rgb(_) | Self::Rgbd(_) | Self::Rgbd3dda(_) => Sides::Left,
             Self::PcdPointnet(_) | Self::PcdDp3(_) => Sides::Left,
         }
     }
@@ -260,8 +291,9 @@ impl EncoderConfig {
             Self::Stereo(c) => c.images.views * c.transformer.out_dim,
             Self::Rgb(c) => c.images.views * c.feature_dim * if c.right_as_camera { 2 } else { 1 },
             Self::Rgbd(c) => c.rgb.images.views * 2 * c.rgb.feature_dim,
-            // One fused cloud per step, whatever the number of views.
+            // One fused cloud (one pool over every view's tokens) per step.
             Self::PcdPointnet(c) | Self::PcdDp3(c) => c.net.out_dim,
+            Self::Rgbd3dda(c) => c.out_dim,
         }
     }
 
@@ -354,6 +386,16 @@ impl EncoderConfig {
                 validate_rgb(&c.rgb)?
             }
             Self::PcdPointnet(c) | Self::PcdDp3(c) => return validate_cloud(c),
+            Self::Rgbd3dda(c) => {
+                validate_cameras(&c.cameras, c.images.views)?;
+                if c.fpn_width == 0 || c.out_dim == 0 || c.mlp.contains(&0) {
+                    return Err(bad(
+                        "encoder.mlp",
+                        "fpn_width, out_dim and every MLP width must be at least 1".into(),
+                    ));
+                }
+                &c.backbone
+            }
         };
         if backbone.base_width == 0 || !backbone.base_width.is_multiple_of(16) {
             return Err(bad(
@@ -375,22 +417,27 @@ fn validate_rgb(c: &RgbEncoderConfig) -> Result<&ResNet18Config, PolicyError> {
     Ok(&c.backbone)
 }
 
+/// Depth encoders that lift pixels to the world need a calibrated camera on an existing view.
+fn validate_cameras(cameras: &[ViewCamera], views: usize) -> Result<(), PolicyError> {
+    if cameras.is_empty() {
+        return Err(PolicyError::config(
+            "encoder.cameras",
+            "no camera to lift depth to the world with: the dataset needs depth and a camera \
+             calibrated in the world (`world_from_camera` in its stereo calibration)",
+        ));
+    }
+    if let Some(cam) = cameras.iter().find(|cam| cam.view >= views) {
+        return Err(PolicyError::config(
+            "encoder.cameras",
+            format!("view {} does not exist ({views} views)", cam.view),
+        ));
+    }
+    Ok(())
+}
+
 fn validate_cloud(c: &PointCloudEncoderConfig) -> Result<(), PolicyError> {
     let bad = |field: &str, reason: String| Err(PolicyError::config(field, reason));
-    if c.cameras.is_empty() {
-        return bad(
-            "encoder.cameras",
-            "no camera to build the point cloud from: the dataset needs depth and a camera \
-             calibrated in the world (`world_from_camera` in its stereo calibration)"
-                .into(),
-        );
-    }
-    if let Some(cam) = c.cameras.iter().find(|cam| cam.view >= c.images.views) {
-        return bad(
-            "encoder.cameras",
-            format!("view {} does not exist ({} views)", cam.view, c.images.views),
-        );
-    }
+    validate_cameras(&c.cameras, c.images.views)?;
     if c.points == 0 {
         return bad("encoder.points", "must be at least 1".into());
     }

@@ -1,11 +1,11 @@
-//! Configurations of the encoders that read depth: the RGB-D baseline and the point-cloud
-//! baselines (PCD-PointNet, PCD-DP3) of the paper's comparison.
+//! Configurations of the encoders that read depth: the RGB-D baselines (RGBD-DP, RGBD-3DDA) and
+//! the point-cloud baselines (PCD-PointNet, PCD-DP3) of the paper's comparison.
 
 use serde::{Deserialize, Serialize};
 use sp_data::point_cloud::{Bounds, PinholeCamera};
-use sp_vision::PointNetConfig;
+use sp_vision::{PointNetConfig, ResNet18Config};
 
-use super::{ImageConfig, RgbEncoderConfig};
+use super::{ImageConfig, RgbEncoderConfig, TokenLevel};
 
 /// RGB-D: per view, the RGB encoder on the left image and a second network of the same kind
 /// (ResNet18-GN, spatial softmax, Linear + ReLU) on the left camera's depth; the two features
@@ -50,4 +50,23 @@ impl PointCloudEncoderConfig {
     pub fn colour(&self) -> bool {
         self.net.in_channels == 6
     }
+}
+
+/// RGBD-3DDA, the paper's stand-in for 3D Diffuser Actor (its appendix): ResNet18+FPN features of
+/// each calibrated view at one level, each token lifted to the world point its centre pixel's
+/// depth gives, an MLP over (feature, xyz) and a max-pool over every token of every view with a
+/// return, in place of 3D Diffuser Actor's relative-attention transformer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Rgbd3ddaEncoderConfig {
+    /// The views of the data (crop unused: lifting needs the camera's own pixel coordinates).
+    pub images: ImageConfig,
+    pub backbone: ResNet18Config,
+    pub fpn_width: usize,
+    pub token_level: TokenLevel,
+    /// The lifted cameras, from the dataset's calibration (filled by `train`, as for clouds).
+    pub cameras: Vec<ViewCamera>,
+    /// Widths of the MLP over (feature, xyz) (GELU after each).
+    pub mlp: Vec<usize>,
+    /// Width of the pooled feature's projection.
+    pub out_dim: usize,
 }

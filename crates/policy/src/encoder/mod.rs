@@ -8,17 +8,19 @@ mod dino;
 mod point_cloud;
 mod rgb;
 mod rgbd;
+mod rgbd_3dda;
 mod stereo;
 
 pub use config::{
     EncoderConfig, EncoderVariant, ImageConfig, RgbEncoderConfig, StereoEncoderConfig, TokenLevel,
 };
 pub use crop::Crop;
-pub use depth_config::{PointCloudEncoderConfig, RgbdEncoderConfig, ViewCamera};
+pub use depth_config::{PointCloudEncoderConfig, Rgbd3ddaEncoderConfig, RgbdEncoderConfig, ViewCamera};
 pub use dino::{DinoFeatures, DinoFeaturesConfig};
 pub use point_cloud::PointCloudEncoder;
 pub use rgb::{CameraEncoder, RgbEncoder};
 pub use rgbd::RgbdEncoder;
+pub use rgbd_3dda::{Rgbd3ddaEncoder, lift_tokens};
 pub use stereo::{StereoEncoder, StereoViewEncoder};
 
 use burn::prelude::*;
@@ -40,6 +42,7 @@ pub enum ObsEncoderModule {
     Stereo(StereoEncoder),
     Rgb(RgbEncoder),
     Rgbd(RgbdEncoder),
+    Rgbd3dda(Rgbd3ddaEncoder),
     PointCloud(PointCloudEncoder),
 }
 
@@ -52,6 +55,7 @@ impl ObsEncoderModule {
             EncoderConfig::Stereo(c) => Some(Self::Stereo(StereoEncoder::new(c, device))),
             EncoderConfig::Rgb(c) => Some(Self::Rgb(RgbEncoder::new(c, device))),
             EncoderConfig::Rgbd(c) => Some(Self::Rgbd(RgbdEncoder::new(c, device))),
+            EncoderConfig::Rgbd3dda(c) => Some(Self::Rgbd3dda(Rgbd3ddaEncoder::new(c, device))),
             EncoderConfig::PcdPointnet(c) | EncoderConfig::PcdDp3(c) => {
                 Some(Self::PointCloud(PointCloudEncoder::new(c, device)))
             }
@@ -65,6 +69,7 @@ impl ObsEncoder for ObsEncoderModule {
             Self::Stereo(e) => e.encode(views, crop),
             Self::Rgb(e) => e.encode(views, crop),
             Self::Rgbd(e) => e.encode(views, crop),
+            Self::Rgbd3dda(e) => e.encode(views, crop),
             Self::PointCloud(e) => e.encode(views, crop),
         }
     }
