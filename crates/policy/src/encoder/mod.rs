@@ -20,7 +20,7 @@ pub use dino::{DinoFeatures, DinoFeaturesConfig};
 pub use point_cloud::PointCloudEncoder;
 pub use rgb::{CameraEncoder, RgbEncoder};
 pub use rgbd::RgbdEncoder;
-pub use rgbd_3dda::{Rgbd3ddaEncoder, lift_tokens};
+pub use rgbd_3dda::{LiftedTokenHead, Rgbd3ddaEncoder, lift_tokens};
 pub use stereo::{StereoEncoder, StereoViewEncoder};
 
 use burn::prelude::*;

@@ -10,13 +10,36 @@ use super::crop::Crop;
 use super::{ObsEncoder, Rgbd3ddaEncoderConfig, ViewCamera};
 use crate::ViewFrames;
 
+/// The part after the lifting: an MLP over (feature, xyz) per token, a max-pool over the tokens
+/// with a depth return, a projection. (Its PyTorch reference: tools/golden/reference_rgbd_3dda.py.)
+#[derive(Module, Debug)]
+pub struct LiftedTokenHead {
+    /// GELU after each.
+    pub mlp: Vec<Linear>,
+    pub projection: Linear,
+}
+
+impl LiftedTokenHead {
+    /// tokens (N, T, C + 3) as [feature | xyz], valid (N, T) 1 / 0 -> (N, out)
+    pub fn forward(&self, tokens: Tensor<3>, valid: Tensor<2>) -> Tensor<2> {
+        let mut x = tokens;
+        for layer in &self.mlp {
+            x = gelu(layer.forward(x));
+        }
+        let [n, t, width] = x.dims();
+        // Tokens without a return cannot win the max; a sample without any pools to zeros.
+        let bias = (valid.clone() - 1.0).neg() * MASKED;
+        let pooled = (x + bias.reshape([n, t, 1])).max_dim(1).reshape([n, width]);
+        self.projection.forward(pooled * valid.max_dim(1))
+    }
+}
+
 #[derive(Module, Debug)]
 pub struct Rgbd3ddaEncoder {
     /// One backbone and FPN per lifted camera.
     pub backbones: Vec<ResNet18>,
     pub fpns: Vec<Fpn>,
-    pub mlp: Vec<Linear>,
-    pub projection: Linear,
+    pub head: LiftedTokenHead,
     #[module(skip)]
     config: Rgbd3ddaEncoderConfig,
 }
@@ -39,8 +62,10 @@ impl Rgbd3ddaEncoder {
             fpns: (0..cameras)
                 .map(|_| Fpn::new(&config.backbone.stage_channels(), config.fpn_width, device))
                 .collect(),
-            mlp,
-            projection: LinearConfig::new(width, config.out_dim).init(device),
+            head: LiftedTokenHead {
+                mlp,
+                projection: LinearConfig::new(width, config.out_dim).init(device),
+            },
             config: config.clone(),
         }
     }
@@ -115,18 +140,8 @@ impl ObsEncoder for Rgbd3ddaEncoder {
             tokens.push(Tensor::cat(vec![features, xyz], 2));
             masks.push(valid);
         }
-        // Every token of every camera: (N, T, C + 3), valid (N, T)
-        let mut x = Tensor::cat(tokens, 1);
-        let valid = Tensor::cat(masks, 1);
-        for layer in &self.mlp {
-            x = gelu(layer.forward(x));
-        }
-        let [_, t, width] = x.dims();
-        // Tokens without a return cannot win the max; a sample without any pools to zeros.
-        let bias = (valid.clone() - 1.0).neg() * MASKED;
-        let pooled = (x + bias.reshape([n, t, 1])).max_dim(1).reshape([n, width]);
-        let any = valid.max_dim(1);
-        let z = self.projection.forward(pooled * any);
+        // Every token of every camera: (N, T, C + 3), valid (N, T) -> (N, out) -> (B, To, out)
+        let z = self.head.forward(Tensor::cat(tokens, 1), Tensor::cat(masks, 1));
         z.reshape([b, to, c.out_dim])
     }
 }
