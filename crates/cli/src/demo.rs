@@ -203,16 +203,13 @@ pub fn run(args: DemoArgs, given: &Given) -> anyhow::Result<()> {
             outcome.final_loss,
             outcome.validation_loss
         );
-        let eval_args = EvalArgs {
-            checkpoint: Some(outcome.checkpoint.clone()),
-            server: None,
-            api_key: None,
-            scene: recipe.scene.clone(),
-            episodes: recipe.eval_episodes,
-            seed: recipe.eval_seed,
-            scheduler: eval_sampler(),
-            out: dir.join("eval"),
-        };
+        let eval_args = EvalArgs::local(
+            &outcome.checkpoint,
+            &recipe.scene,
+            recipe.eval_episodes,
+            recipe.eval_seed,
+            dir.join("eval"),
+        );
         let report = eval(&eval_args, name)?;
         println!(
             "{name}: success {:.1}% +- {:.1}",

@@ -41,6 +41,29 @@ pub struct EvalArgs {
     pub out: PathBuf,
 }
 
+impl EvalArgs {
+    /// A checkpoint evaluated in this process with the default sampler: `episodes` on the seeds
+    /// from `seed`, results into `out`.
+    pub fn local(
+        checkpoint: &std::path::Path,
+        scene: &SceneArgs,
+        episodes: usize,
+        seed: u64,
+        out: PathBuf,
+    ) -> Self {
+        Self {
+            checkpoint: Some(checkpoint.to_path_buf()),
+            server: None,
+            api_key: None,
+            scene: scene.clone(),
+            episodes,
+            seed,
+            scheduler: eval_sampler(),
+            out,
+        }
+    }
+}
+
 pub fn eval(args: &EvalArgs, label: &str) -> anyhow::Result<EvalReport> {
     let env_config = args.scene.env_config();
     let bar = crate::progress::progress_bar(args.episodes as u64, &format!("eval {label}"));

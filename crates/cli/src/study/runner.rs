@@ -16,7 +16,7 @@ use sp_policy::encoder::EncoderVariant;
 use sp_policy::{PolicyPreset, TrainingConfig};
 
 use crate::args::{SceneArgs, kebab_name};
-use crate::eval::{EvalArgs, eval, eval_sampler};
+use crate::eval::{EvalArgs, eval};
 use crate::train::{TrainRecipe, train};
 
 /// What every run of a study shares.
@@ -189,16 +189,13 @@ pub fn run(
     // A run stopped mid-training left its state: resume it.
     let resume = dir.join("state").exists();
     let outcome = train(&method, dataset, &dir, resume)?;
-    let eval_args = EvalArgs {
-        checkpoint: Some(outcome.checkpoint.clone()),
-        server: None,
-        api_key: None,
-        scene: recipe.scene.clone(),
-        episodes: recipe.eval_episodes,
-        seed: recipe.eval_seed,
-        scheduler: eval_sampler(),
-        out: dir.join("eval"),
-    };
+    let eval_args = EvalArgs::local(
+        &outcome.checkpoint,
+        &recipe.scene,
+        recipe.eval_episodes,
+        recipe.eval_seed,
+        dir.join("eval"),
+    );
     let report = eval(&eval_args, &spec.label)?;
     let last = CheckpointEval {
         step: outcome.steps,
