@@ -43,7 +43,7 @@ impl Probe {
 fn bodies(task: TaskKind) -> &'static [&'static str] {
     match task {
         TaskKind::Reach => &["target"],
-        TaskKind::PickPlace => &["block", "bin"],
+        TaskKind::PickPlace | TaskKind::PickPlaceDepth => &["block", "bin"],
         TaskKind::Insert => &["tile", "slot"],
         TaskKind::Hang => &["ring", "peg"],
     }
@@ -84,6 +84,7 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let task = match args.get(1).map(String::as_str) {
         Some("pick-place") => TaskKind::PickPlace,
+        Some("pick-place-depth") => TaskKind::PickPlaceDepth,
         Some("insert") => TaskKind::Insert,
         Some("hang") => TaskKind::Hang,
         _ => TaskKind::Reach,

@@ -138,6 +138,12 @@ fn the_pick_place_expert_puts_the_block_in_the_bin() {
 }
 
 #[test]
+fn the_pick_place_depth_expert_takes_the_block_off_its_unseen_support() {
+    let _one = one_at_a_time();
+    expert_succeeds_on_95_percent_of_50_seeds(TaskKind::PickPlaceDepth);
+}
+
+#[test]
 fn the_insert_expert_puts_the_tile_into_the_slot() {
     let _one = one_at_a_time();
     expert_succeeds_on_95_percent_of_50_seeds(TaskKind::Insert);
@@ -235,6 +241,7 @@ fn the_same_seed_gives_the_same_states_and_images() {
     for task in [
         TaskKind::Reach,
         TaskKind::PickPlace,
+        TaskKind::PickPlaceDepth,
         TaskKind::Insert,
         TaskKind::Hang,
     ] {
@@ -258,4 +265,44 @@ fn the_same_seed_gives_the_same_states_and_images() {
             task.name()
         );
     }
+}
+
+#[test]
+fn the_pick_place_depth_block_looks_the_same_at_every_depth_in_the_left_image() {
+    let _one = one_at_a_time();
+    use rand::SeedableRng;
+    use sp_sim::tasks::{PickPlaceDepth, Task};
+    let rig = sp_sim::StereoPair::external(&config().rig);
+    let k = rig.intrinsics;
+    let mut task = PickPlaceDepth::default();
+    let (mut us, mut vs, mut sizes, mut depths, mut heights) = (vec![], vec![], vec![], vec![], vec![]);
+    for seed in 0..2000 {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        task.sample(&mut rng, &rig).unwrap();
+        let (centre, half) = task.block();
+        let [u, v, z] = rig.left.project(&k, centre);
+        us.push(u);
+        vs.push(v);
+        sizes.push(k.fx * half / z);
+        depths.push(z);
+        heights.push(centre[2]);
+    }
+    let (cu, cv) = (correlation(&us, &depths), correlation(&vs, &depths));
+    let spread = |x: &[f64]| {
+        x.iter()
+            .fold((f64::MAX, f64::MIN), |(a, b), &s| (a.min(s), b.max(s)))
+    };
+    let ((min_size, max_size), (min_z, max_z), (low, high)) =
+        (spread(&sizes), spread(&depths), spread(&heights));
+    eprintln!(
+        "2000 seeds: corr(u, depth) {cu:+.3}, corr(v, depth) {cv:+.3}; apparent half-size {min_size:.3}..{max_size:.3} px; \
+         depth {min_z:.3}..{max_z:.3} m; block centre height {low:.3}..{high:.3} m"
+    );
+    // With 2000 independent seeds a true correlation of 0 gives |r| < 0.07 at 3 standard errors.
+    assert!(
+        cu.abs() < 0.07 && cv.abs() < 0.07,
+        "the image position predicts depth: {cu} {cv}"
+    );
+    assert!(max_size - min_size < 1e-6, "apparent size varies with depth");
+    assert!(max_z - min_z > 0.1, "depths span {min_z}..{max_z}");
 }

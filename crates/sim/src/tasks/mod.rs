@@ -5,6 +5,7 @@
 mod hang;
 mod insert;
 mod pick_place;
+mod pick_place_depth;
 mod pick_script;
 mod reach;
 
@@ -15,6 +16,7 @@ use serde::{Deserialize, Serialize};
 pub use hang::Hang;
 pub use insert::Insert;
 pub use pick_place::PickPlace;
+pub use pick_place_depth::PickPlaceDepth;
 pub use reach::Reach;
 
 use crate::pose::Pose;
@@ -30,6 +32,9 @@ pub enum TaskKind {
     Reach,
     /// Pick a block (size proportional to its distance from the camera) and put it in a bin.
     PickPlace,
+    /// `pick-place` with the block on an invisible support, on the left camera's ray at a
+    /// random depth and sized with it (depth-ambiguous in one image, as `reach`).
+    PickPlaceDepth,
     /// Pick a standing tile (size proportional to its distance) and insert it into a slot with
     /// 5 mm clearance.
     Insert,
@@ -43,6 +48,7 @@ impl TaskKind {
         match self {
             Self::Reach => Box::new(Reach::default()),
             Self::PickPlace => Box::new(PickPlace::default()),
+            Self::PickPlaceDepth => Box::new(PickPlaceDepth::default()),
             Self::Insert => Box::new(Insert::default()),
             Self::Hang => Box::new(Hang::default()),
         }
@@ -52,6 +58,7 @@ impl TaskKind {
         match self {
             Self::Reach => "reach",
             Self::PickPlace => "pick-place",
+            Self::PickPlaceDepth => "pick-place-depth",
             Self::Insert => "insert",
             Self::Hang => "hang",
         }

@@ -18,7 +18,7 @@ use crate::{Data, SimError, StereoPair};
 const BIN_HALF: f64 = 0.065;
 const BIN_WALL: f64 = 0.045;
 /// The expert closes on arrival at the block, within 5 mm.
-const SCRIPT: PickScript = PickScript {
+pub(super) const SCRIPT: PickScript = PickScript {
     settle_steps: 0,
     tolerance: 0.005,
     speed: 0.04,
@@ -65,27 +65,12 @@ impl Task for PickPlace {
             if norm(sub(block, bin)) < BIN_HALF + 0.08 {
                 continue;
             }
+            let block = [block[0], block[1], half];
             self.half = half;
             self.bin = bin;
-            let [bx, by, _] = block;
-            let [cx, cy, _] = bin;
-            let (w, t) = (BIN_HALF, 0.006);
-            let objects = format!(
-                r#"<body name="block" pos="{bx} {by} {half}"><freejoint/><geom name="block" type="box" size="{half} {half} {half}" material="block" density="400" friction="1.5 0.01 0.0001" condim="4"/></body>
-  <body name="bin" pos="{cx} {cy} 0">
-    <geom name="bin_floor" type="box" pos="0 0 0.003" size="{ws} {ws} 0.003" material="bin"/>
-    {}
-  </body>"#,
-                walls("bin", [w, w], t, BIN_WALL, "bin"),
-                ws = w + 2.0 * t,
-            );
             return Ok(Layout {
-                assets: r#"<texture name="block" type="cube" builtin="checker" rgb1="0.9 0.8 0.1" rgb2="0.2 0.5 0.9" width="32" height="32"/>
-  <material name="block" texture="block"/>
-  <texture name="bin" type="2d" builtin="checker" rgb1="0.2 0.6 0.3" rgb2="0.1 0.4 0.2" width="64" height="64"/>
-  <material name="bin" texture="bin" texrepeat="3 3"/>"#
-                    .into(),
-                objects,
+                assets: ASSETS.into(),
+                objects: format!("{}\n  {}", block_xml(block, half), bin_xml(bin)),
                 gripper_start: pick_start(rng, IDENTITY),
             });
         }
@@ -94,22 +79,57 @@ impl Task for PickPlace {
 
     fn expert(&mut self, data: &Data, last: &Pose) -> Pose {
         let block = body_position(data, "block");
-        let release = [self.bin[0], self.bin[1], 0.09];
-        let targets = PickTargets {
-            above: [block[0], block[1], block[2] + 0.1],
-            grasp: [block[0], block[1], self.half.max(0.015)],
-            over_goal: [self.bin[0], self.bin[1], CARRY_Z],
-            release,
-        };
+        let targets = to_bin(block, self.half.max(0.015), self.bin);
         SCRIPT.step(&mut self.phase, &targets, last)
     }
 
     fn success(&self, data: &Data) -> bool {
-        let block = body_position(data, "block");
-        let inside = (block[0] - self.bin[0]).abs() < BIN_HALF && (block[1] - self.bin[1]).abs() < BIN_HALF;
-        let resting = block[2] < BIN_WALL;
-        // Let go: the fingers are wider apart than the block.
-        let released = super::gripper_opening(data) > 2.0 * self.half + 0.01;
-        inside && resting && released
+        in_bin(data, self.bin, self.half)
     }
+}
+
+/// The block's and the bin's textures.
+pub(super) const ASSETS: &str = r#"<texture name="block" type="cube" builtin="checker" rgb1="0.9 0.8 0.1" rgb2="0.2 0.5 0.9" width="32" height="32"/>
+  <material name="block" texture="block"/>
+  <texture name="bin" type="2d" builtin="checker" rgb1="0.2 0.6 0.3" rgb2="0.1 0.4 0.2" width="64" height="64"/>
+  <material name="bin" texture="bin" texrepeat="3 3"/>"#;
+
+/// A free block of half-size `half` centred at `centre`.
+pub(super) fn block_xml([x, y, z]: Vec3, half: f64) -> String {
+    format!(
+        r#"<body name="block" pos="{x} {y} {z}"><freejoint/><geom name="block" type="box" size="{half} {half} {half}" material="block" density="400" friction="1.5 0.01 0.0001" condim="4"/></body>"#
+    )
+}
+
+/// The bin standing on the table at `bin`.
+pub(super) fn bin_xml([cx, cy, _]: Vec3) -> String {
+    let (w, t) = (BIN_HALF, 0.006);
+    format!(
+        r#"<body name="bin" pos="{cx} {cy} 0">
+    <geom name="bin_floor" type="box" pos="0 0 0.003" size="{ws} {ws} 0.003" material="bin"/>
+    {}
+  </body>"#,
+        walls("bin", [w, w], t, BIN_WALL, "bin"),
+        ws = w + 2.0 * t,
+    )
+}
+
+/// The pick script's targets for a block at `block` grasped at height `grasp_z`, put in `bin`.
+pub(super) fn to_bin(block: Vec3, grasp_z: f64, bin: Vec3) -> PickTargets {
+    PickTargets {
+        above: [block[0], block[1], block[2] + 0.1],
+        grasp: [block[0], block[1], grasp_z],
+        over_goal: [bin[0], bin[1], CARRY_Z],
+        release: [bin[0], bin[1], 0.09],
+    }
+}
+
+/// The block (half-size `half`) rests inside the bin and the gripper has let go.
+pub(super) fn in_bin(data: &Data, bin: Vec3, half: f64) -> bool {
+    let block = body_position(data, "block");
+    let inside = (block[0] - bin[0]).abs() < BIN_HALF && (block[1] - bin[1]).abs() < BIN_HALF;
+    let resting = block[2] < BIN_WALL;
+    // Let go: the fingers are wider apart than the block.
+    let released = super::gripper_opening(data) > 2.0 * half + 0.01;
+    inside && resting && released
 }
