@@ -110,7 +110,11 @@ pub fn begin(recipe: &StudyRecipe, out: &Path, command: &str) -> anyhow::Result<
         sp_io::write_bytes_atomically(&path, text.as_bytes())?;
         return Ok(());
     }
-    let previous = crate::recipe::read_table(&path)?;
+    // Read back through the recipe type, so that fields added since (with their defaults)
+    // compare as what the earlier runs used.
+    let previous: StudyRecipe = toml::from_str(&std::fs::read_to_string(&path)?)
+        .with_context(|| format!("reading {}", path.display()))?;
+    let previous = crate::recipe::to_table(&previous)?;
     let current = crate::recipe::to_table(recipe)?;
     let keys: Vec<&str> = current.keys().map(String::as_str).collect();
     let differing = crate::recipe::differing_keys(&previous, &current, &keys);
