@@ -73,3 +73,52 @@ fn a_study_runs_continues_and_refuses_another_recipe() {
     );
     std::fs::remove_dir_all(&out).unwrap();
 }
+
+#[test]
+fn a_design_study_records_a_dataset_per_scene_and_applies_its_overrides() {
+    let out = std::env::temp_dir().join(format!("sp-study-design-{}", std::process::id()));
+    let run = |study: &str| {
+        Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
+            .args([
+                "study",
+                study,
+                "--demos",
+                "3",
+                "--steps",
+                "2",
+                "--eval-episodes",
+                "1",
+                "--out",
+            ])
+            .arg(out.join(study))
+            .output()
+            .unwrap()
+    };
+    let wrist = run("no-wrist");
+    let stdout = String::from_utf8_lossy(&wrist.stdout);
+    assert!(
+        wrist.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&wrist.stderr)
+    );
+    for row in ["| with wrist | StereoPolicy-DP |", "| no wrist | RGB-DP |"] {
+        assert!(stdout.contains(row), "{row} missing from\n{stdout}");
+    }
+    // The study's own scene has no wrist camera: the wrist runs record their own dataset.
+    let datasets: Vec<String> = std::fs::read_dir(out.join("no-wrist/datasets"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(datasets, ["reach-frontview-b0.060-d0.80-wrist-64x64-3demos"]);
+
+    let components = run("components");
+    assert!(
+        components.status.success(),
+        "{}",
+        String::from_utf8_lossy(&components.stderr)
+    );
+    let recipe =
+        std::fs::read_to_string(out.join("components/runs/mean-readout/stereo/seed-0/recipe.toml")).unwrap();
+    assert!(recipe.contains("readout = \"mean\""), "{recipe}");
+    std::fs::remove_dir_all(&out).unwrap();
+}

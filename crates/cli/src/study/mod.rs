@@ -3,7 +3,9 @@
 //! the study seeds ([`sp_eval::STUDY_SEED_OFFSET`]), resumable, with a report (Markdown, PNG,
 //! JSON with the commit).
 
+mod design;
 mod modalities;
+mod report;
 mod runner;
 
 pub use runner::CheckpointEval;
@@ -25,6 +27,16 @@ pub enum Study {
     /// The paper's main comparison: RGB, RGB-D, RGBD-3DDA, point clouds (PointNet, DP3),
     /// Multi-View and StereoPolicy-DP with one recipe on one dataset.
     Modalities(modalities::ModalitiesArgs),
+    /// Stereo baseline x camera distance (fig. 6): success against r = baseline / distance.
+    BaselineDistance(design::BaselineDistanceArgs),
+    /// StereoPolicy-DP and RGB-DP on the rig's ten named camera views (fig. 5).
+    CameraAngles(design::DesignArgs),
+    /// With and without the wrist stereo camera (table 5).
+    NoWrist(design::DesignArgs),
+    /// Success against the number of demonstrations (`--demos 30,100,300,1000`).
+    Data(design::DesignArgs),
+    /// StereoPolicy-DP with each part removed or swapped (fig. 7).
+    Components(design::DesignArgs),
 }
 
 /// How much a study spends.
@@ -46,9 +58,9 @@ pub struct StudyFlags {
     pub scene: SceneArgs,
     #[arg(long, value_enum, default_value_t = Budget::Quick)]
     pub budget: Budget,
-    /// Expert demonstrations [default: 1000].
-    #[arg(long)]
-    pub demos: Option<usize>,
+    /// Expert demonstrations [default: 1000]; `study data` takes a list (30,100,300,1000).
+    #[arg(long, value_delimiter = ',')]
+    pub demos: Vec<usize>,
     /// Training seeds per method [default: 1 quick, 3 full].
     #[arg(long)]
     pub seeds: Option<usize>,
@@ -77,7 +89,7 @@ impl StudyFlags {
         }
         let full = self.budget == Budget::Full;
         StudyRecipe {
-            demos: self.demos.unwrap_or(1000),
+            demos: self.demos.iter().copied().max().unwrap_or(1000),
             depth,
             preset,
             training,
@@ -98,7 +110,13 @@ impl StudyFlags {
     fn overrides(&self) -> String {
         let mut s = String::new();
         let flags = [
-            ("--demos", self.demos.map(|v| v.to_string())),
+            (
+                "--demos",
+                (!self.demos.is_empty()).then(|| {
+                    let list: Vec<String> = self.demos.iter().map(|d| d.to_string()).collect();
+                    list.join(",")
+                }),
+            ),
             ("--seeds", self.seeds.map(|v| v.to_string())),
             ("--steps", self.steps.map(|v| v.to_string())),
             ("--checkpoints", self.checkpoints.map(|v| v.to_string())),
@@ -123,5 +141,22 @@ impl StudyFlags {
 pub fn run(args: StudyArgs) -> anyhow::Result<()> {
     match args.study {
         Study::Modalities(args) => modalities::run(args),
+        Study::BaselineDistance(args) => design::run(
+            design::DesignStudy::BaselineDistance {
+                baselines: args.baselines.clone(),
+                distances: args.distances.clone(),
+            },
+            &args.design,
+        ),
+        Study::CameraAngles(args) => design::run(design::DesignStudy::CameraAngles, &args),
+        Study::NoWrist(args) => design::run(design::DesignStudy::NoWrist, &args),
+        Study::Data(args) => {
+            let demos = match args.flags.demos.as_slice() {
+                [] => vec![30, 100, 300, 1000],
+                list => list.to_vec(),
+            };
+            design::run(design::DesignStudy::Data { demos }, &args)
+        }
+        Study::Components(args) => design::run(design::DesignStudy::Components, &args),
     }
 }

@@ -1,7 +1,9 @@
-//! The study runner every `study` command shares: one dataset, a list of runs (a method and a
-//! training seed each) trained with one recipe and evaluated on the study seeds, each run's
-//! result written as it finishes so that a stopped study continues with the runs it has not
-//! finished (a run stopped mid-training resumes from its last checkpoint).
+//! The study runner every `study` command shares: a list of runs (a method, a training seed, the
+//! scene and demonstration count its dataset is recorded with, and recipe overrides for
+//! ablations) trained with one recipe and evaluated on the study seeds in their own scene, each
+//! run's result written as it finishes so that a stopped study continues with the runs it has
+//! not finished (a run stopped mid-training resumes from its last checkpoint). Runs that share a
+//! scene and demonstration count share a dataset.
 //!
 //! Evaluation follows the paper: the success rate at several checkpoints of each run (its
 //! `evals.jsonl`), best over checkpoints, and the final checkpoint on its own; both are
@@ -40,18 +42,56 @@ pub struct StudyRecipe {
 /// One training run of a study.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunSpec {
+    /// The method's name in tables.
     pub label: String,
+    /// What the study varies for this run (`baseline 6 cm, distance 0.8 m`); empty when only
+    /// the method does.
+    pub condition: String,
     pub variant: EncoderVariant,
     pub seed: u64,
+    /// The run's folder under `<study>/runs`.
+    pub name: PathBuf,
+    /// The scene its dataset is recorded in and it is evaluated in.
+    pub scene: SceneArgs,
+    pub demos: usize,
+    /// Dotted recipe keys set on the run's training recipe (`policy.encoder.transformer.readout`):
+    /// ablations.
+    pub overrides: Vec<(String, toml::Value)>,
 }
 
 impl RunSpec {
-    /// `runs/<variant>/seed-<s>` under the study's folder.
+    /// `variant` on the study's own scene and demonstrations, in `runs/<variant>/seed-<s>`.
+    pub fn method(recipe: &StudyRecipe, label: &str, variant: EncoderVariant, seed: u64) -> Self {
+        Self {
+            label: label.to_string(),
+            condition: String::new(),
+            variant,
+            seed,
+            name: PathBuf::from(kebab_name(&variant)).join(format!("seed-{seed}")),
+            scene: recipe.scene.clone(),
+            demos: recipe.demos,
+            overrides: Vec::new(),
+        }
+    }
+
+    /// This run under condition `condition`, in `runs/<folder>/<variant>/seed-<s>`.
+    pub fn under(mut self, condition: &str, folder: &str) -> Self {
+        self.condition = condition.to_string();
+        self.name = PathBuf::from(folder).join(&self.name);
+        self
+    }
+
+    /// This run with training seed `seed` (its folder's last part `seed-<s>`).
+    pub fn with_seed(&self, seed: u64) -> Self {
+        Self {
+            seed,
+            name: self.name.with_file_name(format!("seed-{seed}")),
+            ..self.clone()
+        }
+    }
+
     pub fn dir(&self, study: &Path) -> PathBuf {
-        study
-            .join("runs")
-            .join(kebab_name(&self.variant))
-            .join(format!("seed-{}", self.seed))
+        study.join("runs").join(&self.name)
     }
 }
 
@@ -67,6 +107,8 @@ pub struct CheckpointEval {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunResult {
     pub label: String,
+    #[serde(default)]
+    pub condition: String,
     pub variant: EncoderVariant,
     pub seed: u64,
     /// The final checkpoint on the study seeds.
@@ -129,14 +171,35 @@ pub fn begin(recipe: &StudyRecipe, out: &Path, command: &str) -> anyhow::Result<
     Ok(())
 }
 
-/// The study's dataset in `<out>/data`: recorded unless a complete one is there (the writer
-/// commits a dataset atomically, so one that opens with the asked-for episode count is whole).
-pub fn dataset(recipe: &StudyRecipe, out: &Path) -> anyhow::Result<LeRobotDataset> {
-    let dir = out.join("data");
+/// Where the dataset of `spec`'s scene and demonstrations lives: `<out>/data` for the study's
+/// own, `<out>/datasets/<scene, demos>` for the others.
+fn dataset_dir(recipe: &StudyRecipe, spec: &RunSpec, out: &Path) -> PathBuf {
+    if spec.scene == recipe.scene && spec.demos == recipe.demos {
+        return out.join("data");
+    }
+    let s = &spec.scene;
+    out.join("datasets").join(format!(
+        "{}-{}-b{:.3}-d{:.2}{}-{}x{}-{}demos",
+        s.task.name(),
+        s.angle.name(),
+        s.baseline_m,
+        s.distance_m,
+        if s.wrist { "-wrist" } else { "" },
+        s.image_size[0],
+        s.image_size[1],
+        spec.demos
+    ))
+}
+
+/// The dataset of `spec` (its scene and demonstrations): recorded unless a complete one is
+/// there (the writer commits a dataset atomically, so one that opens with the asked-for episode
+/// count is whole).
+fn dataset(recipe: &StudyRecipe, spec: &RunSpec, out: &Path) -> anyhow::Result<LeRobotDataset> {
+    let dir = dataset_dir(recipe, spec, out);
     if let Ok(dataset) = LeRobotDataset::open(&dir, None) {
         let has_depth = !dataset.spec.depth_cameras.is_empty();
-        if dataset.episodes.len() == recipe.demos && has_depth == recipe.depth {
-            println!("study: reusing {} ({} episodes)", dir.display(), recipe.demos);
+        if dataset.episodes.len() == spec.demos && has_depth == recipe.depth {
+            println!("study: reusing {} ({} episodes)", dir.display(), spec.demos);
             return Ok(dataset);
         }
         anyhow::bail!(
@@ -144,15 +207,15 @@ pub fn dataset(recipe: &StudyRecipe, out: &Path) -> anyhow::Result<LeRobotDatase
              give another --out or remove it",
             dir.display(),
             dataset.episodes.len(),
-            recipe.demos,
+            spec.demos,
             recipe.depth
         );
     }
     let env = sp_sim::EnvConfig {
         depth: recipe.depth,
-        ..recipe.scene.env_config()
+        ..spec.scene.env_config()
     };
-    let collected = crate::collect::collect(&env, recipe.demos, 0, 2, &dir)?;
+    let collected = crate::collect::collect(&env, spec.demos, 0, 2, &dir)?;
     println!(
         "study: collected {} episodes ({} frames) in {:.0} s",
         collected.episodes, collected.frames, collected.seconds
@@ -160,8 +223,44 @@ pub fn dataset(recipe: &StudyRecipe, out: &Path) -> anyhow::Result<LeRobotDatase
     Ok(LeRobotDataset::open(&dir, None)?)
 }
 
-/// Runs `spec` (or reads its result when it finished before).
-pub fn run(
+/// Every run of `specs` in order (or its result when it finished before), each dataset opened
+/// once for the consecutive runs that share it.
+pub fn run_all(recipe: &StudyRecipe, specs: &[RunSpec], out: &Path) -> anyhow::Result<Vec<RunResult>> {
+    let mut open: Option<(PathBuf, LeRobotDataset)> = None;
+    let mut results = Vec::new();
+    for spec in specs {
+        if let Some(result) = finished(spec, out)? {
+            println!(
+                "study: {} {} seed {} done before, skipped",
+                spec.label, spec.condition, spec.seed
+            );
+            results.push(result);
+            continue;
+        }
+        let dir = dataset_dir(recipe, spec, out);
+        if open.as_ref().is_none_or(|(d, _)| *d != dir) {
+            drop(open.take()); // one dataset in memory at a time
+            open = Some((dir, dataset(recipe, spec, out)?));
+        }
+        let (_, data) = open.as_ref().unwrap_or_else(|| unreachable!("opened above"));
+        results.push(run(recipe, data, spec, out)?);
+    }
+    Ok(results)
+}
+
+/// The result of `spec` when it finished in an earlier invocation.
+fn finished(spec: &RunSpec, out: &Path) -> anyhow::Result<Option<RunResult>> {
+    let path = spec.dir(out).join(RESULT_FILE);
+    match std::fs::read_to_string(&path) {
+        Ok(text) => Ok(Some(
+            serde_json::from_str(&text).with_context(|| format!("reading {}", path.display()))?,
+        )),
+        Err(_) => Ok(None),
+    }
+}
+
+/// Trains and evaluates `spec` on `dataset`.
+fn run(
     recipe: &StudyRecipe,
     dataset: &LeRobotDataset,
     spec: &RunSpec,
@@ -169,15 +268,22 @@ pub fn run(
 ) -> anyhow::Result<RunResult> {
     let dir = spec.dir(out);
     let result_path = dir.join(RESULT_FILE);
-    if let Ok(text) = std::fs::read_to_string(&result_path) {
-        let result: RunResult =
-            serde_json::from_str(&text).with_context(|| format!("reading {}", result_path.display()))?;
-        println!("study: {} seed {} done before, skipped", spec.label, spec.seed);
-        return Ok(result);
-    }
     let mut method = TrainRecipe::preset(recipe.preset, spec.variant, dataset)?;
     method.policy.training = recipe.training.clone();
-    method.scene = recipe.scene.clone();
+    method.scene = spec.scene.clone();
+    if !spec.overrides.is_empty() {
+        let mut table = crate::recipe::to_table(&method)?;
+        for (key, value) in &spec.overrides {
+            crate::recipe::set(&mut table, key, value.clone());
+        }
+        method = toml::Value::Table(table).try_into().with_context(|| {
+            format!(
+                "the overrides {:?} of run {}",
+                spec.overrides,
+                spec.name.display()
+            )
+        })?;
+    }
     method.run.seed = spec.seed;
     method.run.workers = Some(method.workers());
     method.run.eval_episodes = recipe.eval_episodes;
@@ -195,7 +301,7 @@ pub fn run(
     let outcome = train(&method, dataset, &dir, resume)?;
     let eval_args = EvalArgs::local(
         &outcome.checkpoint,
-        &recipe.scene,
+        &spec.scene,
         recipe.eval_episodes,
         recipe.eval_seed,
         dir.join("eval"),
@@ -213,6 +319,7 @@ pub fn run(
     checkpoints.push(last);
     let result = RunResult {
         label: spec.label.clone(),
+        condition: spec.condition.clone(),
         variant: spec.variant,
         seed: spec.seed,
         last,
@@ -225,8 +332,9 @@ pub fn run(
     };
     sp_io::write_bytes_atomically(&result_path, serde_json::to_string_pretty(&result)?.as_bytes())?;
     println!(
-        "study: {} seed {}: success {:.0}% +- {:.0} (best over {} checkpoints {:.0}%), trained in {:.0} s",
+        "study: {} {} seed {}: success {:.0}% +- {:.0} (best over {} checkpoints {:.0}%), trained in {:.0} s",
         spec.label,
+        spec.condition,
         spec.seed,
         100.0 * last.success_rate,
         100.0 * last.stderr,

@@ -1,0 +1,263 @@
+//! The paper's hardware and design studies (DESIGN.md 10), StereoPolicy-DP against RGB-DP under
+//! each condition, on the shared runner:
+//!
+//! - `baseline-distance` (fig. 6): stereo baselines x camera distances; r = baseline / distance
+//!   (the paper finds the best r in about [0.09, 0.13]); RGB-DP at each distance.
+//! - `camera-angles` (fig. 5): the rig's ten named views.
+//! - `no-wrist` (table 5): with and without the wrist stereo camera.
+//! - `data`: success against the number of demonstrations.
+//! - `components` (fig. 7): StereoPolicy-DP with a part removed or swapped (recipe overrides).
+
+use std::path::PathBuf;
+
+use sp_policy::encoder::EncoderVariant;
+use sp_sim::ViewAngle;
+
+use super::runner::{self, RunSpec, StudyRecipe};
+use super::{StudyFlags, report};
+use crate::args::{SceneArgs, kebab_name};
+
+/// Which design study, with what it sweeps.
+#[derive(Debug, Clone)]
+pub enum DesignStudy {
+    BaselineDistance {
+        baselines: Vec<f64>,
+        distances: Vec<f64>,
+    },
+    CameraAngles,
+    NoWrist,
+    Data {
+        demos: Vec<usize>,
+    },
+    Components,
+}
+
+/// What every design study takes.
+#[derive(clap::Args, Debug)]
+pub struct DesignArgs {
+    #[command(flatten)]
+    pub flags: StudyFlags,
+    /// The study's folder [default: out/study-<name>].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct BaselineDistanceArgs {
+    #[command(flatten)]
+    pub design: DesignArgs,
+    /// Baselines in metres.
+    #[arg(long, value_delimiter = ',', default_value = "0.02,0.04,0.06,0.10,0.14")]
+    pub baselines: Vec<f64>,
+    /// Camera distances in metres.
+    #[arg(long, value_delimiter = ',', default_value = "0.6,0.8,1.0")]
+    pub distances: Vec<f64>,
+}
+
+const STEREO: (EncoderVariant, &str) = (EncoderVariant::Stereo, "StereoPolicy-DP");
+const RGB: (EncoderVariant, &str) = (EncoderVariant::Rgb, "RGB-DP");
+
+/// One ablation of `components`.
+struct Ablation {
+    condition: &'static str,
+    folder: &'static str,
+    /// Recipe keys set on the stereo policy's training recipe.
+    overrides: Vec<(String, toml::Value)>,
+}
+
+fn components() -> Vec<Ablation> {
+    let s = |v: &str| toml::Value::String(v.to_string());
+    let ablation = |condition, folder, set: Option<(&str, toml::Value)>| Ablation {
+        condition,
+        folder,
+        overrides: set.map(|(k, v)| (k.to_string(), v)).into_iter().collect(),
+    };
+    vec![
+        ablation("full", "full", None),
+        ablation(
+            "mean readout",
+            "mean-readout",
+            Some(("policy.encoder.transformer.readout", s("mean"))),
+        ),
+        ablation(
+            "left image only",
+            "left-only",
+            Some(("policy.encoder.left_only", toml::Value::Boolean(true))),
+        ),
+        ablation(
+            "no C5 keypoints",
+            "no-keypoints",
+            Some(("policy.encoder.keypoints", toml::Value::Integer(0))),
+        ),
+        ablation(
+            "P2 tokens",
+            "p2-tokens",
+            Some(("policy.encoder.token_level", s("p2"))),
+        ),
+    ]
+}
+
+/// The runs of `study`: (method, condition) x training seeds.
+fn plan(study: &DesignStudy, recipe: &StudyRecipe, seeds: usize) -> Vec<RunSpec> {
+    let scene = &recipe.scene;
+    // One seed-0 run per cell, under its condition; the seeds are added at the end.
+    let mut cells: Vec<RunSpec> = Vec::new();
+    let mut overrides: Vec<Vec<(String, toml::Value)>> = Vec::new();
+    let mut add = |method: (EncoderVariant, &str),
+                   scene: SceneArgs,
+                   demos: usize,
+                   condition: String,
+                   folder: String| {
+        let mut spec = RunSpec::method(recipe, method.1, method.0, 0);
+        spec.scene = scene;
+        spec.demos = demos;
+        cells.push(spec.under(&condition, &folder));
+    };
+    match study {
+        DesignStudy::BaselineDistance { baselines, distances } => {
+            for &d in distances {
+                let at = |b: f64| SceneArgs {
+                    baseline_m: b,
+                    distance_m: d,
+                    ..scene.clone()
+                };
+                for &b in baselines {
+                    let condition = format!("b {:.0} cm, d {d:.1} m, r {:.3}", b * 100.0, b / d);
+                    add(STEREO, at(b), recipe.demos, condition, format!("b{b:.3}-d{d:.2}"));
+                }
+                // One image of the pair: the baseline does not matter to RGB-DP.
+                add(
+                    RGB,
+                    at(scene.baseline_m),
+                    recipe.demos,
+                    format!("d {d:.1} m"),
+                    format!("d{d:.2}"),
+                );
+            }
+        }
+        DesignStudy::CameraAngles => {
+            for angle in ViewAngle::ALL {
+                for method in [STEREO, RGB] {
+                    let at = SceneArgs {
+                        angle,
+                        ..scene.clone()
+                    };
+                    add(method, at, recipe.demos, angle.name().into(), angle.name().into());
+                }
+            }
+        }
+        DesignStudy::NoWrist => {
+            for wrist in [true, false] {
+                for method in [STEREO, RGB] {
+                    let at = SceneArgs {
+                        wrist,
+                        ..scene.clone()
+                    };
+                    let (condition, folder) = if wrist {
+                        ("with wrist", "wrist")
+                    } else {
+                        ("no wrist", "no-wrist")
+                    };
+                    add(method, at, recipe.demos, condition.into(), folder.into());
+                }
+            }
+        }
+        DesignStudy::Data { demos } => {
+            for &n in demos {
+                for method in [STEREO, RGB] {
+                    add(
+                        method,
+                        scene.clone(),
+                        n,
+                        format!("{n} demos"),
+                        format!("demos-{n}"),
+                    );
+                }
+            }
+        }
+        DesignStudy::Components => {
+            for ablation in components() {
+                let folder = ablation.folder.to_string();
+                add(
+                    STEREO,
+                    scene.clone(),
+                    recipe.demos,
+                    ablation.condition.into(),
+                    folder,
+                );
+                overrides.push(ablation.overrides);
+            }
+        }
+    }
+    // The ablations' recipe edits, one per cell in order (none for the other studies).
+    for (cell, edits) in cells.iter_mut().zip(overrides) {
+        cell.overrides = edits;
+    }
+    cells
+        .into_iter()
+        .flat_map(|cell| (0..seeds as u64).map(move |seed| cell.with_seed(seed)))
+        .collect()
+}
+
+fn name(study: &DesignStudy) -> &'static str {
+    match study {
+        DesignStudy::BaselineDistance { .. } => "baseline-distance",
+        DesignStudy::CameraAngles => "camera-angles",
+        DesignStudy::NoWrist => "no-wrist",
+        DesignStudy::Data { .. } => "data",
+        DesignStudy::Components => "components",
+    }
+}
+
+fn about(study: &DesignStudy) -> &'static str {
+    match study {
+        DesignStudy::BaselineDistance { .. } => {
+            "Each (baseline, distance) cell records its own dataset with that external rig; RGB-DP trains once per distance (it reads the left image alone). The paper (fig. 6) finds stereo best at r = baseline / distance in about [0.09, 0.13]."
+        }
+        DesignStudy::CameraAngles => {
+            "Each named view records its own dataset with the external rig there. The paper (fig. 5) finds the largest stereo gain on front views (+18 / +14)."
+        }
+        DesignStudy::NoWrist => {
+            "With the wrist stereo camera as a second view, and without it. The paper (table 5): stereo 96 -> 94, RGB 90 -> 86 without the wrist camera."
+        }
+        DesignStudy::Data { .. } => "The first n demonstrations of the same seeds at each size.",
+        DesignStudy::Components => {
+            "StereoPolicy-DP with one part removed or swapped, by recipe overrides of the cpu-small stereo encoder (`runs/<part>/stereo/seed-<s>/recipe.toml` holds each). The paper's fig. 7 removes the Stereo Transformer (0.94 -> 0.85); that ablation, no cross-attention and no RoPE need encoder switches that do not exist yet. Without pretrained weights a frozen DINOv2 would be random features, so the cpu-small preset has none."
+        }
+    }
+}
+
+pub fn run(kind: DesignStudy, args: &DesignArgs) -> anyhow::Result<()> {
+    let recipe = args.flags.recipe(false);
+    let study = name(&kind);
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("out/study-{study}")));
+    runner::begin(&recipe, &out, &format!("study {study}"))?;
+    let specs = plan(&kind, &recipe, args.flags.seeds());
+    println!(
+        "study {study}: task {}, {} runs of {} steps, {} episodes each on seeds {}..",
+        recipe.scene.task.name(),
+        specs.len(),
+        recipe.training.steps,
+        recipe.eval_episodes,
+        recipe.eval_seed
+    );
+    let results = runner::run_all(&recipe, &specs, &out)?;
+    let task = recipe.scene.task.name();
+    report::write(
+        &out,
+        &recipe,
+        &results,
+        &report::ReportText {
+            title: &format!("Study {study}: {task}"),
+            command: &format!(
+                "stereopolicy study {study} --task {task} --budget {}{}",
+                kebab_name(&args.flags.budget),
+                args.flags.overrides()
+            ),
+            about: about(&kind),
+        },
+    )
+}

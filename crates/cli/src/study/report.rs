@@ -1,0 +1,188 @@
+//! A study's report: a table with a row per (condition, method) over its training seeds, a bar
+//! chart, study.json (every run, the recipe, the commit, the machine) and report.md.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use super::runner::{RunResult, StudyRecipe, mean_and_spread};
+use crate::args::kebab_name;
+
+/// The runs of one (condition, method) cell, in the order they first appear.
+pub struct Cell<'a> {
+    pub condition: &'a str,
+    pub label: &'a str,
+    pub runs: Vec<&'a RunResult>,
+}
+
+impl Cell<'_> {
+    fn finals(&self) -> Vec<f64> {
+        self.runs.iter().map(|r| r.last.success_rate).collect()
+    }
+
+    /// Mean final success over the training seeds and its standard error: over seeds when
+    /// there are several, else the run's binomial one.
+    pub fn success(&self) -> (f64, f64) {
+        let finals = self.finals();
+        let (mean, spread) = mean_and_spread(&finals);
+        let stderr = if finals.len() > 1 {
+            spread / (finals.len() as f64).sqrt()
+        } else {
+            self.runs.first().map_or(0.0, |r| r.last.stderr)
+        };
+        (mean, stderr)
+    }
+}
+
+/// The cells of `results`, grouped by (condition, method) in first-appearance order.
+pub fn cells(results: &[RunResult]) -> Vec<Cell<'_>> {
+    let mut cells: Vec<Cell> = Vec::new();
+    for r in results {
+        match cells
+            .iter_mut()
+            .find(|c| c.condition == r.condition && c.label == r.label)
+        {
+            Some(cell) => cell.runs.push(r),
+            None => cells.push(Cell {
+                condition: &r.condition,
+                label: &r.label,
+                runs: vec![r],
+            }),
+        }
+    }
+    cells
+}
+
+/// The Markdown table: a row per cell.
+pub fn table(results: &[RunResult]) -> String {
+    let mut t = String::from(
+        "| condition | method | training seeds | success, final checkpoint | spread over seeds | +- stderr (per seed) | best over checkpoints | train samples/s | train min per seed |\n|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for cell in cells(results) {
+        let (mean, spread) = mean_and_spread(&cell.finals());
+        let per_seed = cell.runs.iter().map(|r| r.last.stderr).sum::<f64>() / cell.runs.len() as f64;
+        let average = |f: &dyn Fn(&RunResult) -> f64| {
+            mean_and_spread(&cell.runs.iter().map(|r| f(r)).collect::<Vec<_>>()).0
+        };
+        let best = average(&|r| r.best());
+        let rate = average(&|r| r.samples_per_sec);
+        let minutes = average(&|r| r.train_secs / 60.0);
+        let _ = writeln!(
+            t,
+            "| {} | {} | {} | {:.1}% | {:.1} | {:.1} | {:.1}% | {rate:.1} | {minutes:.1} |",
+            if cell.condition.is_empty() {
+                "-"
+            } else {
+                cell.condition
+            },
+            cell.label,
+            cell.runs.len(),
+            100.0 * mean,
+            100.0 * spread,
+            100.0 * per_seed,
+            100.0 * best,
+        );
+    }
+    t
+}
+
+/// What a report says beyond the table.
+pub struct ReportText<'a> {
+    /// `Modalities study: reach`.
+    pub title: &'a str,
+    /// The command line that ran it (continuing it too).
+    pub command: &'a str,
+    /// What was compared and how, after the shared recipe (a paragraph).
+    pub about: &'a str,
+}
+
+/// report.md, success.png/.svg and study.json in `out`.
+pub fn write(
+    out: &Path,
+    recipe: &StudyRecipe,
+    results: &[RunResult],
+    text: &ReportText,
+) -> anyhow::Result<()> {
+    use crate::figure::{Bar, method_colour, success_bars};
+    let bars: Vec<Bar> = cells(results)
+        .iter()
+        .map(|cell| {
+            let (rate, stderr) = cell.success();
+            Bar {
+                label: if cell.condition.is_empty() {
+                    cell.label.to_string()
+                } else {
+                    format!("{} {}", cell.label, cell.condition)
+                },
+                rate,
+                stderr,
+                colour: method_colour(cell.runs[0].variant),
+            }
+        })
+        .collect();
+    success_bars(
+        &out.join("success"),
+        &format!(
+            "{}: final-checkpoint success on {} study seeds",
+            text.title, recipe.eval_episodes
+        ),
+        &bars,
+    )?;
+    let compute: f64 = results.iter().map(|r| r.train_secs + r.eval_secs).sum();
+    let json = serde_json::json!({
+        "commit": crate::recipe::COMMIT,
+        "machine": sp_bench::machine::describe(),
+        "command": text.command,
+        "recipe": recipe,
+        "runs": results,
+        "compute_secs": compute,
+    });
+    sp_io::write_bytes_atomically(
+        &out.join("study.json"),
+        serde_json::to_string_pretty(&json)?.as_bytes(),
+    )?;
+    let depth = match recipe.scene.depth_model {
+        sp_sim::depth_sensor::DepthModel::Perfect => "perfect depth as rendered",
+        sp_sim::depth_sensor::DepthModel::Sensor => {
+            "depth as an Intel RealSense D435 reads it (range, depth-squared noise, edge dropouts; sp_sim::depth_sensor)"
+        }
+    };
+    let md = format!(
+        "# {}\n\nRun: `{}` at commit {}, on {}; training and evaluation took {:.1} min in all (the runs' own \
+         times, whichever invocation ran them).\n\n\
+         Every run: preset {}, {} steps of batch {} at lr {:e}, {} at evaluation, {} episodes per checkpoint on the \
+         study seeds (offset {}, which no recipe was chosen on), in the scene its dataset was recorded in{}. {}\n\n\
+         Success is the final checkpoint's; the bars show its mean over training seeds with +- one standard error (over \
+         seeds when there are several, else the binomial one). \"Best over checkpoints\" is the paper's protocol ({} \
+         checkpoints per run) and picks on the seeds it reports, so it reads high.\n\n{}\n\
+         ![final-checkpoint success](success.png)\n\n\
+         The shared recipe: `study.toml`. Per run: `runs/<...>/seed-<s>/` (recipe, checkpoint, loss curve, \
+         `eval/rollouts.png`, `result.json`); all numbers in `study.json`.\n",
+        text.title,
+        text.command,
+        crate::recipe::COMMIT,
+        sp_bench::machine::describe(),
+        compute / 60.0,
+        kebab_name(&recipe.preset),
+        recipe.training.steps,
+        recipe.training.batch_size,
+        recipe.training.lr,
+        crate::eval::eval_sampler(),
+        recipe.eval_episodes,
+        recipe.eval_seed,
+        if recipe.depth {
+            format!(" (recorded with depth: {depth}, quantised to the millimetre)")
+        } else {
+            String::new()
+        },
+        text.about,
+        recipe.checkpoints,
+        table(results),
+    );
+    std::fs::write(out.join("report.md"), md)?;
+    println!(
+        "\n{}\nreport in {}",
+        table(results),
+        out.join("report.md").display()
+    );
+    Ok(())
+}
