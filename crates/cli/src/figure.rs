@@ -10,6 +10,9 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
+mod scatter;
+pub use scatter::{Point, Reference, Scatter, success_scatter};
+
 /// Method colours, the same in every chart: expert, StereoPolicy-DP, RGB-DP, then others.
 pub const PALETTE: [RGBColor; 9] = [
     RGBColor(120, 120, 120),

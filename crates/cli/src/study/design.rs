@@ -199,6 +199,62 @@ fn plan(study: &DesignStudy, recipe: &StudyRecipe, seeds: usize) -> Vec<RunSpec>
         .collect()
 }
 
+/// success_vs_r.png: StereoPolicy-DP's success against r = baseline / distance, a colour per
+/// distance, the paper's best band [0.09, 0.13] shaded, RGB-DP at each distance dashed.
+fn success_against_r(
+    out: &std::path::Path,
+    task: &str,
+    specs: &[RunSpec],
+    results: &[runner::RunResult],
+    distances: &[f64],
+) -> anyhow::Result<()> {
+    use crate::figure::{PALETTE, Point, Reference, Scatter, success_scatter};
+    let group = |d: f64| distances.iter().position(|&x| (x - d).abs() < 1e-9).unwrap_or(0);
+    let (mut points, mut references) = (Vec::new(), Vec::new());
+    for cell in report::cells(results) {
+        let Some(spec) = specs
+            .iter()
+            .find(|s| s.condition == cell.condition && s.label == cell.label)
+        else {
+            continue;
+        };
+        let (rate, stderr) = cell.success();
+        let g = group(spec.scene.distance_m);
+        if spec.variant == EncoderVariant::Stereo {
+            let x = spec.scene.baseline_m / spec.scene.distance_m;
+            points.push(Point {
+                x,
+                rate,
+                stderr,
+                group: g,
+            });
+        } else {
+            references.push(Reference { rate, group: g });
+        }
+    }
+    let groups: Vec<(String, plotters::style::RGBColor)> = distances
+        .iter()
+        .enumerate()
+        .map(|(i, d)| {
+            (
+                format!("distance {d:.1} m (RGB-DP dashed)"),
+                PALETTE[1 + i % (PALETTE.len() - 1)],
+            )
+        })
+        .collect();
+    success_scatter(
+        &out.join("success_vs_r"),
+        &Scatter {
+            title: &format!("{task}: StereoPolicy-DP success against baseline / distance"),
+            x_desc: "r = baseline / distance",
+            points: &points,
+            groups: &groups,
+            band: Some((0.09, 0.13, "the paper's best r")),
+            references: &references,
+        },
+    )
+}
+
 fn name(study: &DesignStudy) -> &'static str {
     match study {
         DesignStudy::BaselineDistance { .. } => "baseline-distance",
@@ -212,7 +268,7 @@ fn name(study: &DesignStudy) -> &'static str {
 fn about(study: &DesignStudy) -> &'static str {
     match study {
         DesignStudy::BaselineDistance { .. } => {
-            "Each (baseline, distance) cell records its own dataset with that external rig; RGB-DP trains once per distance (it reads the left image alone). The paper (fig. 6) finds stereo best at r = baseline / distance in about [0.09, 0.13]."
+            "Each (baseline, distance) cell records its own dataset with that external rig; RGB-DP trains once per distance (it reads the left image alone). The paper (fig. 6) finds stereo best at r = baseline / distance in about [0.09, 0.13].\n\n![StereoPolicy-DP's success against r, RGB-DP dashed](success_vs_r.png)"
         }
         DesignStudy::CameraAngles => {
             "Each named view records its own dataset with the external rig there. The paper (fig. 5) finds the largest stereo gain on front views (+18 / +14)."
@@ -246,6 +302,9 @@ pub fn run(kind: DesignStudy, args: &DesignArgs) -> anyhow::Result<()> {
     );
     let results = runner::run_all(&recipe, &specs, &out)?;
     let task = recipe.scene.task.name();
+    if let DesignStudy::BaselineDistance { distances, .. } = &kind {
+        success_against_r(&out, task, &specs, &results, distances)?;
+    }
     report::write(
         &out,
         &recipe,
