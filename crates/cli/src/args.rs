@@ -4,6 +4,7 @@
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use sp_sim::depth_sensor::DepthModel;
+use sp_sim::material::ObjectMaterial;
 use sp_sim::{EnvConfig, RigConfig, TaskKind, ViewAngle};
 
 /// Parses `s` as the serde name of a `T` variant; the error lists the accepted names.
@@ -52,6 +53,11 @@ pub struct SceneArgs {
     #[arg(long, default_value_t = SceneArgs::default().depth_model, value_parser = kebab::<DepthModel>)]
     #[serde(default)]
     pub depth_model: DepthModel,
+    /// What the task's object is made of: `default`, or `glass` / `steel` (transparent or
+    /// polished in the images; no return in sensor depth, as the paper's glass and steel cups).
+    #[arg(long, default_value_t = SceneArgs::default().object_material, value_parser = kebab::<ObjectMaterial>)]
+    #[serde(default)]
+    pub object_material: ObjectMaterial,
 }
 
 impl Default for SceneArgs {
@@ -66,6 +72,7 @@ impl Default for SceneArgs {
             image_size: rig.image_size.to_vec(),
             wrist: false,
             depth_model: DepthModel::Perfect,
+            object_material: ObjectMaterial::Default,
         }
     }
 }
@@ -83,6 +90,7 @@ impl SceneArgs {
             },
             wrist: self.wrist,
             depth_model: self.depth_model,
+            object_material: self.object_material,
             ..EnvConfig::new(self.task)
         }
     }

@@ -9,6 +9,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::depth_sensor::DepthModel;
+use crate::material::ObjectMaterial;
 use crate::pose::{MAX_OPENING, POSE_DIM, Pose, matrix_from_xmat};
 use crate::render::{Cameras, StereoFrame};
 use crate::rig::{RigConfig, StereoPair};
@@ -27,6 +28,9 @@ pub struct EnvConfig {
     /// The depth the observations carry: as rendered, or as a depth sensor reads it.
     #[serde(default)]
     pub depth_model: DepthModel,
+    /// What the manipulated object is made of (glass and steel defeat depth sensors).
+    #[serde(default)]
+    pub object_material: ObjectMaterial,
     /// Control steps per second (actions are held for 1 / control_hz).
     pub control_hz: f64,
 }
@@ -39,6 +43,7 @@ impl EnvConfig {
             wrist: false,
             depth: false,
             depth_model: DepthModel::Perfect,
+            object_material: ObjectMaterial::Default,
             control_hz: 10.0,
         }
     }
@@ -119,7 +124,9 @@ impl Env {
         let xml = scene_xml(&SceneSpec {
             external: rig,
             wrist: config.wrist,
-            assets: layout.assets,
+            assets: config
+                .object_material
+                .restyle(&layout.assets, task.object_material()),
             objects: layout.objects,
             gripper_start: layout.gripper_start,
         });
@@ -211,20 +218,47 @@ impl Env {
     pub fn observe(&mut self) -> Result<Observation, SimError> {
         let mut frames = self.cameras.render(&mut self.data)?;
         if self.config.depth_model != DepthModel::Perfect {
-            for frame in &mut frames {
-                if let Some(depth) = &frame.depth {
-                    let read = self
-                        .config
-                        .depth_model
-                        .apply(depth, frame.left.width, &mut self.sensor_rng);
-                    frame.depth = Some(read);
+            let holes = self.config.object_material.defeats_depth_sensors();
+            for (view, frame) in self.config.views().into_iter().zip(&mut frames) {
+                let Some(depth) = &frame.depth else { continue };
+                let mut read = self
+                    .config
+                    .depth_model
+                    .apply(depth, frame.left.width, &mut self.sensor_rng);
+                if holes {
+                    for pixel in self.object_pixels(view)? {
+                        read[pixel] = 0.0;
+                    }
                 }
+                frame.depth = Some(read);
             }
         }
         Ok(Observation {
             frames,
             state: self.state(),
         })
+    }
+
+    /// The pixels of `view`'s left camera whose ray first hits the manipulated object.
+    fn object_pixels(&mut self, view: &str) -> Result<Vec<usize>, SimError> {
+        let model = self.data.model();
+        let Some(material) = model.name_to_id(MjtObjBase::mjOBJ_MATERIAL, self.task.object_material()) else {
+            return Ok(Vec::new());
+        };
+        let matids: Vec<i32> = model.geom_matid().to_vec();
+        let left = crate::point_cloud::camera_pose(&self.data, &format!("{view}_left"))?;
+        let pair = StereoPair {
+            left,
+            right: left,
+            ..self.rig
+        };
+        let (_, geoms) = crate::render::ray_depth_and_segmentation(&mut self.data, &pair);
+        Ok(geoms
+            .iter()
+            .enumerate()
+            .filter(|(_, g)| **g >= 0 && matids[**g as usize] == material as i32)
+            .map(|(i, _)| i)
+            .collect())
     }
 
     /// The scripted expert's next action.

@@ -8,6 +8,7 @@
 //! - [`tasks`]: what to do, how an expert does it, when it succeeded.
 //! - [`env`]: reset from a seed, step with an action, observe.
 //! - [`depth_sensor`]: depth as a depth camera reads it (range, noise, edge dropouts).
+//! - [`material`]: glass and steel variants of a task's object (holes in sensor depth).
 //! - [`point_cloud`]: camera poses from the simulation, as the calibration point clouds use.
 //! - [`record`]: expert episodes and the dataset spec (LeRobot keys, calibration).
 
@@ -17,6 +18,7 @@ use mujoco_rs::prelude::{MjData, MjModel};
 
 pub mod depth_sensor;
 pub mod env;
+pub mod material;
 pub mod point_cloud;
 pub mod pose;
 pub mod record;

@@ -161,3 +161,56 @@ fn sensor_depth_is_the_rendered_depth_with_the_sensor_errors() {
         relative.sqrt()
     );
 }
+
+#[test]
+fn glass_and_steel_objects_have_no_sensor_depth() {
+    use sp_sim::depth_sensor::DepthModel;
+    use sp_sim::material::ObjectMaterial;
+    let _one = ONE_RENDERER.lock().unwrap_or_else(|p| p.into_inner());
+    let observe = |object_material, depth_model| {
+        let mut config = EnvConfig::new(TaskKind::PickPlace);
+        config.depth = true;
+        config.depth_model = depth_model;
+        config.object_material = object_material;
+        let mut env = Env::new(&config, 4).unwrap();
+        if !sp_sim::test_support::renders_or_skip(&env) {
+            return None;
+        }
+        let obs = env.observe().unwrap();
+        let rig = *env.rig();
+        let (_, geoms) = ray_depth_and_segmentation(env.data_mut(), &rig);
+        let block = env
+            .data_mut()
+            .model()
+            .name_to_id(MjtObjBase::mjOBJ_GEOM, "block")
+            .unwrap() as i32;
+        let pixels: Vec<usize> = (0..geoms.len()).filter(|&i| geoms[i] == block).collect();
+        Some((obs, pixels))
+    };
+    let Some((plain, pixels)) = observe(ObjectMaterial::Default, DepthModel::Sensor) else {
+        return;
+    };
+    assert!(pixels.len() > 5, "the block covers {} pixels", pixels.len());
+    let plain_depth = plain.frames[0].depth.clone().unwrap();
+    let returned = pixels.iter().filter(|&&i| plain_depth[i] > 0.0).count();
+    assert!(returned * 2 > pixels.len(), "a plain block mostly returns depth");
+    for material in [ObjectMaterial::Glass, ObjectMaterial::Steel] {
+        let (sensed, _) = observe(material, DepthModel::Sensor).unwrap();
+        let depth = sensed.frames[0].depth.as_ref().unwrap();
+        assert!(
+            pixels.iter().all(|&i| depth[i] == 0.0),
+            "{material}: the block returned depth"
+        );
+        assert_ne!(
+            sensed.frames[0].left.rgb, plain.frames[0].left.rgb,
+            "{material} looks the same"
+        );
+        // Perfect depth is the renderer's, whatever the material.
+        let (perfect, _) = observe(material, DepthModel::Perfect).unwrap();
+        let depth = perfect.frames[0].depth.as_ref().unwrap();
+        assert!(
+            pixels.iter().any(|&i| depth[i] > 0.0 && depth[i] < 2.0),
+            "{material}: perfect depth"
+        );
+    }
+}

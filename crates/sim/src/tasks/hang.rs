@@ -97,6 +97,10 @@ fn ring_geoms(radius: f64) -> String {
 }
 
 impl Task for Hang {
+    fn object_material(&self) -> &'static str {
+        "ring"
+    }
+
     fn instruction(&self) -> &'static str {
         "hang the ring on the peg"
     }

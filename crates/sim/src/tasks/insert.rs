@@ -76,6 +76,10 @@ impl Insert {
 }
 
 impl Task for Insert {
+    fn object_material(&self) -> &'static str {
+        "tile"
+    }
+
     fn instruction(&self) -> &'static str {
         "insert the tile into the slot"
     }

@@ -82,6 +82,9 @@ pub struct Layout {
 pub trait Task: Send {
     /// The language instruction stored with each episode.
     fn instruction(&self) -> &'static str;
+    /// The MJCF material of the object the task manipulates (what `--object-material`
+    /// replaces).
+    fn object_material(&self) -> &'static str;
     /// Control steps before an episode counts as failed.
     fn max_steps(&self) -> usize;
     /// A new random layout (objects, sizes, start pose) seen through `rig`.

@@ -47,6 +47,10 @@ impl Default for PickPlace {
 }
 
 impl Task for PickPlace {
+    fn object_material(&self) -> &'static str {
+        "block"
+    }
+
     fn instruction(&self) -> &'static str {
         "put the block into the bin"
     }

@@ -57,6 +57,10 @@ impl PickPlaceDepth {
 }
 
 impl Task for PickPlaceDepth {
+    fn object_material(&self) -> &'static str {
+        "block"
+    }
+
     fn instruction(&self) -> &'static str {
         "put the block into the bin"
     }

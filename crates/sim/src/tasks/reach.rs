@@ -50,6 +50,10 @@ impl Reach {
 }
 
 impl Task for Reach {
+    fn object_material(&self) -> &'static str {
+        "ball"
+    }
+
     fn instruction(&self) -> &'static str {
         "touch the red ball with the fingertips"
     }
