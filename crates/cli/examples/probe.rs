@@ -45,7 +45,7 @@ fn bodies(task: TaskKind) -> &'static [&'static str] {
         TaskKind::Reach => &["target"],
         TaskKind::PickPlace | TaskKind::PickPlaceDepth => &["block", "bin"],
         TaskKind::Insert => &["tile", "slot"],
-        TaskKind::Hang => &["ring", "peg"],
+        TaskKind::Hang | TaskKind::HangDepth => &["ring", "peg"],
     }
 }
 
@@ -87,6 +87,7 @@ fn main() {
         Some("pick-place-depth") => TaskKind::PickPlaceDepth,
         Some("insert") => TaskKind::Insert,
         Some("hang") => TaskKind::Hang,
+        Some("hang-depth") => TaskKind::HangDepth,
         _ => TaskKind::Reach,
     };
     let variant_name = args.get(2).map_or("stereo", String::as_str);

@@ -144,6 +144,12 @@ fn the_pick_place_depth_expert_takes_the_block_off_its_unseen_support() {
 }
 
 #[test]
+fn the_hang_depth_expert_hangs_the_ring_on_the_unseen_peg_support() {
+    let _one = one_at_a_time();
+    expert_succeeds_on_95_percent_of_50_seeds(TaskKind::HangDepth);
+}
+
+#[test]
 fn the_insert_expert_puts_the_tile_into_the_slot() {
     let _one = one_at_a_time();
     expert_succeeds_on_95_percent_of_50_seeds(TaskKind::Insert);
@@ -244,6 +250,7 @@ fn the_same_seed_gives_the_same_states_and_images() {
         TaskKind::PickPlaceDepth,
         TaskKind::Insert,
         TaskKind::Hang,
+        TaskKind::HangDepth,
     ] {
         let Some(first) = episode_hash(task, 7, 12) else {
             return;
@@ -305,4 +312,44 @@ fn the_pick_place_depth_block_looks_the_same_at_every_depth_in_the_left_image() 
     );
     assert!(max_size - min_size < 1e-6, "apparent size varies with depth");
     assert!(max_z - min_z > 0.1, "depths span {min_z}..{max_z}");
+}
+
+#[test]
+fn the_hang_depth_peg_looks_the_same_at_every_depth_in_the_left_image() {
+    let _one = one_at_a_time();
+    use rand::SeedableRng;
+    use sp_sim::tasks::{Hang, Task};
+    let rig = sp_sim::StereoPair::external(&config().rig);
+    let k = rig.intrinsics;
+    let mut task = Hang::depth_ambiguous();
+    let (mut us, mut vs, mut sizes, mut depths, mut bases) = (vec![], vec![], vec![], vec![], vec![]);
+    for seed in 0..8000 {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        task.sample(&mut rng, &rig).unwrap();
+        let (base, radius, height) = task.peg();
+        let top = [base[0], base[1], base[2] + height];
+        let [u, v, z] = rig.left.project(&k, top);
+        us.push(u);
+        vs.push(v);
+        sizes.push(k.fx * radius / z);
+        depths.push(z);
+        bases.push(base[2]);
+    }
+    let (cu, cv) = (correlation(&us, &depths), correlation(&vs, &depths));
+    let spread = |x: &[f64]| {
+        x.iter()
+            .fold((f64::MAX, f64::MIN), |(a, b), &s| (a.min(s), b.max(s)))
+    };
+    let ((min_size, max_size), (min_z, max_z), (low, high)) =
+        (spread(&sizes), spread(&depths), spread(&bases));
+    eprintln!(
+        "8000 seeds: corr(u, depth) {cu:+.3}, corr(v, depth) {cv:+.3}; apparent peg radius {min_size:.3}..{max_size:.3} px; \
+         depth of the top {min_z:.3}..{max_z:.3} m; base height {low:.3}..{high:.3} m"
+    );
+    assert!(
+        cu.abs() < 0.07 && cv.abs() < 0.07,
+        "the image position predicts depth: {cu} {cv}"
+    );
+    assert!(max_size - min_size < 1e-6, "apparent size varies with depth");
+    assert!(max_z - min_z > 0.06, "depths span {min_z}..{max_z}");
 }

@@ -13,6 +13,11 @@
 //! the ring sits in the grasp; down until the ring is 3 cm below the peg's top; open. Success:
 //! the peg passes through the ring, the ring has dropped to the lower half of the peg, and the
 //! gripper has let go.
+//!
+//! `hang-depth` ([`Hang::depth_ambiguous`]) makes the peg depth-ambiguous the way `reach` is:
+//! its top on the left camera's ray through a random pixel at a random z-depth, its size
+//! proportional to that depth, standing on a support the cameras do not see (alpha 0), so that
+//! in one image it looks the same wherever it is along the ray. The ring lies on the table.
 
 use std::f64::consts::PI;
 
@@ -60,6 +65,9 @@ pub struct Hang {
     peg: Vec3,
     peg_radius: f64,
     peg_height: f64,
+    /// Half-width of the peg top's z-depth interval on its camera ray (metres); None: the peg
+    /// stands on the table.
+    pub peg_depth_range: Option<f64>,
     /// Ring centre minus gripper position, measured while lifting.
     offset: Vec3,
     phase: PickPhase,
@@ -73,11 +81,76 @@ impl Default for Hang {
             peg: [0.0; 3],
             peg_radius: 0.008,
             peg_height: 0.1,
+            peg_depth_range: None,
             offset: [0.0; 3],
             phase: PickPhase::Above,
         }
     }
 }
+
+impl Hang {
+    /// `hang-depth`: the peg on an unseen support, on the camera ray at a random depth within
+    /// +-3.5 cm (the ring's hole leaves 2-3.5 cm around the peg; along the frontview ray the
+    /// base falls 6 cm per 10 cm of depth, and must stay between 1.5 and 7.5 cm high).
+    pub fn depth_ambiguous() -> Self {
+        Self {
+            peg_depth_range: Some(0.035),
+            ..Self::default()
+        }
+    }
+
+    /// The peg's base (centre of its bottom), radius and height, as the last `sample` placed it.
+    pub fn peg(&self) -> (Vec3, f64, f64) {
+        (self.peg, self.peg_radius, self.peg_height)
+    }
+
+    /// The peg of `hang-depth`: its top on the ray through a random pixel at a random depth, its
+    /// radius and height proportional to that depth. None when the pixel's ray segment leaves
+    /// the peg region at either end, or passes nearer than `clearance` to the ring at any depth
+    /// (then the depth drawn is independent of the pixel, as in `reach`).
+    fn peg_on_ray(
+        &self,
+        rng: &mut ChaCha8Rng,
+        rig: &StereoPair,
+        range: f64,
+        ring: Vec3,
+        clearance: f64,
+    ) -> Option<(Vec3, f64, f64)> {
+        let k = rig.intrinsics;
+        let rig_distance = norm(sub(crate::rig::WORKSPACE_CENTRE, rig.left.position));
+        let u = rng.random_range(0.5..0.95) * k.width as f64;
+        let v = rng.random_range(0.1..0.7) * k.height as f64;
+        let ray = rig.left.ray(&k, u, v);
+        let top = |depth: f64| crate::vec3::add(rig.left.position, crate::vec3::scale(ray, depth));
+        // The base 1.5 .. 7.5 cm above the table, so that the carried ring clears the top.
+        let placeable = |depth: f64| {
+            let [x, y, z] = top(depth);
+            let base = z - PEG_HEIGHT_PER_METRE * depth;
+            x.abs() < 0.2 && (0.06..0.24).contains(&y) && (0.015..0.075).contains(&base)
+        };
+        let (near, far) = (rig_distance - range, rig_distance + range);
+        // The segment's closest approach to the ring, in the table plane.
+        let (a, b) = (top(near), top(far));
+        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+        let t = (((ring[0] - a[0]) * dx + (ring[1] - a[1]) * dy) / (dx * dx + dy * dy).max(1e-12))
+            .clamp(0.0, 1.0);
+        let closest = norm([a[0] + t * dx - ring[0], a[1] + t * dy - ring[1], 0.0]);
+        if !(placeable(near) && placeable(far)) || closest < clearance {
+            return None;
+        }
+        let depth = rng.random_range(near..far);
+        let height = PEG_HEIGHT_PER_METRE * depth;
+        let [x, y, z] = top(depth);
+        Some(([x, y, z - height], PEG_RADIUS_PER_METRE * depth, height))
+    }
+}
+
+/// The least distance between the ring's and the peg's centres on the table plane (metres).
+const RING_PEG_CLEARANCE: f64 = 0.17;
+
+/// The peg's height and radius per metre of distance from the camera.
+const PEG_HEIGHT_PER_METRE: f64 = 0.11;
+const PEG_RADIUS_PER_METRE: f64 = 0.008;
 
 /// MJCF of a flat ring of `SEGMENTS` capsules whose chords join around a circle of `radius`.
 fn ring_geoms(radius: f64) -> String {
@@ -114,21 +187,44 @@ impl Task for Hang {
         let camera = rig.left.position;
         for _ in 0..1000 {
             let ring = [rng.random_range(-0.12..0.12), rng.random_range(-0.2..-0.06), 0.0];
-            let peg = [rng.random_range(-0.12..0.12), rng.random_range(0.06..0.2), 0.0];
-            if norm(sub(ring, peg)) < 0.17 {
+            let (peg, peg_radius, peg_height) = match self.peg_depth_range {
+                None => {
+                    let peg = [rng.random_range(-0.12..0.12), rng.random_range(0.06..0.2), 0.0];
+                    let peg_distance = norm(sub(peg, camera));
+                    (
+                        peg,
+                        (PEG_RADIUS_PER_METRE * peg_distance).clamp(0.0045, 0.007),
+                        (PEG_HEIGHT_PER_METRE * peg_distance).clamp(0.07, 0.12),
+                    )
+                }
+                Some(range) => match self.peg_on_ray(rng, rig, range, ring, RING_PEG_CLEARANCE) {
+                    Some(peg) => peg,
+                    None => continue,
+                },
+            };
+            if norm(sub(ring, [peg[0], peg[1], 0.0])) < RING_PEG_CLEARANCE {
                 continue;
             }
             self.radius = (self.angular_size * norm(sub(ring, camera))).clamp(0.033, 0.045);
-            let peg_distance = norm(sub(peg, camera));
             self.peg = peg;
-            self.peg_radius = (0.008 * peg_distance).clamp(0.0045, 0.007);
-            self.peg_height = (0.11 * peg_distance).clamp(0.07, 0.12);
+            self.peg_radius = peg_radius;
+            self.peg_height = peg_height;
             let (rx, ry) = (ring[0], ring[1]);
-            let (px, py) = (peg[0], peg[1]);
+            let [px, py, pz] = peg;
             let (pr, ph) = (self.peg_radius, self.peg_height / 2.0);
+            // hang-depth's support under the peg's base: drawn nowhere (alpha 0).
+            let support = if pz > 0.0 {
+                format!(
+                    r#"<geom name="support" type="box" pos="{px} {py} {h}" size="{s} {s} {h}" rgba="0 0 0 0"/>"#,
+                    h = pz / 2.0,
+                    s = 2.0 * pr,
+                )
+            } else {
+                String::new()
+            };
             let objects = format!(
-                r#"<body name="ring" pos="{rx} {ry} {TUBE}"><freejoint/>{}</body>
-  <body name="peg" pos="{px} {py} 0">
+                r#"{support}<body name="ring" pos="{rx} {ry} {TUBE}"><freejoint/>{}</body>
+  <body name="peg" pos="{px} {py} {pz}">
     <geom name="peg_base" type="cylinder" pos="0 0 0.002" size="{base} 0.002" material="peg"/>
     <geom name="peg" type="cylinder" pos="0 0 {ph}" size="{pr} {ph}" material="peg"/>
   </body>"#,
@@ -168,7 +264,7 @@ impl Task for Hang {
             above: [rim[0], rim[1], 0.08],
             grasp: [rim[0], rim[1], grasp_z],
             over_goal: over_peg(CARRY_Z),
-            release: over_peg(self.peg_height - RELEASE_BELOW_TOP - self.offset[2]),
+            release: over_peg(self.peg[2] + self.peg_height - RELEASE_BELOW_TOP - self.offset[2]),
         };
         SCRIPT.step(&mut self.phase, &targets, last)
     }
@@ -179,7 +275,7 @@ impl Task for Hang {
         // The peg's axis inside the ring's hole; the tube cannot pass through the peg, so this
         // holds only with the peg through the ring.
         let around = off_axis < self.radius - TUBE;
-        let dropped = ring[2] < self.peg_height / 2.0;
+        let dropped = ring[2] < self.peg[2] + self.peg_height / 2.0;
         let released = super::gripper_opening(data) > 2.0 * TUBE + 0.008;
         around && dropped && released
     }

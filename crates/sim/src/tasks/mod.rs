@@ -41,6 +41,9 @@ pub enum TaskKind {
     /// Pick a ring off the table by its rim and hang it on a peg (both sized with their
     /// distance); the peg must be located to about 2 cm.
     Hang,
+    /// `hang` with the peg on an invisible support, its top on the left camera's ray at a
+    /// random depth and sized with it (depth-ambiguous in one image, as `reach`).
+    HangDepth,
 }
 
 impl TaskKind {
@@ -51,6 +54,7 @@ impl TaskKind {
             Self::PickPlaceDepth => Box::new(PickPlaceDepth::default()),
             Self::Insert => Box::new(Insert::default()),
             Self::Hang => Box::new(Hang::default()),
+            Self::HangDepth => Box::new(Hang::depth_ambiguous()),
         }
     }
 
@@ -61,6 +65,7 @@ impl TaskKind {
             Self::PickPlaceDepth => "pick-place-depth",
             Self::Insert => "insert",
             Self::Hang => "hang",
+            Self::HangDepth => "hang-depth",
         }
     }
 }
