@@ -134,6 +134,9 @@ impl StudyFlags {
         if self.scene.depth_model != sp_sim::depth_sensor::DepthModel::Perfect {
             s.push_str(&format!(" --depth-model {}", self.scene.depth_model));
         }
+        if self.scene.object_material != sp_sim::material::ObjectMaterial::Default {
+            s.push_str(&format!(" --object-material {}", self.scene.object_material));
+        }
         s
     }
 }

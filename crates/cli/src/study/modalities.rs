@@ -5,6 +5,7 @@
 use std::path::PathBuf;
 
 use sp_policy::encoder::EncoderVariant;
+use sp_sim::depth_sensor::DepthModel;
 
 use super::runner::{self, RunSpec};
 use super::{StudyFlags, report};
@@ -35,6 +36,10 @@ pub struct ModalitiesArgs {
     /// Methods to compare, by encoder variant [default: all seven].
     #[arg(long, value_delimiter = ',', value_parser = crate::args::kebab::<EncoderVariant>)]
     pub methods: Vec<EncoderVariant>,
+    /// Depth models the depth-reading methods run under, each on its own dataset (the image
+    /// methods, whose inputs no depth model changes, run once) [default: --depth-model's].
+    #[arg(long, value_delimiter = ',', value_parser = crate::args::kebab::<DepthModel>)]
+    pub depth_models: Vec<DepthModel>,
     #[arg(long, default_value = "out/study-modalities")]
     pub out: PathBuf,
 }
@@ -59,11 +64,36 @@ pub fn run(args: ModalitiesArgs) -> anyhow::Result<()> {
         recipe.eval_episodes,
         recipe.eval_seed
     );
-    let specs: Vec<RunSpec> = methods
-        .iter()
-        .flat_map(|&variant| (0..seeds as u64).map(move |seed| (variant, seed)))
-        .map(|(variant, seed)| RunSpec::method(&recipe, label(variant), variant, seed))
-        .collect();
+    let base = recipe.scene.depth_model;
+    let models = if args.depth_models.is_empty() {
+        vec![base]
+    } else {
+        args.depth_models.clone()
+    };
+    let mut specs = Vec::new();
+    for &variant in &methods {
+        // A depth method once per depth model; the study's own scene keeps the plain folders.
+        let under: Vec<Option<DepthModel>> = if variant.reads_depth() && models.len() > 1 {
+            models.iter().map(|&m| Some(m)).collect()
+        } else {
+            vec![None]
+        };
+        for model in under {
+            for seed in 0..seeds as u64 {
+                let mut spec = RunSpec::method(&recipe, label(variant), variant, seed);
+                if let Some(model) = model {
+                    spec.scene.depth_model = model;
+                    let condition = format!("{model} depth");
+                    spec = if model == base {
+                        RunSpec { condition, ..spec }
+                    } else {
+                        spec.under(&condition, &format!("{model}-depth"))
+                    };
+                }
+                specs.push(spec);
+            }
+        }
+    }
     let results = runner::run_all(&recipe, &specs, out)?;
     let task = recipe.scene.task.name();
     let methods: Vec<String> = methods.iter().map(crate::args::kebab_name).collect();
@@ -74,9 +104,15 @@ pub fn run(args: ModalitiesArgs) -> anyhow::Result<()> {
         &report::ReportText {
             title: &format!("Modalities study: {task}"),
             command: &format!(
-                "stereopolicy study modalities --task {task} --budget {} --methods {}{}",
+                "stereopolicy study modalities --task {task} --budget {} --methods {}{}{}",
                 crate::args::kebab_name(&args.study.budget),
                 methods.join(","),
+                if args.depth_models.is_empty() {
+                    String::new()
+                } else {
+                    let models: Vec<String> = args.depth_models.iter().map(|m| m.to_string()).collect();
+                    format!(" --depth-models {}", models.join(","))
+                },
                 args.study.overrides()
             ),
             about: &format!(

@@ -178,7 +178,7 @@ fn dataset_dir(recipe: &StudyRecipe, spec: &RunSpec, out: &Path) -> PathBuf {
         return out.join("data");
     }
     let s = &spec.scene;
-    out.join("datasets").join(format!(
+    let mut name = format!(
         "{}-{}-b{:.3}-d{:.2}{}-{}x{}-{}demos",
         s.task.name(),
         s.angle.name(),
@@ -188,7 +188,15 @@ fn dataset_dir(recipe: &StudyRecipe, spec: &RunSpec, out: &Path) -> PathBuf {
         s.image_size[0],
         s.image_size[1],
         spec.demos
-    ))
+    );
+    // Depth and materials change what is recorded too.
+    if s.depth_model != sp_sim::depth_sensor::DepthModel::Perfect {
+        name.push_str(&format!("-{}-depth", s.depth_model));
+    }
+    if s.object_material != sp_sim::material::ObjectMaterial::Default {
+        name.push_str(&format!("-{}", s.object_material));
+    }
+    out.join("datasets").join(name)
 }
 
 /// The dataset of `spec` (its scene and demonstrations): recorded unless a complete one is
@@ -229,7 +237,10 @@ pub fn run_all(recipe: &StudyRecipe, specs: &[RunSpec], out: &Path) -> anyhow::R
     let mut open: Option<(PathBuf, LeRobotDataset)> = None;
     let mut results = Vec::new();
     for spec in specs {
-        if let Some(result) = finished(spec, out)? {
+        if let Some(mut result) = finished(spec, out)? {
+            // A run finished under an older layout of the study keeps its numbers, and is
+            // reported under this study's condition.
+            result.condition = spec.condition.clone();
             println!(
                 "study: {} {} seed {} done before, skipped",
                 spec.label, spec.condition, spec.seed
