@@ -48,15 +48,15 @@ impl Default for PickPlace {
 
 impl Task for PickPlace {
     fn object_material(&self) -> &'static str {
-        "block"
+        BLOCK_MATERIAL
     }
 
     fn instruction(&self) -> &'static str {
-        "put the block into the bin"
+        INSTRUCTION
     }
 
     fn max_steps(&self) -> usize {
-        90
+        MAX_STEPS
     }
 
     fn sample(&mut self, rng: &mut ChaCha8Rng, rig: &StereoPair) -> Result<Layout, SimError> {
@@ -91,6 +91,11 @@ impl Task for PickPlace {
         in_bin(data, self.bin, self.half)
     }
 }
+
+/// What the pick-place tasks share: the block's material, the instruction, the step limit.
+pub(super) const BLOCK_MATERIAL: &str = "block";
+pub(super) const INSTRUCTION: &str = "put the block into the bin";
+pub(super) const MAX_STEPS: usize = 90;
 
 /// The block's and the bin's textures.
 pub(super) const ASSETS: &str = r#"<texture name="block" type="cube" builtin="checker" rgb1="0.9 0.8 0.1" rgb2="0.2 0.5 0.9" width="32" height="32"/>

@@ -8,7 +8,9 @@
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::pick_place::{ASSETS, SCRIPT, bin_xml, block_xml, in_bin, to_bin};
+use super::pick_place::{
+    ASSETS, BLOCK_MATERIAL, INSTRUCTION, MAX_STEPS, SCRIPT, bin_xml, block_xml, in_bin, to_bin,
+};
 use super::pick_script::{CARRY_Z, PickPhase};
 use super::{Layout, Task, body_position, pick_start};
 use crate::pose::{IDENTITY, Pose};
@@ -58,15 +60,15 @@ impl PickPlaceDepth {
 
 impl Task for PickPlaceDepth {
     fn object_material(&self) -> &'static str {
-        "block"
+        BLOCK_MATERIAL
     }
 
     fn instruction(&self) -> &'static str {
-        "put the block into the bin"
+        INSTRUCTION
     }
 
     fn max_steps(&self) -> usize {
-        90
+        MAX_STEPS
     }
 
     fn sample(&mut self, rng: &mut ChaCha8Rng, rig: &StereoPair) -> Result<Layout, SimError> {
