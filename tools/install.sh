@@ -13,7 +13,7 @@ PREFIX="${1:-$HOME/.local}"
 mkdir -p "$PREFIX"
 PREFIX="$(cd "$PREFIX" && pwd)"
 
-"$ROOT/tools/setup_mujoco.sh"
+"$ROOT/tools/setup.sh"
 if ! command -v patchelf >/dev/null; then
     if [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null; then
         echo "install: installing patchelf"

@@ -1,29 +1,13 @@
 #!/usr/bin/env bash
 # Installs the MuJoCo 3.17.0 C library that mujoco-rs =7.0.0 links against, from the PyPI wheel
 # `mujoco==3.17.0` (never from GitHub), into .mujoco/lib of this checkout. Idempotent: does
-# nothing when the library is already there. Also installs the Debian packages for offscreen
-# EGL rendering (Mesa on the CPU) when run as root and they are missing.
+# nothing when the library is already there. tools/setup.sh runs it after the Debian packages.
 set -euo pipefail
 
 VERSION=3.17.0
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 LIB_DIR="$ROOT/.mujoco/lib"
 SO="libmujoco.so.$VERSION"
-
-install_debian_packages() {
-    local missing=()
-    for pkg in libegl1 libegl-mesa0 libgl1-mesa-dri; do
-        dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
-    done
-    if [ ${#missing[@]} -eq 0 ]; then return; fi
-    if [ "$(id -u)" -ne 0 ] || ! command -v apt-get >/dev/null; then
-        echo "setup_mujoco: missing ${missing[*]} (needed for rendering); install them with apt-get" >&2
-        return
-    fi
-    echo "setup_mujoco: installing ${missing[*]}"
-    DEBIAN_FRONTEND=noninteractive apt-get update -qq
-    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
-}
 
 install_library() {
     if [ -f "$LIB_DIR/$SO" ] && [ -L "$LIB_DIR/libmujoco.so" ]; then return; fi
@@ -56,5 +40,4 @@ PY
     echo "setup_mujoco: $LIB_DIR/$SO"
 }
 
-install_debian_packages
 install_library

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 
 use anyhow::Context;
-use sp_data::{Episode, LeRobotWriter};
+use sp_data::{Episode, ImageStorage, LeRobotWriter};
 use sp_sim::EnvConfig;
 use sp_sim::record::{dataset_spec, expert_episode};
 
@@ -32,6 +32,10 @@ pub struct CollectArgs {
     /// 16-bit PNG millimetres), for depth and point-cloud baselines.
     #[arg(long)]
     pub depth: bool,
+    /// Store the camera images as video, as LeRobot does by default (AV1 through libsvtav1,
+    /// yuv420p, GOP 2, CRF 30: lossy, about a tenth of the PNG size); depth stays 16-bit PNG.
+    #[arg(long)]
+    pub video: bool,
 }
 
 /// What a collection produced.
@@ -45,16 +49,22 @@ pub struct Collected {
     pub seconds: f64,
 }
 
-/// Records `episodes` successful expert episodes from seeds `first_seed..`, in seed order.
+/// Records `episodes` successful expert episodes from seeds `first_seed..`, in seed order, with
+/// the camera images stored as `storage`.
 pub fn collect(
     config: &EnvConfig,
     episodes: usize,
     first_seed: u64,
     workers: usize,
+    storage: ImageStorage,
     out: &Path,
 ) -> anyhow::Result<Collected> {
     let started = std::time::Instant::now();
-    let mut writer = LeRobotWriter::create(out, dataset_spec(config))?;
+    let mut spec = dataset_spec(config);
+    for camera in &mut spec.cameras {
+        camera.storage = storage;
+    }
+    let mut writer = LeRobotWriter::create(out, spec)?;
     let bar = crate::progress::progress_bar(episodes as u64, "collect");
     let workers = workers.max(1);
     // Seeds are dealt round-robin; results come back in any order and are written in seed order.
@@ -129,7 +139,19 @@ pub fn run(args: CollectArgs) -> anyhow::Result<()> {
         depth: args.depth,
         ..args.scene.env_config()
     };
-    let c = collect(&config, args.episodes, args.seed, args.workers, &args.out)?;
+    let storage = if args.video {
+        ImageStorage::Video
+    } else {
+        ImageStorage::Png
+    };
+    let c = collect(
+        &config,
+        args.episodes,
+        args.seed,
+        args.workers,
+        storage,
+        &args.out,
+    )?;
     println!(
         "{}: {} episodes, {} frames of task {} ({} seeds tried: expert success {:.0}%), {:.1} s ({:.0} frames/s)",
         c.path.display(),

@@ -158,7 +158,14 @@ pub fn run(args: DemoArgs, given: &Given) -> anyhow::Result<()> {
 
     let env_config = recipe.scene.env_config();
     let data_dir = out.join("data");
-    let collected = crate::collect::collect(&env_config, recipe.episodes, 0, 2, &data_dir)?;
+    let collected = crate::collect::collect(
+        &env_config,
+        recipe.episodes,
+        0,
+        2,
+        sp_data::ImageStorage::Png,
+        &data_dir,
+    )?;
     println!(
         "collected {} episodes ({} frames) in {:.0} s",
         collected.episodes, collected.frames, collected.seconds

@@ -44,6 +44,12 @@ enum What {
         #[arg(long, default_value_t = 1)]
         views: usize,
     },
+    /// A dataset's format, episodes, frames, fps, features, camera pairs with their calibration,
+    /// and statistics, from its metadata alone (no frames are decoded).
+    Dataset {
+        /// The dataset folder (LeRobot v3).
+        path: std::path::PathBuf,
+    },
     /// Betas, cumulative alphas and inference timesteps of a scheduler.
     Scheduler {
         #[arg(long, default_value = "ddpm", value_parser = kebab::<SchedulerKind>)]
@@ -102,6 +108,7 @@ pub fn run(args: InspectArgs) -> anyhow::Result<()> {
                 "feature_dim_per_step": config.feature_dim(),
             })
         }
+        What::Dataset { path } => crate::inspect_dataset::describe(&path)?,
         What::Scheduler {
             kind,
             inference_steps,
@@ -121,6 +128,10 @@ pub fn run(args: InspectArgs) -> anyhow::Result<()> {
             })
         }
     };
-    println!("{}", serde_json::to_string_pretty(&value)?);
-    Ok(())
+    // A reader that stops early (`| head`) is not an error.
+    use std::io::Write;
+    match writeln!(std::io::stdout(), "{}", serde_json::to_string_pretty(&value)?) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        other => Ok(other?),
+    }
 }

@@ -7,6 +7,7 @@ mod demo;
 mod eval;
 mod figure;
 mod inspect;
+mod inspect_dataset;
 mod jsonl;
 mod periodic_eval;
 mod plot;

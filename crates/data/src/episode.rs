@@ -34,6 +34,17 @@ impl StereoCalibration {
     }
 }
 
+/// How a camera stream's frames are stored in a LeRobot dataset.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ImageStorage {
+    /// PNG bytes in the data files' parquet cells (feature dtype `image`; lossless).
+    #[default]
+    Png,
+    /// An mp4 file series per camera (feature dtype `video`; AV1 when we write it).
+    Video,
+}
+
 /// One camera stream of a dataset.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CameraSpec {
@@ -42,6 +53,8 @@ pub struct CameraSpec {
     /// (H, W).
     pub size: [usize; 2],
     pub calibration: Option<StereoCalibration>,
+    /// Depth streams are always PNG (16-bit millimetres, lossless).
+    pub storage: ImageStorage,
 }
 
 /// What every frame of a dataset carries.

@@ -7,6 +7,7 @@
 //! - [`fingerprint`]: SHA-256 of a dataset folder, recorded in recipes.
 //! - [`stats`]: per-feature statistics (stats.json) and the normaliser ranges.
 //! - [`point_cloud`]: depth and calibration to fused, cropped, farthest-point sampled clouds.
+//! - `video` (feature `video`): mp4 camera streams decoded and encoded as LeRobot does.
 //! - [`sampler`]: (T, To)-windows over episodes with edge padding, split by episode.
 
 pub mod depth;
@@ -18,9 +19,11 @@ pub mod lerobot;
 pub mod point_cloud;
 pub mod sampler;
 pub mod stats;
+#[cfg(feature = "video")]
+pub mod video;
 
 pub use depth::DepthImage;
-pub use episode::{CameraSpec, DatasetSpec, Episode, Frame, StereoCalibration};
+pub use episode::{CameraSpec, DatasetSpec, Episode, Frame, ImageStorage, StereoCalibration};
 pub use error::DataError;
 pub use fingerprint::fingerprint;
 pub use image::Image;

@@ -5,9 +5,7 @@ use std::path::Path;
 
 use arrow_array::cast::AsArray;
 use arrow_array::types::{Float32Type, Int64Type};
-use arrow_array::{Array, ArrayRef, FixedSizeListArray, Float32Array, Int64Array, RecordBatch};
-use parquet::arrow::ArrowWriter;
-use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use arrow_array::{ArrayRef, FixedSizeListArray, Float32Array, Int64Array};
 
 use sp_data::lerobot::Side;
 use sp_data::lerobot::keys::image_key;
@@ -16,6 +14,10 @@ use sp_data::{
     StereoCalibration,
 };
 
+mod common;
+use common::{ColumnEdit, rewrite_parquet, tmp};
+
+const DATA_FILE: &str = "data/chunk-000/file-000.parquet";
 const DEPTH_KEY: &str = "observation.depth.front_left";
 
 fn spec() -> DatasetSpec {
@@ -48,17 +50,20 @@ fn spec() -> DatasetSpec {
                 key: l.clone(),
                 size: [24, 32],
                 calibration: Some(calibration(Side::Left, &r)),
+                storage: Default::default(),
             },
             CameraSpec {
                 key: r.clone(),
                 size: [24, 32],
                 calibration: Some(calibration(Side::Right, &l)),
+                storage: Default::default(),
             },
         ],
         depth_cameras: vec![CameraSpec {
             key: DEPTH_KEY.into(),
             size: [24, 32],
             calibration: Some(calibration(Side::Left, &r)),
+            storage: Default::default(),
         }],
         state_names: vec!["a".into(), "b".into(), "c".into()],
         action_names: vec!["x".into(), "y".into()],
@@ -102,30 +107,6 @@ fn write(dir: &Path, episodes: &[Episode]) -> std::path::PathBuf {
         w.add_episode(e).unwrap();
     }
     w.finish().unwrap()
-}
-
-/// A fresh folder under the system temp dir, removed with its contents when the test ends
-/// (passing or failing).
-struct Scratch(std::path::PathBuf);
-
-impl std::ops::Deref for Scratch {
-    type Target = Path;
-    fn deref(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-fn tmp(name: &str) -> Scratch {
-    let dir = std::env::temp_dir().join(format!("sp-data-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    Scratch(dir)
 }
 
 #[test]
@@ -257,47 +238,6 @@ fn a_corrupt_data_file_or_info_names_the_file() {
     );
 }
 
-/// Rewrites the dataset's data file with arrow (not our writer): `edit` gets each column by
-/// name and returns its replacement (or the column itself).
-fn rewrite_data(root: &Path, edit: &ColumnEdit) {
-    let path = root.join("data/chunk-000/file-000.parquet");
-    let file = std::fs::File::open(&path).unwrap();
-    let reader = ParquetRecordBatchReaderBuilder::try_new(file)
-        .unwrap()
-        .build()
-        .unwrap();
-    let batches: Vec<RecordBatch> = reader.map(Result::unwrap).collect();
-    let schema = batches[0].schema();
-    let batch = arrow_select_concat(&schema, &batches);
-    let columns: Vec<ArrayRef> = schema
-        .fields()
-        .iter()
-        .zip(batch.columns())
-        .map(|(field, column)| edit(field.name(), column))
-        .collect();
-    let batch = RecordBatch::try_new(schema.clone(), columns).unwrap();
-    let mut writer = ArrowWriter::try_new(std::fs::File::create(&path).unwrap(), schema, None).unwrap();
-    writer.write(&batch).unwrap();
-    writer.close().unwrap();
-}
-
-/// One batch of all `batches` (the reader hands out batches of 1024 rows).
-fn arrow_select_concat(
-    schema: &std::sync::Arc<arrow_schema::Schema>,
-    batches: &[RecordBatch],
-) -> RecordBatch {
-    let columns = (0..schema.fields().len())
-        .map(|c| {
-            let parts: Vec<&dyn Array> = batches.iter().map(|b| b.column(c).as_ref()).collect();
-            arrow_select::concat::concat(&parts).unwrap()
-        })
-        .collect();
-    RecordBatch::try_new(schema.clone(), columns).unwrap()
-}
-
-/// What `rewrite_data` does to each column: (name, column) -> the column to write.
-type ColumnEdit = dyn Fn(&str, &ArrayRef) -> ArrayRef;
-
 /// An int64 column with row `row` set to `value`.
 fn int_with(column: &ArrayRef, row: usize, value: i64) -> ArrayRef {
     let mut values = column.as_primitive::<Int64Type>().values().to_vec();
@@ -390,7 +330,7 @@ fn bad_rows_are_refused_naming_column_file_row_and_episode() {
     for (name, edit, needles) in cases {
         let dir = tmp(&format!("bad-rows-{}", name.replace(' ', "-")));
         let root = write(&dir, &episodes);
-        rewrite_data(&root, edit.as_ref());
+        rewrite_parquet(&root, DATA_FILE, edit.as_ref());
         let err = LeRobotDataset::open(&root, None).unwrap_err().to_string();
         for needle in needles {
             assert!(err.contains(needle), "{name}: `{err}` should mention `{needle}`");
@@ -399,6 +339,6 @@ fn bad_rows_are_refused_naming_column_file_row_and_episode() {
     // Unedited, the same data reads.
     let dir = tmp("bad-rows-none");
     let root = write(&dir, &episodes);
-    rewrite_data(&root, &|_, c| c.clone());
+    rewrite_parquet(&root, DATA_FILE, &|_, c| c.clone());
     assert_eq!(LeRobotDataset::open(&root, None).unwrap().episodes.len(), 3);
 }

@@ -45,7 +45,7 @@ pub enum SimError {
     #[error("no camera named `{0}` in the scene")]
     MissingCamera(String),
     #[error(
-        "offscreen rendering is unavailable (EGL not found); install libegl1 libegl-mesa0 libgl1-mesa-dri (tools/setup_mujoco.sh does)"
+        "offscreen rendering is unavailable (EGL not found); install libegl1 libegl-mesa0 libgl1-mesa-dri (tools/setup.sh does)"
     )]
     NoRenderer,
     #[error("rendering failed: {0}")]

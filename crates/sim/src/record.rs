@@ -40,6 +40,7 @@ pub fn dataset_spec(config: &EnvConfig) -> DatasetSpec {
             key,
             size: config.rig.image_size,
             calibration: Some(calibration),
+            storage: Default::default(),
         }
     };
     let views = config.views();

@@ -19,6 +19,6 @@ pub fn renders_or_skip(env: &Env) -> bool {
     }
     panic!(
         "no EGL renderer on this machine: install libegl1 libegl-mesa0 libgl1-mesa-dri \
-         (tools/setup_mujoco.sh does), or set {SKIP_WITHOUT_EGL}=1 to skip rendering tests"
+         (tools/setup.sh does), or set {SKIP_WITHOUT_EGL}=1 to skip rendering tests"
     );
 }

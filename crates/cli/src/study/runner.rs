@@ -223,7 +223,7 @@ fn dataset(recipe: &StudyRecipe, spec: &RunSpec, out: &Path) -> anyhow::Result<L
         depth: recipe.depth,
         ..spec.scene.env_config()
     };
-    let collected = crate::collect::collect(&env, spec.demos, 0, 2, &dir)?;
+    let collected = crate::collect::collect(&env, spec.demos, 0, 2, sp_data::ImageStorage::Png, &dir)?;
     println!(
         "study: collected {} episodes ({} frames) in {:.0} s",
         collected.episodes, collected.frames, collected.seconds

@@ -29,6 +29,7 @@ fn dataset(dir: &Path, state_dim: usize) -> PathBuf {
         key: image_key("front", side),
         size,
         calibration: None,
+        storage: Default::default(),
     };
     let names = |n: usize, p: &str| (0..n).map(|i| format!("{p}{i}")).collect();
     let spec = DatasetSpec {

@@ -15,9 +15,13 @@
 pub mod keys;
 mod reader;
 mod schema;
+#[cfg(feature = "video")]
+mod video_frames;
+#[cfg(feature = "video")]
+mod video_writer;
 mod writer;
 
 pub use keys::Side;
-pub use reader::LeRobotDataset;
+pub use reader::{LeRobotDataset, LeRobotMetadata};
 pub use schema::{CODEBASE_VERSION, Info};
 pub use writer::LeRobotWriter;

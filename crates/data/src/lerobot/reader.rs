@@ -11,7 +11,7 @@ use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
 use super::keys;
 use super::schema::{ACTION, CODEBASE_VERSION, Info, STATE, cameras, depth_cameras, vector_names};
-use crate::{DataError, DatasetSpec, DepthImage, Episode, Frame, Image};
+use crate::{DataError, DatasetSpec, DepthImage, Episode, Frame, Image, ImageStorage};
 
 /// A dataset read into memory.
 #[derive(Debug, Clone)]
@@ -23,14 +23,14 @@ pub struct LeRobotDataset {
 }
 
 /// LeRobot's tolerance between a frame's `timestamp` and `frame_index / fps`, in seconds.
-pub const TIMESTAMP_TOLERANCE_S: f32 = 1e-4;
+pub const TIMESTAMP_TOLERANCE_S: f64 = 1e-4;
 
 /// Where a record batch sits in its data file: errors name the file's row, not the batch's.
 #[derive(Debug, Clone, Copy)]
-struct Rows<'a> {
-    path: &'a Path,
+pub(super) struct Rows<'a> {
+    pub path: &'a Path,
     /// The file row of the batch's first row.
-    first: usize,
+    pub first: usize,
 }
 
 impl Rows<'_> {
@@ -106,7 +106,7 @@ fn vectors(
         .collect()
 }
 
-fn integers(column: &ArrayRef, rows: Rows<'_>, key: &str) -> Result<Vec<i64>, DataError> {
+pub(super) fn integers(column: &ArrayRef, rows: Rows<'_>, key: &str) -> Result<Vec<i64>, DataError> {
     rows.no_nulls(column.as_ref(), key)?;
     match column.data_type() {
         DataType::Int64 => Ok(column.as_primitive::<Int64Type>().values().to_vec()),
@@ -115,16 +115,30 @@ fn integers(column: &ArrayRef, rows: Rows<'_>, key: &str) -> Result<Vec<i64>, Da
 }
 
 fn floats(column: &ArrayRef, rows: Rows<'_>, key: &str) -> Result<Vec<f32>, DataError> {
+    Ok(float64s(column, rows, key)?
+        .into_iter()
+        .map(|v| v as f32)
+        .collect())
+}
+
+/// A float or integer column as f64 (timestamps in seconds keep their precision).
+pub(super) fn float64s(column: &ArrayRef, rows: Rows<'_>, key: &str) -> Result<Vec<f64>, DataError> {
     rows.no_nulls(column.as_ref(), key)?;
     match column.data_type() {
-        DataType::Float32 => Ok(column.as_primitive::<Float32Type>().values().to_vec()),
-        DataType::Float64 => Ok(column
-            .as_primitive::<Float64Type>()
+        DataType::Float32 => Ok(column
+            .as_primitive::<Float32Type>()
             .values()
             .iter()
-            .map(|&v| v as f32)
+            .map(|&v| f64::from(v))
             .collect()),
-        other => Err(rows.bad(key, format!("is {other}, expected a float"))),
+        DataType::Float64 => Ok(column.as_primitive::<Float64Type>().values().to_vec()),
+        DataType::Int64 => Ok(column
+            .as_primitive::<Int64Type>()
+            .values()
+            .iter()
+            .map(|&v| v as f64)
+            .collect()),
+        other => Err(rows.bad(key, format!("is {other}, expected a number"))),
     }
 }
 
@@ -198,32 +212,10 @@ fn pngs<T: PngCell>(
         .collect()
 }
 
-fn column<'a>(batch: &'a RecordBatch, path: &Path, key: &str) -> Result<&'a ArrayRef, DataError> {
+pub(super) fn column<'a>(batch: &'a RecordBatch, path: &Path, key: &str) -> Result<&'a ArrayRef, DataError> {
     batch
         .column_by_name(key)
         .ok_or_else(|| DataError::key(path, key, "column missing from the data file"))
-}
-
-fn data_files(root: &Path) -> Result<Vec<PathBuf>, DataError> {
-    let data = root.join("data");
-    let mut files = Vec::new();
-    for chunk in std::fs::read_dir(&data).map_err(DataError::io(&data))? {
-        let chunk = chunk.map_err(DataError::io(&data))?.path();
-        if !chunk.is_dir() {
-            continue;
-        }
-        for file in std::fs::read_dir(&chunk).map_err(DataError::io(&chunk))? {
-            let file = file.map_err(DataError::io(&chunk))?.path();
-            if file.extension().is_some_and(|e| e == "parquet") {
-                files.push(file);
-            }
-        }
-    }
-    files.sort();
-    if files.is_empty() {
-        return Err(DataError::format(&data, "holds no parquet files"));
-    }
-    Ok(files)
 }
 
 impl LeRobotDataset {
@@ -236,19 +228,18 @@ impl LeRobotDataset {
         let tasks = read_tasks(root)?;
         let mut episodes: Vec<Episode> = Vec::new();
         let mut current = None;
-        for path in data_files(root)? {
-            let file = std::fs::File::open(&path).map_err(DataError::io(&path))?;
-            let reader = ParquetRecordBatchReaderBuilder::try_new(file)
-                .and_then(|b| b.build())
-                .map_err(|e| DataError::format(&path, e.to_string()))?;
-            let mut first = 0;
-            for batch in reader {
-                let batch = batch.map_err(|e| DataError::format(&path, e.to_string()))?;
-                let rows = Rows { path: &path, first };
-                append_rows(&batch, rows, &spec, &tasks, &mut current, &mut episodes)?;
-                first += batch.num_rows();
-            }
+        for path in parquet_files(&root.join("data"))? {
+            for_batches(&path, |batch, rows| {
+                append_rows(batch, rows, &spec, &tasks, &mut current, &mut episodes)
+            })?;
         }
+        #[cfg(feature = "video")]
+        super::video_frames::attach(
+            root,
+            &info,
+            &super::video_frames::video_slots(&spec.cameras),
+            &mut episodes,
+        )?;
         if episodes.len() != info.total_episodes {
             return Err(DataError::key(
                 &info_path,
@@ -276,6 +267,99 @@ impl LeRobotDataset {
             .filter_map(|c| keys::stereo_view(&c.key).map(str::to_string))
             .collect()
     }
+}
+
+/// What a dataset's metadata says, read without its data files or videos.
+#[derive(Debug, Clone)]
+pub struct LeRobotMetadata {
+    pub info: Info,
+    pub spec: DatasetSpec,
+    pub tasks: Vec<String>,
+    /// Frames per episode (meta/episodes' `length`), in episode order.
+    pub episode_lengths: Vec<usize>,
+    /// meta/stats.json as written (absent: `None`).
+    pub stats: Option<serde_json::Value>,
+}
+
+impl LeRobotMetadata {
+    /// Reads meta/info.json, meta/tasks.parquet, meta/episodes and meta/stats.json of `root`.
+    pub fn read(root: &Path) -> Result<Self, DataError> {
+        let info_path = root.join("meta/info.json");
+        let info = read_info(&info_path)?;
+        let spec = read_spec(&info, &info_path, None)?;
+        let tasks = read_tasks(root)?;
+        let episode_lengths = read_episode_lengths(root)?;
+        let stats_path = root.join("meta/stats.json");
+        let stats = match std::fs::read_to_string(&stats_path) {
+            Ok(text) => {
+                Some(serde_json::from_str(&text).map_err(|e| DataError::format(&stats_path, e.to_string()))?)
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+            Err(e) => return Err(DataError::io(&stats_path)(e)),
+        };
+        Ok(Self {
+            info,
+            spec,
+            tasks,
+            episode_lengths,
+            stats,
+        })
+    }
+}
+
+/// `length` of every row of meta/episodes/*/*.parquet, by `episode_index`.
+fn read_episode_lengths(root: &Path) -> Result<Vec<usize>, DataError> {
+    let mut rows: Vec<(i64, i64)> = Vec::new();
+    for path in parquet_files(&root.join("meta/episodes"))? {
+        for_batches(&path, |batch, at| {
+            let index = integers(column(batch, &path, "episode_index")?, at, "episode_index")?;
+            let length = integers(column(batch, &path, "length")?, at, "length")?;
+            rows.extend(index.into_iter().zip(length));
+            Ok(())
+        })?;
+    }
+    rows.sort();
+    Ok(rows.into_iter().map(|(_, n)| n.max(0) as usize).collect())
+}
+
+/// The parquet files of `<dir>/chunk-*/`, sorted.
+pub(super) fn parquet_files(dir: &Path) -> Result<Vec<PathBuf>, DataError> {
+    let mut files = Vec::new();
+    for chunk in std::fs::read_dir(dir).map_err(DataError::io(dir))? {
+        let chunk = chunk.map_err(DataError::io(dir))?.path();
+        if !chunk.is_dir() {
+            continue;
+        }
+        for file in std::fs::read_dir(&chunk).map_err(DataError::io(&chunk))? {
+            let file = file.map_err(DataError::io(&chunk))?.path();
+            if file.extension().is_some_and(|e| e == "parquet") {
+                files.push(file);
+            }
+        }
+    }
+    files.sort();
+    if files.is_empty() {
+        return Err(DataError::format(dir, "holds no parquet files"));
+    }
+    Ok(files)
+}
+
+/// Calls `each` with every record batch of the parquet file `path` and where it sits.
+pub(super) fn for_batches(
+    path: &Path,
+    mut each: impl FnMut(&RecordBatch, Rows<'_>) -> Result<(), DataError>,
+) -> Result<(), DataError> {
+    let file = std::fs::File::open(path).map_err(DataError::io(path))?;
+    let reader = ParquetRecordBatchReaderBuilder::try_new(file)
+        .and_then(|b| b.build())
+        .map_err(|e| DataError::format(path, e.to_string()))?;
+    let mut first = 0;
+    for batch in reader {
+        let batch = batch.map_err(|e| DataError::format(path, e.to_string()))?;
+        each(&batch, Rows { path, first })?;
+        first += batch.num_rows();
+    }
+    Ok(())
 }
 
 /// meta/info.json, refused unless it is LeRobot v3.
@@ -357,10 +441,23 @@ fn append_rows(
     let frame_index = integers(column(batch, path, "frame_index")?, rows, "frame_index")?;
     let episode_index = integers(column(batch, path, "episode_index")?, rows, "episode_index")?;
     let task_index = integers(column(batch, path, "task_index")?, rows, "task_index")?;
+    // Video cameras get sized placeholders here, filled from their mp4 files once every data
+    // file is read (video_frames).
     let mut camera_images = spec
         .cameras
         .iter()
-        .map(|c| pngs::<Image>(column(batch, path, &c.key)?, c.size, rows, &c.key).map(Vec::into_iter))
+        .map(|c| match c.storage {
+            ImageStorage::Png => pngs::<Image>(column(batch, path, &c.key)?, c.size, rows, &c.key),
+            ImageStorage::Video => Ok(vec![
+                Image {
+                    height: c.size[0],
+                    width: c.size[1],
+                    rgb: Vec::new(),
+                };
+                batch.num_rows()
+            ]),
+        })
+        .map(|images| images.map(Vec::into_iter))
         .collect::<Result<Vec<_>, _>>()?;
     let mut depth_images = spec
         .depth_cameras
@@ -402,7 +499,7 @@ fn append_rows(
             ));
         }
         let expected_time = expected_frame as f32 / spec.fps.max(1) as f32;
-        if (timestamp - expected_time).abs() > TIMESTAMP_TOLERANCE_S {
+        if f64::from((timestamp - expected_time).abs()) > TIMESTAMP_TOLERANCE_S {
             return Err(rows.bad(
                 "timestamp",
                 format!(
@@ -432,6 +529,12 @@ fn append_rows(
     Ok(())
 }
 
+/// The first index column named by a parquet file's pandas metadata.
+fn pandas_index_column(metadata: &arrow_schema::Metadata) -> Option<String> {
+    let pandas: serde_json::Value = serde_json::from_str(metadata.get("pandas")?).ok()?;
+    pandas["index_columns"][0].as_str().map(str::to_string)
+}
+
 /// meta/tasks.parquet: the task strings by task_index (empty when the file is absent).
 fn read_tasks(root: &Path) -> Result<Vec<String>, DataError> {
     let path = root.join("meta/tasks.parquet");
@@ -439,8 +542,16 @@ fn read_tasks(root: &Path) -> Result<Vec<String>, DataError> {
         return Ok(Vec::new());
     }
     let file = std::fs::File::open(&path).map_err(DataError::io(&path))?;
-    let reader = ParquetRecordBatchReaderBuilder::try_new(file)
-        .and_then(|b| b.build())
+    let builder = ParquetRecordBatchReaderBuilder::try_new(file)
+        .map_err(|e| DataError::format(&path, e.to_string()))?;
+    // The task string is pandas' index: a `task` column (as we write it) or the column the
+    // file's pandas metadata names (LeRobot's writer: `__index_level_0__`).
+    let task_key = match builder.schema().column_with_name("task") {
+        Some(_) => "task".to_string(),
+        None => pandas_index_column(builder.schema().metadata()).unwrap_or_else(|| "task".to_string()),
+    };
+    let reader = builder
+        .build()
         .map_err(|e| DataError::format(&path, e.to_string()))?;
     let mut tasks: Vec<(i64, String)> = Vec::new();
     let mut first = 0;
@@ -449,7 +560,7 @@ fn read_tasks(root: &Path) -> Result<Vec<String>, DataError> {
         let rows = Rows { path: &path, first };
         first += batch.num_rows();
         let index = integers(column(&batch, &path, "task_index")?, rows, "task_index")?;
-        let names = column(&batch, &path, "task")?;
+        let names = column(&batch, &path, &task_key)?;
         let names: Vec<String> = match names.data_type() {
             DataType::Utf8 => names
                 .as_string::<i32>()

@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
-use crate::{CameraSpec, DatasetSpec};
+use crate::{CameraSpec, DatasetSpec, ImageStorage};
 
 pub use super::keys::{ACTION, DEPTH_PREFIX, IMAGE_PREFIX, STATE};
 
@@ -63,12 +63,28 @@ pub fn features(spec: &DatasetSpec) -> BTreeMap<String, Value> {
         .chain(spec.depth_cameras.iter().map(|c| (c, 1)));
     for (camera, channels) in streams {
         let [h, w] = camera.size;
+        let video = camera.storage == ImageStorage::Video;
         let mut feature = json!({
-            "dtype": "image",
+            "dtype": if video { "video" } else { "image" },
             "shape": [h, w, channels],
             "names": ["height", "width", "channels"],
         });
         let mut info = serde_json::Map::new();
+        if video {
+            // The fields LeRobot's writer puts in a video feature's info.
+            for (k, v) in [
+                ("video.height", json!(h)),
+                ("video.width", json!(w)),
+                ("video.codec", json!("av1")),
+                ("video.pix_fmt", json!("yuv420p")),
+                ("video.is_depth_map", json!(false)),
+                ("video.fps", json!(spec.fps)),
+                ("video.channels", json!(channels)),
+                ("has_audio", json!(false)),
+            ] {
+                info.insert(k.into(), v);
+            }
+        }
         if let Some(c) = &camera.calibration {
             info.insert("stereo".into(), json!(c));
         }
@@ -115,9 +131,19 @@ fn streams(
         if !(key.starts_with(prefix) && (dtype == "image" || dtype == "video")) {
             continue;
         }
-        if dtype == "video" {
+        let storage = if dtype == "video" {
+            ImageStorage::Video
+        } else {
+            ImageStorage::Png
+        };
+        if storage == ImageStorage::Video && channels != 3 {
             return Err(format!(
-                "`{key}` is stored as video; this build reads PNG-in-parquet images only (re-encode with `image` dtype)"
+                "`{key}` is a depth stream stored as video; depth must be lossless 16-bit PNG"
+            ));
+        }
+        if storage == ImageStorage::Video && !cfg!(feature = "video") {
+            return Err(format!(
+                "`{key}` is stored as video; this build has no video support (build with the `video` feature)"
             ));
         }
         let shape: Vec<usize> =
@@ -138,6 +164,7 @@ fn streams(
             key: key.clone(),
             size: [h, w],
             calibration,
+            storage,
         });
     }
     Ok(cameras)
@@ -163,6 +190,49 @@ pub fn vector_names(features: &BTreeMap<String, Value>, key: &str) -> Result<Vec
 /// `data/chunk-XXX/file-YYY.parquet`
 pub fn data_file(chunk: usize, file: usize) -> String {
     format!("data/chunk-{chunk:03}/file-{file:03}.parquet")
+}
+
+/// A path template of info.json (`data_path`, `video_path`: Python format fields `{name}` and
+/// `{name:0Nd}`) filled with `fields`; a field the template names but `fields` lacks is an error.
+pub fn fill_path(template: &str, fields: &[(&str, &str)]) -> Result<String, String> {
+    let mut out = String::new();
+    let mut rest = template;
+    while let Some(open) = rest.find('{') {
+        out.push_str(&rest[..open]);
+        let close = rest[open..]
+            .find('}')
+            .ok_or_else(|| format!("template {template:?} has an unclosed `{{`"))?;
+        let field = &rest[open + 1..open + close];
+        let (name, spec) = field.split_once(':').unwrap_or((field, ""));
+        let value = fields
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|(_, v)| *v)
+            .ok_or_else(|| {
+                format!("template {template:?} names `{name}`, which this reader does not know")
+            })?;
+        let width = spec
+            .strip_prefix('0')
+            .and_then(|s| s.strip_suffix('d'))
+            .map(|w| {
+                w.parse::<usize>()
+                    .map_err(|_| format!("template {template:?}: format `{spec}`"))
+            })
+            .transpose()?;
+        match width {
+            Some(width) => out.push_str(&format!("{value:0>width$}")),
+            None if spec.is_empty() || spec == "d" => out.push_str(value),
+            None => return Err(format!("template {template:?}: format `{spec}` is not supported")),
+        }
+        rest = &rest[open + close + 1..];
+    }
+    out.push_str(rest);
+    Ok(out)
+}
+
+/// `videos/<key>/chunk-XXX/file-YYY.mp4`, as [`VIDEO_PATH`] fills it.
+pub fn video_file(key: &str, chunk: usize, file: usize) -> String {
+    format!("videos/{key}/chunk-{chunk:03}/file-{file:03}.mp4")
 }
 
 /// `meta/episodes/chunk-XXX/file-YYY.parquet`

@@ -19,7 +19,7 @@ use super::schema::{
     ACTION, CODEBASE_VERSION, DATA_PATH, Info, STATE, VIDEO_PATH, data_file, episodes_file, features,
 };
 use crate::stats::{FeatureStats, ImageStatsAccumulator};
-use crate::{DataError, DatasetSpec, Episode};
+use crate::{DataError, DatasetSpec, Episode, ImageStorage};
 
 /// Data files are closed after about this many bytes of images (LeRobot's 100 MB).
 const DATA_FILE_BYTES: usize = 100 << 20;
@@ -39,6 +39,8 @@ pub struct LeRobotWriter {
     actions: Vec<f32>,
     /// One per camera, then one per depth camera.
     image_stats: Vec<ImageStatsAccumulator>,
+    #[cfg(feature = "video")]
+    videos: super::video_writer::VideoStreams,
 }
 
 #[derive(Debug, Default)]
@@ -61,6 +63,9 @@ struct EpisodeRow {
     length: usize,
     from: usize,
     file_index: usize,
+    /// One per video camera, in spec order.
+    #[cfg(feature = "video")]
+    videos: Vec<super::video_writer::VideoPlacement>,
 }
 
 fn float_list(values: Vec<f32>, width: usize) -> ArrayRef {
@@ -126,6 +131,14 @@ impl LeRobotWriter {
                 "already exists; choose a new folder or remove it",
             ));
         }
+        if !cfg!(feature = "video")
+            && let Some(c) = spec.cameras.iter().find(|c| c.storage == ImageStorage::Video)
+        {
+            return Err(DataError::Invalid(format!(
+                "camera `{}` is to be stored as video; this build has no video support (build with the `video` feature)",
+                c.key
+            )));
+        }
         let staging = sp_io::StagedDir::new(out)?;
         std::fs::create_dir_all(staging.path().join("meta")).map_err(DataError::io(staging.path()))?;
         let image_stats = (spec.cameras.iter().map(|_| 3))
@@ -133,6 +146,8 @@ impl LeRobotWriter {
             .map(ImageStatsAccumulator::new)
             .collect();
         Ok(Self {
+            #[cfg(feature = "video")]
+            videos: super::video_writer::VideoStreams::new(&spec.cameras, spec.fps),
             staging,
             rows: Rows {
                 images: vec![Vec::new(); spec.cameras.len() + spec.depth_cameras.len()],
@@ -224,11 +239,15 @@ impl LeRobotWriter {
         };
         let episode_index = self.episodes.len();
         let from = self.total_frames;
+        #[cfg(feature = "video")]
+        let videos = self.videos.push(self.staging.path(), episode)?;
         for (t, frame) in episode.frames.iter().enumerate() {
             for (c, image) in frame.images.iter().enumerate() {
-                let png = image.encode_png();
-                self.rows.image_bytes += png.len();
-                self.rows.images[c].push(png);
+                if self.spec.cameras[c].storage == ImageStorage::Png {
+                    let png = image.encode_png();
+                    self.rows.image_bytes += png.len();
+                    self.rows.images[c].push(png);
+                }
                 self.image_stats[c].add(image);
             }
             let cameras = self.spec.cameras.len();
@@ -254,6 +273,8 @@ impl LeRobotWriter {
             length: episode.frames.len(),
             from,
             file_index: self.file_index,
+            #[cfg(feature = "video")]
+            videos,
         });
         if self.rows.image_bytes >= DATA_FILE_BYTES {
             self.flush()?;
@@ -280,6 +301,7 @@ impl LeRobotWriter {
             .iter()
             .chain(&self.spec.depth_cameras)
             .zip(rows.images)
+            .filter(|(camera, _)| camera.storage == ImageStorage::Png)
             .map(|(camera, pngs)| (camera.key.clone(), image_column(pngs)))
             .collect();
         columns.push((STATE.into(), float_list(rows.state, self.spec.state_names.len())));
@@ -345,7 +367,8 @@ impl LeRobotWriter {
                 self.episodes.iter().enumerate().map(|(i, e)| f(i, e) as i64),
             ))
         };
-        let columns: Vec<(String, ArrayRef)> = vec![
+        #[allow(unused_mut)]
+        let mut columns: Vec<(String, ArrayRef)> = vec![
             ("episode_index".into(), ints(&|i, _| i)),
             ("tasks".into(), Arc::new(tasks.finish())),
             ("length".into(), ints(&|_, e| e.length)),
@@ -356,6 +379,21 @@ impl LeRobotWriter {
             ("meta/episodes/chunk_index".into(), ints(&|_, _| 0)),
             ("meta/episodes/file_index".into(), ints(&|_, _| 0)),
         ];
+        #[cfg(feature = "video")]
+        for (v, key) in self.videos.keys().enumerate() {
+            let seconds = |f: &dyn Fn(&super::video_writer::VideoPlacement) -> f64| -> ArrayRef {
+                Arc::new(arrow_array::Float64Array::from_iter_values(
+                    self.episodes.iter().map(|e| f(&e.videos[v])),
+                ))
+            };
+            columns.push((format!("videos/{key}/chunk_index"), ints(&|_, _| 0)));
+            columns.push((
+                format!("videos/{key}/file_index"),
+                ints(&|_, e| e.videos[v].file_index),
+            ));
+            columns.push((format!("videos/{key}/from_timestamp"), seconds(&|p| p.from_s)));
+            columns.push((format!("videos/{key}/to_timestamp"), seconds(&|p| p.to_s)));
+        }
         write_parquet(&self.staging.path().join(episodes_file(0, 0)), columns, None)
     }
 
@@ -389,6 +427,8 @@ impl LeRobotWriter {
             return Err(DataError::Invalid("no episodes were added".into()));
         }
         self.flush()?;
+        #[cfg(feature = "video")]
+        self.videos.finish()?;
         self.write_tasks()?;
         self.write_episodes()?;
         self.write_stats()?;
