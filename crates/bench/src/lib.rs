@@ -6,6 +6,8 @@
 //! This is application code (it prints and fails with `anyhow`), split out of the binary so
 //! that each benchmark is a file of its own over one shared [`setup`].
 
+#[cfg(feature = "video")]
+pub mod decode;
 pub mod device;
 pub mod latency;
 pub mod machine;

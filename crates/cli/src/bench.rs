@@ -132,6 +132,19 @@ enum BenchWhat {
         #[arg(long, default_value_t = 30)]
         requests: usize,
     },
+    /// Video decode and encode speed (AV1, H.264) of rendered frames, bytes against PNG, and
+    /// the round-trip error: what reading a LeRobot video dataset costs here.
+    #[cfg(feature = "video")]
+    Decode {
+        /// Square frame sizes, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "84,224")]
+        sizes: Vec<usize>,
+        /// Frames per clip.
+        #[arg(long, default_value_t = 300)]
+        frames: usize,
+        #[arg(long, default_value_t = 5)]
+        repeats: usize,
+    },
 }
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
@@ -173,6 +186,12 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             clients,
             requests,
         } => sp_bench::serve::run(checkpoint, &schedulers, &clients, requests),
+        #[cfg(feature = "video")]
+        BenchWhat::Decode {
+            sizes,
+            frames,
+            repeats,
+        } => sp_bench::decode::run(&sizes, frames, repeats),
         BenchWhat::Unet {
             preset,
             action_dim,

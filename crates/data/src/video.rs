@@ -38,6 +38,9 @@ pub struct DecodedVideo {
     pub frames: Vec<Image>,
     /// Presentation time of each frame, seconds from the file's start.
     pub timestamps_s: Vec<f64>,
+    /// The stream's duration as the container states it (what players and other demuxers
+    /// show; frames past it are hidden by some), seconds.
+    pub stream_duration_s: f64,
 }
 
 impl DecodedVideo {
@@ -80,6 +83,7 @@ pub fn decode(path: &Path) -> Result<DecodedVideo, DataError> {
         .ok_or_else(|| DataError::format(path, "holds no video stream"))?;
     let stream_index = stream.index();
     let time_base = f64::from(stream.time_base());
+    let stream_duration_s = stream.duration() as f64 * time_base;
     let context = ffmpeg::codec::context::Context::from_parameters(stream.parameters())
         .map_err(failed(path, "codec parameters"))?;
     let mut decoder = context
@@ -94,6 +98,7 @@ pub fn decode(path: &Path) -> Result<DecodedVideo, DataError> {
         codec,
         frames: Vec::new(),
         timestamps_s: Vec::new(),
+        stream_duration_s,
     };
     let mut to_rgb: Option<scaling::Context> = None;
     let mut receive =
@@ -329,6 +334,9 @@ impl VideoEncoder {
         let mut packet = ffmpeg::Packet::empty();
         while self.encoder.receive_packet(&mut packet).is_ok() {
             packet.set_stream(0);
+            // Every frame lasts 1 / fps: without a duration the mp4 muxer's edit list ends at
+            // the last frame's start and demuxers drop that frame.
+            packet.set_duration(1);
             packet.rescale_ts(ffmpeg::Rational::new(1, self.fps as i32), self.stream_time_base);
             packet
                 .write_interleaved(&mut self.output)
@@ -398,28 +406,39 @@ mod tests {
     }
 
     #[test]
-    fn av1_round_trip_keeps_frames_times_and_pixels() {
-        let (decoded, frames) = round_trip(VideoCodec::Av1);
-        assert_eq!(decoded.codec, "libdav1d");
-        assert_eq!(decoded.frames.len(), frames.len());
-        for (t, (&ts, (got, want))) in decoded
-            .timestamps_s
-            .iter()
-            .zip(decoded.frames.iter().zip(&frames))
-            .enumerate()
-        {
-            assert!((ts - t as f64 / 10.0).abs() < 1e-9, "frame {t} at {ts} s");
-            assert_eq!([got.height, got.width], [64, 96]);
-            let error = mean_abs_error(got, want);
-            assert!(error < 6.0, "frame {t}: mean abs error {error}");
+    fn round_trips_keep_frames_times_and_pixels() {
+        for (codec, decoder) in [(VideoCodec::Av1, "libdav1d"), (VideoCodec::H264, "h264")] {
+            let (decoded, frames) = round_trip(codec);
+            assert_eq!(decoded.codec, decoder);
+            assert_eq!(decoded.frames.len(), frames.len(), "{codec:?}");
+            // The container covers the last frame too (else other demuxers drop it).
+            assert!(
+                (decoded.stream_duration_s - 0.6).abs() < 1e-9,
+                "{codec:?}: {}",
+                decoded.stream_duration_s
+            );
+            for (t, (&ts, (got, want))) in decoded
+                .timestamps_s
+                .iter()
+                .zip(decoded.frames.iter().zip(&frames))
+                .enumerate()
+            {
+                assert!(
+                    (ts - t as f64 / 10.0).abs() < 1e-9,
+                    "{codec:?} frame {t} at {ts} s"
+                );
+                assert_eq!([got.height, got.width], [64, 96]);
+                let error = mean_abs_error(got, want);
+                assert!(error < 6.0, "{codec:?} frame {t}: mean abs error {error}");
+            }
+            assert_eq!(decoded.frame_at(0.3, 1e-4), Ok(3));
+            assert!(
+                decoded
+                    .frame_at(0.35, 1e-4)
+                    .unwrap_err()
+                    .contains("no frame within")
+            );
         }
-        assert_eq!(decoded.frame_at(0.3, 1e-4), Ok(3));
-        assert!(
-            decoded
-                .frame_at(0.35, 1e-4)
-                .unwrap_err()
-                .contains("no frame within")
-        );
     }
 
     #[test]
