@@ -8,6 +8,8 @@
 //! - [`stats`]: per-feature statistics (stats.json) and the normaliser ranges.
 //! - [`point_cloud`]: depth and calibration to fused, cropped, farthest-point sampled clouds.
 //! - `video` (feature `video`): mp4 camera streams decoded and encoded as LeRobot does.
+//! - [`stereo_mapping`]: stereo pairs of datasets not written in our key convention, named by
+//!   the user (pairs of features, or side-by-side frames split at half width).
 //! - [`sampler`]: (T, To)-windows over episodes with edge padding, split by episode.
 
 pub mod depth;
@@ -19,6 +21,7 @@ pub mod lerobot;
 pub mod point_cloud;
 pub mod sampler;
 pub mod stats;
+pub mod stereo_mapping;
 #[cfg(feature = "video")]
 pub mod video;
 
@@ -29,3 +32,4 @@ pub use fingerprint::fingerprint;
 pub use image::Image;
 pub use lerobot::{LeRobotDataset, LeRobotWriter};
 pub use sampler::{SequenceSampler, Window};
+pub use stereo_mapping::StereoMapping;

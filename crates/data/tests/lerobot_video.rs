@@ -14,7 +14,10 @@ use arrow_array::{ArrayRef, Float64Array};
 
 use sp_data::lerobot::Side;
 use sp_data::lerobot::keys::image_key;
-use sp_data::{CameraSpec, DatasetSpec, Episode, Frame, Image, ImageStorage, LeRobotDataset, LeRobotWriter};
+use sp_data::{
+    CameraSpec, DatasetSpec, Episode, Frame, Image, ImageStorage, LeRobotDataset, LeRobotWriter,
+    StereoMapping,
+};
 
 mod common;
 use common::{read_parquet, rewrite_parquet, tmp};
@@ -99,6 +102,33 @@ fn datasets_lerobot_wrote_as_av1_and_h264_read_frame_for_frame() {
             "{name}: mean abs error {mean}, blue level error {level}"
         );
     }
+}
+
+/// A mapping names the pairs of a dataset LeRobot wrote: here the two cameras swapped into a
+/// view `head`, so each row must hold the other camera's picture.
+#[test]
+fn a_stereo_mapping_renames_the_pairs_of_a_lerobot_dataset() {
+    let mut mapping = StereoMapping::default();
+    mapping
+        .add_flag("view=head,left=observation.images.front_right,right=observation.images.front_left")
+        .unwrap();
+    let dataset = LeRobotDataset::open_mapped(&fixture("lerobot-av1"), &mapping).unwrap();
+    assert_eq!(dataset.stereo_views(), ["head"]);
+    let frame = &dataset.episodes[2].frames[4];
+    let level = |image: &Image| image.rgb[2];
+    assert!(level(&frame.images[0]).abs_diff(level(&picture(2, 4, 1))) < 4);
+    assert!(level(&frame.images[1]).abs_diff(level(&picture(2, 4, 0))) < 4);
+    let mut missing = StereoMapping::default();
+    missing
+        .add_flag("left=observation.images.cam_left_high,right=observation.images.cam_right_high")
+        .unwrap();
+    let e = LeRobotDataset::open_mapped(&fixture("lerobot-av1"), &missing)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("meta/info.json") && e.contains("cam_left_high") && e.contains("no such camera"),
+        "{e}"
+    );
 }
 
 fn spec() -> DatasetSpec {

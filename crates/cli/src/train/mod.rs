@@ -36,6 +36,11 @@ pub struct TrainArgs {
     /// A LeRobot v3 dataset (as `collect` writes) [recipe: dataset].
     #[arg(long)]
     pub dataset: Option<PathBuf>,
+    /// Names a stereo pair of a dataset not written in our key convention, one flag per view:
+    /// `left=KEY,right=KEY` or `side-by-side=KEY` (split at half width), with optional
+    /// `view=NAME` (default front), `baseline_m=M`, `intrinsics=FX:FY:CX:CY` [recipe: stereo].
+    #[arg(long)]
+    pub stereo: Vec<String>,
     /// Observation encoder [default: the recipe's, else stereo; recipe: policy.encoder.variant].
     #[arg(long, value_parser = kebab::<EncoderVariant>)]
     pub variant: Option<EncoderVariant>,

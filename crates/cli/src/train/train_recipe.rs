@@ -9,7 +9,7 @@ use crate::args::SceneArgs;
 use crate::recipe::{self, Given, Provenance, RECIPE_FILE};
 use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
-use sp_data::LeRobotDataset;
+use sp_data::{LeRobotDataset, StereoMapping};
 use sp_policy::encoder::EncoderVariant;
 use sp_policy::encoder::ViewCamera;
 use sp_policy::{DataShape, PolicyConfig, PolicyPreset};
@@ -47,6 +47,10 @@ impl Default for RunSettings {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrainRecipe {
     pub dataset: PathBuf,
+    /// Stereo pairs of a dataset not written in our key convention (`[stereo.<view>]`; see
+    /// sp_data::stereo_mapping); empty for datasets `collect` wrote.
+    #[serde(default, skip_serializing_if = "StereoMapping::is_empty")]
+    pub stereo: StereoMapping,
     /// The whole-policy preset `policy` started from.
     pub preset: PolicyPreset,
     pub run: RunSettings,
@@ -77,6 +81,7 @@ impl TrainRecipe {
         }
         Ok(Self {
             dataset: dataset.root.clone(),
+            stereo: StereoMapping::default(),
             preset,
             run: RunSettings::default(),
             policy,
@@ -144,7 +149,32 @@ pub fn resolve(args: &TrainArgs, given: &Given) -> anyhow::Result<(TrainRecipe, 
         (None, Some(path)) => path,
         (None, None) => bail!("give --dataset (or a recipe with `dataset`)"),
     };
-    let dataset = LeRobotDataset::open(&dataset_path, None)?;
+    // Flags name the pairs in place of the file's `[stereo]` table.
+    let stereo = if args.stereo.is_empty() {
+        match file.as_ref().and_then(|f| recipe::get(f, "stereo")) {
+            Some(table) => table
+                .clone()
+                .try_into::<StereoMapping>()
+                .context("recipe key `stereo`")?,
+            None => StereoMapping::default(),
+        }
+    } else {
+        let mut mapping = StereoMapping::default();
+        for flag in &args.stereo {
+            mapping.add_flag(flag).map_err(anyhow::Error::msg)?;
+        }
+        mapping
+    };
+    let dataset = LeRobotDataset::open_mapped(&dataset_path, &stereo)?;
+    for camera in &dataset.spec.cameras {
+        if camera.calibration.is_none() && sp_data::lerobot::keys::stereo_view(&camera.key).is_some() {
+            eprintln!(
+                "note: stereo camera `{}` is uncalibrated (no info.stereo in the dataset, no baseline_m and intrinsics given): \
+                 image methods run, methods that lift depth with the rig's geometry cannot",
+                camera.key
+            );
+        }
+    }
     let preset = args.training.preset(file.as_ref())?;
     let variant = args
         .variant
@@ -164,6 +194,10 @@ pub fn resolve(args: &TrainArgs, given: &Given) -> anyhow::Result<(TrainRecipe, 
     }
     recipe::set(&mut table, "preset", recipe::to_value(&preset)?);
     recipe::set(&mut table, "dataset", recipe::to_value(&dataset_path)?);
+    if !args.stereo.is_empty() {
+        recipe::remove(&mut table, "stereo");
+    }
+    recipe::set(&mut table, "stereo", recipe::to_value(&stereo)?);
     args.training
         .apply(&mut table, "policy.training", "policy.scheduler.prediction_type")?;
     let run = [

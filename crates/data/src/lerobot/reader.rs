@@ -259,6 +259,18 @@ impl LeRobotDataset {
         })
     }
 
+    /// Reads `root` with its stereo pairs named by `mapping` (see [`crate::stereo_mapping`]);
+    /// an empty mapping reads the dataset as written (our key convention).
+    pub fn open_mapped(root: &Path, mapping: &crate::StereoMapping) -> Result<Self, DataError> {
+        if mapping.is_empty() {
+            return Self::open(root, None);
+        }
+        let keys = mapping.source_keys().map_err(DataError::Invalid)?;
+        let mut dataset = Self::open(root, Some(&keys))?;
+        mapping.apply(&mut dataset.spec.cameras, &mut dataset.episodes)?;
+        Ok(dataset)
+    }
+
     /// The `<view>` of every stereo pair (`<view>_left` image key), in feature order.
     pub fn stereo_views(&self) -> Vec<String> {
         self.spec
