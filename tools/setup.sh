@@ -4,7 +4,8 @@
 # - Debian packages, when run as root: offscreen EGL rendering on the CPU (libegl1 libegl-mesa0
 #   libgl1-mesa-dri); FFmpeg 5.1's development libraries for LeRobot video datasets (the `video`
 #   feature: libavcodec-dev libavformat-dev libavutil-dev libswscale-dev, and libclang-dev +
-#   pkg-config for the bindings' build script);
+#   pkg-config for the bindings' build script); HDF5 1.10 for robomimic files (the `robomimic`
+#   feature: libhdf5-dev);
 # - MuJoCo 3.17.0 from its PyPI wheel into .mujoco/lib (tools/setup_mujoco.sh).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -12,6 +13,7 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 PACKAGES=(
     libegl1 libegl-mesa0 libgl1-mesa-dri
     libavcodec-dev libavformat-dev libavutil-dev libswscale-dev libclang-dev pkg-config
+    libhdf5-dev
 )
 
 missing=()

@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use burn::prelude::Device;
 use serde::{Deserialize, Serialize};
-use sp_data::LeRobotDataset;
+use sp_data::Dataset;
 use sp_diffusion::PredictionType;
 use sp_eval::evaluate_expert;
 use sp_eval::first_chunk::{first_chunk_aims, median_abs};
@@ -181,7 +181,7 @@ pub fn run(args: DemoArgs, given: &Given) -> anyhow::Result<()> {
     }
     recipe.provenance = Some(provenance);
     recipe::write(out, &recipe, "demo")?;
-    let dataset = LeRobotDataset::open(&data_dir, None)?;
+    let dataset = Dataset::open(&data_dir)?;
 
     let expert = evaluate_expert(&env_config, recipe.eval_episodes, recipe.eval_seed)?;
     let mut results = vec![MethodResult {

@@ -47,7 +47,7 @@ enum What {
     /// A dataset's format, episodes, frames, fps, features, camera pairs with their calibration,
     /// and statistics, from its metadata alone (no frames are decoded).
     Dataset {
-        /// The dataset folder (LeRobot v3).
+        /// The dataset: a LeRobot v3 folder or a robomimic HDF5 file.
         path: std::path::PathBuf,
     },
     /// Betas, cumulative alphas and inference timesteps of a scheduler.

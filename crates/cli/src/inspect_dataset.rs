@@ -9,6 +9,19 @@ use sp_data::{CameraSpec, ImageStorage};
 
 /// The dataset at `path` as JSON: format, counts, features, cameras, stereo pairs and stats.
 pub fn describe(path: &Path) -> anyhow::Result<Value> {
+    #[cfg(feature = "robomimic")]
+    if path.is_file() {
+        let summary = sp_data::robomimic::summary(path)?;
+        let frames: usize = summary.demos.iter().map(|(_, n)| n).sum();
+        return Ok(json!({
+            "path": path,
+            "format": "robomimic HDF5",
+            "episodes": summary.demos.len(),
+            "frames": frames,
+            "summary": summary,
+            "stereo_pairs": "robomimic names none: train with --stereo left=OBS_KEY,right=OBS_KEY",
+        }));
+    }
     let meta = LeRobotMetadata::read(path)?;
     let info = &meta.info;
     let mut lengths = meta.episode_lengths.clone();

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use indicatif::ProgressBar;
 use serde::{Deserialize, Serialize};
-use sp_data::LeRobotDataset;
+use sp_data::Dataset;
 use sp_eval::{LocalActor, evaluate};
 use sp_policy::DiffusionPolicy;
 use sp_sim::EnvConfig;
@@ -63,7 +63,7 @@ impl<'a> PeriodicEval<'a> {
     /// Checks that `scene` is the benchmark `dataset` was recorded on (task, views, image size)
     /// and takes over the rows a killed run left in `out/evals.jsonl`.
     pub fn new(
-        dataset: &LeRobotDataset,
+        dataset: &Dataset,
         scene: &SceneArgs,
         episodes: usize,
         seed_offset: u64,

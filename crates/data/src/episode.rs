@@ -69,6 +69,16 @@ pub struct DatasetSpec {
     pub action_names: Vec<String>,
 }
 
+impl DatasetSpec {
+    /// The `<view>` of every stereo pair (`<view>_left` image key), in camera order.
+    pub fn stereo_views(&self) -> Vec<String> {
+        self.cameras
+            .iter()
+            .filter_map(|c| crate::lerobot::keys::stereo_view(&c.key).map(str::to_string))
+            .collect()
+    }
+}
+
 /// One time step.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Frame {

@@ -9,15 +9,25 @@ use sha2::{Digest, Sha256};
 
 use crate::DataError;
 
-/// The fingerprint of the dataset folder `root`, as 64 hex digits.
+/// The fingerprint of the dataset folder (or single file, as robomimic's) `root`, as 64 hex
+/// digits.
 pub fn fingerprint(root: &Path) -> Result<String, DataError> {
     let mut files = Vec::new();
-    collect_files(root, root, &mut files)?;
+    if root.is_file() {
+        // One file: its contents under an empty relative name.
+        files.push(PathBuf::new());
+    } else {
+        collect_files(root, root, &mut files)?;
+    }
     files.sort();
     let mut hasher = Sha256::new();
     let mut buffer = vec![0u8; 1 << 20];
     for relative in files {
-        let path = root.join(&relative);
+        let path = if relative.as_os_str().is_empty() {
+            root.to_path_buf()
+        } else {
+            root.join(&relative)
+        };
         hasher.update(relative.to_string_lossy().as_bytes());
         hasher.update([0]);
         let mut file = std::fs::File::open(&path).map_err(DataError::io(&path))?;
@@ -73,6 +83,14 @@ mod tests {
         assert_ne!(changed, first);
         std::fs::rename(root.join("data.parquet"), root.join("data2.parquet")).unwrap();
         assert_ne!(fingerprint(&root).unwrap(), changed);
+        let file = root.join("data2.parquet");
+        let of_file = fingerprint(&file).unwrap();
+        std::fs::write(&file, b"abe").unwrap();
+        assert_ne!(
+            fingerprint(&file).unwrap(),
+            of_file,
+            "a single file's contents count"
+        );
         std::fs::remove_dir_all(&root).unwrap();
     }
 }

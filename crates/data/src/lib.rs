@@ -10,8 +10,11 @@
 //! - `video` (feature `video`): mp4 camera streams decoded and encoded as LeRobot does.
 //! - [`stereo_mapping`]: stereo pairs of datasets not written in our key convention, named by
 //!   the user (pairs of features, or side-by-side frames split at half width).
+//! - `robomimic` (feature `robomimic`): robomimic HDF5 files read into the same [`Dataset`].
+//! - [`dataset`]: a dataset in memory, whatever its format on disk.
 //! - [`sampler`]: (T, To)-windows over episodes with edge padding, split by episode.
 
+pub mod dataset;
 pub mod depth;
 pub mod episode;
 pub mod error;
@@ -19,12 +22,15 @@ pub mod fingerprint;
 pub mod image;
 pub mod lerobot;
 pub mod point_cloud;
+#[cfg(feature = "robomimic")]
+pub mod robomimic;
 pub mod sampler;
 pub mod stats;
 pub mod stereo_mapping;
 #[cfg(feature = "video")]
 pub mod video;
 
+pub use dataset::{Dataset, DatasetFormat};
 pub use depth::DepthImage;
 pub use episode::{CameraSpec, DatasetSpec, Episode, Frame, ImageStorage, StereoCalibration};
 pub use error::DataError;

@@ -5,7 +5,7 @@ use burn::prelude::*;
 use sp_data::lerobot::Side;
 use sp_data::lerobot::keys::{depth_key, image_key};
 use sp_data::sampler::SequenceSampler;
-use sp_data::{Episode, LeRobotDataset};
+use sp_data::{Dataset, Episode};
 use sp_policy::observation::push_chw;
 use sp_policy::{LinearNormalizer, ObsBatch, PolicyError, ViewFrames};
 
@@ -49,7 +49,7 @@ impl<'a> DatasetSource<'a> {
     /// order of `dataset.spec.cameras`); a view without a right camera is monocular. With
     /// `depth`, each view's `observation.depth.<view>_left` is read too (refused when absent).
     pub fn new(
-        dataset: &'a LeRobotDataset,
+        dataset: &'a Dataset,
         episodes: &[usize],
         views: &[String],
         depth: bool,

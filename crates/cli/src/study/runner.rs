@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use serde::{Deserialize, Serialize};
-use sp_data::LeRobotDataset;
+use sp_data::Dataset;
 use sp_policy::encoder::EncoderVariant;
 use sp_policy::{PolicyPreset, TrainingConfig};
 
@@ -202,9 +202,9 @@ fn dataset_dir(recipe: &StudyRecipe, spec: &RunSpec, out: &Path) -> PathBuf {
 /// The dataset of `spec` (its scene and demonstrations): recorded unless a complete one is
 /// there (the writer commits a dataset atomically, so one that opens with the asked-for episode
 /// count is whole).
-fn dataset(recipe: &StudyRecipe, spec: &RunSpec, out: &Path) -> anyhow::Result<LeRobotDataset> {
+fn dataset(recipe: &StudyRecipe, spec: &RunSpec, out: &Path) -> anyhow::Result<Dataset> {
     let dir = dataset_dir(recipe, spec, out);
-    if let Ok(dataset) = LeRobotDataset::open(&dir, None) {
+    if let Ok(dataset) = Dataset::open(&dir) {
         let has_depth = !dataset.spec.depth_cameras.is_empty();
         if dataset.episodes.len() == spec.demos && has_depth == recipe.depth {
             println!("study: reusing {} ({} episodes)", dir.display(), spec.demos);
@@ -228,13 +228,13 @@ fn dataset(recipe: &StudyRecipe, spec: &RunSpec, out: &Path) -> anyhow::Result<L
         "study: collected {} episodes ({} frames) in {:.0} s",
         collected.episodes, collected.frames, collected.seconds
     );
-    Ok(LeRobotDataset::open(&dir, None)?)
+    Ok(Dataset::open(&dir)?)
 }
 
 /// Every run of `specs` in order (or its result when it finished before), each dataset opened
 /// once for the consecutive runs that share it.
 pub fn run_all(recipe: &StudyRecipe, specs: &[RunSpec], out: &Path) -> anyhow::Result<Vec<RunResult>> {
-    let mut open: Option<(PathBuf, LeRobotDataset)> = None;
+    let mut open: Option<(PathBuf, Dataset)> = None;
     let mut results = Vec::new();
     for spec in specs {
         if let Some(mut result) = finished(spec, out)? {
@@ -271,12 +271,7 @@ fn finished(spec: &RunSpec, out: &Path) -> anyhow::Result<Option<RunResult>> {
 }
 
 /// Trains and evaluates `spec` on `dataset`.
-fn run(
-    recipe: &StudyRecipe,
-    dataset: &LeRobotDataset,
-    spec: &RunSpec,
-    out: &Path,
-) -> anyhow::Result<RunResult> {
+fn run(recipe: &StudyRecipe, dataset: &Dataset, spec: &RunSpec, out: &Path) -> anyhow::Result<RunResult> {
     let dir = spec.dir(out);
     let result_path = dir.join(RESULT_FILE);
     let mut method = TrainRecipe::preset(recipe.preset, spec.variant, dataset)?;

@@ -11,7 +11,7 @@ use indicatif::ProgressBar;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
-use sp_data::LeRobotDataset;
+use sp_data::Dataset;
 use sp_data::sampler::split_episodes;
 use sp_policy::DiffusionPolicy;
 use sp_policy::encoder::EncoderVariant;
@@ -113,7 +113,7 @@ fn mean_loss(
 /// Trains the policy of `recipe` on `dataset` into `out` (`resume`: from its last checkpoint).
 pub fn train(
     recipe: &TrainRecipe,
-    dataset: &LeRobotDataset,
+    dataset: &Dataset,
     out: &Path,
     resume: bool,
 ) -> anyhow::Result<TrainOutcome> {

@@ -229,3 +229,39 @@ fn bad_recipes_are_refused_naming_the_file_and_key() {
     assert!(err.contains("preset") && err.contains("cpu-small"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A LeRobot video dataset LeRobot itself wrote, its pair named by `--stereo`, trains through
+/// the same path (the fixture of sp-data's video tests: 64x64 AV1, state 3-D, actions 2-D).
+#[cfg(feature = "video")]
+#[test]
+fn a_lerobot_video_dataset_with_a_named_pair_trains() {
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/tests/fixtures/lerobot-av1");
+    let dir = scratch("video-stereo");
+    let out = dir.join("run");
+    let flags = [
+        "--dataset",
+        fixture.to_str().unwrap(),
+        "--stereo",
+        "view=head,left=observation.images.front_left,right=observation.images.front_right,baseline_m=0.06,intrinsics=60:60:32:32",
+        "--steps",
+        "2",
+        "--batch-size",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let (args, given) = parse(&flags);
+    let (recipe, dataset) = resolve(&args, &given).unwrap();
+    assert_eq!(dataset.stereo_views(), ["head"]);
+    assert_eq!(
+        dataset.spec.cameras[0].calibration.as_ref().map(|c| c.baseline_m),
+        Some(0.06)
+    );
+    assert_eq!(
+        recipe.stereo.0["head"].left.as_deref(),
+        Some("observation.images.front_left")
+    );
+    super::train(&recipe, &dataset, &out, false).unwrap();
+    assert!(out.join("checkpoint").is_dir());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -9,7 +9,7 @@ use crate::args::SceneArgs;
 use crate::recipe::{self, Given, Provenance, RECIPE_FILE};
 use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
-use sp_data::{LeRobotDataset, StereoMapping};
+use sp_data::{Dataset, StereoMapping};
 use sp_policy::encoder::EncoderVariant;
 use sp_policy::encoder::ViewCamera;
 use sp_policy::{DataShape, PolicyConfig, PolicyPreset};
@@ -70,11 +70,7 @@ impl TrainRecipe {
     }
 
     /// The preset's recipe for `dataset` with encoder `variant`.
-    pub fn preset(
-        preset: PolicyPreset,
-        variant: EncoderVariant,
-        dataset: &LeRobotDataset,
-    ) -> anyhow::Result<Self> {
+    pub fn preset(preset: PolicyPreset, variant: EncoderVariant, dataset: &Dataset) -> anyhow::Result<Self> {
         let mut policy = PolicyConfig::preset(preset, variant, data_shape(dataset)?);
         if let Some(cameras) = policy.encoder.world_cameras_mut() {
             *cameras = world_cameras(dataset);
@@ -93,7 +89,7 @@ impl TrainRecipe {
 
 /// The dataset's depth cameras that are calibrated in the world (fixed cameras), by view
 /// index: what the point-cloud and RGBD-3DDA encoders lift depth with.
-pub fn world_cameras(dataset: &LeRobotDataset) -> Vec<ViewCamera> {
+pub fn world_cameras(dataset: &Dataset) -> Vec<ViewCamera> {
     let views = dataset.stereo_views();
     dataset
         .spec
@@ -110,7 +106,7 @@ pub fn world_cameras(dataset: &LeRobotDataset) -> Vec<ViewCamera> {
 }
 
 /// What the dataset gives a policy: its stereo views, image size, state and action widths.
-pub fn data_shape(dataset: &LeRobotDataset) -> anyhow::Result<DataShape> {
+pub fn data_shape(dataset: &Dataset) -> anyhow::Result<DataShape> {
     let image_size = dataset
         .spec
         .cameras
@@ -134,7 +130,7 @@ pub fn default_workers(batch_size: usize) -> usize {
 
 /// The recipe of `args` (preset, then the recipe file, then the flags in `given`), validated
 /// against its dataset, which is returned opened.
-pub fn resolve(args: &TrainArgs, given: &Given) -> anyhow::Result<(TrainRecipe, LeRobotDataset)> {
+pub fn resolve(args: &TrainArgs, given: &Given) -> anyhow::Result<(TrainRecipe, Dataset)> {
     let config = args.training.config.clone().or_else(|| {
         args.resume
             .then(|| args.out.join(RECIPE_FILE))
@@ -165,7 +161,7 @@ pub fn resolve(args: &TrainArgs, given: &Given) -> anyhow::Result<(TrainRecipe, 
         }
         mapping
     };
-    let dataset = LeRobotDataset::open_mapped(&dataset_path, &stereo)?;
+    let dataset = Dataset::open_mapped(&dataset_path, &stereo)?;
     for camera in &dataset.spec.cameras {
         if camera.calibration.is_none() && sp_data::lerobot::keys::stereo_view(&camera.key).is_some() {
             eprintln!(

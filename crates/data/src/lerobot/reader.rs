@@ -9,7 +9,6 @@ use arrow_array::{Array, ArrayRef, RecordBatch};
 use arrow_schema::DataType;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
-use super::keys;
 use super::schema::{ACTION, CODEBASE_VERSION, Info, STATE, cameras, depth_cameras, vector_names};
 use crate::{DataError, DatasetSpec, DepthImage, Episode, Frame, Image, ImageStorage};
 
@@ -273,11 +272,7 @@ impl LeRobotDataset {
 
     /// The `<view>` of every stereo pair (`<view>_left` image key), in feature order.
     pub fn stereo_views(&self) -> Vec<String> {
-        self.spec
-            .cameras
-            .iter()
-            .filter_map(|c| keys::stereo_view(&c.key).map(str::to_string))
-            .collect()
+        self.spec.stereo_views()
     }
 }
 
