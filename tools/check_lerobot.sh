@@ -48,3 +48,19 @@ assert "observation.depth.front_left" in item
 assert isinstance(item["task"], str) and item["task"], item["task"]
 print("LeRobot reads the stereo pairs, depth and delta_timestamps of a collected dataset")
 PY
+
+# A video dataset (`collect --video`, AV1 as LeRobot writes it): LeRobot decodes every frame,
+# the last of each episode included.
+VIDEO="$(dirname "$DATA")/reach-video"
+"$BIN" collect --episodes 3 --video --out "$VIDEO" >/dev/null 2>&1
+HF_HUB_OFFLINE=1 HF_DATASETS_OFFLINE=1 "$VENV/bin/python" - "$VIDEO" <<'PY'
+import sys
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+ds = LeRobotDataset("local/reach-video", root=sys.argv[1])
+for i in range(len(ds)):
+    item = ds[i]
+    assert tuple(item["observation.images.front_left"].shape) == (3, 64, 64), i
+    assert tuple(item["observation.images.front_right"].shape) == (3, 64, 64), i
+print(f"LeRobot decodes all {len(ds)} frames of a collected AV1 video dataset")
+PY

@@ -3,6 +3,7 @@
 mod args;
 mod bench;
 mod collect;
+mod convert;
 mod demo;
 mod eval;
 mod figure;
@@ -52,6 +53,11 @@ enum Command {
         after_long_help = "Examples:\n  stereopolicy collect --task reach --episodes 100 --out data/reach\n  stereopolicy collect --task pick-place --episodes 200 --depth --wrist --out data/pick"
     )]
     Collect(collect::CollectArgs),
+    /// Write any dataset we read (LeRobot v2.1 / v3.0, robomimic HDF5) as LeRobot v3.0.
+    #[command(
+        after_long_help = "Examples:\n  stereopolicy convert --dataset old-v21 --out new-v30 --video\n  stereopolicy convert --dataset lift.hdf5 --stereo left=agentview_left_image,right=agentview_right_image --out lift"
+    )]
+    Convert(convert::ConvertArgs),
     /// The main job: collect demonstrations, train StereoPolicy-DP and RGB-DP, evaluate both.
     #[command(
         after_long_help = "Examples:\n  stereopolicy demo                                  # reach, 1000 demos, about 16 min on 2 cores\n  stereopolicy demo --quick                          # a half-minute smoke run\n  stereopolicy demo --config out/demo/recipe.toml    # rerun a demo from its recipe"
@@ -96,6 +102,7 @@ fn main() -> anyhow::Result<()> {
         Command::Bench(args) => bench::run(args),
         Command::Render(args) => render::run(args),
         Command::Collect(args) => collect::run(args),
+        Command::Convert(args) => convert::run(args),
         Command::Train(args) => train::run(args, &given),
         Command::Demo(args) => demo::run(args, &given),
         Command::Eval(args) => eval::run(args),

@@ -229,7 +229,7 @@ fn a_corrupt_data_file_or_info_names_the_file() {
     let info = root.join("meta/info.json");
     let text = std::fs::read_to_string(&info)
         .unwrap()
-        .replace("\"v3.0\"", "\"v2.1\"");
+        .replace("\"v3.0\"", "\"v1.6\"");
     std::fs::write(&info, text).unwrap();
     let err = LeRobotDataset::open(&root, None).unwrap_err().to_string();
     assert!(

@@ -104,6 +104,31 @@ fn datasets_lerobot_wrote_as_av1_and_h264_read_frame_for_frame() {
     }
 }
 
+/// LeRobot v2.1 (one parquet and one mp4 per episode, jsonl metadata; the fixture is checked by
+/// LeRobot's own v2.1-to-v3.0 converter) reads as the v3.0 dataset it was made from.
+#[test]
+fn a_lerobot_v21_dataset_reads_as_its_v30_original() {
+    let v21 = LeRobotDataset::open(&fixture("lerobot-v21"), None).unwrap();
+    let v30 = LeRobotDataset::open(&fixture("lerobot-av1"), None).unwrap();
+    assert_eq!(v21.info.codebase_version, "v2.1");
+    assert_eq!(v21.spec, v30.spec);
+    let tasks = |d: &LeRobotDataset| d.episodes.iter().map(|e| e.task.clone()).collect::<Vec<_>>();
+    assert_eq!(tasks(&v21), tasks(&v30));
+    let lengths: Vec<usize> = v21.episodes.iter().map(|e| e.frames.len()).collect();
+    assert_eq!(lengths, LENGTHS);
+    assert_eq!(v21.episodes[2].frames[3].state, v30.episodes[2].frames[3].state);
+    let (mean, level) = errors(&v21);
+    eprintln!(
+        "v2.1 (encoded twice): worst frame mean abs error {mean:.2}, worst blue level error {level:.2}"
+    );
+    assert!(
+        mean < 4.0 && level < 4.0,
+        "mean abs error {mean}, blue level error {level}"
+    );
+    let meta = sp_data::lerobot::LeRobotMetadata::read(&fixture("lerobot-v21")).unwrap();
+    assert_eq!(meta.episode_lengths, LENGTHS);
+}
+
 /// A mapping names the pairs of a dataset LeRobot wrote: here the two cameras swapped into a
 /// view `head`, so each row must hold the other camera's picture.
 #[test]

@@ -9,7 +9,7 @@ use arrow_array::{Array, ArrayRef, RecordBatch};
 use arrow_schema::DataType;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
-use super::schema::{ACTION, CODEBASE_VERSION, Info, STATE, cameras, depth_cameras, vector_names};
+use super::schema::{ACTION, CODEBASE_VERSION, Info, STATE, V21, cameras, depth_cameras, vector_names};
 use crate::{DataError, DatasetSpec, DepthImage, Episode, Frame, Image, ImageStorage};
 
 /// A dataset read into memory.
@@ -314,9 +314,40 @@ impl LeRobotMetadata {
     }
 }
 
-/// `length` of every row of meta/episodes/*/*.parquet, by `episode_index`.
+/// The objects of a jsonl file, one per line (blank lines skipped).
+fn jsonl(path: &Path) -> Result<Vec<serde_json::Value>, DataError> {
+    let text = std::fs::read_to_string(path).map_err(DataError::io(path))?;
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            serde_json::from_str(l).map_err(|e| DataError::format(path, format!("line {}: {e}", i + 1)))
+        })
+        .collect()
+}
+
+/// An integer field of a jsonl object, named by file, line and key when missing.
+fn jsonl_integer(path: &Path, line: usize, object: &serde_json::Value, key: &str) -> Result<i64, DataError> {
+    object[key]
+        .as_i64()
+        .ok_or_else(|| DataError::key(path, key, format!("line {}: missing or not an integer", line + 1)))
+}
+
+/// `length` of every episode, by `episode_index`: meta/episodes/*/*.parquet (v3.0) or
+/// meta/episodes.jsonl (v2.1).
 fn read_episode_lengths(root: &Path) -> Result<Vec<usize>, DataError> {
     let mut rows: Vec<(i64, i64)> = Vec::new();
+    let v21 = root.join("meta/episodes.jsonl");
+    if v21.is_file() {
+        for (line, object) in jsonl(&v21)?.iter().enumerate() {
+            rows.push((
+                jsonl_integer(&v21, line, object, "episode_index")?,
+                jsonl_integer(&v21, line, object, "length")?,
+            ));
+        }
+        rows.sort();
+        return Ok(rows.into_iter().map(|(_, n)| n.max(0) as usize).collect());
+    }
     for path in parquet_files(&root.join("meta/episodes"))? {
         for_batches(&path, |batch, at| {
             let index = integers(column(batch, &path, "episode_index")?, at, "episode_index")?;
@@ -373,12 +404,12 @@ pub(super) fn for_batches(
 fn read_info(info_path: &Path) -> Result<Info, DataError> {
     let text = std::fs::read_to_string(info_path).map_err(DataError::io(info_path))?;
     let info: Info = serde_json::from_str(&text).map_err(|e| DataError::format(info_path, e.to_string()))?;
-    if info.codebase_version != CODEBASE_VERSION {
+    if info.codebase_version != CODEBASE_VERSION && info.codebase_version != V21 {
         return Err(DataError::key(
             info_path,
             "codebase_version",
             format!(
-                "is {:?}, this reader reads {CODEBASE_VERSION:?}",
+                "is {:?}, this reader reads {CODEBASE_VERSION:?} and {V21:?}",
                 info.codebase_version
             ),
         ));
@@ -542,8 +573,26 @@ fn pandas_index_column(metadata: &arrow_schema::Metadata) -> Option<String> {
     pandas["index_columns"][0].as_str().map(str::to_string)
 }
 
-/// meta/tasks.parquet: the task strings by task_index (empty when the file is absent).
+/// meta/tasks.parquet (v3.0) or meta/tasks.jsonl (v2.1): the task strings by task_index (empty
+/// when neither file is there).
 fn read_tasks(root: &Path) -> Result<Vec<String>, DataError> {
+    let v21 = root.join("meta/tasks.jsonl");
+    if v21.is_file() {
+        let mut tasks = Vec::new();
+        for (line, object) in jsonl(&v21)?.iter().enumerate() {
+            let index = jsonl_integer(&v21, line, object, "task_index")?;
+            let task = object["task"].as_str().ok_or_else(|| {
+                DataError::key(
+                    &v21,
+                    "task",
+                    format!("line {}: missing or not a string", line + 1),
+                )
+            })?;
+            tasks.push((index, task.to_string()));
+        }
+        tasks.sort();
+        return Ok(tasks.into_iter().map(|(_, t)| t).collect());
+    }
     let path = root.join("meta/tasks.parquet");
     if !path.exists() {
         return Ok(Vec::new());

@@ -9,7 +9,10 @@ use crate::{CameraSpec, DatasetSpec, ImageStorage};
 
 pub use super::keys::{ACTION, DEPTH_PREFIX, IMAGE_PREFIX, STATE};
 
+/// What our writer writes; the reader reads it and [`V21`].
 pub const CODEBASE_VERSION: &str = "v3.0";
+/// LeRobot v2.1: one parquet file per episode, jsonl metadata, one video file per episode.
+pub const V21: &str = "v2.1";
 pub const DATA_PATH: &str = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet";
 pub const VIDEO_PATH: &str = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4";
 

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use super::reader::{TIMESTAMP_TOLERANCE_S, column, float64s, for_batches, integers, parquet_files};
 use super::schema::Info;
-use super::schema::fill_path;
+use super::schema::{V21, fill_path};
 use crate::video::{DecodedVideo, decode};
 use crate::{DataError, Episode, ImageStorage};
 
@@ -41,6 +41,83 @@ fn episode_columns(root: &Path, wanted: &[String]) -> Result<Vec<Vec<f64>>, Data
     Ok(rows.into_iter().map(|(_, v)| v).collect())
 }
 
+/// Which episodes each video file holds, per camera slot: v3.0 from meta/episodes' `videos/<key>/
+/// {chunk_index, file_index, from_timestamp}`.
+fn placements_v30(
+    root: &Path,
+    template: &str,
+    video_cameras: &[(usize, &str)],
+    episodes: usize,
+) -> Result<Files, DataError> {
+    let wanted: Vec<String> = video_cameras
+        .iter()
+        .flat_map(|(_, key)| {
+            ["chunk_index", "file_index", "from_timestamp"].map(|c| format!("videos/{key}/{c}"))
+        })
+        .collect();
+    let rows = episode_columns(root, &wanted)?;
+    if rows.len() != episodes {
+        return Err(DataError::format(
+            root.join("meta/episodes"),
+            format!("lists {} episodes, the data files hold {episodes}", rows.len()),
+        ));
+    }
+    let mut files = Files::new();
+    for (episode, row) in rows.iter().enumerate() {
+        for (c, (slot, key)) in video_cameras.iter().enumerate() {
+            let [chunk, file, from] = [row[3 * c], row[3 * c + 1], row[3 * c + 2]];
+            let fields = [
+                ("video_key", key.to_string()),
+                ("chunk_index", (chunk as usize).to_string()),
+                ("file_index", (file as usize).to_string()),
+            ];
+            let path = video_path(root, template, &fields)?;
+            files.entry((*slot, path)).or_default().push(Placement {
+                episode,
+                from_timestamp_s: from,
+            });
+        }
+    }
+    Ok(files)
+}
+
+/// v2.1: one file per episode and camera, `videos/chunk-{episode_chunk}/{key}/episode_{index}.mp4`,
+/// timestamps from 0.
+fn placements_v21(
+    root: &Path,
+    info: &Info,
+    template: &str,
+    video_cameras: &[(usize, &str)],
+    episodes: usize,
+) -> Result<Files, DataError> {
+    let mut files = Files::new();
+    for episode in 0..episodes {
+        for (slot, key) in video_cameras {
+            let fields = [
+                ("video_key", key.to_string()),
+                ("episode_chunk", (episode / info.chunks_size.max(1)).to_string()),
+                ("episode_index", episode.to_string()),
+            ];
+            let path = video_path(root, template, &fields)?;
+            files.entry((*slot, path)).or_default().push(Placement {
+                episode,
+                from_timestamp_s: 0.0,
+            });
+        }
+    }
+    Ok(files)
+}
+
+/// Episodes of each (camera slot, video file).
+type Files = BTreeMap<(usize, PathBuf), Vec<Placement>>;
+
+fn video_path(root: &Path, template: &str, fields: &[(&str, String)]) -> Result<PathBuf, DataError> {
+    let fields: Vec<(&str, &str)> = fields.iter().map(|(k, v)| (*k, v.as_str())).collect();
+    let relative = fill_path(template, &fields)
+        .map_err(|e| DataError::key(root.join("meta/info.json"), "video_path", e))?;
+    Ok(root.join(relative))
+}
+
 /// Replaces the placeholder images of `cameras`' video streams (index into each frame's
 /// `images`) with their decoded frames.
 pub(super) fn attach(
@@ -52,7 +129,6 @@ pub(super) fn attach(
     if video_cameras.is_empty() {
         return Ok(());
     }
-    let meta = root.join("meta/episodes");
     let template = info.video_path.clone().ok_or_else(|| {
         DataError::key(
             root.join("meta/info.json"),
@@ -60,47 +136,11 @@ pub(super) fn attach(
             "missing, and the dataset has video features",
         )
     })?;
-    let wanted: Vec<String> = video_cameras
-        .iter()
-        .flat_map(|(_, key)| {
-            ["chunk_index", "file_index", "from_timestamp"].map(|c| format!("videos/{key}/{c}"))
-        })
-        .collect();
-    let rows = episode_columns(root, &wanted)?;
-    if rows.len() != episodes.len() {
-        return Err(DataError::format(
-            &meta,
-            format!(
-                "lists {} episodes, the data files hold {}",
-                rows.len(),
-                episodes.len()
-            ),
-        ));
-    }
-    // Which episodes each video file holds, per camera.
-    let mut files: BTreeMap<(usize, PathBuf), Vec<Placement>> = BTreeMap::new();
-    for (episode, row) in rows.iter().enumerate() {
-        for (c, (slot, key)) in video_cameras.iter().enumerate() {
-            let [chunk, file, from] = [row[3 * c], row[3 * c + 1], row[3 * c + 2]];
-            let (chunk, file) = (chunk as usize, file as usize);
-            let relative = fill_path(
-                &template,
-                &[
-                    ("video_key", key),
-                    ("chunk_index", &chunk.to_string()),
-                    ("file_index", &file.to_string()),
-                ],
-            )
-            .map_err(|e| DataError::key(root.join("meta/info.json"), "video_path", e))?;
-            files
-                .entry((*slot, root.join(relative)))
-                .or_default()
-                .push(Placement {
-                    episode,
-                    from_timestamp_s: from,
-                });
-        }
-    }
+    let files = if info.codebase_version == V21 {
+        placements_v21(root, info, &template, video_cameras, episodes.len())?
+    } else {
+        placements_v30(root, &template, video_cameras, episodes.len())?
+    };
     let jobs: Vec<(&(usize, PathBuf), &Vec<Placement>)> = files.iter().collect();
     let workers = std::thread::available_parallelism()
         .map_or(1, |n| n.get())
