@@ -44,36 +44,24 @@ pub struct ModalitiesArgs {
     pub out: PathBuf,
 }
 
-pub fn run(args: ModalitiesArgs) -> anyhow::Result<()> {
-    let recipe = args.study.recipe(true);
-    let methods: Vec<EncoderVariant> = if args.methods.is_empty() {
-        METHODS.iter().map(|(v, _)| *v).collect()
-    } else {
-        args.methods.clone()
-    };
-    let out = &args.out;
-    runner::begin(&recipe, out, "study modalities")?;
-    let seeds = args.study.seeds();
-    println!(
-        "study modalities: task {}, {} demos, {} methods x {} training seeds, {} steps each, {} episodes on seeds {}..",
-        recipe.scene.task.name(),
-        recipe.demos,
-        methods.len(),
-        seeds,
-        recipe.training.steps,
-        recipe.eval_episodes,
-        recipe.eval_seed
-    );
+/// Every run of the study: each method over `seeds` training seeds; a depth-reading method once
+/// per depth model of `depth_models` (empty: the study scene's own), where a model other than the
+/// scene's runs in `runs/<model>-depth/`. Image methods run once: no depth model changes them.
+fn run_specs(
+    recipe: &runner::StudyRecipe,
+    methods: &[EncoderVariant],
+    seeds: usize,
+    depth_models: &[DepthModel],
+) -> Vec<RunSpec> {
     let base = recipe.scene.depth_model;
-    let models = if args.depth_models.is_empty() {
+    let models = if depth_models.is_empty() {
         vec![base]
     } else {
-        args.depth_models.clone()
+        depth_models.to_vec()
     };
     let mut specs = Vec::new();
-    for &variant in &methods {
-        // A depth method once per depth model; the study's own scene keeps the plain folders.
-        let under: Vec<Option<DepthModel>> = if variant.reads_depth() && models.len() > 1 {
+    for &variant in methods {
+        let under: Vec<Option<DepthModel>> = if variant.reads_depth() && models != [base] {
             models.iter().map(|&m| Some(m)).collect()
         } else {
             vec![None]
@@ -94,6 +82,30 @@ pub fn run(args: ModalitiesArgs) -> anyhow::Result<()> {
             }
         }
     }
+    specs
+}
+
+pub fn run(args: ModalitiesArgs) -> anyhow::Result<()> {
+    let recipe = args.study.recipe(true);
+    let methods: Vec<EncoderVariant> = if args.methods.is_empty() {
+        METHODS.iter().map(|(v, _)| *v).collect()
+    } else {
+        args.methods.clone()
+    };
+    let out = &args.out;
+    runner::begin(&recipe, out, "study modalities")?;
+    let seeds = args.study.seeds();
+    println!(
+        "study modalities: task {}, {} demos, {} methods x {} training seeds, {} steps each, {} episodes on seeds {}..",
+        recipe.scene.task.name(),
+        recipe.demos,
+        methods.len(),
+        seeds,
+        recipe.training.steps,
+        recipe.eval_episodes,
+        recipe.eval_seed
+    );
+    let specs = run_specs(&recipe, &methods, seeds, &args.depth_models);
     let results = runner::run_all(&recipe, &specs, out)?;
     let task = recipe.scene.task.name();
     let methods: Vec<String> = methods.iter().map(crate::args::kebab_name).collect();
@@ -121,4 +133,48 @@ pub fn run(args: ModalitiesArgs) -> anyhow::Result<()> {
             ),
         },
     )
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use clap::Parser;
+
+    use super::*;
+
+    #[derive(Parser)]
+    struct Flags {
+        #[command(flatten)]
+        study: StudyFlags,
+    }
+
+    fn folders(depth_models: &[DepthModel]) -> Vec<String> {
+        let recipe = Flags::parse_from(["study", "--task", "pick-place-depth"])
+            .study
+            .recipe(true);
+        let methods = [EncoderVariant::Rgb, EncoderVariant::PcdDp3];
+        run_specs(&recipe, &methods, 1, depth_models)
+            .iter()
+            .map(|s| format!("{} {}", s.name.display(), s.scene.depth_model))
+            .collect()
+    }
+
+    /// A depth model other than the scene's, alone or with it, gets runs of its own: the runs of
+    /// the scene's model are never taken for them.
+    #[test]
+    fn depth_methods_run_once_per_depth_model_in_folders_of_their_own() {
+        assert_eq!(folders(&[]), ["rgb/seed-0 perfect", "pcd-dp3/seed-0 perfect"]);
+        assert_eq!(
+            folders(&[DepthModel::Sensor]),
+            ["rgb/seed-0 perfect", "sensor-depth/pcd-dp3/seed-0 sensor"]
+        );
+        assert_eq!(
+            folders(&[DepthModel::Perfect, DepthModel::Sensor]),
+            [
+                "rgb/seed-0 perfect",
+                "pcd-dp3/seed-0 perfect",
+                "sensor-depth/pcd-dp3/seed-0 sensor"
+            ]
+        );
+    }
 }

@@ -197,6 +197,7 @@ pub fn data_file(chunk: usize, file: usize) -> String {
 
 /// A path template of info.json (`data_path`, `video_path`: Python format fields `{name}` and
 /// `{name:0Nd}`) filled with `fields`; a field the template names but `fields` lacks is an error.
+#[cfg_attr(not(feature = "video"), allow(dead_code))]
 pub fn fill_path(template: &str, fields: &[(&str, &str)]) -> Result<String, String> {
     let mut out = String::new();
     let mut rest = template;
@@ -234,6 +235,7 @@ pub fn fill_path(template: &str, fields: &[(&str, &str)]) -> Result<String, Stri
 }
 
 /// `videos/<key>/chunk-XXX/file-YYY.mp4`, as [`VIDEO_PATH`] fills it.
+#[cfg_attr(not(feature = "video"), allow(dead_code))]
 pub fn video_file(key: &str, chunk: usize, file: usize) -> String {
     format!("videos/{key}/chunk-{chunk:03}/file-{file:03}.mp4")
 }
