@@ -7,7 +7,7 @@ use serde_json::{Value, json};
 
 use crate::{CameraSpec, DatasetSpec, ImageStorage};
 
-pub use super::keys::{ACTION, DEPTH_PREFIX, IMAGE_PREFIX, STATE};
+pub use super::keys::{ACTION, DEPTH_PREFIX, STATE};
 
 /// What our writer writes; the reader reads it and [`V21`].
 pub const CODEBASE_VERSION: &str = "v3.0";
@@ -112,26 +112,38 @@ pub fn features(spec: &DatasetSpec) -> BTreeMap<String, Value> {
     f
 }
 
-/// Camera specs (RGB image features, sorted by key) of an info.json's features.
+/// Camera specs (RGB image features, sorted by key) of an info.json's features: every 3-channel
+/// `image` or `video` feature outside [`DEPTH_PREFIX`] (`observation.images.*` in our convention;
+/// other datasets also use `observation.image` and the like). Image features of other channel
+/// counts (a grey or depth camera under another name) are not cameras and are left out.
 pub fn cameras(features: &BTreeMap<String, Value>) -> Result<Vec<CameraSpec>, String> {
-    streams(features, IMAGE_PREFIX, 3)
+    streams(features, |key| !key.starts_with(DEPTH_PREFIX), 3, false)
 }
 
 /// Depth stream specs (sorted by key) of an info.json's features.
 pub fn depth_cameras(features: &BTreeMap<String, Value>) -> Result<Vec<CameraSpec>, String> {
-    streams(features, DEPTH_PREFIX, 1)
+    streams(features, |key| key.starts_with(DEPTH_PREFIX), 1, true)
 }
 
-/// Image features under `prefix` with `channels` channels.
+/// Image features whose key `accept`s with `channels` channels; with `strict`, an accepted
+/// feature of another channel count is an error, else it is skipped.
 fn streams(
     features: &BTreeMap<String, Value>,
-    prefix: &str,
+    accept: impl Fn(&str) -> bool,
     channels: usize,
+    strict: bool,
 ) -> Result<Vec<CameraSpec>, String> {
     let mut cameras = Vec::new();
     for (key, feature) in features {
         let dtype = feature["dtype"].as_str().unwrap_or_default();
-        if !(key.starts_with(prefix) && (dtype == "image" || dtype == "video")) {
+        if !(accept(key) && (dtype == "image" || dtype == "video")) {
+            continue;
+        }
+        let (size, c) = image_shape(key, feature)?;
+        if c != channels {
+            if strict {
+                return Err(format!("`{key}` has {c} channels, expected {channels}"));
+            }
             continue;
         }
         let storage = if dtype == "video" {
@@ -149,14 +161,6 @@ fn streams(
                 "`{key}` is stored as video; this build has no video support (build with the `video` feature)"
             ));
         }
-        let shape: Vec<usize> =
-            serde_json::from_value(feature["shape"].clone()).map_err(|e| format!("`{key}`.shape: {e}"))?;
-        let [h, w, c] = shape[..] else {
-            return Err(format!("`{key}`.shape {shape:?} is not [H, W, C]"));
-        };
-        if c != channels {
-            return Err(format!("`{key}` has {c} channels, expected {channels}"));
-        }
         let calibration = match feature.get("info").and_then(|i| i.get("stereo")) {
             Some(s) => {
                 Some(serde_json::from_value(s.clone()).map_err(|e| format!("`{key}`.info.stereo: {e}"))?)
@@ -165,12 +169,26 @@ fn streams(
         };
         cameras.push(CameraSpec {
             key: key.clone(),
-            size: [h, w],
+            size,
             calibration,
             storage,
         });
     }
     Ok(cameras)
+}
+
+/// ((H, W), C) of an image feature: `shape` is [H, W, C], or [C, H, W] when `names` starts with
+/// a channel axis (some older LeRobot datasets).
+fn image_shape(key: &str, feature: &Value) -> Result<([usize; 2], usize), String> {
+    let shape: Vec<usize> =
+        serde_json::from_value(feature["shape"].clone()).map_err(|e| format!("`{key}`.shape: {e}"))?;
+    let [a, b, c] = shape[..] else {
+        return Err(format!("`{key}`.shape {shape:?} is not [H, W, C]"));
+    };
+    let channels_first = feature["names"][0]
+        .as_str()
+        .is_some_and(|n| n.starts_with("channel"));
+    Ok(if channels_first { ([b, c], a) } else { ([a, b], c) })
 }
 
 /// Names of a vector feature (`names` may be a list, or absent).
@@ -243,4 +261,40 @@ pub fn video_file(key: &str, chunk: usize, file: usize) -> String {
 /// `meta/episodes/chunk-XXX/file-YYY.parquet`
 pub fn episodes_file(chunk: usize, file: usize) -> String {
     format!("meta/episodes/chunk-{chunk:03}/file-{file:03}.parquet")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Other datasets' image features: `observation.image`, a grey camera (not read), a [C, H, W]
+    /// shape with channel-first names; a depth stream of ours with 3 channels is an error.
+    #[test]
+    fn cameras_are_the_three_channel_image_features_wherever_they_are_named() {
+        let features: BTreeMap<String, Value> = serde_json::from_value(json!({
+            "observation.image": {"dtype": "video", "shape": [96, 128, 3], "names": ["height", "width", "channel"]},
+            "observation.images.gray": {"dtype": "image", "shape": [96, 128, 1], "names": ["height", "width", "channel"]},
+            "observation.images.top": {"dtype": "image", "shape": [3, 48, 64], "names": ["channels", "height", "width"]},
+            "observation.state": {"dtype": "float32", "shape": [2], "names": null},
+        }))
+        .unwrap_or_default();
+        let cameras = cameras(&features).expect("cameras");
+        let found: Vec<(&str, [usize; 2])> = cameras.iter().map(|c| (c.key.as_str(), c.size)).collect();
+        assert_eq!(
+            found,
+            [
+                ("observation.image", [96, 128]),
+                ("observation.images.top", [48, 64])
+            ]
+        );
+        let depth: BTreeMap<String, Value> = serde_json::from_value(json!({
+            "observation.depth.front_left": {"dtype": "image", "shape": [8, 8, 3], "names": null},
+        }))
+        .unwrap_or_default();
+        assert!(
+            depth_cameras(&depth)
+                .unwrap_err()
+                .contains("has 3 channels, expected 1")
+        );
+    }
 }
