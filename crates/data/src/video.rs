@@ -258,9 +258,16 @@ impl VideoEncoder {
         if codec == VideoCodec::Av1 {
             options.set("preset", "12");
         }
-        let encoder = setup
-            .open_with(options)
-            .map_err(failed(path, &format!("opening {name}")))?;
+        let encoder = {
+            // SVT-AV1 1.4's svt_av1_enc_init_handle is not thread-safe: two encoders opened at
+            // once crashed in it (a segfault in about 1 of 100 runs of two tests opening
+            // encoders in parallel; core dump). Openings are rare: one at a time.
+            static OPENING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+            let _one_at_a_time = OPENING.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+            setup
+                .open_with(options)
+                .map_err(failed(path, &format!("opening {name}")))?
+        };
         stream.set_parameters(&encoder);
         stream.set_time_base(time_base);
         output
