@@ -259,9 +259,11 @@ impl VideoEncoder {
             options.set("preset", "12");
         }
         let encoder = {
-            // SVT-AV1 1.4's svt_av1_enc_init_handle is not thread-safe: two encoders opened at
-            // once crashed in it (a segfault in about 1 of 100 runs of two tests opening
-            // encoders in parallel; core dump). Openings are rare: one at a time.
+            // Openings are rare: one at a time. SVT-AV1 1.4 (Debian 12) segfaulted in
+            // svt_av1_enc_init_handle in about 1 of 100 runs of two unit tests that each encoded
+            // in their own thread (core dumps, twice); 900 openings in one or two threads alone
+            // did not reproduce it, so the cause is open. This lock did not remove it; the tests
+            // now encode in one thread.
             static OPENING: std::sync::Mutex<()> = std::sync::Mutex::new(());
             let _one_at_a_time = OPENING.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
             setup
@@ -412,7 +414,30 @@ mod tests {
         sum as f64 / a.rgb.len() as f64
     }
 
+    /// One test, so that encoders never run in two test threads at once (see the lock in
+    /// `VideoEncoder::create`).
     #[test]
+    fn round_trips_keep_frames_times_and_pixels_and_truncated_files_are_refused() {
+        round_trips_keep_frames_times_and_pixels();
+        truncated_files_are_refused_with_their_path();
+    }
+
+    fn truncated_files_are_refused_with_their_path() {
+        let (_, frames) = (0, vec![picture(0, [64, 64]); 4]);
+        let dir = std::env::temp_dir().join(format!("sp-video-trunc-{}", std::process::id()));
+        let path = dir.join("clip.mp4");
+        let mut encoder = VideoEncoder::create(&path, [64, 64], 10, VideoCodec::Av1).expect("encoder");
+        for f in &frames {
+            encoder.push(f).expect("push");
+        }
+        encoder.finish().expect("finish");
+        let bytes = std::fs::read(&path).expect("read");
+        std::fs::write(&path, &bytes[..bytes.len() / 2]).expect("truncate");
+        let e = decode(&path).unwrap_err().to_string();
+        std::fs::remove_dir_all(&dir).ok();
+        assert!(e.contains("clip.mp4"), "{e}");
+    }
+
     fn round_trips_keep_frames_times_and_pixels() {
         for (codec, decoder) in [(VideoCodec::Av1, "libdav1d"), (VideoCodec::H264, "h264")] {
             let (decoded, frames) = round_trip(codec);
@@ -459,22 +484,5 @@ mod tests {
                 .contains("/nonexistent/file-000.mp4: video file missing"),
             "{e}"
         );
-    }
-
-    #[test]
-    fn truncated_files_are_refused_with_their_path() {
-        let (_, frames) = (0, vec![picture(0, [64, 64]); 4]);
-        let dir = std::env::temp_dir().join(format!("sp-video-trunc-{}", std::process::id()));
-        let path = dir.join("clip.mp4");
-        let mut encoder = VideoEncoder::create(&path, [64, 64], 10, VideoCodec::Av1).expect("encoder");
-        for f in &frames {
-            encoder.push(f).expect("push");
-        }
-        encoder.finish().expect("finish");
-        let bytes = std::fs::read(&path).expect("read");
-        std::fs::write(&path, &bytes[..bytes.len() / 2]).expect("truncate");
-        let e = decode(&path).unwrap_err().to_string();
-        std::fs::remove_dir_all(&dir).ok();
-        assert!(e.contains("clip.mp4"), "{e}");
     }
 }

@@ -200,7 +200,14 @@ fn write(dir: &Path) -> PathBuf {
     writer.finish().unwrap()
 }
 
+/// One test writes video, so that encoders never run in two test threads at once (see the lock in
+/// `VideoEncoder::create`).
 #[test]
+fn our_video_datasets_read_back_and_bad_video_is_refused() {
+    our_video_datasets_are_lerobots_layout_and_read_back();
+    missing_truncated_and_mistimed_video_is_refused_naming_file_episode_and_time();
+}
+
 fn our_video_datasets_are_lerobots_layout_and_read_back() {
     let dir = tmp("video-roundtrip");
     let root = write(&dir);
@@ -238,7 +245,6 @@ fn column_f64(root: &Path, key: &str) -> Vec<f64> {
     column.as_primitive::<Float64Type>().values().to_vec()
 }
 
-#[test]
 fn missing_truncated_and_mistimed_video_is_refused_naming_file_episode_and_time() {
     let dir = tmp("video-bad");
     let root = write(&dir);
