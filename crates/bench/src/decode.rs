@@ -39,17 +39,10 @@ fn rendered_frames(size: [usize; 2], frames: usize) -> anyhow::Result<Vec<Image>
     Ok(out)
 }
 
+/// Mean absolute difference per channel value over frames of one size.
 fn mean_abs_error(a: &[Image], b: &[Image]) -> f64 {
-    let (sum, n) = a.iter().zip(b).fold((0u64, 0usize), |(s, n), (x, y)| {
-        let d: u64 = x
-            .rgb
-            .iter()
-            .zip(&y.rgb)
-            .map(|(&p, &q)| u64::from(p.abs_diff(q)))
-            .sum();
-        (s + d, n + x.rgb.len())
-    });
-    sum as f64 / n.max(1) as f64
+    let each: f64 = a.iter().zip(b).map(|(x, y)| x.mean_abs_difference(y)).sum();
+    each / a.len().max(1) as f64
 }
 
 pub fn run(sizes: &[usize], frames: usize, repeats: usize) -> anyhow::Result<()> {

@@ -9,6 +9,18 @@ pub struct Image {
 }
 
 impl Image {
+    /// Mean absolute difference per channel value (0..255) from `other`, an image of the same
+    /// size: how far a lossy round trip moved the pixels.
+    pub fn mean_abs_difference(&self, other: &Image) -> f64 {
+        let sum: u64 = self
+            .rgb
+            .iter()
+            .zip(&other.rgb)
+            .map(|(&a, &b)| u64::from(a.abs_diff(b)))
+            .sum();
+        sum as f64 / self.rgb.len().max(1) as f64
+    }
+
     /// Writes the image as a PNG file, atomically.
     pub fn write_png(&self, path: &std::path::Path) -> Result<(), sp_io::WriteError> {
         sp_io::write_bytes_atomically(path, &self.encode_png())

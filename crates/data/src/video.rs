@@ -404,16 +404,6 @@ mod tests {
         (decoded, frames)
     }
 
-    fn mean_abs_error(a: &Image, b: &Image) -> f64 {
-        let sum: u64 = a
-            .rgb
-            .iter()
-            .zip(&b.rgb)
-            .map(|(&x, &y)| u64::from(x.abs_diff(y)))
-            .sum();
-        sum as f64 / a.rgb.len() as f64
-    }
-
     /// One test, so that encoders never run in two test threads at once (see the lock in
     /// `VideoEncoder::create`).
     #[test]
@@ -460,7 +450,7 @@ mod tests {
                     "{codec:?} frame {t} at {ts} s"
                 );
                 assert_eq!([got.height, got.width], [64, 96]);
-                let error = mean_abs_error(got, want);
+                let error = got.mean_abs_difference(want);
                 assert!(error < 6.0, "{codec:?} frame {t}: mean abs error {error}");
             }
             assert_eq!(decoded.frame_at(0.3, 1e-4), Ok(3));

@@ -68,7 +68,7 @@ fn run_specs(
         };
         for model in under {
             for seed in 0..seeds as u64 {
-                let mut spec = RunSpec::method(&recipe, label(variant), variant, seed);
+                let mut spec = RunSpec::method(recipe, label(variant), variant, seed);
                 if let Some(model) = model {
                     spec.scene.depth_model = model;
                     let condition = format!("{model} depth");
