@@ -1,6 +1,7 @@
 """Writes the robomimic HDF5 files of crates/data/tests/robomimic.rs with h5py, in robomimic's
 layout (robomimic 0.3: data/demo_N/{actions, obs/<key>}, data.attrs env_args JSON, mask/<filter>;
-images uint8 (T, H, W, 3), gzip-compressed and stored vertically flipped as robosuite renders).
+images uint8 (T, H, W, 3), gzip-compressed, upright: robomimic's dataset_states_to_obs stores the
+observations of EnvRobosuite.get_observation, which flips robosuite's renders with di[k][::-1]).
 
 - robomimic-stereo.hdf5: demos demo_0, demo_1, demo_10 (lengths 5, 4, 6; read in numeric order),
   a stereo pair agentview_left_image / agentview_right_image of 16x24 and a monocular
@@ -49,7 +50,7 @@ def write(name: str, nan: bool = False, drop_eef: bool = False):
             g.create_dataset("dones", data=np.eye(1, n, n - 1)[0])
             obs = g.create_group("obs")
             for s, key in enumerate(["agentview_left_image", "agentview_right_image"]):
-                frames = np.stack([upright(d, t, s)[::-1] for t in range(n)])  # stored flipped
+                frames = np.stack([upright(d, t, s) for t in range(n)])  # stored upright, as robomimic does
                 obs.create_dataset(key, data=frames, compression="gzip")
             obs.create_dataset("robot0_eye_in_hand_image", data=np.zeros((n, H, W, 3), np.uint8), compression="gzip")
             if not (drop_eef and demo == "demo_1"):

@@ -4,14 +4,17 @@
 //! ```text
 //! data                      attrs: total, env_args (JSON: env_name, env_kwargs.control_freq)
 //! data/demo_N/actions       (T, A) float, read as stored
-//! data/demo_N/obs/<key>     images (T, H, W, 3) uint8 stored vertically flipped; low-dim (T, D)
+//! data/demo_N/obs/<key>     images (T, H, W, 3) uint8, row 0 at the top; low-dim (T, D)
 //! mask/<filter>             demo names (not used: every demo is read, training splits its own)
 //! ```
 //!
 //! - Demos are read in the order of their number (`demo_2` before `demo_10`).
 //! - Cameras: robomimic has no stereo notion, so the pairs must be named
 //!   ([`StereoMapping`], e.g. `--stereo left=agentview_left_image,right=agentview_right_image`);
-//!   images are flipped back to row 0 at the top (robosuite renders with OpenGL's convention).
+//!   images are read as stored: robomimic's `dataset_states_to_obs` stores the observations of
+//!   `EnvRobosuite.get_observation`, which already flips robosuite's OpenGL renders upright
+//!   (`di[k][::-1]`). Not yet checked against a file robomimic itself wrote (none is reachable
+//!   from this machine); LIBERO's files are stored upside down and would need a flip.
 //! - State: `robot0_eef_pos` (3), `robot0_eef_quat` (4, xyzw), `robot0_gripper_qpos` (2),
 //!   concatenated in that order, as Diffusion Policy's robomimic image tasks use them.
 //! - Actions: as stored. robomimic's own datasets hold 7-D delta actions (position, axis-angle,
@@ -120,7 +123,9 @@ fn float_rows(
     Ok((rows, width))
 }
 
-/// (T, H, W, 3) uint8 frames of `obs/<key>`, flipped back to row 0 at the top.
+/// (T, H, W, 3) uint8 frames of `obs/<key>`, as stored (upright: robomimic's observation
+/// extraction already flips robosuite's renders; LIBERO's files are upside down and are not
+/// flipped here).
 fn images(
     path: &Path,
     obs: &hdf5::Group,
@@ -148,10 +153,10 @@ fn images(
     let row_bytes = width * 3;
     Ok(pixels
         .chunks_exact(height * row_bytes)
-        .map(|flipped| Image {
+        .map(|stored| Image {
             width,
             height,
-            rgb: flipped.chunks_exact(row_bytes).rev().flatten().copied().collect(),
+            rgb: stored.to_vec(),
         })
         .collect())
 }

@@ -139,6 +139,15 @@ impl StereoMapping {
                 Frames::SideBySide(key) => keys.push(key.to_string()),
             }
         }
+        if let Some(key) = keys
+            .iter()
+            .enumerate()
+            .find_map(|(i, k)| keys[..i].contains(k).then_some(k))
+        {
+            return Err(format!(
+                "stereo mapping names `{key}` twice: each camera feature is one image of one pair"
+            ));
+        }
         Ok(keys)
     }
 
@@ -148,26 +157,35 @@ impl StereoMapping {
         let mut mapped = Vec::new();
         // (source camera index, left half / right half / whole) for each mapped camera.
         let mut picks: Vec<(usize, Half)> = Vec::new();
-        let mut at = 0;
+        let index = |key: &str| {
+            cameras.iter().position(|c| c.key == key).ok_or_else(|| {
+                DataError::Invalid(format!(
+                    "stereo mapping names `{key}`, which is not an RGB camera of the dataset"
+                ))
+            })
+        };
         for (view, source) in &self.0 {
             let frames = source.frames(view).map_err(DataError::Invalid)?;
             let (sides, size): ([(usize, Half); 2], [usize; 2]) = match frames {
-                Frames::Pair { .. } => {
-                    at += 2;
-                    (
-                        [(at - 2, Half::Whole), (at - 1, Half::Whole)],
-                        cameras[at - 2].size,
-                    )
+                Frames::Pair { left, right } => {
+                    let (l, r) = (index(left)?, index(right)?);
+                    if cameras[l].size != cameras[r].size {
+                        return Err(DataError::Invalid(format!(
+                            "stereo view `{view}`: `{left}` is {:?} and `{right}` is {:?}; a pair's images must be the same size",
+                            cameras[l].size, cameras[r].size
+                        )));
+                    }
+                    ([(l, Half::Whole), (r, Half::Whole)], cameras[l].size)
                 }
                 Frames::SideBySide(key) => {
-                    at += 1;
-                    let [h, w] = cameras[at - 1].size;
-                    if w % 2 != 0 {
+                    let i = index(key)?;
+                    let [h, w] = cameras[i].size;
+                    if w % 2 != 0 || w == 0 {
                         return Err(DataError::Invalid(format!(
                             "stereo view `{view}`: side-by-side frames of `{key}` are {w} wide, not an even width"
                         )));
                     }
-                    ([(at - 1, Half::Left), (at - 1, Half::Right)], [h, w / 2])
+                    ([(i, Half::Left), (i, Half::Right)], [h, w / 2])
                 }
             };
             for (side, pick) in [Side::Left, Side::Right].into_iter().zip(sides) {
@@ -291,6 +309,28 @@ mod tests {
             m.add_flag("view=x,left=a,right=b,fx=3")
                 .unwrap_err()
                 .contains("unknown key `fx`")
+        );
+        let mut twice = StereoMapping::default();
+        twice.add_flag("left=a,right=a").expect("parsed");
+        assert!(twice.source_keys().unwrap_err().contains("names `a` twice"));
+    }
+
+    #[test]
+    fn a_pair_of_two_sizes_or_a_key_that_is_no_camera_is_refused() {
+        let mut m = StereoMapping::default();
+        m.add_flag("left=observation.images.l,right=observation.images.r")
+            .expect("pair");
+        let mut sizes = vec![
+            camera("observation.images.l", [2, 3]),
+            camera("observation.images.r", [4, 6]),
+        ];
+        let e = m.apply(&mut sizes, &mut []).unwrap_err().to_string();
+        assert!(e.contains("must be the same size"), "{e}");
+        let mut missing = vec![camera("observation.images.l", [2, 3])];
+        let e = m.apply(&mut missing, &mut []).unwrap_err().to_string();
+        assert!(
+            e.contains("`observation.images.r`, which is not an RGB camera"),
+            "{e}"
         );
     }
 

@@ -58,7 +58,8 @@ impl DecodedVideo {
             })
             .ok_or_else(|| "holds no frames".to_string())?;
         let gap = (self.timestamps_s[nearest] - time_s).abs();
-        if gap > tolerance_s {
+        // Written so that a NaN time is refused too.
+        if gap.is_nan() || gap > tolerance_s {
             return Err(format!(
                 "no frame within {tolerance_s} s of {time_s:.6} s (nearest at {:.6} s; the file spans {:.6}..{:.6} s)",
                 self.timestamps_s[nearest],

@@ -1,5 +1,5 @@
 //! robomimic HDF5 files (fixtures from tools/golden/make_robomimic_fixtures.py, written by h5py
-//! in robomimic's layout): demos in numeric order, images the right way up, the stereo pair named
+//! in robomimic's layout): demos in numeric order, images as stored (upright), the stereo pair named
 //! by a mapping, and bad files refused with the file, demo and key named.
 #![cfg(feature = "robomimic")]
 #![allow(clippy::unwrap_used)] // a failing unwrap is a failing test

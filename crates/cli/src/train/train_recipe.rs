@@ -231,8 +231,9 @@ pub fn resolve(args: &TrainArgs, given: &Given) -> anyhow::Result<(TrainRecipe, 
 
 /// The recipe keys a resumed run must share with the run it continues: everything that changes
 /// what is learned (the checkpoint and evaluation intervals and the scene do not).
-const RESUMED_KEYS: [&str; 5] = [
+const RESUMED_KEYS: [&str; 6] = [
     "dataset",
+    "stereo",
     "provenance.dataset_sha256",
     "policy",
     "run.seed",

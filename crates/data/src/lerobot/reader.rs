@@ -537,7 +537,8 @@ fn append_rows(
             ));
         }
         let expected_time = expected_frame as f32 / spec.fps.max(1) as f32;
-        if f64::from((timestamp - expected_time).abs()) > TIMESTAMP_TOLERANCE_S {
+        let off = f64::from((timestamp - expected_time).abs());
+        if off.is_nan() || off > TIMESTAMP_TOLERANCE_S {
             return Err(rows.bad(
                 "timestamp",
                 format!(
