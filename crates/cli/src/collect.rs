@@ -60,11 +60,7 @@ pub fn collect(
     out: &Path,
 ) -> anyhow::Result<Collected> {
     let started = std::time::Instant::now();
-    let mut spec = dataset_spec(config);
-    for camera in &mut spec.cameras {
-        camera.storage = storage;
-    }
-    let mut writer = LeRobotWriter::create(out, spec)?;
+    let mut writer = LeRobotWriter::create(out, dataset_spec(config).with_image_storage(storage))?;
     let bar = crate::progress::progress_bar(episodes as u64, "collect");
     let workers = workers.max(1);
     // Seeds are dealt round-robin; results come back in any order and are written in seed order.
@@ -139,11 +135,7 @@ pub fn run(args: CollectArgs) -> anyhow::Result<()> {
         depth: args.depth,
         ..args.scene.env_config()
     };
-    let storage = if args.video {
-        ImageStorage::Video
-    } else {
-        ImageStorage::Png
-    };
+    let storage = ImageStorage::video_if(args.video);
     let c = collect(
         &config,
         args.episodes,

@@ -24,21 +24,13 @@ pub struct ConvertArgs {
 }
 
 pub fn run(args: ConvertArgs) -> anyhow::Result<()> {
-    let mut mapping = StereoMapping::default();
-    for flag in &args.stereo {
-        mapping.add_flag(flag).map_err(anyhow::Error::msg)?;
-    }
+    let mapping = StereoMapping::from_flags(&args.stereo).map_err(anyhow::Error::msg)?;
     let started = std::time::Instant::now();
     let dataset = Dataset::open_mapped(&args.dataset, &mapping)?;
-    let mut spec = dataset.spec.clone();
-    let storage = if args.video {
-        ImageStorage::Video
-    } else {
-        ImageStorage::Png
-    };
-    for camera in &mut spec.cameras {
-        camera.storage = storage;
-    }
+    let spec = dataset
+        .spec
+        .clone()
+        .with_image_storage(ImageStorage::video_if(args.video));
     let mut writer = LeRobotWriter::create(&args.out, spec)?;
     let bar = crate::progress::progress_bar(dataset.episodes.len() as u64, "convert");
     for episode in &dataset.episodes {

@@ -45,6 +45,13 @@ pub enum ImageStorage {
     Video,
 }
 
+impl ImageStorage {
+    /// Video when `video` (a `--video` flag), else PNG.
+    pub fn video_if(video: bool) -> Self {
+        if video { Self::Video } else { Self::Png }
+    }
+}
+
 /// One camera stream of a dataset.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CameraSpec {
@@ -70,6 +77,14 @@ pub struct DatasetSpec {
 }
 
 impl DatasetSpec {
+    /// This spec with every RGB camera stored as `storage` (depth stays PNG).
+    pub fn with_image_storage(mut self, storage: ImageStorage) -> Self {
+        for camera in &mut self.cameras {
+            camera.storage = storage;
+        }
+        self
+    }
+
     /// The `<view>` of every stereo pair (`<view>_left` image key), in camera order.
     pub fn stereo_views(&self) -> Vec<String> {
         self.cameras

@@ -83,6 +83,15 @@ impl StereoMapping {
         self.0.is_empty()
     }
 
+    /// The mapping of `--stereo` flags, one per view ([`Self::add_flag`]).
+    pub fn from_flags(flags: &[String]) -> Result<Self, String> {
+        let mut mapping = Self::default();
+        for flag in flags {
+            mapping.add_flag(flag)?;
+        }
+        Ok(mapping)
+    }
+
     /// Adds one `--stereo` flag: `key=value` pairs separated by commas, keys `view` (default
     /// `front`), `left`, `right`, `side-by-side`, `baseline_m`, `intrinsics` (`fx:fy:cx:cy`).
     pub fn add_flag(&mut self, flag: &str) -> Result<(), String> {

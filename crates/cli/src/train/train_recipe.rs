@@ -155,11 +155,7 @@ pub fn resolve(args: &TrainArgs, given: &Given) -> anyhow::Result<(TrainRecipe, 
             None => StereoMapping::default(),
         }
     } else {
-        let mut mapping = StereoMapping::default();
-        for flag in &args.stereo {
-            mapping.add_flag(flag).map_err(anyhow::Error::msg)?;
-        }
-        mapping
+        StereoMapping::from_flags(&args.stereo).map_err(anyhow::Error::msg)?
     };
     let dataset = Dataset::open_mapped(&dataset_path, &stereo)?;
     for camera in &dataset.spec.cameras {
