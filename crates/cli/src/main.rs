@@ -7,6 +7,7 @@ mod convert;
 mod demo;
 mod eval;
 mod figure;
+mod import;
 mod inspect;
 mod inspect_dataset;
 mod jsonl;
@@ -58,6 +59,11 @@ enum Command {
         after_long_help = "Examples:\n  stereopolicy convert --dataset old-v21 --out new-v30 --video\n  stereopolicy convert --dataset lift.hdf5 --stereo left=agentview_left_image,right=agentview_right_image --out lift"
     )]
     Convert(convert::ConvertArgs),
+    /// Turn a policy trained elsewhere (LeRobot's DiffusionPolicy) into a checkpoint that eval and serve run.
+    #[command(
+        after_long_help = "Example:\n  stereopolicy import --from outputs/train/pusht/checkpoints/last/pretrained_model --out runs/pusht-imported"
+    )]
+    Import(import::ImportArgs),
     /// The main job: collect demonstrations, train StereoPolicy-DP and RGB-DP, evaluate both.
     #[command(
         after_long_help = "Examples:\n  stereopolicy demo                                  # reach, 1000 demos, about 16 min on 2 cores\n  stereopolicy demo --quick                          # a half-minute smoke run\n  stereopolicy demo --config out/demo/recipe.toml    # rerun a demo from its recipe"
@@ -103,6 +109,7 @@ fn main() -> anyhow::Result<()> {
         Command::Render(args) => render::run(args),
         Command::Collect(args) => collect::run(args),
         Command::Convert(args) => convert::run(args),
+        Command::Import(args) => import::run(args),
         Command::Train(args) => train::run(args, &given),
         Command::Demo(args) => demo::run(args, &given),
         Command::Eval(args) => eval::run(args),

@@ -4,8 +4,8 @@ use burn::prelude::*;
 use rand::Rng;
 use rand::RngCore;
 
-use crate::ConditionalUnet1D;
 use crate::scheduler::{NoiseScheduler, PredictionType, standard_normal};
+use crate::{ConditionalUnet1D, DiffusionError};
 
 /// Diffusion training loss: noise the clean chunk at a uniformly drawn timestep per sample,
 /// predict the noise (or x0), MSE over all T x Da entries.
@@ -45,12 +45,105 @@ pub fn sample_chunk(
     let device = global_cond.device();
     let [b, _] = global_cond.dims();
     let config = unet.config();
+    let initial = standard_normal([b, config.horizon, config.action_dim], &device, rng);
+    reverse_process(unet, scheduler, global_cond, initial, |output, t, x| {
+        scheduler.step(output, t, x, rng)
+    })
+}
+
+/// The noise of one sampling run, given instead of drawn: what a reference implementation
+/// recorded (x_T and, for a sampler that adds noise, one tensor per inference timestep), so
+/// that the same network gives the same chunk in both.
+#[derive(Debug, Clone)]
+pub struct GivenNoise {
+    /// x_T (B, T, Da).
+    pub initial: Tensor<3>,
+    /// The noise added at each of the scheduler's timesteps, in their order, each (B, T, Da);
+    /// empty for a deterministic sampler (DDIM with eta 0).
+    pub steps: Vec<Tensor<3>>,
+}
+
+/// [`sample_chunk`] with the noise given. Refused when x_T's shape is not (B, T, Da) or when
+/// the sampler adds noise and `steps` does not hold one tensor per timestep.
+///
+/// global_cond (B, G) -> normalised action chunk (B, T, Da)
+pub fn sample_chunk_with_noise(
+    unet: &ConditionalUnet1D,
+    scheduler: &dyn NoiseScheduler,
+    global_cond: Tensor<2>,
+    noise: &GivenNoise,
+) -> Result<Tensor<3>, DiffusionError> {
+    let [b, _] = global_cond.dims();
+    let config = unet.config();
+    let expected = [b, config.horizon, config.action_dim];
+    let shape_error = |name: String, found: [usize; 3]| DiffusionError::Shape {
+        name,
+        expected: expected.to_vec(),
+        found: found.to_vec(),
+    };
+    if noise.initial.dims() != expected {
+        return Err(shape_error(
+            "initial noise x_T (B, T, Da)".into(),
+            noise.initial.dims(),
+        ));
+    }
+    let timesteps = scheduler.timesteps();
+    // With no step noise given, the sampler must be deterministic (its std 0 at every step).
+    let deterministic = || {
+        timesteps.iter().all(|&t| {
+            scheduler
+                .step_mean(noise.initial.clone(), t, noise.initial.clone())
+                .1
+                == 0.0
+        })
+    };
+    let count_ok = if noise.steps.is_empty() {
+        deterministic()
+    } else {
+        noise.steps.len() == timesteps.len()
+    };
+    if !count_ok {
+        return Err(DiffusionError::config(
+            "noise.steps",
+            format!(
+                "holds {} tensors; this sampler adds noise at each of its {} timesteps",
+                noise.steps.len(),
+                timesteps.len()
+            ),
+        ));
+    }
+    if let Some((i, step)) = noise.steps.iter().enumerate().find(|(_, s)| s.dims() != expected) {
+        return Err(shape_error(format!("noise.steps[{i}] (B, T, Da)"), step.dims()));
+    }
+    let mut steps = noise.steps.iter();
+    Ok(reverse_process(
+        unet,
+        scheduler,
+        global_cond,
+        noise.initial.clone(),
+        |output, t, x| match steps.next() {
+            Some(step) => scheduler.step_with_noise(output, t, x, step.clone()),
+            None => scheduler.step_mean(output, t, x).0,
+        },
+    ))
+}
+
+/// x_T -> x_0 over the scheduler's timesteps; `step` takes (network output, t, x_t) to x_{t-1}.
+fn reverse_process(
+    unet: &ConditionalUnet1D,
+    scheduler: &dyn NoiseScheduler,
+    global_cond: Tensor<2>,
+    initial: Tensor<3>,
+    mut step: impl FnMut(Tensor<3>, usize, Tensor<3>) -> Tensor<3>,
+) -> Tensor<3> {
+    let device = global_cond.device();
+    let [b, _] = global_cond.dims();
     let cache = unet.prepare_condition(global_cond);
-    let mut x = standard_normal([b, config.horizon, config.action_dim], &device, rng);
+    let mut x = initial;
     for &t in scheduler.timesteps() {
         let timesteps = Tensor::<1>::full([b], t as f32, &device);
         let model_output = unet.forward_cached(x.clone(), timesteps, &cache);
-        x = scheduler.step(model_output, t, x, rng);
+        x = step(model_output, t, x);
     }
     x
 }

@@ -15,7 +15,7 @@ pub mod error;
 pub mod scheduler;
 pub mod unet;
 
-pub use denoise::{denoising_loss, sample_chunk};
+pub use denoise::{GivenNoise, denoising_loss, sample_chunk, sample_chunk_with_noise};
 pub use ema::{EmaConfig, EmaModel};
 pub use error::DiffusionError;
 pub use scheduler::{

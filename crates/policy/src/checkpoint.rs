@@ -63,7 +63,7 @@ impl DiffusionPolicy {
     /// Replaces this policy's weights and normalizers with those saved in `dir` (keeping its
     /// parameter ids, which the EMA and the optimizer state are keyed by). The saved config must
     /// equal this policy's.
-    pub fn load_weights(mut self, dir: &Path) -> Result<Self, PolicyError> {
+    pub fn load_weights(self, dir: &Path) -> Result<Self, PolicyError> {
         let meta_path = dir.join(META_FILE);
         let meta = read_meta(dir)?;
         if &meta.config != self.config() {
@@ -76,19 +76,23 @@ impl DiffusionPolicy {
         if !weights_path.exists() {
             return Err(io_error(&weights_path, "is missing"));
         }
-        let mut store = SafetensorsStore::from_file(&weights_path)
-            .allow_partial(true)
-            .validate(true);
-        let result = self
-            .load_from(&mut store)
-            .map_err(|e| io_error(&weights_path, e))?;
+        let mut policy = self.with_weights(SafetensorsStore::from_file(&weights_path), &weights_path)?;
+        policy.state_normalizer = meta.state_normalizer;
+        policy.action_normalizer = meta.action_normalizer;
+        Ok(policy)
+    }
+
+    /// Every parameter from `store`, shapes checked; a missing or unused key is an error.
+    fn with_weights(mut self, store: SafetensorsStore, origin: &Path) -> Result<Self, PolicyError> {
+        let mut store = store.allow_partial(true).validate(true);
+        let result = self.load_from(&mut store).map_err(|e| io_error(origin, e))?;
         if let Some(error) = result.errors.first() {
-            return Err(io_error(&weights_path, error));
+            return Err(io_error(origin, error));
         }
         if !result.missing.is_empty() || !result.unused.is_empty() {
             let missing: Vec<&str> = result.missing.iter().map(|(p, _)| p.as_str()).collect();
             return Err(io_error(
-                &weights_path,
+                origin,
                 format!(
                     "missing keys [{}], unexpected keys [{}]",
                     missing.join(", "),
@@ -96,8 +100,6 @@ impl DiffusionPolicy {
                 ),
             ));
         }
-        self.state_normalizer = meta.state_normalizer;
-        self.action_normalizer = meta.action_normalizer;
         Ok(self)
     }
 }

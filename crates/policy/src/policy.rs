@@ -9,7 +9,10 @@ use std::sync::Arc;
 
 use burn::prelude::*;
 use rand::RngCore;
-use sp_diffusion::{ConditionalUnet1D, NoiseScheduler, SchedulerConfig, denoising_loss, sample_chunk};
+use sp_diffusion::{
+    ConditionalUnet1D, GivenNoise, NoiseScheduler, SchedulerConfig, denoising_loss, sample_chunk,
+    sample_chunk_with_noise,
+};
 
 use crate::encoder::{Crop, EncoderVariant, ObsEncoder, ObsEncoderModule};
 use crate::{LinearNormalizer, ObsBatch, ObsHistory, PolicyConfig, PolicyError};
@@ -182,6 +185,14 @@ impl DiffusionPolicy {
     pub fn sample(&self, obs: &ObsBatch, rng: &mut dyn RngCore) -> Result<Tensor<3>, PolicyError> {
         let cond = self.condition(obs, &mut Crop::Center)?;
         let chunk = sample_chunk(&self.unet, self.scheduler(), cond, rng);
+        Ok(self.action_normalizer.unnormalize(chunk))
+    }
+
+    /// [`Self::sample`] with the sampling noise given (x_T and each step's), as a reference run
+    /// recorded it: parity checks against other implementations. obs (B, To, ...) -> (B, T, Da)
+    pub fn sample_with_noise(&self, obs: &ObsBatch, noise: &GivenNoise) -> Result<Tensor<3>, PolicyError> {
+        let cond = self.condition(obs, &mut Crop::Center)?;
+        let chunk = sample_chunk_with_noise(&self.unet, self.scheduler(), cond, noise)?;
         Ok(self.action_normalizer.unnormalize(chunk))
     }
 }

@@ -8,6 +8,10 @@
 //! - or `observation.images.V`: one side-by-side frame (H, 2W, 3), split at half width, the left
 //!   eye on the left.
 //!
+//! A view named by a whole key (one with a `.`, such as `observation.image` or
+//! `observation.images.top`: how imported LeRobot policies name their cameras) is read from that
+//! key: the monocular frame, or a side-by-side pair.
+//!
 //! Images are uint8 (H, W, 3) or (3, H, W), resized bilinearly when they differ from the
 //! training size. `observation.state` is a float or integer vector of Ds values.
 //!
@@ -127,13 +131,34 @@ fn flatten_at(
     Ok(())
 }
 
+/// The key of a monocular or side-by-side frame of `camera`: `observation.images.<camera>`, or
+/// `camera` itself when it is a whole key.
+fn frame_key(camera: &str) -> String {
+    if camera.contains('.') {
+        camera.to_string()
+    } else {
+        camera_key(camera)
+    }
+}
+
+/// The key of the documented message's (left) image of `camera`: `observation.images.<camera>_left`,
+/// or the whole key a camera is named by.
+fn first_image_key(camera: &str) -> String {
+    if camera.contains('.') {
+        frame_key(camera)
+    } else {
+        image_key(camera, Side::Left)
+    }
+}
+
 impl ObservationMapping {
-    /// The request keys a client sends for this policy (the documented pair form).
+    /// The request keys a client sends for this policy (the documented pair form; a view named
+    /// by a whole key is sent under that key).
     pub fn expected_keys(&self) -> Vec<String> {
         let mut keys = Vec::new();
         for camera in &self.cameras {
-            keys.push(image_key(camera, Side::Left));
-            if self.stereo {
+            keys.push(first_image_key(camera));
+            if self.stereo && !camera.contains('.') {
                 keys.push(image_key(camera, Side::Right));
             }
             if self.depth {
@@ -176,7 +201,7 @@ impl ObservationMapping {
         for (camera, view) in self.cameras.iter().zip(&views) {
             if view.len() != frames {
                 return Err(WireError::Key {
-                    key: camera_key(camera),
+                    key: frame_key(camera),
                     reason: format!(
                         "has {} frames but `{STATE_KEY}` has {frames}; stacked histories need one state per frame",
                         view.len()
@@ -259,9 +284,10 @@ impl ObservationMapping {
         let (left_key, right_key, pair_key) = (
             image_key(camera, Side::Left),
             image_key(camera, Side::Right),
-            camera_key(camera),
+            frame_key(camera),
         );
-        if let Some(left) = get(&left_key) {
+        let whole_key = camera.contains('.');
+        if !whole_key && let Some(left) = get(&left_key) {
             let left = self.frames(&left_key, left)?;
             let right = match (self.stereo, get(&right_key)) {
                 (true, Some(right)) => self.frames(&right_key, right)?.into_iter().map(Some).collect(),
@@ -290,6 +316,12 @@ impl ObservationMapping {
                 .collect());
         }
         let Some(pair) = get(&pair_key) else {
+            if whole_key {
+                return Err(WireError::Key {
+                    key: pair_key,
+                    reason: "is missing (send the camera's uint8 image, (H, W, 3) or (3, H, W))".into(),
+                });
+            }
             return Err(WireError::Key {
                 key: left_key.clone(),
                 reason: format!(
@@ -463,10 +495,16 @@ impl ObservationMapping {
                 cameras.len()
             )));
         }
+        let stereo = config.encoder.sides() == Sides::Pair;
+        if let Some(whole) = cameras[..views].iter().find(|c| stereo && c.contains('.')) {
+            return Err(WireError::Message(format!(
+                "camera `{whole}` is a whole key; a stereo policy's views are named (`front` reads `observation.images.front_left` / `_right`)"
+            )));
+        }
         Ok(Self {
             cameras: cameras[..views].to_vec(),
             image_size,
-            stereo: config.encoder.sides() == Sides::Pair,
+            stereo,
             depth: config.encoder.reads_depth(),
             state_dim: config.state_dim,
         })
@@ -491,10 +529,10 @@ impl ObservationMapping {
         let mut map = Vec::new();
         for (i, camera) in self.cameras.iter().enumerate() {
             map.push((
-                Value::from(image_key(camera, Side::Left)),
+                Value::from(first_image_key(camera)),
                 images(&|s: &StepInputs| &s.views[i].left),
             ));
-            if self.stereo {
+            if self.stereo && !camera.contains('.') {
                 map.push((
                     Value::from(image_key(camera, Side::Right)),
                     images(&|s: &StepInputs| s.views[i].right.as_deref().unwrap_or_default()),

@@ -125,3 +125,46 @@ fn depth_travels_as_float_metres_and_bad_depth_is_refused_by_key() {
     let nan = error(&set(NdArray::from_f32(vec![2, 3], &[f32::NAN; 6]).to_value()));
     assert!(nan.contains(key) && nan.contains("NaN"), "{nan}");
 }
+
+#[test]
+fn a_view_named_by_a_whole_key_is_read_from_that_key() {
+    // Imported LeRobot policies name their cameras `observation.image`, `observation.images.top`.
+    let mapping = ObservationMapping {
+        cameras: vec!["observation.image".into()],
+        image_size: [2, 3],
+        stereo: false,
+        depth: false,
+        state_dim: 1,
+    };
+    assert_eq!(
+        mapping.expected_keys(),
+        ["observation.image", "observation.state"]
+    );
+    let step = sp_policy::StepInputs {
+        views: vec![sp_policy::ViewImages {
+            left: (0..18).collect(),
+            right: None,
+            depth: None,
+        }],
+        state: vec![0.5],
+    };
+    let message = mapping.message(std::slice::from_ref(&step), None);
+    let Value::Map(entries) = &message else {
+        panic!("{message}")
+    };
+    assert!(
+        entries
+            .iter()
+            .any(|(k, _)| k.as_str() == Some("observation.image"))
+    );
+    let Request::Infer { steps, .. } = mapping.parse(&message).unwrap() else {
+        panic!("an observation was read as a reset");
+    };
+    assert_eq!(steps, vec![step]);
+    let missing = Value::Map(vec![(
+        Value::from("observation.state"),
+        NdArray::from_f32(vec![1], &[0.5]).to_value(),
+    )]);
+    let err = mapping.parse(&missing).unwrap_err().to_string();
+    assert!(err.contains("observation.image"), "{err}");
+}

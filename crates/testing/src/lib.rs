@@ -53,6 +53,7 @@ pub fn load(path: PathBuf) -> HashMap<String, Array> {
                     .map(|c| i64::from_le_bytes(c.try_into().unwrap()) as f64)
                     .collect(),
                 Dtype::I8 => data.iter().map(|&b| b as i8 as f64).collect(),
+                Dtype::U8 => data.iter().map(|&b| b as f64).collect(),
                 other => panic!("unexpected dtype {other:?} for {name}"),
             };
             (
@@ -155,6 +156,19 @@ pub fn hash_weights(name: &str, shape: &[usize]) -> Vec<f32> {
             v as f32
         })
         .collect()
+}
+
+/// Writes a safetensors state dict of [`hash_weights`] for every (name, shape) of a fixture's
+/// `weights` metadata (the JSON object `{name: shape}`): a checkpoint too large to commit,
+/// regenerated bit for bit.
+pub fn write_hashed_state_dict(path: &std::path::Path, shapes_json: &str) {
+    let shapes: std::collections::BTreeMap<String, Vec<usize>> =
+        serde_json::from_str(shapes_json).expect("weights metadata");
+    let dict: Vec<_> = shapes
+        .iter()
+        .map(|(k, shape)| (k.clone(), shape.clone(), hash_weights(k, shape)))
+        .collect();
+    std::fs::write(path, serialize_f32(&dict)).unwrap_or_else(|e| panic!("writing {}: {e}", path.display()));
 }
 
 /// Loads into `module` the hash weights (see [`hash_weights`]) of every tensor under `prefix`

@@ -76,6 +76,9 @@ pub fn load_pytorch_weights<M: ModuleSnapshot>(
     let mut store = store
         .with_from_adapter(PyTorchToBurnAdapter)
         .remap(remapper)
+        // PyTorch keys have no enum variants: `encoder.cameras.0.backbone.bn1.weight` is our
+        // `encoder.Rgb.cameras.0.backbone.bn1.Group.gamma`.
+        .skip_enum_variants(true)
         .allow_partial(true)
         .validate(true);
     let result = module.load_from(&mut store).map_err(|e| fail(e.to_string()))?;

@@ -6,7 +6,8 @@ use sp_stereo::StereoTransformerConfig;
 use sp_vision::{NormKind, ResNet18Config};
 
 use super::{
-    DinoFeaturesConfig, PointCloudEncoderConfig, Rgbd3ddaEncoderConfig, RgbdEncoderConfig, ViewCamera,
+    DinoFeaturesConfig, PixelNorm, PointCloudEncoderConfig, Rgbd3ddaEncoderConfig, RgbdEncoderConfig,
+    ViewCamera,
 };
 use crate::{PolicyError, Sides};
 use sp_data::point_cloud::Bounds;
@@ -138,6 +139,10 @@ pub struct RgbEncoderConfig {
     pub feature_dim: usize,
     /// Treat the right image of each view as one more camera (the Multi-View baseline).
     pub right_as_camera: bool,
+    /// The pixel normalisation of an imported policy, per camera (view-major); empty for the
+    /// [-1, 1] pixels that policies trained here read.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub pixel_norm: Vec<PixelNorm>,
 }
 
 /// A policy's observation encoder, validated into a module by `ObsEncoderModule::new`.
@@ -187,6 +192,7 @@ impl EncoderConfig {
             keypoints: 32,
             feature_dim: 64,
             right_as_camera,
+            pixel_norm: Vec::new(),
         };
         let cloud = |net| PointCloudEncoderConfig {
             images,
@@ -412,6 +418,16 @@ fn validate_rgb(c: &RgbEncoderConfig) -> Result<&ResNet18Config, PolicyError> {
         return Err(PolicyError::config(
             "encoder.keypoints",
             "keypoints and feature_dim must be at least 1",
+        ));
+    }
+    let cameras = c.images.views * if c.right_as_camera { 2 } else { 1 };
+    if !c.pixel_norm.is_empty() && c.pixel_norm.len() != cameras {
+        return Err(PolicyError::config(
+            "encoder.pixel_norm",
+            format!(
+                "holds {} cameras' normalisation; the encoder reads {cameras} cameras",
+                c.pixel_norm.len()
+            ),
         ));
     }
     Ok(&c.backbone)

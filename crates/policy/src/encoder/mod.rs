@@ -5,6 +5,7 @@ mod config;
 pub mod crop;
 mod depth_config;
 mod dino;
+mod pixel_norm;
 mod point_cloud;
 mod rgb;
 mod rgbd;
@@ -17,6 +18,7 @@ pub use config::{
 pub use crop::Crop;
 pub use depth_config::{PointCloudEncoderConfig, Rgbd3ddaEncoderConfig, RgbdEncoderConfig, ViewCamera};
 pub use dino::{DinoFeatures, DinoFeaturesConfig};
+pub use pixel_norm::PixelNorm;
 pub use point_cloud::PointCloudEncoder;
 pub use rgb::{CameraEncoder, RgbEncoder};
 pub use rgbd::RgbdEncoder;

@@ -70,14 +70,18 @@ impl ObsEncoder for RgbEncoder {
         let features = images
             .into_iter()
             .zip(&self.cameras)
-            .map(|(image, net)| {
+            .enumerate()
+            .map(|(camera, (image, net))| {
                 let [b, to, _, h, w] = image.dims();
                 let n = b * to;
                 // Cameras are cropped independently, as in the reference.
                 let offsets = crop_mode.offsets(n, [h, w], crop);
                 // (B, To, 3, H, W) -> (B*To, 3, h, w) -> (B*To, F) -> (B, To, F)
-                let z = net.forward(crop_frames(image, &offsets, crop));
-                z.reshape([b, to, self.config.feature_dim])
+                let mut pixels = crop_frames(image, &offsets, crop);
+                if let Some(norm) = self.config.pixel_norm.get(camera) {
+                    pixels = norm.apply(pixels);
+                }
+                net.forward(pixels).reshape([b, to, self.config.feature_dim])
             })
             .collect();
         Tensor::cat(features, 2)

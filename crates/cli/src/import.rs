@@ -1,0 +1,90 @@
+//! `stereopolicy import`: a policy trained elsewhere into our checkpoint format, so that `eval`
+//! and `serve` run it. Today: LeRobot's `DiffusionPolicy` (what `save_pretrained` writes; see
+//! sp_import::lerobot for what is translated and what is refused).
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use burn::prelude::*;
+use serde::Serialize;
+use sp_import::import_lerobot;
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct ImportArgs {
+    /// A LeRobot policy folder (config.json, model.safetensors, policy_preprocessor.json, ...),
+    /// or a LeRobot training checkpoint folder holding `pretrained_model/`.
+    #[arg(long)]
+    pub from: PathBuf,
+    /// The checkpoint folder to write (replaced atomically).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// `imported.json` beside the checkpoint: where it came from and how a client talks to it.
+#[derive(Debug, Serialize)]
+struct Provenance {
+    source: String,
+    format: &'static str,
+    /// The policy's views in order, as LeRobot names the cameras.
+    cameras: Vec<String>,
+    state_key: String,
+    /// The sampler the policy was configured with (`serve` and `eval` default to ddim-16).
+    sampler: String,
+    serve: String,
+}
+
+pub fn run(args: ImportArgs) -> anyhow::Result<()> {
+    let imported = import_lerobot(&args.from, &Device::flex())?;
+    let policy = &imported.policy;
+    policy.save(&args.out)?;
+    let config = policy.config();
+    let sampler = config.scheduler.label();
+    let serve = format!(
+        "stereopolicy serve --checkpoint {} --cameras {} --scheduler {sampler}",
+        args.out.display(),
+        imported.cameras.join(",")
+    );
+    let provenance = Provenance {
+        source: imported.source.display().to_string(),
+        format: "lerobot-diffusion",
+        cameras: imported.cameras.clone(),
+        state_key: imported.state_key.clone(),
+        sampler: sampler.clone(),
+        serve: serve.clone(),
+    };
+    let path = args.out.join("imported.json");
+    sp_io::write_bytes_atomically(&path, serde_json::to_string_pretty(&provenance)?.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))?;
+    let params = sp_policy::count_params(policy);
+    let images = config.encoder.images().map_or_else(String::new, |i| {
+        format!(
+            "{}x{} images, centre crop {}x{}",
+            i.image_size[0], i.image_size[1], i.crop_size[0], i.crop_size[1]
+        )
+    });
+    println!(
+        "imported LeRobot DiffusionPolicy {} -> {}",
+        imported.source.display(),
+        args.out.display()
+    );
+    println!(
+        "  cameras: {} (images, crop: {images:?})",
+        imported.cameras.join(", ")
+    );
+    println!(
+        "  state {} ({}), action {}; To {}, horizon {}, Ta {}; UNet {:?}; {} parameters",
+        config.state_dim,
+        imported.state_key,
+        config.action_dim,
+        config.obs_steps,
+        config.horizon,
+        config.action_steps,
+        config.unet.down_dims,
+        params.trainable + params.frozen
+    );
+    println!(
+        "  sampler saved with the policy: {sampler} (eval and serve use ddim-16 unless --scheduler says otherwise)"
+    );
+    println!("serve it: {serve}");
+    Ok(())
+}

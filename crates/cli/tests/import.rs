@@ -1,0 +1,69 @@
+//! `stereopolicy import` turns a LeRobot DiffusionPolicy folder into a checkpoint that loads,
+//! says how to serve it, and refuses what is not one by name.
+#![allow(clippy::unwrap_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use burn::prelude::*;
+use sp_policy::DiffusionPolicy;
+
+/// The LeRobot fixture `lerobot-default` (crates/import) with its weights written back.
+fn lerobot_folder(dir: &Path) -> PathBuf {
+    let fixture = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../import/tests/fixtures/lerobot-default");
+    let folder = dir.join("pretrained_model");
+    std::fs::create_dir_all(&folder).unwrap();
+    for entry in std::fs::read_dir(&fixture).unwrap() {
+        let path = entry.unwrap().path();
+        std::fs::copy(&path, folder.join(path.file_name().unwrap())).unwrap();
+    }
+    sp_testing::write_hashed_state_dict(
+        &folder.join("model.safetensors"),
+        &sp_testing::metadata_json(fixture.join("expected.safetensors"), "weights"),
+    );
+    folder
+}
+
+fn import(from: &Path, out: &Path) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
+        .args([
+            "import",
+            "--from",
+            from.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn a_lerobot_policy_imports_into_a_checkpoint_that_loads() {
+    let dir = std::env::temp_dir().join(format!("sp-cli-import-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    lerobot_folder(&dir);
+    let out = dir.join("imported");
+    // A LeRobot training checkpoint folder holds `pretrained_model/`: either is accepted.
+    let run = import(&dir, &out);
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(
+        stdout.contains("--cameras observation.images.top,observation.images.wrist --scheduler ddpm-100"),
+        "{stdout}"
+    );
+    let provenance: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("imported.json")).unwrap()).unwrap();
+    assert_eq!(provenance["format"], "lerobot-diffusion");
+    assert_eq!(provenance["state_key"], "observation.state");
+    let policy = DiffusionPolicy::load(&out, &Device::flex()).unwrap();
+    assert_eq!(policy.config().encoder.images().unwrap().views, 2);
+
+    // Not a LeRobot policy folder: named.
+    let run = import(&dir.join("nothing-here"), &dir.join("x"));
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        !run.status.success() && stderr.contains("config.json"),
+        "{stderr}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
