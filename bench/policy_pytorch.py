@@ -691,6 +691,75 @@ def parts(a, device):
                       "parts_ms": result}))
 
 
+def build_info(device):
+    """What the peer ran on: torch's version and build (MKL, oneDNN), its threads."""
+    return {
+        "torch": torch.__version__,
+        "threads": torch.get_num_threads(),
+        "device": str(device),
+        "mkl": torch.backends.mkl.is_available(),
+        "mkldnn": torch.backends.mkldnn.is_available(),
+        "config": torch.__config__.show(),
+        "parallel_info": torch.__config__.parallel_info(),
+    }
+
+
+def latency_interleaved(a, device):
+    """Builds every variant's policy, warms each row up once, prints {"ready": ...}, then times
+    one round per `round` line on stdin (every row once, the step --step-repeats times) and
+    prints its samples as one JSON line; `done` prints the build and parameters and exits. Our
+    bench alternates these rounds with its own."""
+    sync = make_sync(device)
+    size, views, state_dim, action_dim = a.image_size, 2, 10, 7
+    unet_preset = a.preset if a.preset in UNET_PRESETS else "paper"
+    gen = torch.Generator(device=device).manual_seed(0)
+    rows, params = [], {}
+    for variant in a.variants:
+        torch.manual_seed(0)
+        policy = Policy(variant, a.preset, views, size, state_dim, action_dim, unet_preset).to(device).eval()
+        params[variant] = param_report(policy)
+        img = lambda: torch.rand(1, OBS_STEPS, 3, *size, device=device) * 2 - 1
+        obs = [(img(), img()) for _ in range(views)]
+        state = torch.rand(1, OBS_STEPS, state_dim, device=device) * 2 - 1
+        with torch.inference_mode():
+            cond = policy.condition(obs, state)
+            cache = policy.unet.prepare_condition(cond)
+        x = torch.randn(1, HORIZON, action_dim, device=device)
+        t = torch.tensor([50.0], device=device)
+        measures = {
+            "encode": (1, lambda p=policy, o=obs, s=state: p.condition(o, s)),
+            "step": (a.step_repeats, lambda p=policy, c=cache: p.unet.forward_cached(x, t, c)),
+            # The original ConditionalUnet1D's own forward (tools/golden/reference_unet.py): PyTorch's
+            # speed on this machine, independent of our mirror's cached step.
+            "step-uncached": (a.step_repeats, lambda p=policy, c=cond: p.unet(x, t, c)),
+        }
+        for key, kind, steps in (("ddpm-100", "ddpm", 100), ("ddim-16", "ddim", 16), ("ddim-8", "ddim", 8)):
+            sch = scheduler(kind, steps)
+            measures[key] = (1, lambda p=policy, o=obs, s=state, sch=sch: p.sample(o, s, sch, gen, cache_film=True))
+        rows += [(f"{variant}/{key}", n, fn) for key, (n, fn) in measures.items() if key in a.rows]
+
+    def once(fn):
+        start = time.perf_counter()
+        fn()
+        sync()
+        return (time.perf_counter() - start) * 1e3
+
+    with torch.inference_mode():
+        for _, _, fn in rows:
+            once(fn)
+        print(json.dumps({"ready": True}), flush=True)
+        for line in sys.stdin:
+            command = line.strip()
+            if command == "round":
+                samples = {key: [once(fn) for _ in range(n)] for key, n, fn in rows}
+                print(json.dumps({"samples_ms": samples}), flush=True)
+            elif command == "done":
+                break
+            else:
+                raise SystemExit(f"unknown command {command!r} (expected round or done)")
+    print(json.dumps({**build_info(device), "params": params}), flush=True)
+
+
 def main():
     global SDPA
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -711,6 +780,9 @@ def main():
             s.add_argument("--no-film-cache", action="store_true", help="sample with the reference forward at every step")
             s.add_argument("--rows", default=",".join(LATENCY_ROWS), type=lambda v: [x for x in v.split(",") if x],
                            help="which measurements (a subset of the default)")
+            s.add_argument("--interleaved", action="store_true",
+                           help="time one round per `round` line on stdin (stereopolicy bench latency drives it)")
+            s.add_argument("--step-repeats", type=int, default=5, help="with --interleaved: step timings per round")
         else:
             s.add_argument("--batch-size", type=int, default=64 if name == "train" else 32)
             s.add_argument("--views", type=int, default=1)
@@ -721,6 +793,9 @@ def main():
     SDPA = a.sdpa
     torch.set_num_threads(a.threads)
     device = torch.device(a.device)
+    if a.mode == "latency" and a.interleaved:
+        latency_interleaved(a, device)
+        return
     {"latency": latency, "train": train, "parts": parts}[a.mode](a, device)
 
 

@@ -1,30 +1,44 @@
 //! `stereopolicy bench latency`: inference latency in the paper's setup (table 4): batch 1,
 //! To 2, T 16, Da 7, one external and one wrist stereo view at 84x84, `paper` presets. Rows:
 //! observation encoding, one denoising step (UNet forward with the FiLM condition cached), and
-//! end to end with DDPM-100, DDIM-16 and DDIM-8; median and p90 after one warm-up. With
-//! `--pytorch PYTHON`, bench/policy_pytorch.py measures the same rows on the same machine and
-//! the table gains the PyTorch column and the ratio.
+//! end to end with DDPM-100, DDIM-16 and DDIM-8.
+//!
+//! With `--pytorch PYTHON`, bench/policy_pytorch.py builds the same policies in a process of its
+//! own and the two sides are timed in interleaved rounds (the peer's round, then ours; the next
+//! round the other way round), so that load on this noisy machine hits both alike. Each side's
+//! median and spread (p10-p90) are shown, and the ratio of medians. A sanity row sets each side's
+//! denoising step against the weight-bandwidth floor (the bytes of UNet weights a cached step
+//! reads over the memory read bandwidth, measured here); a peer more than 2x above it is not
+//! PyTorch at its known speed, and the table says so.
 
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader, Write};
 use std::path::PathBuf;
+use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
+use std::time::Instant;
 
-use anyhow::bail;
+use anyhow::{Context, bail};
 use burn::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::{Value, json};
-use sp_diffusion::{SchedulerConfig, standard_normal};
+use sp_diffusion::{FilmCache, SchedulerConfig, standard_normal};
 use sp_policy::encoder::EncoderVariant;
-use sp_policy::{PolicyPreset, count_params};
+use sp_policy::{DiffusionPolicy, ObsBatch, PolicyPreset, count_params};
 
 use crate::device::DeviceChoice;
 use crate::setup::{
-    LATENCY_ACTION_DIM, STATE_DIM, policy_config, random_observation, serde_name as name, timed,
+    LATENCY_ACTION_DIM, STATE_DIM, policy_config, quantile, random_observation, serde_name as name,
     untrained_policy,
 };
-use crate::{Peer, peer};
+use crate::{Peer, machine, peer};
 
 /// The paper's setup: an external and a wrist stereo view.
 const VIEWS: usize = 2;
+/// Times the denoising step is timed per round (it is short); every other row once.
+const STEP_REPEATS: usize = 5;
+/// A peer whose denoising step is more than this many times the bandwidth floor is suspect.
+const SUSPECT_FACTOR: f64 = 2.0;
 
 /// What one `bench latency` run measures.
 #[derive(Debug, Clone)]
@@ -32,167 +46,401 @@ pub struct LatencySetup {
     pub variants: Vec<EncoderVariant>,
     pub preset: PolicyPreset,
     pub size: [usize; 2],
-    pub repeats: usize,
+    /// Interleaved rounds; each times every row once (the denoising step [`STEP_REPEATS`] times).
+    pub rounds: usize,
     /// End-to-end samplers to time.
     pub samplers: Vec<SchedulerConfig>,
     pub device: DeviceChoice,
 }
 
-/// One row of the table: (key as the PyTorch peer names it, label, median, p90).
-type Row = (String, String, f64, f64);
+/// One measured row: the key the peer uses too (`stereo/step`) and its label.
+#[derive(Debug, Clone)]
+struct RowKey {
+    key: String,
+    label: String,
+}
 
-fn measure(
-    variant: EncoderVariant,
-    setup: &LatencySetup,
-    device: &Device,
-) -> anyhow::Result<(Vec<Row>, Value)> {
-    let LatencySetup {
-        preset,
-        size,
-        repeats,
-        ref samplers,
-        ..
-    } = *setup;
-    let device = device.clone();
-    let config = policy_config(preset, variant, VIEWS, size, LATENCY_ACTION_DIM);
-    let horizon = config.horizon;
-    let policy = untrained_policy(config, &device)?;
-    let obs = random_observation(1, VIEWS, STATE_DIM, size, &device);
-    let name = name(&variant);
-    let mut rows = Vec::new();
-    let mut row = |key: &str, label: &str, (median, p90): (f64, f64)| {
-        rows.push((format!("{name}/{key}"), format!("{name}: {label}"), median, p90));
-    };
-    let cond = policy.global_condition(&obs)?;
-    row(
-        "encode",
-        "observation encoding",
-        timed(repeats, || {
-            let _ = policy.global_condition(&obs).map(|c| c.into_data());
-        }),
-    );
-    let cache = policy.unet.prepare_condition(cond);
-    let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let x = standard_normal([1, horizon, LATENCY_ACTION_DIM], &device, &mut rng);
-    let t = Tensor::<1>::from_floats([50.0], &device);
-    row(
-        "step",
-        "one denoising step",
-        timed(repeats, || {
-            let _ = policy
-                .unet
-                .forward_cached(x.clone(), t.clone(), &cache)
-                .into_data();
-        }),
-    );
-    for scheduler in samplers {
-        let key = scheduler.label();
-        // Long samplers get fewer repeats.
-        let n = if scheduler.inference_steps > 20 {
-            (repeats / 5).max(3)
-        } else {
-            repeats
-        };
-        let key = key.as_str();
-        let sampler = policy.clone().with_scheduler(scheduler.clone())?;
-        row(
-            key,
-            &format!("end to end, {key}"),
-            timed(n, || {
-                let _ = sampler.sample(&obs, &mut rng).map(|a| a.into_data());
-            }),
-        );
+enum Measure {
+    Encode,
+    Step,
+    /// The step as the reference code runs it: FiLM's observation half recomputed.
+    StepUncached,
+    Sample(usize),
+}
+
+/// One variant of our policy, ready to time.
+struct OurVariant {
+    name: String,
+    policy: DiffusionPolicy,
+    samplers: Vec<(String, DiffusionPolicy)>,
+    obs: ObsBatch,
+    cond: Tensor<2>,
+    cache: FilmCache,
+    x: Tensor<3>,
+    t: Tensor<1>,
+    rng: ChaCha8Rng,
+}
+
+impl OurVariant {
+    fn build(variant: EncoderVariant, setup: &LatencySetup, device: &Device) -> anyhow::Result<Self> {
+        let config = policy_config(setup.preset, variant, VIEWS, setup.size, LATENCY_ACTION_DIM);
+        let horizon = config.horizon;
+        let policy = untrained_policy(config, device)?;
+        let obs = random_observation(1, VIEWS, STATE_DIM, setup.size, device);
+        let cond = policy.global_condition(&obs)?;
+        let cache = policy.unet.prepare_condition(cond.clone());
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let x = standard_normal([1, horizon, LATENCY_ACTION_DIM], device, &mut rng);
+        let samplers = setup
+            .samplers
+            .iter()
+            .map(|s| Ok((s.label(), policy.clone().with_scheduler(s.clone())?)))
+            .collect::<anyhow::Result<_>>()?;
+        Ok(Self {
+            name: name(&variant),
+            policy,
+            samplers,
+            obs,
+            cond,
+            cache,
+            x,
+            t: Tensor::<1>::from_floats([50.0], device),
+            rng,
+        })
     }
-    let counts = count_params(&policy);
-    Ok((rows, serde_json::to_value(counts)?))
+
+    fn rows(&self) -> Vec<(RowKey, Measure)> {
+        let row = |key: &str, label: &str| RowKey {
+            key: format!("{}/{key}", self.name),
+            label: format!("{}: {label}", self.name),
+        };
+        let mut rows = vec![
+            (row("encode", "observation encoding"), Measure::Encode),
+            (row("step", "one denoising step"), Measure::Step),
+            (
+                row(
+                    "step-uncached",
+                    "one UNet forward, FiLM not cached (the reference code's step)",
+                ),
+                Measure::StepUncached,
+            ),
+        ];
+        for (i, (label, _)) in self.samplers.iter().enumerate() {
+            rows.push((row(label, &format!("end to end, {label}")), Measure::Sample(i)));
+        }
+        rows
+    }
+
+    /// Milliseconds of one run of `measure`, the result read back to the host.
+    fn time(&mut self, measure: &Measure) -> f64 {
+        let start = Instant::now();
+        match measure {
+            Measure::Encode => {
+                let _ = self.policy.global_condition(&self.obs).map(|c| c.into_data());
+            }
+            Measure::Step => {
+                let _ = self
+                    .policy
+                    .unet
+                    .forward_cached(self.x.clone(), self.t.clone(), &self.cache)
+                    .into_data();
+            }
+            Measure::StepUncached => {
+                let _ = self
+                    .policy
+                    .unet
+                    .forward(self.x.clone(), self.t.clone(), self.cond.clone())
+                    .into_data();
+            }
+            Measure::Sample(i) => {
+                let _ = self.samplers[*i]
+                    .1
+                    .sample(&self.obs, &mut self.rng)
+                    .map(|a| a.into_data());
+            }
+        }
+        start.elapsed().as_secs_f64() * 1e3
+    }
+
+    /// One round: every row once, the step [`STEP_REPEATS`] times.
+    fn round(&mut self, samples: &mut BTreeMap<String, Vec<f64>>) {
+        for (row, measure) in self.rows() {
+            let n = if matches!(measure, Measure::Step | Measure::StepUncached) {
+                STEP_REPEATS
+            } else {
+                1
+            };
+            for _ in 0..n {
+                let ms = self.time(&measure);
+                samples.entry(row.key.clone()).or_default().push(ms);
+            }
+        }
+    }
+
+    /// Bytes of UNet weights one cached denoising step reads.
+    fn step_weight_bytes(&self) -> usize {
+        self.policy.unet.params_read_per_cached_step() * std::mem::size_of::<f32>()
+    }
+}
+
+/// The PyTorch peer in interleaved mode: its policies built and warmed up, timing one round per
+/// request on its stdin.
+struct InterleavedPeer {
+    child: Child,
+    stdin: ChildStdin,
+    stdout: BufReader<ChildStdout>,
+}
+
+impl InterleavedPeer {
+    fn start(peer: &Peer, setup: &LatencySetup) -> anyhow::Result<Self> {
+        if setup.preset != PolicyPreset::Paper || setup.size != [84, 84] {
+            bail!("the PyTorch peer measures the paper setup only (--preset paper, 84x84 images)");
+        }
+        let variants: Vec<String> = setup.variants.iter().map(name).collect();
+        let rows: Vec<String> = ["encode", "step", "step-uncached"]
+            .into_iter()
+            .map(str::to_string)
+            .chain(setup.samplers.iter().map(SchedulerConfig::label))
+            .collect();
+        let args = peer::args([
+            &"latency",
+            &"--interleaved",
+            &"--variants",
+            &variants.join(","),
+            &"--step-repeats",
+            &STEP_REPEATS,
+            &"--rows",
+            &rows.join(","),
+            &"--device",
+            &setup.device.pytorch_device(),
+        ]);
+        let script = peer.dir.join(peer::POLICY_SCRIPT);
+        let mut child = Command::new(&peer.python)
+            .arg(&script)
+            .args(&args)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .spawn()
+            .with_context(|| format!("running {} {}", peer.python.display(), script.display()))?;
+        let stdin = child.stdin.take().context("the peer's stdin")?;
+        let stdout = BufReader::new(child.stdout.take().context("the peer's stdout")?);
+        let mut peer = Self { child, stdin, stdout };
+        peer.read_json()
+            .context("waiting for the PyTorch peer to build its policies")?;
+        Ok(peer)
+    }
+
+    /// The next JSON line the peer prints (its other output goes to stderr).
+    fn read_json(&mut self) -> anyhow::Result<Value> {
+        let mut line = String::new();
+        if self.stdout.read_line(&mut line)? == 0 {
+            let status = self.child.wait()?;
+            bail!("the PyTorch peer exited ({status}) before answering");
+        }
+        serde_json::from_str(line.trim())
+            .with_context(|| format!("parsing the PyTorch peer's line `{}`", line.trim()))
+    }
+
+    fn command(&mut self, command: &str) -> anyhow::Result<Value> {
+        writeln!(self.stdin, "{command}")?;
+        self.stdin.flush()?;
+        self.read_json()
+    }
+
+    fn round(&mut self, samples: &mut BTreeMap<String, Vec<f64>>) -> anyhow::Result<()> {
+        let reply = self.command("round")?;
+        let Some(rows) = reply["samples_ms"].as_object() else {
+            bail!("the PyTorch peer's round reply has no samples_ms: {reply}");
+        };
+        for (key, values) in rows {
+            let values = values.as_array().into_iter().flatten().filter_map(Value::as_f64);
+            samples.entry(key.clone()).or_default().extend(values);
+        }
+        Ok(())
+    }
+
+    /// Its build (torch version, threads, MKL / oneDNN, `torch.__config__.show()`) and
+    /// parameter counts; the peer exits.
+    fn finish(mut self) -> anyhow::Result<Value> {
+        let info = self.command("done")?;
+        self.child.wait()?;
+        Ok(info)
+    }
+}
+
+/// Median and spread of one side's samples.
+#[derive(Debug, Clone, Copy)]
+struct Spread {
+    median: f64,
+    p10: f64,
+    p90: f64,
+}
+
+impl Spread {
+    fn of(samples: &[f64]) -> Option<Self> {
+        if samples.is_empty() {
+            return None;
+        }
+        let mut sorted = samples.to_vec();
+        sorted.sort_by(f64::total_cmp);
+        Some(Self {
+            median: quantile(&sorted, 0.5),
+            p10: quantile(&sorted, 0.1),
+            p90: quantile(&sorted, 0.9),
+        })
+    }
+
+    fn cell(self) -> String {
+        format!("{:.1} [{:.1}-{:.1}]", self.median, self.p10, self.p90)
+    }
+
+    fn to_json(self, samples: &[f64]) -> Value {
+        json!({"median_ms": self.median, "p10_ms": self.p10, "p90_ms": self.p90, "samples_ms": samples})
+    }
 }
 
 pub fn run(setup: &LatencySetup, peer: Option<&Peer>, json_out: Option<PathBuf>) -> anyhow::Result<()> {
     let context = crate::setup::RunContext::start();
-    let LatencySetup {
-        ref variants,
-        preset,
-        size,
-        device: choice,
-        ..
-    } = *setup;
-    let device = choice.device()?;
+    let device = setup.device.device()?;
     println!(
-        "inference latency: batch 1, To 2, T 16, Da {LATENCY_ACTION_DIM}, {VIEWS} stereo views of {}x{}, preset {}; burn on {} ({} CPU threads available)",
-        size[0],
-        size[1],
-        name(&preset),
-        choice.name(),
-        std::thread::available_parallelism().map_or(1, |n| n.get())
+        "inference latency: batch 1, To 2, T 16, Da {LATENCY_ACTION_DIM}, {VIEWS} stereo views of {}x{}, preset {}; {} on {} ({} threads); {} interleaved rounds",
+        setup.size[0],
+        setup.size[1],
+        name(&setup.preset),
+        crate::setup::OUR_BUILD,
+        setup.device.name(),
+        rayon::current_num_threads(),
+        setup.rounds,
     );
-    // The peer runs first, so our rows print as they are measured, beside its numbers.
-    let reference = match peer {
-        Some(peer) => Some(run_peer(peer, setup)?),
-        None => None,
-    };
-    match &reference {
-        Some(py) => println!(
-            "(PyTorch {} on {}, {} threads)\n| measurement | burn median ms | burn p90 ms | PyTorch median ms | burn / PyTorch |\n|---|---|---|---|---|",
-            py["torch"], py["device"], py["threads"]
-        ),
-        None => println!("| measurement | median ms | p90 ms |\n|---|---|---|"),
+    let mut ours = setup
+        .variants
+        .iter()
+        .map(|&v| OurVariant::build(v, setup, &device))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let mut peer = peer.map(|p| InterleavedPeer::start(p, setup)).transpose()?;
+    // Warm-up: every row once on our side (the peer warms up before it says it is ready).
+    let mut discarded = BTreeMap::new();
+    for variant in &mut ours {
+        variant.round(&mut discarded);
     }
-    let mut rows = Vec::new();
-    let mut params = serde_json::Map::new();
-    for &variant in variants {
-        let (measured, counts) = measure(variant, setup, &device)?;
-        for (key, label, median, p90) in &measured {
-            match &reference {
-                Some(py) => {
-                    let theirs = py["ms"][key].as_f64().unwrap_or(f64::NAN);
-                    println!(
-                        "| {label} | {median:.1} | {p90:.1} | {theirs:.1} | {:.2} |",
-                        median / theirs
-                    );
-                }
-                None => println!("| {label} | {median:.1} | {p90:.1} |"),
-            }
+    let bandwidth = machine::read_bandwidth_gbs(5);
+    let (mut our_samples, mut peer_samples) = (BTreeMap::new(), BTreeMap::new());
+    for round in 0..setup.rounds {
+        let peer_first = round % 2 == 0;
+        if peer_first && let Some(peer) = &mut peer {
+            peer.round(&mut peer_samples)?;
         }
-        rows.extend(measured);
-        params.insert(name(&variant), counts);
+        for variant in &mut ours {
+            variant.round(&mut our_samples);
+        }
+        if !peer_first && let Some(peer) = &mut peer {
+            peer.round(&mut peer_samples)?;
+        }
+        eprintln!("round {}/{} done", round + 1, setup.rounds);
     }
-    if let Some(py) = &reference {
+    let peer_info = peer.map(InterleavedPeer::finish).transpose()?;
+
+    match &peer_info {
+        Some(py) => println!(
+            "(PyTorch {} on {}, {} threads; cells: median [p10-p90] over {} rounds)\n| measurement | burn ms | PyTorch ms | burn / PyTorch |\n|---|---|---|---|",
+            py["torch"], py["device"], py["threads"], setup.rounds
+        ),
+        None => println!("| measurement | median ms [p10-p90] |\n|---|---|"),
+    }
+    let mut rows_json = serde_json::Map::new();
+    let empty = Vec::new();
+    for variant in &ours {
+        for (row, _) in variant.rows() {
+            let mine = our_samples.get(&row.key).unwrap_or(&empty);
+            let theirs = peer_samples.get(&row.key).unwrap_or(&empty);
+            let (Some(a), b) = (Spread::of(mine), Spread::of(theirs)) else {
+                continue;
+            };
+            match (&peer_info, b) {
+                (Some(_), Some(b)) => println!(
+                    "| {} | {} | {} | {:.2} |",
+                    row.label,
+                    a.cell(),
+                    b.cell(),
+                    a.median / b.median
+                ),
+                (Some(_), None) => println!("| {} | {} | (not measured) | |", row.label, a.cell()),
+                (None, _) => println!("| {} | {} |", row.label, a.cell()),
+            }
+            rows_json.insert(
+                row.key.clone(),
+                json!({"burn": a.to_json(mine), "pytorch": b.map(|b| b.to_json(theirs))}),
+            );
+        }
+    }
+    // The sanity rows: each side's step against the weight-bandwidth floor.
+    let mut floors = serde_json::Map::new();
+    let mut suspect = false;
+    for variant in &ours {
+        let bytes = variant.step_weight_bytes();
+        let floor_ms = bytes as f64 / (bandwidth * 1e9) * 1e3;
+        let key = format!("{}/step", variant.name);
+        let ratio = |samples: &BTreeMap<String, Vec<f64>>| {
+            samples
+                .get(&key)
+                .and_then(|s| Spread::of(s))
+                .map(|s| s.median / floor_ms)
+        };
+        let (mine, theirs) = (ratio(&our_samples), ratio(&peer_samples));
+        // Far above the floor is a property of PyTorch on this CPU when the original reference
+        // UNet (uncached: the reference code's own forward) runs as slowly in the same process;
+        // otherwise the peer's mirror is not PyTorch at its speed.
+        let median = |samples: &BTreeMap<String, Vec<f64>>, key: &str| {
+            samples.get(key).and_then(|s| Spread::of(s)).map(|s| s.median)
+        };
+        let reference = median(&peer_samples, &format!("{}/step-uncached", variant.name));
+        let peer_step = median(&peer_samples, &key);
+        let reference_as_slow = matches!((reference, peer_step), (Some(r), Some(p)) if p <= 1.25 * r);
+        let peer_suspect = theirs.is_some_and(|r| r > SUSPECT_FACTOR) && !reference_as_slow;
+        suspect |= peer_suspect;
+        let verdict = match (theirs, peer_suspect) {
+            (Some(_), true) => {
+                " SUSPECT: far from the floor and slower than the reference UNet's own forward |".to_string()
+            }
+            (Some(r), false) if r > SUSPECT_FACTOR => format!(
+                " PyTorch itself runs this way here: the reference UNet's forward takes {:.1} ms |",
+                reference.unwrap_or(f64::NAN)
+            ),
+            _ => String::new(),
+        };
         println!(
-            "parameters: ours {} / PyTorch {}",
-            Value::Object(params.clone()),
-            py["params"]
+            "| {}: step / weight-bandwidth floor ({:.0} MB at {bandwidth:.1} GB/s = {floor_ms:.1} ms) | {:.2}x | {} |{verdict}",
+            variant.name,
+            bytes as f64 / 1e6,
+            mine.unwrap_or(f64::NAN),
+            theirs.map_or_else(|| "-".into(), |r| format!("{r:.2}x")),
+        );
+        floors.insert(
+            key,
+            json!({"weight_bytes": bytes, "floor_ms": floor_ms, "burn_over_floor": mine, "pytorch_over_floor": theirs, "pytorch_reference_forward_ms": reference, "pytorch_suspect": peer_suspect}),
         );
     }
+    if suspect {
+        eprintln!(
+            "warning: the PyTorch peer's denoising step is more than {SUSPECT_FACTOR}x the weight-bandwidth floor and slower than the reference UNet's own forward: its ratios are not against PyTorch at its speed"
+        );
+    }
+    let params: serde_json::Map<String, Value> = ours
+        .iter()
+        .map(|v| Ok((v.name.clone(), serde_json::to_value(count_params(&v.policy))?)))
+        .collect::<anyhow::Result<_>>()?;
     if let Some(path) = json_out {
-        let ours: serde_json::Map<String, Value> = rows
-            .iter()
-            .map(|(k, _, m, p)| (k.clone(), json!({"median_ms": m, "p90_ms": p})))
-            .collect();
-        let report = json!({"device": choice, "burn": ours, "params": params, "pytorch": reference});
+        let report = json!({
+            "device": setup.device,
+            "rounds": setup.rounds,
+            "step_repeats_per_round": STEP_REPEATS,
+            "read_bandwidth_gbs": bandwidth,
+            "rows": rows_json,
+            "bandwidth_floor": floors,
+            "params": params,
+            "pytorch": peer_info,
+        });
         crate::setup::write_report(&path, &report, &context)?;
     }
     Ok(())
-}
-
-fn run_peer(peer: &Peer, setup: &LatencySetup) -> anyhow::Result<Value> {
-    if setup.preset != PolicyPreset::Paper || setup.size != [84, 84] {
-        bail!("the PyTorch peer measures the paper setup only (--preset paper, 84x84 images)");
-    }
-    let variants: Vec<String> = setup.variants.iter().map(name).collect();
-    let rows: Vec<String> = ["encode".to_string(), "step".to_string()]
-        .into_iter()
-        .chain(setup.samplers.iter().map(SchedulerConfig::label))
-        .collect();
-    let args = peer::args([
-        &"latency",
-        &"--variants",
-        &variants.join(","),
-        &"--repeats",
-        &setup.repeats,
-        &"--rows",
-        &rows.join(","),
-        &"--device",
-        &setup.device.pytorch_device(),
-    ]);
-    peer.run(peer::POLICY_SCRIPT, &args)
 }

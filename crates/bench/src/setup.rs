@@ -100,6 +100,9 @@ pub fn median(values: impl IntoIterator<Item = f64>) -> f64 {
     v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
 }
 
+/// What our side of every bench runs on.
+pub const OUR_BUILD: &str = "burn 0.22.1, Flex backend (simd, rayon), f32";
+
 /// Where and when a bench ran: the machine, and its load when the bench started.
 #[derive(Debug, Clone)]
 pub struct RunContext {
@@ -116,13 +119,17 @@ impl RunContext {
         }
     }
 
-    /// The machine, the 1-minute load average at the start and now, and our thread count.
+    /// The machine (CPU, kernel flags, memory), the 1-minute load average at the start and now,
+    /// and what our side ran on (burn's backend and threads).
     fn to_json(&self) -> serde_json::Value {
         serde_json::json!({
             "cpu": self.cpu,
+            "kernel_flags": crate::machine::kernel_flags(),
+            "memory_gib": crate::machine::memory_gib(),
             "load_average_start": self.load_at_start,
             "load_average_end": crate::machine::load_average(),
             "rayon_threads": rayon::current_num_threads(),
+            "ours": OUR_BUILD,
         })
     }
 }

@@ -94,8 +94,10 @@ enum BenchWhat {
         preset: PolicyPreset,
         #[arg(long, num_args = 2, value_names = ["H", "W"], default_values_t = [84, 84])]
         image_size: Vec<usize>,
-        #[arg(long, default_value_t = 10)]
-        repeats: usize,
+        /// Rounds; each times every row once (the denoising step 5 times), ours and the PyTorch
+        /// peer's alternating.
+        #[arg(long, alias = "repeats", default_value_t = 5)]
+        rounds: usize,
         /// End-to-end samplers to time.
         #[arg(long, value_delimiter = ',', default_value = "ddpm-100,ddim-16,ddim-8", value_parser = crate::args::scheduler)]
         samplers: Vec<SchedulerConfig>,
@@ -159,7 +161,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             variants,
             preset,
             image_size,
-            repeats,
+            rounds,
             samplers,
             device,
             json,
@@ -168,7 +170,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
                 variants,
                 preset,
                 size: size(&image_size),
-                repeats,
+                rounds,
                 samplers,
                 device,
             };

@@ -221,6 +221,21 @@ impl ConditionalUnet1D {
         x.swap_dims(1, 2)
     }
 
+    /// Parameters one [`Self::forward_cached`] step reads: all of them but the observation rows
+    /// of every FiLM projection, which [`Self::prepare_condition`] applied once per sample call.
+    /// At batch 1 a step is bound by reading these weights from memory.
+    pub fn params_read_per_cached_step(&self) -> usize {
+        let e = self.config.architecture.step_embed_dim;
+        let observation_rows: usize = self
+            .blocks()
+            .map(|block| {
+                let [rows, columns] = block.cond_encoder.weight.dims();
+                rows.saturating_sub(e) * columns
+            })
+            .sum();
+        self.param_counts().total - observation_rows
+    }
+
     /// Parameter counts per component and in total.
     pub fn param_counts(&self) -> UnetParamCounts {
         let down_modules = self.down_modules.iter().map(Module::num_params).sum();
