@@ -100,6 +100,14 @@ pub fn median(values: impl IntoIterator<Item = f64>) -> f64 {
     v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
 }
 
+/// The commit of the binary running the benches (set once by it), recorded in every bench JSON.
+static COMMIT: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+
+/// Records `commit` (the binary's build commit) for every report this process writes.
+pub fn set_commit(commit: &str) {
+    let _ = COMMIT.set(commit.to_string());
+}
+
 /// What our side of every bench runs on.
 pub const OUR_BUILD: &str = "burn 0.22.1, Flex backend (simd, rayon), f32";
 
@@ -130,6 +138,7 @@ impl RunContext {
             "load_average_end": crate::machine::load_average(),
             "rayon_threads": rayon::current_num_threads(),
             "ours": OUR_BUILD,
+            "commit": COMMIT.get(),
         })
     }
 }

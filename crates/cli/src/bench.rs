@@ -150,6 +150,7 @@ enum BenchWhat {
 }
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
+    sp_bench::setup::set_commit(crate::recipe::COMMIT);
     let peer = args
         .pytorch
         .map(|python| Peer::new(python, args.peer_dir))
