@@ -580,40 +580,69 @@ def peak_rss_mib():
     return None
 
 
-def train(a, device):
-    """bench_train.rs bench_train_step: UNet cpu-small, Ds 10, Da 10, To 2, T 16, AdamW (0.9, 0.999),
-    eps 1e-8, weight decay 1e-6, lr 1e-4; random crops; one warm-up, median of the repeats."""
+def make_train_step(a, device, variant):
+    """The policy of `variant` as bench_train.rs builds it (UNet cpu-small, Ds 10, Da 10, To 2,
+    T 16), AdamW (0.9, 0.999), eps 1e-8, weight decay 1e-6, lr 1e-4, a fixed random batch, and a
+    function timing one step: (forward, backward, optimizer) milliseconds, each synchronised."""
     sync = make_sync(device)
     b, size, state_dim, action_dim = a.batch_size, a.image_size, 10, 10
     gen = torch.Generator().manual_seed(0)
     train_sched = DDPMScheduler(num_train_timesteps=100, beta_schedule="squaredcos_cap_v2", prediction_type="epsilon")
+    torch.manual_seed(0)
+    policy = Policy(variant, a.preset, a.views, size, state_dim, action_dim, "cpu-small").to(device).train()
+    opt = torch.optim.AdamW([p for p in policy.parameters() if p.requires_grad], lr=1e-4,
+                            betas=(0.9, 0.999), eps=1e-8, weight_decay=1e-6)
+    img = lambda: torch.rand(b, OBS_STEPS, 3, *size, device=device) * 2 - 1
+    obs = [(img(), img()) for _ in range(a.views)]
+    state = torch.rand(b, OBS_STEPS, state_dim, device=device) * 2 - 1
+    actions = torch.rand(b, HORIZON, action_dim, device=device) * 2 - 1
+
+    def step():
+        t0 = time.perf_counter()
+        opt.zero_grad(set_to_none=True)
+        loss = policy.loss(obs, state, actions, gen, train_sched)
+        loss.item()
+        t1 = time.perf_counter()
+        loss.backward()
+        sync()
+        t2 = time.perf_counter()
+        opt.step()
+        sync()
+        t3 = time.perf_counter()
+        return [(t1 - t0) * 1e3, (t2 - t1) * 1e3, (t3 - t2) * 1e3]
+
+    return policy, step, param_report(policy)
+
+
+def train_interleaved(a, device):
+    """One variant's training step in rounds driven by `stereopolicy bench train-step` (see
+    latency_interleaved): ready after one warm-up step; each `round` line times one step and
+    prints {"phases_ms": [forward, backward, optimizer]}; `done` prints the build, the parameters
+    and the peak RSS of the steps."""
+    if len(a.variants) != 1:
+        raise SystemExit("--interleaved trains one variant per process")
+    policy, step, params = make_train_step(a, device, a.variants[0])
+    can_reset = reset_peak_rss()  # the step's peak, as ours: the policy is built
+    step()
+    print(json.dumps({"ready": True}), flush=True)
+    for line in sys.stdin:
+        command = line.strip()
+        if command == "round":
+            print(json.dumps({"phases_ms": step()}), flush=True)
+        elif command == "done":
+            break
+        else:
+            raise SystemExit(f"unknown command {command!r} (expected round or done)")
+    print(json.dumps({**build_info(device), "params": params,
+                      "peak_rss_mib": peak_rss_mib() if can_reset else None}), flush=True)
+
+
+def train(a, device):
+    """bench_train.rs bench_train_step alone: one warm-up, median of the repeats."""
+    b, size, action_dim = a.batch_size, a.image_size, 10
     params, ms, rows, phases, peak = {}, {}, [], {}, {}
     for variant in a.variants:
-        torch.manual_seed(0)
-        policy = Policy(variant, a.preset, a.views, size, state_dim, action_dim, "cpu-small").to(device).train()
-        params[variant] = param_report(policy)
-        opt = torch.optim.AdamW([p for p in policy.parameters() if p.requires_grad], lr=1e-4,
-                                betas=(0.9, 0.999), eps=1e-8, weight_decay=1e-6)
-        img = lambda: torch.rand(b, OBS_STEPS, 3, *size, device=device) * 2 - 1
-        obs = [(img(), img()) for _ in range(a.views)]
-        state = torch.rand(b, OBS_STEPS, state_dim, device=device) * 2 - 1
-        actions = torch.rand(b, HORIZON, action_dim, device=device) * 2 - 1
-
-        def step():
-            """(forward, backward, optimizer) milliseconds, each phase synchronised."""
-            t0 = time.perf_counter()
-            opt.zero_grad(set_to_none=True)
-            loss = policy.loss(obs, state, actions, gen, train_sched)
-            loss.item()
-            t1 = time.perf_counter()
-            loss.backward()
-            sync()
-            t2 = time.perf_counter()
-            opt.step()
-            sync()
-            t3 = time.perf_counter()
-            return [(t1 - t0) * 1e3, (t2 - t1) * 1e3, (t3 - t2) * 1e3]
-
+        policy, step, params[variant] = make_train_step(a, device, variant)
         can_reset = reset_peak_rss()
         step()  # warm-up
         samples = [step() for _ in range(max(a.repeats, 1))]
@@ -626,7 +655,7 @@ def train(a, device):
         total = params[variant]["trainable"] + params[variant]["frozen"]
         rows.append((variant, total, med, b / (med / 1e3)))
         print(f"  {variant}: {med:.0f} ms", file=sys.stderr, flush=True)
-        del policy, opt
+        del policy, step
     print(f"PyTorch {torch.__version__}, {torch.get_num_threads()} threads, {device}; training step, batch {b}, "
           f"{a.views} view(s) of {size[0]}x{size[1]} stereo pairs x To {OBS_STEPS}, encoder preset {a.preset}, UNet cpu-small")
     print(f"| encoder | parameters | step ms (median of {a.repeats}) | samples/s |\n|---|---|---|---|")
@@ -786,6 +815,9 @@ def main():
         else:
             s.add_argument("--batch-size", type=int, default=64 if name == "train" else 32)
             s.add_argument("--views", type=int, default=1)
+            if name == "train":
+                s.add_argument("--interleaved", action="store_true",
+                               help="time one step per `round` line on stdin (stereopolicy bench train-step drives it)")
     a = p.parse_args()
     for v in a.variants:
         if v not in VARIANTS:
@@ -793,8 +825,8 @@ def main():
     SDPA = a.sdpa
     torch.set_num_threads(a.threads)
     device = torch.device(a.device)
-    if a.mode == "latency" and a.interleaved:
-        latency_interleaved(a, device)
+    if a.mode in ("latency", "train") and a.interleaved:
+        {"latency": latency_interleaved, "train": train_interleaved}[a.mode](a, device)
         return
     {"latency": latency, "train": train, "parts": parts}[a.mode](a, device)
 

@@ -12,12 +12,10 @@
 //! PyTorch at its known speed, and the table says so.
 
 use std::collections::BTreeMap;
-use std::io::{BufRead, BufReader, Write};
 use std::path::PathBuf;
-use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 use std::time::Instant;
 
-use anyhow::{Context, bail};
+use anyhow::bail;
 use burn::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -27,6 +25,7 @@ use sp_policy::encoder::EncoderVariant;
 use sp_policy::{DiffusionPolicy, ObsBatch, PolicyPreset, count_params};
 
 use crate::device::DeviceChoice;
+use crate::peer::RoundPeer;
 use crate::setup::{
     LATENCY_ACTION_DIM, STATE_DIM, policy_config, quantile, random_observation, serde_name as name,
     untrained_policy,
@@ -183,89 +182,43 @@ impl OurVariant {
     }
 }
 
-/// The PyTorch peer in interleaved mode: its policies built and warmed up, timing one round per
-/// request on its stdin.
-struct InterleavedPeer {
-    child: Child,
-    stdin: ChildStdin,
-    stdout: BufReader<ChildStdout>,
+/// The peer in interleaved mode, its policies built and warmed up.
+fn start_peer(peer: &Peer, setup: &LatencySetup) -> anyhow::Result<RoundPeer> {
+    if setup.preset != PolicyPreset::Paper || setup.size != [84, 84] {
+        bail!("the PyTorch peer measures the paper setup only (--preset paper, 84x84 images)");
+    }
+    let variants: Vec<String> = setup.variants.iter().map(name).collect();
+    let rows: Vec<String> = ["encode", "step", "step-uncached"]
+        .into_iter()
+        .map(str::to_string)
+        .chain(setup.samplers.iter().map(SchedulerConfig::label))
+        .collect();
+    let args = peer::args([
+        &"latency",
+        &"--interleaved",
+        &"--variants",
+        &variants.join(","),
+        &"--step-repeats",
+        &STEP_REPEATS,
+        &"--rows",
+        &rows.join(","),
+        &"--device",
+        &setup.device.pytorch_device(),
+    ]);
+    RoundPeer::start(peer, &args)
 }
 
-impl InterleavedPeer {
-    fn start(peer: &Peer, setup: &LatencySetup) -> anyhow::Result<Self> {
-        if setup.preset != PolicyPreset::Paper || setup.size != [84, 84] {
-            bail!("the PyTorch peer measures the paper setup only (--preset paper, 84x84 images)");
-        }
-        let variants: Vec<String> = setup.variants.iter().map(name).collect();
-        let rows: Vec<String> = ["encode", "step", "step-uncached"]
-            .into_iter()
-            .map(str::to_string)
-            .chain(setup.samplers.iter().map(SchedulerConfig::label))
-            .collect();
-        let args = peer::args([
-            &"latency",
-            &"--interleaved",
-            &"--variants",
-            &variants.join(","),
-            &"--step-repeats",
-            &STEP_REPEATS,
-            &"--rows",
-            &rows.join(","),
-            &"--device",
-            &setup.device.pytorch_device(),
-        ]);
-        let script = peer.dir.join(peer::POLICY_SCRIPT);
-        let mut child = Command::new(&peer.python)
-            .arg(&script)
-            .args(&args)
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .spawn()
-            .with_context(|| format!("running {} {}", peer.python.display(), script.display()))?;
-        let stdin = child.stdin.take().context("the peer's stdin")?;
-        let stdout = BufReader::new(child.stdout.take().context("the peer's stdout")?);
-        let mut peer = Self { child, stdin, stdout };
-        peer.read_json()
-            .context("waiting for the PyTorch peer to build its policies")?;
-        Ok(peer)
+/// One of the peer's rounds, its samples added to `samples` by row key.
+fn peer_round(peer: &mut RoundPeer, samples: &mut BTreeMap<String, Vec<f64>>) -> anyhow::Result<()> {
+    let reply = peer.round()?;
+    let Some(rows) = reply["samples_ms"].as_object() else {
+        bail!("the PyTorch peer's round reply has no samples_ms: {reply}");
+    };
+    for (key, values) in rows {
+        let values = values.as_array().into_iter().flatten().filter_map(Value::as_f64);
+        samples.entry(key.clone()).or_default().extend(values);
     }
-
-    /// The next JSON line the peer prints (its other output goes to stderr).
-    fn read_json(&mut self) -> anyhow::Result<Value> {
-        let mut line = String::new();
-        if self.stdout.read_line(&mut line)? == 0 {
-            let status = self.child.wait()?;
-            bail!("the PyTorch peer exited ({status}) before answering");
-        }
-        serde_json::from_str(line.trim())
-            .with_context(|| format!("parsing the PyTorch peer's line `{}`", line.trim()))
-    }
-
-    fn command(&mut self, command: &str) -> anyhow::Result<Value> {
-        writeln!(self.stdin, "{command}")?;
-        self.stdin.flush()?;
-        self.read_json()
-    }
-
-    fn round(&mut self, samples: &mut BTreeMap<String, Vec<f64>>) -> anyhow::Result<()> {
-        let reply = self.command("round")?;
-        let Some(rows) = reply["samples_ms"].as_object() else {
-            bail!("the PyTorch peer's round reply has no samples_ms: {reply}");
-        };
-        for (key, values) in rows {
-            let values = values.as_array().into_iter().flatten().filter_map(Value::as_f64);
-            samples.entry(key.clone()).or_default().extend(values);
-        }
-        Ok(())
-    }
-
-    /// Its build (torch version, threads, MKL / oneDNN, `torch.__config__.show()`) and
-    /// parameter counts; the peer exits.
-    fn finish(mut self) -> anyhow::Result<Value> {
-        let info = self.command("done")?;
-        self.child.wait()?;
-        Ok(info)
-    }
+    Ok(())
 }
 
 /// Median and spread of one side's samples.
@@ -317,7 +270,7 @@ pub fn run(setup: &LatencySetup, peer: Option<&Peer>, json_out: Option<PathBuf>)
         .iter()
         .map(|&v| OurVariant::build(v, setup, &device))
         .collect::<anyhow::Result<Vec<_>>>()?;
-    let mut peer = peer.map(|p| InterleavedPeer::start(p, setup)).transpose()?;
+    let mut peer = peer.map(|p| start_peer(p, setup)).transpose()?;
     // Warm-up: every row once on our side (the peer warms up before it says it is ready).
     let mut discarded = BTreeMap::new();
     for variant in &mut ours {
@@ -328,17 +281,17 @@ pub fn run(setup: &LatencySetup, peer: Option<&Peer>, json_out: Option<PathBuf>)
     for round in 0..setup.rounds {
         let peer_first = round % 2 == 0;
         if peer_first && let Some(peer) = &mut peer {
-            peer.round(&mut peer_samples)?;
+            peer_round(peer, &mut peer_samples)?;
         }
         for variant in &mut ours {
             variant.round(&mut our_samples);
         }
         if !peer_first && let Some(peer) = &mut peer {
-            peer.round(&mut peer_samples)?;
+            peer_round(peer, &mut peer_samples)?;
         }
         eprintln!("round {}/{} done", round + 1, setup.rounds);
     }
-    let peer_info = peer.map(InterleavedPeer::finish).transpose()?;
+    let peer_info = peer.map(RoundPeer::finish).transpose()?;
 
     match &peer_info {
         Some(py) => println!(

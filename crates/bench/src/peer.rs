@@ -3,8 +3,9 @@
 //! one (a build inside the repository), `share/stereopolicy/bench` beside an installed binary's
 //! `bin/`, or `bench/` in the current folder (a repository checkout).
 
+use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 
 use anyhow::{Context, bail};
 use serde_json::Value;
@@ -52,6 +53,66 @@ impl Peer {
         let stdout = String::from_utf8_lossy(&output.stdout);
         let last = stdout.lines().last().unwrap_or_default();
         serde_json::from_str(last).with_context(|| format!("parsing the PyTorch bench output `{last}`"))
+    }
+}
+
+/// The peer in interleaved mode (`--interleaved`): it builds and warms up what it measures,
+/// prints `{"ready": ...}`, then times one round per `round` line on its stdin and prints that
+/// round's samples as one JSON line; `done` makes it print its build and results and exit. Our
+/// side alternates these rounds with its own, so that load hits both alike.
+pub struct RoundPeer {
+    child: Child,
+    stdin: ChildStdin,
+    stdout: BufReader<ChildStdout>,
+}
+
+impl RoundPeer {
+    /// Starts `<dir>/policy_pytorch.py args` and waits until it is ready.
+    pub fn start(peer: &Peer, args: &[String]) -> anyhow::Result<Self> {
+        let script = peer.dir.join(POLICY_SCRIPT);
+        let mut child = Command::new(&peer.python)
+            .arg(&script)
+            .args(args)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .spawn()
+            .with_context(|| format!("running {} {}", peer.python.display(), script.display()))?;
+        let stdin = child.stdin.take().context("the peer's stdin")?;
+        let stdout = BufReader::new(child.stdout.take().context("the peer's stdout")?);
+        let mut peer = Self { child, stdin, stdout };
+        peer.read_json()
+            .context("waiting for the PyTorch peer to build what it measures")?;
+        Ok(peer)
+    }
+
+    /// The next JSON line the peer prints (its other output goes to stderr).
+    fn read_json(&mut self) -> anyhow::Result<Value> {
+        let mut line = String::new();
+        if self.stdout.read_line(&mut line)? == 0 {
+            let status = self.child.wait()?;
+            bail!("the PyTorch peer exited ({status}) before answering");
+        }
+        serde_json::from_str(line.trim())
+            .with_context(|| format!("parsing the PyTorch peer's line `{}`", line.trim()))
+    }
+
+    fn command(&mut self, command: &str) -> anyhow::Result<Value> {
+        writeln!(self.stdin, "{command}")?;
+        self.stdin.flush()?;
+        self.read_json()
+    }
+
+    /// One round; its reply.
+    pub fn round(&mut self) -> anyhow::Result<Value> {
+        self.command("round")
+    }
+
+    /// Its build (torch version, threads, MKL / oneDNN, `torch.__config__.show()`) and what it
+    /// reports at the end; the peer exits.
+    pub fn finish(mut self) -> anyhow::Result<Value> {
+        let info = self.command("done")?;
+        self.child.wait()?;
+        Ok(info)
     }
 }
 

@@ -1,7 +1,9 @@
 //! `stereopolicy bench train-step`: one optimisation step of the whole policy (loss, backward,
 //! AdamW) per encoder variant, split into its three phases, with samples/s and the peak resident
-//! memory of the step. With `--pytorch PYTHON`, bench/policy_pytorch.py measures the same rows on
-//! the same machine and the table gains the PyTorch column and the ratio.
+//! memory of the step. With `--pytorch PYTHON`, bench/policy_pytorch.py builds the same policy
+//! in a process of its own per variant, and the two sides' steps alternate (one of the peer's,
+//! one of ours, then the other way round), so that load hits both alike; the table shows each
+//! side's median step with its p10-p90 spread and the ratio of medians.
 //!
 //! With `--workers N` (N > 1) the step runs data-parallel as `train --workers N` does
 //! (`sp_train::data_parallel`): forward and backward then overlap across the shards and are timed
@@ -28,6 +30,7 @@ use sp_train::data_parallel::sharded_gradients;
 
 use crate::device::DeviceChoice;
 use crate::memory::PeakRss;
+use crate::peer::RoundPeer;
 use crate::setup::{
     STATE_DIM, TRAIN_ACTION_DIM as ACTION_DIM, policy_config, random_observation, serde_name,
     untrained_policy,
@@ -70,12 +73,14 @@ impl Phase {
         }
     }
 
-    /// The peer's value of this phase for `variant`.
-    fn peer_ms(self, py: &Value, variant: &str) -> Option<f64> {
-        let phases = &py["phases_ms"][variant];
+    /// This phase's milliseconds in one step's (forward, backward, optimizer) sample.
+    fn of(self, sample: &[f64; 3]) -> f64 {
         match self {
-            Self::ForwardBackward => Some(phases["forward"].as_f64()? + phases["backward"].as_f64()?),
-            phase => phases[phase.name()].as_f64(),
+            Self::Forward => sample[0],
+            Self::Backward => sample[1],
+            Self::ForwardBackward => sample[0] + sample[1],
+            Self::Optimizer => sample[2],
+            Self::Step => sample.iter().sum(),
         }
     }
 }
@@ -112,14 +117,47 @@ impl BatchSource for FixedBatch {
     }
 }
 
-/// Median milliseconds of each phase and of the whole step, and the peak RSS in MiB.
+/// Each side's (forward, backward, optimizer) milliseconds per step, our peak RSS in MiB, and
+/// the peer's closing report (its build, parameters and peak RSS).
 struct Measured {
     params: usize,
-    ms: [f64; 4],
+    ours: Vec<[f64; 3]>,
+    theirs: Vec<[f64; 3]>,
     peak_mib: Option<f64>,
+    peer: Option<Value>,
 }
 
-fn measure(variant: EncoderVariant, setup: &TrainStepSetup, device: &Device) -> anyhow::Result<Measured> {
+/// The peer's step samples of one round reply.
+fn peer_sample(reply: &Value) -> anyhow::Result<[f64; 3]> {
+    let phases: Vec<f64> = reply["phases_ms"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(Value::as_f64)
+        .collect();
+    match phases[..] {
+        [f, b, o] => Ok([f, b, o]),
+        _ => bail!("the PyTorch peer's round reply has no (forward, backward, optimizer): {reply}"),
+    }
+}
+
+/// Median and p10-p90 of one phase over `samples`.
+fn spread(samples: &[[f64; 3]], phase: Phase) -> Option<(f64, f64, f64)> {
+    if samples.is_empty() {
+        return None;
+    }
+    let mut values: Vec<f64> = samples.iter().map(|s| phase.of(s)).collect();
+    values.sort_by(f64::total_cmp);
+    let q = |p| crate::setup::quantile(&values, p);
+    Some((q(0.5), q(0.1), q(0.9)))
+}
+
+fn measure(
+    variant: EncoderVariant,
+    setup: &TrainStepSetup,
+    device: &Device,
+    peer: Option<&Peer>,
+) -> anyhow::Result<Measured> {
     let (batch, size, views, workers) = (setup.batch, setup.size, setup.views, setup.workers);
     let device = device.clone().autodiff();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
@@ -162,20 +200,45 @@ fn measure(variant: EncoderVariant, setup: &TrainStepSetup, device: &Device) -> 
         let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
         Ok([ms(forward), ms(backward - forward), ms(total - backward)])
     };
-    step()?; // warm-up, and the only place an error can surface
-    let samples: Vec<[f64; 3]> = (0..setup.repeats.max(1))
-        .map(|_| step())
-        .collect::<Result<_, _>>()?;
-    let median = |f: &dyn Fn(&[f64; 3]) -> f64| crate::setup::median(samples.iter().map(f));
+    step()?; // warm-up
+    let mut peer = match peer {
+        Some(peer) => {
+            let mut args = peer::args([
+                &"train",
+                &"--interleaved",
+                &"--variants",
+                &serde_name(&variant),
+                &"--views",
+                &views,
+            ]);
+            args.extend(peer::training_shape(
+                &serde_name(&setup.preset),
+                batch,
+                size,
+                setup.repeats,
+                setup.device.pytorch_device(),
+            ));
+            Some(RoundPeer::start(peer, &args)?)
+        }
+        None => None,
+    };
+    let (mut ours, mut theirs) = (Vec::new(), Vec::new());
+    for round in 0..setup.repeats.max(1) {
+        let peer_first = round % 2 == 0;
+        if peer_first && let Some(peer) = &mut peer {
+            theirs.push(peer_sample(&peer.round()?)?);
+        }
+        ours.push(step()?);
+        if !peer_first && let Some(peer) = &mut peer {
+            theirs.push(peer_sample(&peer.round()?)?);
+        }
+    }
     Ok(Measured {
         params,
-        ms: [
-            median(&|s| s[0]),
-            median(&|s| s[1]),
-            median(&|s| s[2]),
-            median(&|s| s.iter().sum()),
-        ],
+        ours,
+        theirs,
         peak_mib: peak.and_then(|p| p.peak_mib()),
+        peer: peer.map(RoundPeer::finish).transpose()?,
     })
 }
 
@@ -212,83 +275,84 @@ pub fn run(
     }
     let device = choice.device()?;
     let names: Vec<String> = variants.iter().map(serde_name).collect();
-    // The peer runs first so that our rows print as they are measured.
-    let reference = match peer {
-        Some(peer) => {
-            let mut args = peer::args([&"train", &"--variants", &names.join(","), &"--views", &views]);
-            args.extend(peer::training_shape(
-                &serde_name(&preset),
-                batch,
-                size,
-                repeats,
-                choice.pytorch_device(),
-            ));
-            Some(peer.run(peer::POLICY_SCRIPT, &args)?)
-        }
-        None => None,
-    };
     println!(
-        "training step, batch {batch}, {views} view(s) of {}x{} stereo pairs x To 2, encoder preset {}, UNet cpu-small, on {}, {workers} worker(s); median of {repeats}",
+        "training step, batch {batch}, {views} view(s) of {}x{} stereo pairs x To 2, encoder preset {}, UNet cpu-small, on {} ({}), {workers} worker(s); {repeats} interleaved steps per side",
         size[0],
         size[1],
         serde_name(&preset),
-        choice.name()
+        choice.name(),
+        crate::setup::OUR_BUILD,
     );
-    match &reference {
-        Some(py) => println!(
-            "PyTorch {} with {} threads in the same run; ratio = ours / PyTorch (below 1: we are faster)\n\
-             | encoder | phase | ours ms | PyTorch ms | ratio |\n|---|---|---|---|---|",
-            py["torch"], py["threads"]
-        ),
-        None => println!("| encoder | phase | ms |\n|---|---|---|"),
+    if peer.is_some() {
+        println!(
+            "cells: median [p10-p90]; ratio = ours / PyTorch (below 1: we are faster)\n\
+             | encoder | phase | ours ms | PyTorch ms | ratio |\n|---|---|---|---|---|"
+        );
+    } else {
+        println!("| encoder | phase | ms [p10-p90] |\n|---|---|---|");
     }
     let mut summary = Vec::new();
     let mut ours = serde_json::Map::new();
+    let mut theirs = serde_json::Map::new();
     for (variant, name) in variants.iter().zip(&names) {
-        let m = measure(*variant, &setup, &device)?;
+        let m = measure(*variant, &setup, &device, peer)?;
         let mut phases = serde_json::Map::new();
         // Data-parallel shards overlap forward and backward: one row holds both.
         let rows = if workers > 1 {
-            vec![(Phase::ForwardBackward, m.ms[1])]
+            vec![Phase::ForwardBackward]
         } else {
-            vec![(Phase::Forward, m.ms[0]), (Phase::Backward, m.ms[1])]
+            vec![Phase::Forward, Phase::Backward]
         };
-        for (phase, ms) in rows
-            .into_iter()
-            .chain([(Phase::Optimizer, m.ms[2]), (Phase::Step, m.ms[3])])
-        {
-            phases.insert(phase.name().to_string(), ms.into());
-            match reference.as_ref().and_then(|py| phase.peer_ms(py, name)) {
-                Some(theirs) => println!(
-                    "| {name} | {} | {ms:.0} | {theirs:.0} | {:.2} |",
+        let cell = |(median, p10, p90): (f64, f64, f64)| format!("{median:.0} [{p10:.0}-{p90:.0}]");
+        for phase in rows.into_iter().chain([Phase::Optimizer, Phase::Step]) {
+            let Some(mine) = spread(&m.ours, phase) else {
+                continue;
+            };
+            phases.insert(phase.name().to_string(), mine.0.into());
+            match spread(&m.theirs, phase) {
+                Some(other) => println!(
+                    "| {name} | {} | {} | {} | {:.2} |",
                     phase.name(),
-                    ms / theirs
+                    cell(mine),
+                    cell(other),
+                    mine.0 / other.0
                 ),
-                None => println!("| {name} | {} | {ms:.0} |", phase.name()),
+                None => println!("| {name} | {} | {} |", phase.name(), cell(mine)),
             }
         }
+        let step_ms = spread(&m.ours, Phase::Step).map_or(f64::NAN, |s| s.0);
+        let peer_step_ms = spread(&m.theirs, Phase::Step).map(|s| s.0);
         ours.insert(
             name.clone(),
             serde_json::json!({
                 "phases_ms": phases,
-                "samples_per_s": batch as f64 / (m.ms[3] / 1e3),
+                "step_samples_ms": m.ours,
+                "samples_per_s": batch as f64 / (step_ms / 1e3),
                 "peak_rss_mib": m.peak_mib,
                 "params": m.params,
             }),
         );
-        let peer = |key: &str| reference.as_ref().map_or(Value::Null, |py| py[key][name].clone());
+        if let Some(info) = &m.peer {
+            theirs.insert(
+                name.clone(),
+                serde_json::json!({"step_samples_ms": m.theirs, "report": info}),
+            );
+        }
+        let peer_value = |key: &str| m.peer.as_ref().map_or(Value::Null, |py| py[key].clone());
         summary.push((
             name.clone(),
-            m,
-            peer("samples_per_s"),
-            peer("peak_rss_mib"),
-            peer("params"),
+            m.params,
+            step_ms,
+            m.peak_mib,
+            peer_step_ms.map(|ms| batch as f64 / (ms / 1e3)),
+            peer_value("peak_rss_mib"),
+            peer_value("params"),
         ));
     }
     println!(
         "\n| encoder | parameters (ours / PyTorch) | samples/s (ours / PyTorch) | peak RSS MiB (ours / PyTorch) |\n|---|---|---|---|"
     );
-    for (name, m, sps, rss, params) in summary {
+    for (name, our_params, step_ms, peak_mib, sps, rss, params) in summary {
         let theirs_params = params["trainable"]
             .as_u64()
             .zip(params["frozen"].as_u64())
@@ -296,16 +360,16 @@ pub fn run(
         let or_dash = |v: Option<String>| v.unwrap_or_else(|| "-".into());
         println!(
             "| {name} | {} / {} | {:.1} / {} | {} / {} |",
-            m.params,
+            our_params,
             or_dash(theirs_params.map(|p| p.to_string())),
-            batch as f64 / (m.ms[3] / 1e3),
-            or_dash(sps.as_f64().map(|s| format!("{s:.1}"))),
-            or_dash(m.peak_mib.map(|p| format!("{p:.0}"))),
+            batch as f64 / (step_ms / 1e3),
+            or_dash(sps.map(|s| format!("{s:.1}"))),
+            or_dash(peak_mib.map(|p| format!("{p:.0}"))),
             or_dash(rss.as_f64().map(|p| format!("{p:.0}"))),
         );
     }
     if let Some(path) = json_out {
-        let report = serde_json::json!({"setup": setup, "burn": ours, "pytorch": reference});
+        let report = serde_json::json!({"setup": setup, "burn": ours, "pytorch": theirs});
         crate::setup::write_report(&path, &report, &context)?;
     }
     Ok(())
