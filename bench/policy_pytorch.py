@@ -511,12 +511,13 @@ def make_sync(device):
     return (lambda: torch.cuda.synchronize()) if device.type == "cuda" else (lambda: None)
 
 
-def latency(a, device):
-    sync = make_sync(device)
+def latency_rows(a, device):
+    """Every variant's policy built once, and the rows to time: (key, label, timings per round,
+    function). The FiLM cache is checked against the plain forward first."""
     size, views, state_dim, action_dim = a.image_size, 2, 10, 7
     unet_preset = a.preset if a.preset in UNET_PRESETS else "paper"
     gen = torch.Generator(device=device).manual_seed(0)
-    rows, params, ms, p90 = [], {}, {}, {}
+    rows, params = [], {}
     for variant in a.variants:
         torch.manual_seed(0)
         policy = Policy(variant, a.preset, views, size, state_dim, action_dim, unet_preset).to(device).eval()
@@ -524,39 +525,64 @@ def latency(a, device):
         img = lambda: torch.rand(1, OBS_STEPS, 3, *size, device=device) * 2 - 1
         obs = [(img(), img()) for _ in range(views)]
         state = torch.rand(1, OBS_STEPS, state_dim, device=device) * 2 - 1
+        x = torch.randn(1, HORIZON, action_dim, device=device)
+        t = torch.tensor([50.0], device=device)
         with torch.inference_mode():
             cond = policy.condition(obs, state)
             cache = policy.unet.prepare_condition(cond)
-            x = torch.randn(1, HORIZON, action_dim, device=device)
-            t = torch.tensor([50.0], device=device)
             cached, plain = policy.unet.forward_cached(x, t, cache), policy.unet(x, t, cond)
             err = (cached - plain).abs().max().item()
             assert err < 1e-3 * (1 + plain.abs().max().item()), f"FiLM cache differs from the forward by {err}"
-            measures = [
-                ("encode", "observation encoding", a.repeats, lambda: policy.condition(obs, state)),
-                ("step", "one denoising step (FiLM cached)", a.repeats, lambda: policy.unet.forward_cached(x, t, cache)),
-                ("step-uncached", "one UNet forward (reference, uncached)", a.repeats, lambda: policy.unet(x, t, cond)),
-            ]
-            for key, kind, steps, n in (("ddpm-100", "ddpm", 100, max(3, a.repeats // 5)),
-                                        ("ddim-16", "ddim", 16, a.repeats), ("ddim-8", "ddim", 8, a.repeats)):
-                s = scheduler(kind, steps)
-                measures.append((key, f"end to end, {key}", n,
-                                 lambda s=s: policy.sample(obs, state, s, gen, cache_film=not a.no_film_cache)))
-            for key, label, n, fn in [m for m in measures if m[0] in a.rows]:
-                med, q90 = timed(n, fn, sync)
-                ms[f"{variant}/{key}"], p90[f"{variant}/{key}"] = med, q90
-                rows.append((f"{variant}: {label}", n, med, q90))
-                print(f"  {variant}/{key}: {med:.1f} ms", file=sys.stderr, flush=True)
-        del policy, cache, cond
+        measures = [
+            ("encode", "observation encoding", 1, lambda p=policy, o=obs, s=state: p.condition(o, s)),
+            ("step", "one denoising step (FiLM cached)", a.step_repeats,
+             lambda p=policy, c=cache: p.unet.forward_cached(x, t, c)),
+            # The original ConditionalUnet1D's own forward (tools/golden/reference_unet.py): PyTorch's
+            # speed on this machine, independent of our mirror's cached step.
+            ("step-uncached", "one UNet forward (reference, uncached)", a.step_repeats,
+             lambda p=policy, c=cond: p.unet(x, t, c)),
+        ]
+        for key, kind, steps in (("ddpm-100", "ddpm", 100), ("ddim-16", "ddim", 16), ("ddim-8", "ddim", 8)):
+            sch = scheduler(kind, steps)
+            measures.append((key, f"end to end, {key}", 1,
+                             lambda p=policy, o=obs, s=state, sch=sch: p.sample(o, s, sch, gen,
+                                                                                 cache_film=not a.no_film_cache)))
+        rows += [(f"{variant}/{key}", f"{variant}: {label}", n, fn) for key, label, n, fn in measures if key in a.rows]
+    return rows, params
+
+
+def latency_round(rows, sync):
+    """One round: every row timed its number of times, in milliseconds by key."""
+    def once(fn):
+        start = time.perf_counter()
+        fn()
+        sync()
+        return (time.perf_counter() - start) * 1e3
+    return {key: [once(fn) for _ in range(n)] for key, _, n, fn in rows}
+
+
+def latency(a, device):
+    """The latency rows alone: one warm-up round, then --repeats rounds; median and p90."""
+    sync = make_sync(device)
+    rows, params = latency_rows(a, device)
+    samples = {key: [] for key, _, _, _ in rows}
+    with torch.inference_mode():
+        latency_round(rows, sync)
+        for _ in range(max(a.repeats, 1)):
+            for key, values in latency_round(rows, sync).items():
+                samples[key] += values
+    quantile = lambda v, q: sorted(v)[round((len(v) - 1) * q)]
+    ms = {key: quantile(v, 0.5) for key, v in samples.items()}
+    p90 = {key: quantile(v, 0.9) for key, v in samples.items()}
     print(f"PyTorch {torch.__version__}, {torch.get_num_threads()} threads, {device}; batch 1, To {OBS_STEPS}, "
-          f"T {HORIZON}, Da {action_dim}, Ds {state_dim}, {views} stereo views of {size[0]}x{size[1]} "
-          f"(view 0 external), preset {a.preset}, UNet {unet_preset}{', SDPA' if SDPA else ''}")
-    print("| measurement | repeats | median ms | p90 ms |\n|---|---|---|---|")
-    for label, n, med, q90 in rows:
-        print(f"| {label} | {n} | {med:.1f} | {q90:.1f} |")
-    print_params(params, a.compare, lambda v, p: (a.preset, views, size, unet_preset, action_dim, p["global_cond_dim"]))
-    print(json.dumps({"torch": torch.__version__, "threads": torch.get_num_threads(), "device": str(device),
-                      "params": params, "ms": ms, "p90_ms": p90}))
+          f"T {HORIZON}, Da 7, Ds 10, 2 stereo views of {a.image_size[0]}x{a.image_size[1]} "
+          f"(view 0 external), preset {a.preset}{', SDPA' if SDPA else ''}")
+    print("| measurement | samples | median ms | p90 ms |\n|---|---|---|---|")
+    for key, label, _, _ in rows:
+        print(f"| {label} | {len(samples[key])} | {ms[key]:.1f} | {p90[key]:.1f} |")
+    unet_preset = a.preset if a.preset in UNET_PRESETS else "paper"
+    print_params(params, a.compare, lambda v, p: (a.preset, 2, a.image_size, unet_preset, 7, p["global_cond_dim"]))
+    print(json.dumps({**build_info(device), "params": params, "ms": ms, "p90_ms": p90}))
 
 
 def reset_peak_rss():
@@ -734,54 +760,18 @@ def build_info(device):
 
 
 def latency_interleaved(a, device):
-    """Builds every variant's policy, warms each row up once, prints {"ready": ...}, then times
-    one round per `round` line on stdin (every row once, the step --step-repeats times) and
-    prints its samples as one JSON line; `done` prints the build and parameters and exits. Our
-    bench alternates these rounds with its own."""
+    """The latency rows built once and warmed up; prints {"ready": ...}, then times one round per
+    `round` line on stdin and prints its samples as one JSON line; `done` prints the build and
+    parameters and exits. Our bench alternates these rounds with its own."""
     sync = make_sync(device)
-    size, views, state_dim, action_dim = a.image_size, 2, 10, 7
-    unet_preset = a.preset if a.preset in UNET_PRESETS else "paper"
-    gen = torch.Generator(device=device).manual_seed(0)
-    rows, params = [], {}
-    for variant in a.variants:
-        torch.manual_seed(0)
-        policy = Policy(variant, a.preset, views, size, state_dim, action_dim, unet_preset).to(device).eval()
-        params[variant] = param_report(policy)
-        img = lambda: torch.rand(1, OBS_STEPS, 3, *size, device=device) * 2 - 1
-        obs = [(img(), img()) for _ in range(views)]
-        state = torch.rand(1, OBS_STEPS, state_dim, device=device) * 2 - 1
-        with torch.inference_mode():
-            cond = policy.condition(obs, state)
-            cache = policy.unet.prepare_condition(cond)
-        x = torch.randn(1, HORIZON, action_dim, device=device)
-        t = torch.tensor([50.0], device=device)
-        measures = {
-            "encode": (1, lambda p=policy, o=obs, s=state: p.condition(o, s)),
-            "step": (a.step_repeats, lambda p=policy, c=cache: p.unet.forward_cached(x, t, c)),
-            # The original ConditionalUnet1D's own forward (tools/golden/reference_unet.py): PyTorch's
-            # speed on this machine, independent of our mirror's cached step.
-            "step-uncached": (a.step_repeats, lambda p=policy, c=cond: p.unet(x, t, c)),
-        }
-        for key, kind, steps in (("ddpm-100", "ddpm", 100), ("ddim-16", "ddim", 16), ("ddim-8", "ddim", 8)):
-            sch = scheduler(kind, steps)
-            measures[key] = (1, lambda p=policy, o=obs, s=state, sch=sch: p.sample(o, s, sch, gen, cache_film=True))
-        rows += [(f"{variant}/{key}", n, fn) for key, (n, fn) in measures.items() if key in a.rows]
-
-    def once(fn):
-        start = time.perf_counter()
-        fn()
-        sync()
-        return (time.perf_counter() - start) * 1e3
-
+    rows, params = latency_rows(a, device)
     with torch.inference_mode():
-        for _, _, fn in rows:
-            once(fn)
+        latency_round(rows, sync)
         print(json.dumps({"ready": True}), flush=True)
         for line in sys.stdin:
             command = line.strip()
             if command == "round":
-                samples = {key: [once(fn) for _ in range(n)] for key, n, fn in rows}
-                print(json.dumps({"samples_ms": samples}), flush=True)
+                print(json.dumps({"samples_ms": latency_round(rows, sync)}), flush=True)
             elif command == "done":
                 break
             else:
@@ -811,7 +801,7 @@ def main():
                            help="which measurements (a subset of the default)")
             s.add_argument("--interleaved", action="store_true",
                            help="time one round per `round` line on stdin (stereopolicy bench latency drives it)")
-            s.add_argument("--step-repeats", type=int, default=5, help="with --interleaved: step timings per round")
+            s.add_argument("--step-repeats", type=int, default=5, help="denoising-step timings per round")
         else:
             s.add_argument("--batch-size", type=int, default=64 if name == "train" else 32)
             s.add_argument("--views", type=int, default=1)

@@ -199,38 +199,39 @@ fn broken_files_are_refused_by_name() {
         "{err}"
     );
 
-    // A weight missing, and the legacy in-model statistics of LeRobot before 0.4.
-    let dir = checkpoint("default", "missing", |_| {});
-    let model = dir.join("model.safetensors");
-    let mut file = sp_testing::load(model.clone());
-    file.remove("diffusion.unet.final_conv.1.bias").unwrap();
-    file.insert(
-        "normalize_inputs.buffer_observation_state.min".into(),
-        Array {
-            shape: vec![3],
-            values: vec![0.0; 3],
-        },
-    );
-    let dict: Vec<_> = file
-        .into_iter()
-        .map(|(k, a)| (k, a.shape.clone(), a.f32()))
-        .collect();
-    std::fs::write(&model, serialize_f32(&dict)).unwrap();
+    // The legacy in-model statistics of LeRobot before 0.4, and a weight missing.
+    let dir = checkpoint("default", "legacy", |_| {});
+    edit_model(&dir, |file| {
+        file.insert(
+            "normalize_inputs.buffer_observation_state.min".into(),
+            Array {
+                shape: vec![3],
+                values: vec![0.0; 3],
+            },
+        );
+    });
     let err = refusal(&dir);
     assert!(err.contains("migrate_policy_normalization"), "{err}");
 
     let dir = checkpoint("default", "missing-key", |_| {});
-    let model = dir.join("model.safetensors");
-    let mut file = sp_testing::load(model.clone());
-    file.remove("diffusion.unet.final_conv.1.bias").unwrap();
-    let dict: Vec<_> = file
-        .into_iter()
-        .map(|(k, a)| (k, a.shape.clone(), a.f32()))
-        .collect();
-    std::fs::write(&model, serialize_f32(&dict)).unwrap();
+    edit_model(&dir, |file| {
+        file.remove("diffusion.unet.final_conv.1.bias").unwrap();
+    });
     let err = refusal(&dir);
     assert!(
         err.contains("model.safetensors") && err.contains("final_conv.bias"),
         "{err}"
     );
+}
+
+/// Rewrites `dir/model.safetensors` after `edit` changed its tensors.
+fn edit_model(dir: &Path, edit: impl FnOnce(&mut HashMap<String, Array>)) {
+    let model = dir.join("model.safetensors");
+    let mut file = sp_testing::load(model.clone());
+    edit(&mut file);
+    let dict: Vec<_> = file
+        .into_iter()
+        .map(|(k, a)| (k, a.shape.clone(), a.f32()))
+        .collect();
+    std::fs::write(&model, serialize_f32(&dict)).unwrap();
 }
