@@ -1,7 +1,9 @@
 //! `stereopolicy bench latency`: inference latency in the paper's setup (table 4): batch 1,
 //! To 2, T 16, Da 7, one external and one wrist stereo view at 84x84, `paper` presets. Rows:
-//! observation encoding, one denoising step (UNet forward with the FiLM condition cached), and
-//! end to end with DDPM-100, DDIM-16 and DDIM-8.
+//! observation encoding, one denoising step (UNet forward with the FiLM condition cached), end
+//! to end with DDPM-100, DDIM-16 and DDIM-8, and the steady-state control step (`act` on a
+//! history whose previous frame's features are kept: one new frame encoded, then DDIM-16), which
+//! the reference code does not have (it re-encodes the whole history: its end-to-end row).
 //!
 //! With `--pytorch PYTHON`, bench/policy_pytorch.py builds the same policies in a process of its
 //! own and the two sides are timed in interleaved rounds (the peer's round, then ours; the next
@@ -22,7 +24,7 @@ use rand_chacha::ChaCha8Rng;
 use serde_json::{Value, json};
 use sp_diffusion::{FilmCache, SchedulerConfig, standard_normal};
 use sp_policy::encoder::EncoderVariant;
-use sp_policy::{DiffusionPolicy, ObsBatch, PolicyPreset, count_params};
+use sp_policy::{DiffusionPolicy, ObsBatch, ObsHistory, PolicyPreset, StepInputs, ViewImages, count_params};
 
 use crate::device::DeviceChoice;
 use crate::peer::RoundPeer;
@@ -65,6 +67,8 @@ enum Measure {
     /// The step as the reference code runs it: FiLM's observation half recomputed.
     StepUncached,
     Sample(usize),
+    /// `act` with one new frame on a history that keeps the previous one's features.
+    ControlStep,
 }
 
 /// One variant of our policy, ready to time.
@@ -78,6 +82,33 @@ struct OurVariant {
     x: Tensor<3>,
     t: Tensor<1>,
     rng: ChaCha8Rng,
+    /// The control-step sampler (DDIM-16) and its episode's history.
+    control: (DiffusionPolicy, ObsHistory),
+    frame: u8,
+}
+
+/// A random control step (u8 stereo images of `size` for every view, a state of `STATE_DIM`).
+fn random_step(size: [usize; 2], seed: u8) -> StepInputs {
+    let n = size[0] * size[1] * 3;
+    let image = |offset: u8| {
+        (0..n)
+            .map(|i| {
+                (i as u8)
+                    .wrapping_mul(13)
+                    .wrapping_add(seed.wrapping_mul(29).wrapping_add(offset))
+            })
+            .collect()
+    };
+    StepInputs {
+        views: (0..VIEWS)
+            .map(|v| ViewImages {
+                left: image(v as u8),
+                right: Some(image(v as u8 + 7)),
+                depth: None,
+            })
+            .collect(),
+        state: (0..STATE_DIM).map(|d| 0.1 * d as f32 - 0.3).collect(),
+    }
 }
 
 impl OurVariant {
@@ -95,6 +126,14 @@ impl OurVariant {
             .iter()
             .map(|s| Ok((s.label(), policy.clone().with_scheduler(s.clone())?)))
             .collect::<anyhow::Result<_>>()?;
+        let control = {
+            let sampler = policy.clone().with_scheduler(SchedulerConfig::ddim(16))?;
+            let mut history = ObsHistory::new(sampler.config().obs_steps);
+            history.push(random_step(setup.size, 0));
+            // The previous frame's features are kept from here on.
+            sampler.act(&mut history, &mut rng)?;
+            (sampler, history)
+        };
         Ok(Self {
             name: name(&variant),
             policy,
@@ -105,6 +144,8 @@ impl OurVariant {
             x,
             t: Tensor::<1>::from_floats([50.0], device),
             rng,
+            control,
+            frame: 1,
         })
     }
 
@@ -127,6 +168,13 @@ impl OurVariant {
         for (i, (label, _)) in self.samplers.iter().enumerate() {
             rows.push((row(label, &format!("end to end, {label}")), Measure::Sample(i)));
         }
+        rows.push((
+            row(
+                "control-step-ddim-16",
+                "control step, ddim-16, one new frame encoded (the reference re-encodes the history: its end-to-end row)",
+            ),
+            Measure::ControlStep,
+        ));
         rows
     }
 
@@ -157,8 +205,21 @@ impl OurVariant {
                     .sample(&self.obs, &mut self.rng)
                     .map(|a| a.into_data());
             }
+            Measure::ControlStep => {
+                let (size, frame) = (self.obs_size(), self.frame);
+                self.frame = self.frame.wrapping_add(1);
+                let (sampler, history) = &mut self.control;
+                history.push(random_step(size, frame));
+                let _ = sampler.act(history, &mut self.rng);
+            }
         }
         start.elapsed().as_secs_f64() * 1e3
+    }
+
+    /// (H, W) of the observation's images.
+    fn obs_size(&self) -> [usize; 2] {
+        let [_, _, _, h, w] = self.obs.views[0].left.dims();
+        [h, w]
     }
 
     /// One round: every row once, the step [`STEP_REPEATS`] times.

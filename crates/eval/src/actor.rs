@@ -17,7 +17,9 @@ pub trait Actor {
     fn reads_depth(&self) -> bool {
         false
     }
-    fn act(&mut self, history: &ObsHistory) -> Result<Vec<Vec<f32>>, EvalError>;
+    /// `history` may keep what the actor computed of its frames (a local policy's encoder
+    /// features), for the next call.
+    fn act(&mut self, history: &mut ObsHistory) -> Result<Vec<Vec<f32>>, EvalError>;
 }
 
 /// A policy sampled in this process with its own noise stream.
@@ -44,7 +46,7 @@ impl Actor for LocalActor<'_> {
         self.policy.config().encoder.reads_depth()
     }
 
-    fn act(&mut self, history: &ObsHistory) -> Result<Vec<Vec<f32>>, EvalError> {
+    fn act(&mut self, history: &mut ObsHistory) -> Result<Vec<Vec<f32>>, EvalError> {
         Ok(self.policy.act(history, &mut self.rng)?)
     }
 }
@@ -79,7 +81,7 @@ impl Actor for RemoteActor {
         self.mapping.depth
     }
 
-    fn act(&mut self, history: &ObsHistory) -> Result<Vec<Vec<f32>>, EvalError> {
+    fn act(&mut self, history: &mut ObsHistory) -> Result<Vec<Vec<f32>>, EvalError> {
         let steps: Vec<_> = history.steps().cloned().collect();
         Ok(self.client.infer(&self.mapping.message(&steps, None))?.actions)
     }

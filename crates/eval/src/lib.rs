@@ -112,7 +112,7 @@ pub fn rollout(actor: &mut dyn Actor, env: &mut Env, seed: u64) -> Result<Record
     history.push(step_inputs(&first));
     let mut steps = 0;
     loop {
-        for action in actor.act(&history)? {
+        for action in actor.act(&mut history)? {
             let outcome = env.step(&action)?;
             steps += 1;
             frames.push(outcome.observation.frames[0].left.clone());

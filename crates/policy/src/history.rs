@@ -1,6 +1,10 @@
 //! The observation history a policy is conditioned on: the last To control steps of one episode,
 //! as a rig and a robot deliver them (u8 images, float proprio). The simulator's evaluator and the
 //! policy server both keep one per episode (per connection), so both feed the policy alike.
+//!
+//! The history also keeps the encoder's features of its frames between control steps
+//! ([`crate::DiffusionPolicy::act`] fills them): with To = 2 a control step encodes its new frame
+//! only, where the reference code re-encodes the whole history.
 
 use std::collections::VecDeque;
 
@@ -33,7 +37,12 @@ pub struct StepInputs {
 #[derive(Debug, Clone)]
 pub struct ObsHistory {
     steps: VecDeque<StepInputs>,
+    /// The frame each step is: the padding copies of an episode's first step share its id.
+    frame_ids: VecDeque<u64>,
+    next_frame: u64,
     obs_steps: usize,
+    /// Encoder features (1, F) of frames still in the history, by frame id.
+    features: Vec<(u64, Tensor<2>)>,
 }
 
 impl ObsHistory {
@@ -41,24 +50,57 @@ impl ObsHistory {
     pub fn new(obs_steps: usize) -> Self {
         Self {
             steps: VecDeque::with_capacity(obs_steps),
+            frame_ids: VecDeque::with_capacity(obs_steps),
+            next_frame: 0,
             obs_steps: obs_steps.max(1),
+            features: Vec::new(),
         }
     }
 
     /// Appends a step, dropping the oldest; an empty history is filled with copies of it.
     pub fn push(&mut self, step: StepInputs) {
+        let id = self.next_frame;
+        self.next_frame += 1;
         while self.steps.len() + 1 < self.obs_steps {
             self.steps.push_back(step.clone());
+            self.frame_ids.push_back(id);
         }
         if self.steps.len() == self.obs_steps {
             self.steps.pop_front();
+            self.frame_ids.pop_front();
         }
         self.steps.push_back(step);
+        self.frame_ids.push_back(id);
+        let ids = &self.frame_ids;
+        self.features.retain(|(frame, _)| ids.contains(frame));
     }
 
     /// Forgets the episode (a reset).
     pub fn clear(&mut self) {
         self.steps.clear();
+        self.frame_ids.clear();
+        self.features.clear();
+    }
+
+    /// The frame id of each step, oldest first.
+    pub(crate) fn frame_ids(&self) -> Vec<u64> {
+        self.frame_ids.iter().copied().collect()
+    }
+
+    /// The stored encoder features (1, F) of frame `id`.
+    pub(crate) fn features(&self, id: u64) -> Option<Tensor<2>> {
+        self.features
+            .iter()
+            .find(|(f, _)| *f == id)
+            .map(|(_, t)| t.clone())
+    }
+
+    /// Keeps the encoder features (1, F) of frame `id` while it is in the history.
+    pub(crate) fn store_features(&mut self, id: u64, features: Tensor<2>) {
+        if self.frame_ids.contains(&id) {
+            self.features.retain(|(f, _)| *f != id);
+            self.features.push((id, features));
+        }
     }
 
     pub fn is_empty(&self) -> bool {
@@ -69,28 +111,42 @@ impl ObsHistory {
         self.steps.iter()
     }
 
+    /// The state of every step as a batch of one: (1, To, Ds) in data units.
+    pub(crate) fn state(&self, device: &Device) -> Tensor<3> {
+        let ds = self.steps.front().map_or(0, |s| s.state.len());
+        let values: Vec<f32> = self.steps.iter().flat_map(|s| s.state.iter().copied()).collect();
+        Tensor::from_data(TensorData::new(values, [1, self.steps.len(), ds]), device)
+    }
+
     /// The history as a batch of one: images (1, To, 3, H, W) in [-1, 1], state (1, To, Ds).
     /// Every image must be `image_size` (H, W) and every step must have the same views.
-    pub fn batch(&self, [h, w]: [usize; 2], device: &Device) -> ObsBatch {
-        let to = self.steps.len();
-        let views = self.steps.front().map_or(0, |s| s.views.len());
+    pub fn batch(&self, image_size: [usize; 2], device: &Device) -> ObsBatch {
+        let all: Vec<usize> = (0..self.steps.len()).collect();
+        self.batch_of(&all, image_size, device)
+    }
+
+    /// The steps at `positions` (oldest first is 0) as a batch of one: images (1, k, 3, H, W),
+    /// state (1, k, Ds).
+    pub(crate) fn batch_of(&self, positions: &[usize], [h, w]: [usize; 2], device: &Device) -> ObsBatch {
+        let steps: Vec<&StepInputs> = positions.iter().filter_map(|&p| self.steps.get(p)).collect();
+        let to = steps.len();
+        let views = steps.first().map_or(0, |s| s.views.len());
         let stack = |pick: &dyn Fn(&StepInputs) -> &[u8]| {
             let mut v = Vec::with_capacity(to * 3 * h * w);
-            for step in &self.steps {
+            for step in &steps {
                 push_chw(pick(step), [h, w], &mut v);
             }
             Tensor::<5>::from_data(TensorData::new(v, [1, to, 3, h, w]), device)
         };
-        let has_right = |i: usize| self.steps.iter().all(|s| s.views[i].right.is_some());
+        let has_right = |i: usize| steps.iter().all(|s| s.views[i].right.is_some());
         let depth = |i: usize| {
-            let steps: Option<Vec<&Vec<f32>>> =
-                self.steps.iter().map(|s| s.views[i].depth.as_ref()).collect();
-            steps.map(|steps| {
-                let v: Vec<f32> = steps.into_iter().flatten().copied().collect();
+            let depths: Option<Vec<&Vec<f32>>> = steps.iter().map(|s| s.views[i].depth.as_ref()).collect();
+            depths.map(|depths| {
+                let v: Vec<f32> = depths.into_iter().flatten().copied().collect();
                 Tensor::<4>::from_data(TensorData::new(v, [1, to, h, w]), device)
             })
         };
-        let state_dim = self.steps.front().map_or(0, |s| s.state.len());
+        let state_dim = steps.first().map_or(0, |s| s.state.len());
         ObsBatch {
             views: (0..views)
                 .map(|i| ViewFrames {
@@ -102,7 +158,7 @@ impl ObsHistory {
                 .collect(),
             state: Tensor::from_data(
                 TensorData::new(
-                    self.steps
+                    steps
                         .iter()
                         .flat_map(|s| s.state.iter().copied())
                         .collect::<Vec<f32>>(),

@@ -163,10 +163,14 @@ impl DiffusionPolicy {
     }
 
     /// What to do now in one episode: samples a chunk for the history (To steps) and returns its
-    /// Ta executable actions, steps To-1 .. To-1+Ta, as (Ta, Da) rows in data units.
-    pub fn act(&self, history: &ObsHistory, rng: &mut dyn RngCore) -> Result<Vec<Vec<f32>>, PolicyError> {
-        let image_size = self.config.encoder.images().map_or([0, 0], |i| i.image_size);
-        let chunk = self.sample(&history.batch(image_size, &self.device()), rng)?;
+    /// Ta executable actions, steps To-1 .. To-1+Ta, as (Ta, Da) rows in data units. The encoder
+    /// features of the history's frames are kept in it, so the next control step encodes only
+    /// its new frame (the same condition as encoding every frame, to float rounding).
+    pub fn act(&self, history: &mut ObsHistory, rng: &mut dyn RngCore) -> Result<Vec<Vec<f32>>, PolicyError> {
+        let cond = self.history_condition(history)?;
+        let chunk = self
+            .action_normalizer
+            .unnormalize(sample_chunk(&self.unet, self.scheduler(), cond, rng));
         let [_, t, da] = chunk.dims();
         let values = chunk
             .into_data()
@@ -179,6 +183,61 @@ impl DiffusionPolicy {
         Ok((first..(first + self.config.action_steps).min(t))
             .map(|k| values[k * da..(k + 1) * da].to_vec())
             .collect())
+    }
+
+    /// The global condition (1, To*(F + Ds)) of a history, encoding only the frames whose
+    /// features it does not hold yet (and storing theirs).
+    fn history_condition(&self, history: &mut ObsHistory) -> Result<Tensor<2>, PolicyError> {
+        let image_size = self.config.encoder.images().map_or([0, 0], |i| i.image_size);
+        let device = self.device();
+        let Some(encoder) = &self.encoder else {
+            return self.condition(&history.batch(image_size, &device), &mut Crop::Center);
+        };
+        let ids = history.frame_ids();
+        let mut missing: Vec<usize> = Vec::new();
+        for (position, id) in ids.iter().enumerate() {
+            let new = history.features(*id).is_none() && !missing.iter().any(|&p| ids[p] == *id);
+            if new {
+                missing.push(position);
+            }
+        }
+        let state = history.state(&device);
+        let [b, to, ds] = state.dims();
+        let c = &self.config;
+        self.check("state (B, To, Ds)", &[b, to, ds], &[1, c.obs_steps, c.state_dim])?;
+        if !missing.is_empty() {
+            let frames = history.batch_of(&missing, image_size, &device);
+            if let Some(images) = c.encoder.images() {
+                frames.check_views(
+                    images.views,
+                    images.image_size,
+                    c.encoder.sides(),
+                    c.encoder.reads_depth(),
+                )?;
+            }
+            // (1, k, F): the new frames, each encoded as in a full history (center crops).
+            let features = encoder.encode(&frames.views, &mut Crop::Center);
+            let f = features.dims()[2];
+            for (j, &position) in missing.iter().enumerate() {
+                let one = features.clone().slice([0..1, j..j + 1, 0..f]).reshape([1, f]);
+                history.store_features(ids[position], one);
+            }
+        }
+        let per_frame = ids
+            .iter()
+            .map(|id| {
+                history.features(*id).ok_or_else(|| PolicyError::Data {
+                    field: "observation history".into(),
+                    reason: format!("frame {id} has no encoder features"),
+                })
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        // To of (1, F) -> (1, To, F) ++ (1, To, Ds) -> (1, To*(F + Ds))
+        let features = Tensor::stack::<3>(per_frame, 1);
+        let state = self.state_normalizer.normalize(state);
+        let per_step = Tensor::cat(vec![features, state], 2);
+        let width = per_step.dims()[2];
+        Ok(per_step.reshape([1, to * width]))
     }
 
     /// Samples a chunk of T actions in data units. obs (B, To, ...) -> (B, T, Da)

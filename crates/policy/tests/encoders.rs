@@ -370,3 +370,59 @@ fn rgbd_3dda_tokens_lift_to_the_world_point_of_their_pixel() {
         assert!((a - e).abs() < 1e-5, "{:?} vs {expected:?}", &xyz[3..6]);
     }
 }
+
+/// A control step whose pixels and state depend on `t` (and on the view side).
+fn control_step(t: u8, depth: bool) -> sp_policy::StepInputs {
+    let n = SIZE[0] * SIZE[1] * 3;
+    let image = |offset: u8| {
+        (0..n)
+            .map(|i| (i as u8).wrapping_mul(7).wrapping_add(t * 31 + offset))
+            .collect()
+    };
+    sp_policy::StepInputs {
+        views: vec![sp_policy::ViewImages {
+            left: image(0),
+            right: Some(image(3)),
+            depth: depth.then(|| {
+                (0..SIZE[0] * SIZE[1])
+                    .map(|i| 0.6 + 0.001 * ((i + t as usize) % 400) as f32)
+                    .collect()
+            }),
+        }],
+        state: vec![0.1 * f32::from(t), -0.2, 0.3],
+    }
+}
+
+#[test]
+fn acting_encodes_each_frame_once_and_matches_encoding_the_whole_history() {
+    let device = Device::flex();
+    for variant in [
+        EncoderVariant::Stereo,
+        EncoderVariant::Rgb,
+        EncoderVariant::PcdDp3,
+    ] {
+        let p = policy(variant, &device);
+        let depth = variant.reads_depth();
+        let mut history = sp_policy::ObsHistory::new(2);
+        for t in 0..4u8 {
+            history.push(control_step(t, depth));
+            if t == 2 {
+                // A reset in the middle of the episode forgets the old frames' features.
+                history.clear();
+                history.push(control_step(9, depth));
+            }
+            let mut full = ChaCha8Rng::seed_from_u64(u64::from(t));
+            let reference = p.sample(&history.batch(SIZE, &device), &mut full).unwrap();
+            let reference = reference.into_data().try_to_vec::<f32>().unwrap();
+            let mut cached = ChaCha8Rng::seed_from_u64(u64::from(t));
+            let actions = p.act(&mut history, &mut cached).unwrap();
+            // act returns steps To-1 .. To-1+Ta of the chunk (T, Da = 2).
+            for (k, row) in actions.iter().enumerate() {
+                for (d, v) in row.iter().enumerate() {
+                    let r = reference[(1 + k) * 2 + d];
+                    assert!((v - r).abs() < 1e-4, "{variant:?} step {t}: {v} vs {r}");
+                }
+            }
+        }
+    }
+}

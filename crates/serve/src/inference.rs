@@ -25,10 +25,19 @@ pub struct Inference {
     pub infer_ms: f64,
 }
 
+/// What a job gives back: its result, the RNG advanced, and the history with its frames'
+/// encoder features.
+#[derive(Debug)]
+pub struct Answer {
+    pub result: Result<Inference, String>,
+    pub rng: ChaCha8Rng,
+    pub history: ObsHistory,
+}
+
 struct Job {
     history: ObsHistory,
     rng: ChaCha8Rng,
-    reply: oneshot::Sender<(Result<Inference, String>, ChaCha8Rng)>,
+    reply: oneshot::Sender<Answer>,
 }
 
 /// A handle to the worker thread; cloned by every connection.
@@ -38,8 +47,9 @@ pub struct InferenceQueue {
     alive: Arc<AtomicBool>,
 }
 
-/// What the worker runs for each job: executable actions for a history, or why not.
-type Act = Box<dyn FnMut(&ObsHistory, &mut ChaCha8Rng) -> Result<Vec<Vec<f32>>, String> + Send>;
+/// What the worker runs for each job: executable actions for a history (which keeps the
+/// encoder features of its frames for the connection's next request), or why not.
+type Act = Box<dyn FnMut(&mut ObsHistory, &mut ChaCha8Rng) -> Result<Vec<Vec<f32>>, String> + Send>;
 
 /// Marks the worker gone when its thread ends, however it ends.
 struct AliveGuard(Arc<AtomicBool>);
@@ -77,7 +87,7 @@ impl InferenceQueue {
                 let _guard = guard;
                 for mut job in inbox {
                     let started = Instant::now();
-                    let outcome = catch_unwind(AssertUnwindSafe(|| act(&job.history, &mut job.rng)));
+                    let outcome = catch_unwind(AssertUnwindSafe(|| act(&mut job.history, &mut job.rng)));
                     let result = match outcome {
                         Ok(actions) => actions.map(|actions| Inference {
                             actions,
@@ -85,7 +95,11 @@ impl InferenceQueue {
                         }),
                         Err(payload) => Err(format!("the policy panicked: {}", panic_text(payload.as_ref()))),
                     };
-                    let _ = job.reply.send((result, job.rng));
+                    let _ = job.reply.send(Answer {
+                        result,
+                        rng: job.rng,
+                        history: job.history,
+                    });
                 }
             })
             .map_err(|source| ServeError::Io {
@@ -100,12 +114,9 @@ impl InferenceQueue {
         self.alive.load(Ordering::SeqCst)
     }
 
-    /// Queues one inference and waits for it; the RNG comes back advanced.
-    pub async fn infer(
-        &self,
-        history: ObsHistory,
-        rng: ChaCha8Rng,
-    ) -> Result<(Result<Inference, String>, ChaCha8Rng), ServeError> {
+    /// Queues one inference and waits for it; the RNG comes back advanced and the history with
+    /// its frames' features.
+    pub async fn infer(&self, history: ObsHistory, rng: ChaCha8Rng) -> Result<Answer, ServeError> {
         let (reply, answer) = oneshot::channel();
         self.jobs
             .send(Job { history, rng, reply })
@@ -133,10 +144,10 @@ mod tests {
         let (queue, _worker) = InferenceQueue::start_with(act).unwrap();
         let runtime = tokio::runtime::Builder::new_current_thread().build().unwrap();
         let ask = || runtime.block_on(queue.infer(ObsHistory::new(2), ChaCha8Rng::seed_from_u64(0)));
-        let (first, _) = ask().unwrap();
+        let first = ask().unwrap().result;
         assert!(first.unwrap_err().contains("panicked: bad tensor shape"));
         assert!(queue.is_alive());
-        let (second, _) = ask().unwrap();
+        let second = ask().unwrap().result;
         assert_eq!(second.unwrap().actions, vec![vec![1.0, 2.0]]);
     }
 

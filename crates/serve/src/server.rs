@@ -333,11 +333,18 @@ async fn serve(mut socket: WebSocketStream<TcpStream>, shared: Arc<Shared>) -> R
                 steps.into_iter().for_each(|step| history.push(step));
                 let request_rng = seed.map(ChaCha8Rng::seed_from_u64);
                 let used = request_rng.unwrap_or_else(|| rng.clone());
-                let (result, advanced) = shared.queue.infer(history.clone(), used).await?;
+                let answer = shared
+                    .queue
+                    .infer(
+                        std::mem::replace(&mut history, ObsHistory::new(shared.obs_steps)),
+                        used,
+                    )
+                    .await?;
+                history = answer.history;
                 if seed.is_none() {
-                    rng = advanced;
+                    rng = answer.rng;
                 }
-                match result {
+                match answer.result {
                     Ok(inference) => reply_map(&inference.actions, inference.infer_ms, previous_total_ms),
                     Err(e) => {
                         return refuse(&mut socket, CloseCode::Error, &format!("inference failed: {e}"))

@@ -76,7 +76,7 @@ fn random_step(rng: &mut ChaCha8Rng) -> StepInputs {
 }
 
 fn local(policy: &DiffusionPolicy, history: &ObsHistory, rng: &mut ChaCha8Rng) -> Vec<Vec<f32>> {
-    policy.act(history, rng).unwrap()
+    policy.act(&mut history.clone(), rng).unwrap()
 }
 
 fn field<'a>(map: &'a Value, key: &str) -> &'a Value {
