@@ -33,7 +33,31 @@ struct Provenance {
     serve: String,
 }
 
+/// Refuses an output folder that would replace the source: `save` replaces its folder whole.
+fn check_out(from: &std::path::Path, out: &std::path::Path) -> anyhow::Result<()> {
+    let (Ok(from), Some(out)) = (from.canonicalize(), absolute(out)) else {
+        return Ok(());
+    };
+    if from.starts_with(&out) {
+        anyhow::bail!(
+            "--out {} holds the policy being imported ({}); writing the checkpoint there would replace it: choose another folder",
+            out.display(),
+            from.display()
+        );
+    }
+    Ok(())
+}
+
+/// `path` made absolute, through its existing ancestors (the folder need not exist yet).
+fn absolute(path: &std::path::Path) -> Option<PathBuf> {
+    let path = std::path::absolute(path).ok()?;
+    let existing = path.ancestors().find(|a| a.exists())?;
+    let rest = path.strip_prefix(existing).ok()?;
+    Some(existing.canonicalize().ok()?.join(rest))
+}
+
 pub fn run(args: ImportArgs) -> anyhow::Result<()> {
+    check_out(&args.from, &args.out)?;
     let imported = import_lerobot(&args.from, &Device::flex())?;
     let policy = &imported.policy;
     policy.save(&args.out)?;

@@ -58,6 +58,15 @@ fn a_lerobot_policy_imports_into_a_checkpoint_that_loads() {
     let policy = DiffusionPolicy::load(&out, &Device::flex()).unwrap();
     assert_eq!(policy.config().encoder.images().unwrap().views, 2);
 
+    // An output folder that holds the source would replace it: refused, the source kept.
+    let run = import(&dir, &dir);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        !run.status.success() && stderr.contains("would replace it"),
+        "{stderr}"
+    );
+    assert!(dir.join("pretrained_model/config.json").exists());
+
     // Not a LeRobot policy folder: named.
     let run = import(&dir.join("nothing-here"), &dir.join("x"));
     let stderr = String::from_utf8_lossy(&run.stderr);
