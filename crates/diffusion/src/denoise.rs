@@ -89,14 +89,7 @@ pub fn sample_chunk_with_noise(
     }
     let timesteps = scheduler.timesteps();
     // With no step noise given, the sampler must be deterministic (its std 0 at every step).
-    let deterministic = || {
-        timesteps.iter().all(|&t| {
-            scheduler
-                .step_mean(noise.initial.clone(), t, noise.initial.clone())
-                .1
-                == 0.0
-        })
-    };
+    let deterministic = || timesteps.iter().all(|&t| scheduler.noise_std(t) == 0.0);
     let count_ok = if noise.steps.is_empty() {
         deterministic()
     } else {

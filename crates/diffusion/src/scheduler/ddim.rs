@@ -44,9 +44,15 @@ impl NoiseScheduler for Ddim {
         &self.base.timesteps
     }
 
+    fn noise_std(&self, t: usize) -> f64 {
+        let (alpha_bar_t, alpha_bar_prev) = self.base.alpha_bars(t, self.final_alpha_bar);
+        let variance = (1.0 - alpha_bar_prev) / (1.0 - alpha_bar_t) * (1.0 - alpha_bar_t / alpha_bar_prev);
+        self.eta * variance.sqrt()
+    }
+
     fn step_mean(&self, model_output: Tensor<3>, t: usize, sample: Tensor<3>) -> (Tensor<3>, f64) {
         let (alpha_bar_t, alpha_bar_prev) = self.base.alpha_bars(t, self.final_alpha_bar);
-        let (beta_bar_t, beta_bar_prev) = (1.0 - alpha_bar_t, 1.0 - alpha_bar_prev);
+        let beta_bar_t = 1.0 - alpha_bar_t;
         let x0 = self
             .base
             .predict_x0(model_output.clone(), sample.clone(), alpha_bar_t);
@@ -56,8 +62,7 @@ impl NoiseScheduler for Ddim {
             PredictionType::Sample => (sample - x0.clone() * alpha_bar_t.sqrt()) / beta_bar_t.sqrt(),
         };
         let x0 = self.base.clip(x0);
-        let variance = beta_bar_prev / beta_bar_t * (1.0 - alpha_bar_t / alpha_bar_prev);
-        let std = self.eta * variance.sqrt();
+        let std = self.noise_std(t);
         let direction = epsilon * (1.0 - alpha_bar_prev - std * std).max(0.0).sqrt();
         (x0 * alpha_bar_prev.sqrt() + direction, std)
     }

@@ -33,6 +33,17 @@ impl NoiseScheduler for Ddpm {
         &self.base.timesteps
     }
 
+    fn noise_std(&self, t: usize) -> f64 {
+        if t == 0 {
+            return 0.0;
+        }
+        let (alpha_bar_t, alpha_bar_prev) = self.base.alpha_bars(t, 1.0);
+        let current_beta = 1.0 - alpha_bar_t / alpha_bar_prev;
+        ((1.0 - alpha_bar_prev) / (1.0 - alpha_bar_t) * current_beta)
+            .max(1e-20)
+            .sqrt()
+    }
+
     /// Posterior mean of x_{t-1} and its standard deviation (0 at t = 0).
     fn step_mean(&self, model_output: Tensor<3>, t: usize, sample: Tensor<3>) -> (Tensor<3>, f64) {
         let (alpha_bar_t, alpha_bar_prev) = self.base.alpha_bars(t, 1.0);
@@ -46,11 +57,6 @@ impl NoiseScheduler for Ddpm {
         let x0_coeff = alpha_bar_prev.sqrt() * current_beta / beta_bar_t;
         let sample_coeff = current_alpha.sqrt() * beta_bar_prev / beta_bar_t;
         let mean = x0 * x0_coeff + sample * sample_coeff;
-        let std = if t > 0 {
-            (beta_bar_prev / beta_bar_t * current_beta).max(1e-20).sqrt()
-        } else {
-            0.0
-        };
-        (mean, std)
+        (mean, self.noise_std(t))
     }
 }

@@ -55,8 +55,12 @@ pub trait NoiseScheduler: Send + Sync + std::fmt::Debug {
         self.schedule().add_noise(x0, noise, timesteps)
     }
 
+    /// The standard deviation of the noise the step at timestep `t` adds (0: it draws none).
+    fn noise_std(&self, t: usize) -> f64;
+
     /// The deterministic part of x_t -> x_{t-1} and the standard deviation of the noise added
-    /// to it, given the network output at timestep `t` (one of [`Self::timesteps`]).
+    /// to it ([`Self::noise_std`]), given the network output at timestep `t` (one of
+    /// [`Self::timesteps`]).
     ///
     /// model_output, sample (B, T, Da) -> (B, T, Da), std
     fn step_mean(&self, model_output: Tensor<3>, t: usize, sample: Tensor<3>) -> (Tensor<3>, f64);
