@@ -2,7 +2,7 @@
 //! and `serve` run it. Today: LeRobot's `DiffusionPolicy` (what `save_pretrained` writes; see
 //! sp_import::lerobot for what is translated and what is refused).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use burn::prelude::*;
@@ -33,12 +33,28 @@ struct Provenance {
     serve: String,
 }
 
-/// Refuses an output folder that would replace the source: `save` replaces its folder whole.
-fn check_out(from: &std::path::Path, out: &std::path::Path) -> anyhow::Result<()> {
-    let (Ok(from), Some(out)) = (from.canonicalize(), absolute(out)) else {
-        return Ok(());
+/// Refuses an output folder whose replacement would lose something: `save` replaces its folder
+/// whole, so `--out` must be new, or a checkpoint of ours (a re-import), and must not hold the
+/// source. Paths are compared after resolving `..` and links (the parent is created first).
+fn check_out(from: &Path, out: &Path) -> anyhow::Result<()> {
+    let Some(name) = out.file_name() else {
+        anyhow::bail!("--out {} names no folder", out.display());
     };
-    if from.starts_with(&out) {
+    let parent = out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
+    let out = parent.canonicalize()?.join(name);
+    if out.exists() && !out.join("policy.json").is_file() {
+        anyhow::bail!(
+            "--out {} exists and is not one of our checkpoints (no policy.json); writing the checkpoint there would replace it: choose a new folder",
+            out.display()
+        );
+    }
+    if let Ok(from) = from.canonicalize()
+        && from.starts_with(&out)
+    {
         anyhow::bail!(
             "--out {} holds the policy being imported ({}); writing the checkpoint there would replace it: choose another folder",
             out.display(),
@@ -46,14 +62,6 @@ fn check_out(from: &std::path::Path, out: &std::path::Path) -> anyhow::Result<()
         );
     }
     Ok(())
-}
-
-/// `path` made absolute, through its existing ancestors (the folder need not exist yet).
-fn absolute(path: &std::path::Path) -> Option<PathBuf> {
-    let path = std::path::absolute(path).ok()?;
-    let existing = path.ancestors().find(|a| a.exists())?;
-    let rest = path.strip_prefix(existing).ok()?;
-    Some(existing.canonicalize().ok()?.join(rest))
 }
 
 pub fn run(args: ImportArgs) -> anyhow::Result<()> {

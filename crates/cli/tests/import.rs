@@ -58,14 +58,21 @@ fn a_lerobot_policy_imports_into_a_checkpoint_that_loads() {
     let policy = DiffusionPolicy::load(&out, &Device::flex()).unwrap();
     assert_eq!(policy.config().encoder.images().unwrap().views, 2);
 
-    // An output folder that holds the source would replace it: refused, the source kept.
-    let run = import(&dir, &dir);
-    let stderr = String::from_utf8_lossy(&run.stderr);
-    assert!(
-        !run.status.success() && stderr.contains("would replace it"),
-        "{stderr}"
-    );
-    assert!(dir.join("pretrained_model/config.json").exists());
+    // Output folders whose replacement would lose something are refused, the source kept: the
+    // source's own folder, one above it, and one reached through `..`.
+    let through_dots = dir.join("not-yet/../pretrained_model");
+    for bad in [dir.clone(), dir.join("pretrained_model"), through_dots] {
+        let run = import(&dir, &bad);
+        let stderr = String::from_utf8_lossy(&run.stderr);
+        assert!(
+            !run.status.success() && stderr.contains("would replace it"),
+            "{}: {stderr}",
+            bad.display()
+        );
+        assert!(dir.join("pretrained_model/config.json").exists());
+    }
+    // Importing again over our own checkpoint is fine.
+    assert!(import(&dir, &out).status.success());
 
     // Not a LeRobot policy folder: named.
     let run = import(&dir.join("nothing-here"), &dir.join("x"));

@@ -189,6 +189,22 @@ fn broken_files_are_refused_by_name() {
         "{err}"
     );
 
+    // MIN_MAX state whose statistics file has only its mean and std: LeRobot refuses to run it.
+    let dir = checkpoint("default", "no-min-max", |_| {});
+    let stats = dir.join("policy_preprocessor_step_3_normalizer_processor.safetensors");
+    let mut file = sp_testing::load(stats.clone());
+    file.retain(|k, _| k != "observation.state.min" && k != "observation.state.max");
+    let dict: Vec<_> = file
+        .into_iter()
+        .map(|(k, a)| (k, a.shape.clone(), a.f32()))
+        .collect();
+    std::fs::write(&stats, serialize_f32(&dict)).unwrap();
+    let err = refusal(&dir);
+    assert!(
+        err.contains("observation.state.min") && err.contains("MIN_MAX"),
+        "{err}"
+    );
+
     let dir = checkpoint("default", "truncated", |_| {});
     let model = dir.join("model.safetensors");
     let bytes = std::fs::read(&model).unwrap();

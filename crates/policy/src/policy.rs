@@ -46,11 +46,12 @@ impl DiffusionPolicy {
             ("state_normalizer", &state_normalizer, config.state_dim),
             ("action_normalizer", &action_normalizer, config.action_dim),
         ] {
-            if n.dim() != dim {
+            let shift = if n.shift.is_empty() { dim } else { n.shift.len() };
+            if [n.dim(), n.offset.len(), shift] != [dim; 3] {
                 return Err(PolicyError::Shape {
-                    name: name.into(),
-                    expected: vec![dim],
-                    found: vec![n.dim()],
+                    name: format!("{name} scale, offset, shift (or none)"),
+                    expected: vec![dim; 3],
+                    found: vec![n.dim(), n.offset.len(), n.shift.len()],
                 });
             }
         }

@@ -138,7 +138,29 @@ impl NormalizerStep {
         };
         match (self.stat(key, lo, len)?, self.stat(key, hi, len)?) {
             (Some(a), Some(b)) => Ok(Some((a, b))),
-            (None, None) => Ok(None),
+            // LeRobot passes a feature through only when it has no statistics at all; with
+            // others but not these it refuses to run.
+            (None, None) => {
+                let prefix = format!("{key}.");
+                let others: Vec<&str> = self
+                    .stats
+                    .keys()
+                    .filter(|k| k.starts_with(&prefix))
+                    .map(String::as_str)
+                    .collect();
+                if others.is_empty() {
+                    Ok(None)
+                } else {
+                    Err(ImportError::key(
+                        &self.file,
+                        key,
+                        format!(
+                            "is normalised with {mode}, which needs `{key}.{lo}` and `{key}.{hi}`; the file has only {}",
+                            others.join(", ")
+                        ),
+                    ))
+                }
+            }
             _ => Err(ImportError::key(
                 &self.file,
                 key,

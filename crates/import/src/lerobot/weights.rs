@@ -169,6 +169,13 @@ fn film_condition(
     let cond = step_dim + config.obs_steps * width;
     let is_weight = tensor.name.ends_with(".weight");
     let NamedTensor { name, shape, values } = tensor;
+    if !is_weight && shape.len() != 1 {
+        return Err(ImportError::key(
+            path,
+            &name,
+            format!("has shape {shape:?}; a FiLM bias is one vector"),
+        ));
+    }
     if is_weight && (shape.len() != 2 || shape[1] != cond) {
         return Err(ImportError::key(
             path,
