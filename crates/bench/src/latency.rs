@@ -1,9 +1,11 @@
 //! `stereopolicy bench latency`: inference latency in the paper's setup (table 4): batch 1,
 //! To 2, T 16, Da 7, one external and one wrist stereo view at 84x84, `paper` presets. Rows:
 //! observation encoding, one denoising step (UNet forward with the FiLM condition cached), end
-//! to end with DDPM-100, DDIM-16 and DDIM-8, and the steady-state control step (`act` on a
-//! history whose previous frame's features are kept: one new frame encoded, then DDIM-16), which
-//! the reference code does not have (it re-encodes the whole history: its end-to-end row).
+//! to end with DDPM-100, DDIM-16 and DDIM-8, and the control step of a client that asks at every
+//! step (`act` on a history whose previous frame's features are kept: one new frame encoded, then
+//! DDIM-16), which the reference code does not have (it re-encodes the whole history: its
+//! end-to-end row). Chunked rollouts (Ta >= To, as `eval`) see every frame new: their request is
+//! the end-to-end row.
 //!
 //! With `--pytorch PYTHON`, bench/policy_pytorch.py builds the same policies in a process of its
 //! own and the two sides are timed in interleaved rounds (the peer's round, then ours; the next
@@ -171,7 +173,7 @@ impl OurVariant {
         rows.push((
             row(
                 "control-step-ddim-16",
-                "control step, ddim-16, one new frame encoded (the reference re-encodes the history: its end-to-end row)",
+                "request every control step, ddim-16: one new frame encoded (chunked rollouts: the end-to-end row)",
             ),
             Measure::ControlStep,
         ));

@@ -9,9 +9,24 @@ use sp_policy::DiffusionPolicy;
 
 use crate::args::SceneArgs;
 
-/// The sampler policies are evaluated with unless told otherwise (they train with DDPM-100).
+/// The sampler policies trained here are evaluated and served with unless told otherwise
+/// (they train with DDPM-100).
 pub fn eval_sampler() -> SchedulerConfig {
     SchedulerConfig::ddim(16)
+}
+
+/// A checkpoint ready to act: with `sampler` when given; else an imported policy with its own
+/// sampler (it says so in imported.json); else a policy trained here with [`eval_sampler`].
+pub fn load_for_inference(
+    dir: &std::path::Path,
+    sampler: Option<&SchedulerConfig>,
+) -> anyhow::Result<DiffusionPolicy> {
+    let policy = DiffusionPolicy::load(dir, &Device::flex())?;
+    Ok(match (sampler, sp_import::Provenance::read(dir)?) {
+        (Some(sampler), _) => policy.with_scheduler(sampler.clone())?,
+        (None, Some(_)) => policy,
+        (None, None) => policy.with_scheduler(eval_sampler())?,
+    })
 }
 
 #[derive(clap::Args, Debug, Clone)]
@@ -33,9 +48,10 @@ pub struct EvalArgs {
     /// default; `demo` reports on 500000, which no recipe may be tuned on.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Sampler at inference, `ddim-N` or `ddpm` (policies are trained with DDPM-100).
-    #[arg(long, default_value_t = eval_sampler(), value_parser = crate::args::scheduler)]
-    pub scheduler: SchedulerConfig,
+    /// Sampler at inference, `ddim-N` or `ddpm`; by default ddim-16 (policies trained here train
+    /// with DDPM-100), or an imported policy's own.
+    #[arg(long, value_parser = crate::args::scheduler)]
+    pub scheduler: Option<SchedulerConfig>,
     /// Output folder: results.json, rollouts.png.
     #[arg(long)]
     pub out: PathBuf,
@@ -58,7 +74,7 @@ impl EvalArgs {
             scene: scene.clone(),
             episodes,
             seed,
-            scheduler: eval_sampler(),
+            scheduler: None,
             out,
         }
     }
@@ -68,9 +84,7 @@ pub fn eval(args: &EvalArgs, label: &str) -> anyhow::Result<EvalReport> {
     let env_config = args.scene.env_config();
     let bar = crate::progress::progress_bar(args.episodes as u64, &format!("eval {label}"));
     let policy = match &args.checkpoint {
-        Some(dir) => {
-            Some(DiffusionPolicy::load(dir, &Device::flex())?.with_scheduler(args.scheduler.clone())?)
-        }
+        Some(dir) => Some(load_for_inference(dir, args.scheduler.as_ref())?),
         None => None,
     };
     let mut actor: Box<dyn Actor> = match (&policy, &args.server) {

@@ -6,8 +6,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use burn::prelude::*;
-use serde::Serialize;
-use sp_import::import_lerobot;
+use sp_import::{Provenance, import_lerobot};
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct ImportArgs {
@@ -18,19 +17,6 @@ pub struct ImportArgs {
     /// The checkpoint folder to write (replaced atomically).
     #[arg(long)]
     pub out: PathBuf,
-}
-
-/// `imported.json` beside the checkpoint: where it came from and how a client talks to it.
-#[derive(Debug, Serialize)]
-struct Provenance {
-    source: String,
-    format: &'static str,
-    /// The policy's views in order, as LeRobot names the cameras.
-    cameras: Vec<String>,
-    state_key: String,
-    /// The sampler the policy was configured with (`serve` and `eval` default to ddim-16).
-    sampler: String,
-    serve: String,
 }
 
 /// Refuses an output folder whose replacement would lose something: `save` replaces its folder
@@ -71,22 +57,15 @@ pub fn run(args: ImportArgs) -> anyhow::Result<()> {
     policy.save(&args.out)?;
     let config = policy.config();
     let sampler = config.scheduler.label();
-    let serve = format!(
-        "stereopolicy serve --checkpoint {} --cameras {} --scheduler {sampler}",
-        args.out.display(),
-        imported.cameras.join(",")
-    );
-    let provenance = Provenance {
+    let serve = format!("stereopolicy serve --checkpoint {}", args.out.display());
+    Provenance {
         source: imported.source.display().to_string(),
-        format: "lerobot-diffusion",
+        format: "lerobot-diffusion".into(),
         cameras: imported.cameras.clone(),
         state_key: imported.state_key.clone(),
         sampler: sampler.clone(),
-        serve: serve.clone(),
-    };
-    let path = args.out.join("imported.json");
-    sp_io::write_bytes_atomically(&path, serde_json::to_string_pretty(&provenance)?.as_bytes())
-        .with_context(|| format!("writing {}", path.display()))?;
+    }
+    .write(&args.out)?;
     let params = sp_policy::count_params(policy);
     let images = config.encoder.images().map_or_else(String::new, |i| {
         format!(
@@ -115,8 +94,12 @@ pub fn run(args: ImportArgs) -> anyhow::Result<()> {
         params.trainable + params.frozen
     );
     println!(
-        "  sampler saved with the policy: {sampler} (eval and serve use ddim-16 unless --scheduler says otherwise)"
+        "  sampler: {sampler} (serve and eval use it, and these cameras in this order, unless --scheduler / --cameras say otherwise)"
     );
-    println!("serve it: {serve}");
+    println!(
+        "serve it: {serve}   # requests send {} and {}",
+        imported.cameras.join(", "),
+        imported.state_key
+    );
     Ok(())
 }

@@ -4,9 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use burn::prelude::*;
 use sp_diffusion::SchedulerConfig;
-use sp_policy::DiffusionPolicy;
 use sp_serve::{ObservationMapping, ServerConfig};
 use sp_sim::scene::{EXTERNAL_VIEW, WRIST_VIEW};
 
@@ -28,13 +26,15 @@ pub struct ServeArgs {
     /// Read the API key from this file (its first line).
     #[arg(long)]
     pub api_key_file: Option<PathBuf>,
-    /// Denoising: `ddim-N` (N steps) or `ddpm` (the 100 training steps).
-    #[arg(long, default_value_t = crate::eval::eval_sampler(), value_parser = crate::args::scheduler)]
-    pub scheduler: SchedulerConfig,
+    /// Denoising: `ddim-N` (N steps) or `ddpm` (the 100 training steps); by default ddim-16, or
+    /// an imported policy's own sampler.
+    #[arg(long, value_parser = crate::args::scheduler)]
+    pub scheduler: Option<SchedulerConfig>,
     /// Camera view names in the policy's view order; requests send
     /// `observation.images.<name>_left` / `_right` (or a side-by-side `observation.images.<name>`).
-    #[arg(long, value_delimiter = ',', default_values_t = [EXTERNAL_VIEW.to_string(), WRIST_VIEW.to_string()])]
-    pub cameras: Vec<String>,
+    /// By default `front,wrist`, or an imported policy's own camera keys (imported.json).
+    #[arg(long, value_delimiter = ',')]
+    pub cameras: Option<Vec<String>>,
     /// Largest message accepted, in MiB.
     #[arg(long, default_value_t = 32)]
     pub max_message_mib: usize,
@@ -76,11 +76,33 @@ fn api_key(args: &ServeArgs) -> anyhow::Result<Option<String>> {
     Ok(std::env::var(API_KEY_VARIABLE).ok().filter(|k| !k.is_empty()))
 }
 
+/// The policy's camera names: the flag's, or an imported policy's own keys, or `front,wrist`.
+/// An imported policy's cameras must come in its order: swapped, each image would reach the
+/// other camera's network.
+fn cameras(args: &ServeArgs) -> anyhow::Result<Vec<String>> {
+    let imported = sp_import::Provenance::read(&args.checkpoint)?;
+    match (&args.cameras, imported) {
+        (Some(given), Some(imported))
+            if given[..given.len().min(imported.cameras.len())] != imported.cameras[..] =>
+        {
+            anyhow::bail!(
+                "--cameras {} does not match the imported policy's cameras, in its order: {} (imported.json)",
+                given.join(","),
+                imported.cameras.join(",")
+            )
+        }
+        (Some(given), _) => Ok(given.clone()),
+        (None, Some(imported)) => Ok(imported.cameras),
+        (None, None) => Ok(vec![EXTERNAL_VIEW.to_string(), WRIST_VIEW.to_string()]),
+    }
+}
+
 pub fn run(args: ServeArgs) -> anyhow::Result<()> {
     let api_key = api_key(&args)?;
-    let device = Device::flex();
-    let policy = DiffusionPolicy::load(&args.checkpoint, &device)?.with_scheduler(args.scheduler.clone())?;
-    let mapping = ObservationMapping::for_policy(&policy, &args.cameras)?;
+    let policy = crate::eval::load_for_inference(&args.checkpoint, args.scheduler.as_ref())?;
+    let sampler = policy.config().scheduler.label();
+    let cameras = cameras(&args)?;
+    let mapping = ObservationMapping::for_policy(&policy, &cameras)?;
     let config = ServerConfig {
         host: args.host.clone(),
         port: args.port,
@@ -98,7 +120,7 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
         "serving the {} policy of {} ({}) on ws://{addr} (health: http://{addr}/healthz){}",
         crate::args::kebab_name(&variant),
         args.checkpoint.display(),
-        args.scheduler.label(),
+        sampler,
         if api_key.is_some() {
             ", API key required"
         } else {

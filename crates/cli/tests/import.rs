@@ -48,9 +48,11 @@ fn a_lerobot_policy_imports_into_a_checkpoint_that_loads() {
     let stdout = String::from_utf8_lossy(&run.stdout);
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     assert!(
-        stdout.contains("--cameras observation.images.top,observation.images.wrist --scheduler ddpm-100"),
+        stdout
+            .contains("requests send observation.images.top, observation.images.wrist and observation.state"),
         "{stdout}"
     );
+    assert!(stdout.contains("sampler: ddpm-100"), "{stdout}");
     let provenance: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("imported.json")).unwrap()).unwrap();
     assert_eq!(provenance["format"], "lerobot-diffusion");
@@ -73,6 +75,19 @@ fn a_lerobot_policy_imports_into_a_checkpoint_that_loads() {
     }
     // Importing again over our own checkpoint is fine.
     assert!(import(&dir, &out).status.success());
+
+    // Serving it with its cameras swapped is refused before anything binds.
+    let run = Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
+        .args(["serve", "--checkpoint", out.to_str().unwrap(), "--port", "0"])
+        .args(["--cameras", "observation.images.wrist,observation.images.top"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        !run.status.success()
+            && stderr.contains("in its order: observation.images.top,observation.images.wrist"),
+        "{stderr}"
+    );
 
     // Not a LeRobot policy folder: named.
     let run = import(&dir.join("nothing-here"), &dir.join("x"));

@@ -9,7 +9,9 @@
 
 pub mod error;
 pub mod lerobot;
+pub mod provenance;
 mod tensors;
 
 pub use error::ImportError;
 pub use lerobot::{LeRobotImport, import_lerobot};
+pub use provenance::Provenance;

@@ -2,9 +2,11 @@
 //! as a rig and a robot deliver them (u8 images, float proprio). The simulator's evaluator and the
 //! policy server both keep one per episode (per connection), so both feed the policy alike.
 //!
-//! The history also keeps the encoder's features of its frames between control steps
-//! ([`crate::DiffusionPolicy::act`] fills them): with To = 2 a control step encodes its new frame
-//! only, where the reference code re-encodes the whole history.
+//! The history also keeps the encoder's features of its frames between requests
+//! ([`crate::DiffusionPolicy::act`] fills them): a client that asks at every control step (Ta = 1,
+//! receding horizon) has one new frame per request, and only it is encoded, where the reference
+//! code re-encodes the whole history. With action chunks of Ta >= To every frame of the history is
+//! new at each request: only the padded copies of an episode's first frame are saved.
 
 use std::collections::VecDeque;
 

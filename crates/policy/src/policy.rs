@@ -165,8 +165,8 @@ impl DiffusionPolicy {
 
     /// What to do now in one episode: samples a chunk for the history (To steps) and returns its
     /// Ta executable actions, steps To-1 .. To-1+Ta, as (Ta, Da) rows in data units. The encoder
-    /// features of the history's frames are kept in it, so the next control step encodes only
-    /// its new frame (the same condition as encoding every frame, to float rounding).
+    /// features of the history's frames are kept in it, so a frame is encoded once however many
+    /// requests see it (the same condition as encoding every frame, to float rounding).
     pub fn act(&self, history: &mut ObsHistory, rng: &mut dyn RngCore) -> Result<Vec<Vec<f32>>, PolicyError> {
         let cond = self.history_condition(history)?;
         let chunk = self
