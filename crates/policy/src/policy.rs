@@ -102,20 +102,27 @@ impl DiffusionPolicy {
         }
     }
 
+    /// Every view of `obs` against the encoder's views, image size, sides and depth.
+    fn check_images(&self, obs: &ObsBatch) -> Result<(), PolicyError> {
+        let encoder = &self.config.encoder;
+        match encoder.images() {
+            Some(images) => obs.check_views(
+                images.views,
+                images.image_size,
+                encoder.sides(),
+                encoder.reads_depth(),
+            ),
+            None => Ok(()),
+        }
+    }
+
     /// Observations in data units -> global condition (B, To*(F + Ds)) in normalised units,
     /// with train-time random crops or the center crop of evaluation.
     fn condition(&self, obs: &ObsBatch, crop: &mut Crop<'_>) -> Result<Tensor<2>, PolicyError> {
         let c = &self.config;
         let [b, to, ds] = obs.state.dims();
         self.check("state (B, To, Ds)", &[b, to, ds], &[b, c.obs_steps, c.state_dim])?;
-        if let Some(images) = c.encoder.images() {
-            obs.check_views(
-                images.views,
-                images.image_size,
-                c.encoder.sides(),
-                c.encoder.reads_depth(),
-            )?;
-        }
+        self.check_images(obs)?;
         let state = self.state_normalizer.normalize(obs.state.clone());
         let per_step = match &self.encoder {
             // (B, To, F) ++ (B, To, Ds) -> (B, To, F + Ds)
@@ -208,14 +215,7 @@ impl DiffusionPolicy {
         self.check("state (B, To, Ds)", &[b, to, ds], &[1, c.obs_steps, c.state_dim])?;
         if !missing.is_empty() {
             let frames = history.batch_of(&missing, image_size, &device);
-            if let Some(images) = c.encoder.images() {
-                frames.check_views(
-                    images.views,
-                    images.image_size,
-                    c.encoder.sides(),
-                    c.encoder.reads_depth(),
-                )?;
-            }
+            self.check_images(&frames)?;
             // (1, k, F): the new frames, each encoded as in a full history (center crops).
             let features = encoder.encode(&frames.views, &mut Crop::Center);
             let f = features.dims()[2];
