@@ -268,20 +268,7 @@ fn start_peer(peer: &Peer, setup: &LatencySetup) -> anyhow::Result<RoundPeer> {
         &"--device",
         &setup.device.pytorch_device(),
     ]);
-    RoundPeer::start(peer, &args)
-}
-
-/// One of the peer's rounds, its samples added to `samples` by row key.
-fn peer_round(peer: &mut RoundPeer, samples: &mut BTreeMap<String, Vec<f64>>) -> anyhow::Result<()> {
-    let reply = peer.round()?;
-    let Some(rows) = reply["samples_ms"].as_object() else {
-        bail!("the PyTorch peer's round reply has no samples_ms: {reply}");
-    };
-    for (key, values) in rows {
-        let values = values.as_array().into_iter().flatten().filter_map(Value::as_f64);
-        samples.entry(key.clone()).or_default().extend(values);
-    }
-    Ok(())
+    RoundPeer::start(peer, peer::POLICY_SCRIPT, &args)
 }
 
 /// Median and spread of one side's samples.
@@ -341,19 +328,18 @@ pub fn run(setup: &LatencySetup, peer: Option<&Peer>, json_out: Option<PathBuf>)
     }
     let bandwidth = machine::read_bandwidth_gbs(5);
     let (mut our_samples, mut peer_samples) = (BTreeMap::new(), BTreeMap::new());
-    for round in 0..setup.rounds {
-        let peer_first = round % 2 == 0;
-        if peer_first && let Some(peer) = &mut peer {
-            peer_round(peer, &mut peer_samples)?;
-        }
-        for variant in &mut ours {
-            variant.round(&mut our_samples);
-        }
-        if !peer_first && let Some(peer) = &mut peer {
-            peer_round(peer, &mut peer_samples)?;
-        }
-        eprintln!("round {}/{} done", round + 1, setup.rounds);
-    }
+    peer::interleave(
+        setup.rounds,
+        peer.as_mut(),
+        |round| {
+            for variant in &mut ours {
+                variant.round(&mut our_samples);
+            }
+            eprintln!("round {}/{} done", round + 1, setup.rounds);
+            Ok(())
+        },
+        |peer| peer::add_samples(&peer.round()?, &mut peer_samples),
+    )?;
     let peer_info = peer.map(RoundPeer::finish).transpose()?;
 
     match &peer_info {

@@ -67,9 +67,9 @@ pub struct RoundPeer {
 }
 
 impl RoundPeer {
-    /// Starts `<dir>/policy_pytorch.py args` and waits until it is ready.
-    pub fn start(peer: &Peer, args: &[String]) -> anyhow::Result<Self> {
-        let script = peer.dir.join(POLICY_SCRIPT);
+    /// Starts `<dir>/<script> args` and waits until it is ready.
+    pub fn start(peer: &Peer, script: &str, args: &[String]) -> anyhow::Result<Self> {
+        let script = peer.dir.join(script);
         let mut child = Command::new(&peer.python)
             .arg(&script)
             .args(args)
@@ -114,6 +114,43 @@ impl RoundPeer {
         self.child.wait()?;
         Ok(info)
     }
+}
+
+/// The peer's round reply `{"samples_ms": {key: [ms, ...]}}` added to `samples` by key.
+pub fn add_samples(
+    reply: &Value,
+    samples: &mut std::collections::BTreeMap<String, Vec<f64>>,
+) -> anyhow::Result<()> {
+    let Some(rows) = reply["samples_ms"].as_object() else {
+        bail!("the PyTorch peer's round reply has no samples_ms: {reply}");
+    };
+    for (key, values) in rows {
+        let values = values.as_array().into_iter().flatten().filter_map(Value::as_f64);
+        samples.entry(key.clone()).or_default().extend(values);
+    }
+    Ok(())
+}
+
+/// `rounds` rounds of ours and the peer's, alternating who goes first (the peer in even
+/// rounds), so that load on the machine hits both sides alike: `ours(round)` times our side,
+/// `theirs(peer)` one round of the peer's.
+pub fn interleave(
+    rounds: usize,
+    mut peer: Option<&mut RoundPeer>,
+    mut ours: impl FnMut(usize) -> anyhow::Result<()>,
+    mut theirs: impl FnMut(&mut RoundPeer) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    for round in 0..rounds {
+        let peer_first = round % 2 == 0;
+        if peer_first && let Some(peer) = peer.as_deref_mut() {
+            theirs(peer)?;
+        }
+        ours(round)?;
+        if !peer_first && let Some(peer) = peer.as_deref_mut() {
+            theirs(peer)?;
+        }
+    }
+    Ok(())
 }
 
 /// Arguments as the peer's command line takes them.

@@ -218,21 +218,23 @@ fn measure(
                 setup.repeats,
                 setup.device.pytorch_device(),
             ));
-            Some(RoundPeer::start(peer, &args)?)
+            Some(RoundPeer::start(peer, peer::POLICY_SCRIPT, &args)?)
         }
         None => None,
     };
     let (mut ours, mut theirs) = (Vec::new(), Vec::new());
-    for round in 0..setup.repeats.max(1) {
-        let peer_first = round % 2 == 0;
-        if peer_first && let Some(peer) = &mut peer {
+    peer::interleave(
+        setup.repeats.max(1),
+        peer.as_mut(),
+        |_| {
+            ours.push(step()?);
+            Ok(())
+        },
+        |peer| {
             theirs.push(peer_sample(&peer.round()?)?);
-        }
-        ours.push(step()?);
-        if !peer_first && let Some(peer) = &mut peer {
-            theirs.push(peer_sample(&peer.round()?)?);
-        }
-    }
+            Ok(())
+        },
+    )?;
     Ok(Measured {
         params,
         ours,

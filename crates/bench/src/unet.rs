@@ -1,16 +1,23 @@
 //! `stereopolicy bench unet`: the diffusion head alone at batch 1 (the UNet forward, the
 //! denoising step with the FiLM condition cached, whole DDPM-100 and DDIM-8 sampling loops),
-//! optionally beside the reference ConditionalUnet1D in PyTorch (`bench/unet_pytorch.py`).
+//! optionally beside the reference ConditionalUnet1D in PyTorch (`bench/unet_pytorch.py`), the
+//! two sides' rounds interleaved as in `bench latency`; cells are median [p10-p90].
+
+use std::collections::BTreeMap;
+use std::time::Instant;
 
 use burn::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde_json::Value;
 use sp_diffusion::{SchedulerConfig, sample_chunk, standard_normal};
 use sp_policy::PolicyPreset;
 
-use crate::Peer;
-use crate::setup::timed;
+use crate::peer::RoundPeer;
+use crate::setup::quantile;
+use crate::{Peer, peer};
+
+/// Forward and step timings per round; each sampling loop once.
+const STEP_REPEATS: usize = 5;
 
 /// What one `bench unet` run measures.
 #[derive(Debug, Clone, Copy)]
@@ -19,14 +26,34 @@ pub struct UnetSetup {
     pub preset: PolicyPreset,
     pub action_dim: usize,
     pub cond_dim: usize,
-    pub repeats: usize,
+    /// Interleaved rounds.
+    pub rounds: usize,
 }
 
-/// One row: the peer's key for the same measurement, our label and median milliseconds.
+/// One row: the peer's key for the same measurement (the reference has no FiLM cache, so its
+/// step is its forward), our label and how often it is timed per round.
 struct Row {
     peer_key: &'static str,
     label: String,
-    ms: f64,
+    per_round: usize,
+}
+
+/// "median [p10-p90]" of `samples`, or "-".
+fn cell(samples: Option<&Vec<f64>>) -> (String, f64) {
+    let Some(samples) = samples.filter(|s| !s.is_empty()) else {
+        return ("-".into(), f64::NAN);
+    };
+    let mut sorted = samples.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median = quantile(&sorted, 0.5);
+    (
+        format!(
+            "{median:.2} [{:.2}-{:.2}]",
+            quantile(&sorted, 0.1),
+            quantile(&sorted, 0.9)
+        ),
+        median,
+    )
 }
 
 pub fn run(setup: UnetSetup, peer: Option<&Peer>) -> anyhow::Result<()> {
@@ -34,7 +61,7 @@ pub fn run(setup: UnetSetup, peer: Option<&Peer>) -> anyhow::Result<()> {
         preset,
         action_dim,
         cond_dim,
-        repeats,
+        rounds,
     } = setup;
     let device = Device::flex();
     let config = preset.unet().config(action_dim, cond_dim, 16);
@@ -43,81 +70,105 @@ pub fn run(setup: UnetSetup, peer: Option<&Peer>) -> anyhow::Result<()> {
     let sample = standard_normal([1, config.horizon, action_dim], &device, &mut rng);
     let cond = standard_normal([1, cond_dim], &device, &mut rng);
     let t = Tensor::<1>::from_floats([50.0], &device);
-    let sync = |x: Tensor<3>| x.into_data();
-    let median = |n: usize, f: &mut dyn FnMut()| timed(n, f).0;
-
-    let mut rows = vec![Row {
-        peer_key: "forward",
-        label: "forward (uncached), batch 1".into(),
-        ms: median(repeats, &mut || {
-            sync(unet.forward(sample.clone(), t.clone(), cond.clone()));
-        }),
-    }];
     let cache = unet.prepare_condition(cond.clone());
-    rows.push(Row {
-        // The reference has no FiLM cache: its step is its forward.
-        peer_key: "forward",
-        label: "denoising step (FiLM cached), batch 1".into(),
-        ms: median(repeats, &mut || {
-            sync(unet.forward_cached(sample.clone(), t.clone(), &cache));
-        }),
-    });
-    for (peer_key, sampler) in [
-        ("ddpm-100", SchedulerConfig::ddpm()),
-        ("ddim-8", SchedulerConfig::ddim(8)),
-    ] {
-        let scheduler = sampler.build()?;
-        // Long loops get fewer repeats.
-        let n = if sampler.inference_steps > 20 {
-            (repeats / 5).max(3)
-        } else {
-            repeats
-        };
+    let samplers = [SchedulerConfig::ddpm(), SchedulerConfig::ddim(8)]
+        .map(|s| s.build().map(|built| (s, built)))
+        .into_iter()
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut rows = vec![
+        Row {
+            peer_key: "forward",
+            label: "forward (uncached), batch 1".into(),
+            per_round: STEP_REPEATS,
+        },
+        Row {
+            peer_key: "forward",
+            label: "denoising step (FiLM cached), batch 1".into(),
+            per_round: STEP_REPEATS,
+        },
+    ];
+    for (sampler, _) in &samplers {
         rows.push(Row {
-            peer_key,
+            peer_key: if sampler.inference_steps > 20 {
+                "ddpm-100"
+            } else {
+                "ddim-8"
+            },
             label: format!("sample chunk {sampler}, batch 1"),
-            ms: median(n, &mut || {
-                sync(sample_chunk(&unet, scheduler.as_ref(), cond.clone(), &mut rng));
-            }),
+            per_round: 1,
         });
     }
+    let mut run_row = |i: usize| -> f64 {
+        let start = Instant::now();
+        match i {
+            0 => {
+                let _ = unet.forward(sample.clone(), t.clone(), cond.clone()).into_data();
+            }
+            1 => {
+                let _ = unet.forward_cached(sample.clone(), t.clone(), &cache).into_data();
+            }
+            k => {
+                let scheduler = samplers[k - 2].1.as_ref();
+                let _ = sample_chunk(&unet, scheduler, cond.clone(), &mut rng).into_data();
+            }
+        }
+        start.elapsed().as_secs_f64() * 1e3
+    };
 
-    let reference = match peer {
+    let mut peer = match peer {
         Some(peer) => {
             let preset = serde_json::to_value(preset)?;
-            let args = crate::peer::args([
+            let args = peer::args([
+                &"--interleaved",
                 &"--preset",
                 &preset.as_str().unwrap_or_default(),
                 &"--action-dim",
                 &action_dim,
                 &"--cond-dim",
                 &cond_dim,
-                &"--repeats",
-                &repeats,
+                &"--step-repeats",
+                &STEP_REPEATS,
             ]);
-            Some(peer.run("unet_pytorch.py", &args)?)
+            Some(RoundPeer::start(peer, "unet_pytorch.py", &args)?)
         }
         None => None,
     };
+    for i in 0..rows.len() {
+        run_row(i); // warm-up
+    }
+    let mut ours: Vec<Vec<f64>> = vec![Vec::new(); rows.len()];
+    let mut theirs: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+    peer::interleave(
+        rounds.max(1),
+        peer.as_mut(),
+        |_| {
+            for (i, row) in rows.iter().enumerate() {
+                for _ in 0..row.per_round {
+                    let ms = run_row(i);
+                    ours[i].push(ms);
+                }
+            }
+            Ok(())
+        },
+        |peer| peer::add_samples(&peer.round()?, &mut theirs),
+    )?;
+    let info = peer.map(RoundPeer::finish).transpose()?;
     println!(
-        "UNet {:?} Da={action_dim} G={cond_dim} T={}: {} parameters, burn Flex on CPU, {} threads available",
+        "UNet {:?} Da={action_dim} G={cond_dim} T={}: {} parameters, {} on CPU ({} threads); {} interleaved rounds, cells median [p10-p90]",
         config.architecture.down_dims,
         config.horizon,
         unet.num_params(),
-        std::thread::available_parallelism().map_or(1, |n| n.get())
+        crate::setup::OUR_BUILD,
+        rayon::current_num_threads(),
+        rounds.max(1),
     );
-    match &reference {
+    match &info {
         Some(py) => {
-            println!("| measurement | burn ms (median) | PyTorch ms (median) | burn / PyTorch |");
-            println!("|---|---|---|---|");
-            for row in &rows {
-                let theirs = py.get(row.peer_key).and_then(Value::as_f64).unwrap_or(f64::NAN);
-                println!(
-                    "| {} | {:.2} | {theirs:.2} | {:.2} |",
-                    row.label,
-                    row.ms,
-                    row.ms / theirs
-                );
+            println!("| measurement | burn ms | PyTorch ms | burn / PyTorch |\n|---|---|---|---|");
+            for (row, samples) in rows.iter().zip(&ours) {
+                let (mine, m) = cell(Some(samples));
+                let (other, o) = cell(theirs.get(row.peer_key));
+                println!("| {} | {mine} | {other} | {:.2} |", row.label, m / o);
             }
             println!(
                 "(PyTorch: {}; the reference has no FiLM cache, so its step time is its forward)",
@@ -125,10 +176,9 @@ pub fn run(setup: UnetSetup, peer: Option<&Peer>) -> anyhow::Result<()> {
             );
         }
         None => {
-            println!("| measurement | burn ms (median) |");
-            println!("|---|---|");
-            for row in &rows {
-                println!("| {} | {:.2} |", row.label, row.ms);
+            println!("| measurement | burn ms |\n|---|---|");
+            for (row, samples) in rows.iter().zip(&ours) {
+                println!("| {} | {} |", row.label, cell(Some(samples)).0);
             }
         }
     }

@@ -35,9 +35,10 @@ enum BenchWhat {
         action_dim: usize,
         #[arg(long, default_value_t = 274)]
         cond_dim: usize,
-        /// Timed repeats per measurement (after one warm-up).
-        #[arg(long, default_value_t = 20)]
-        repeats: usize,
+        /// Rounds after one warm-up; each times the forward and the step 5 times and each
+        /// sampling loop once, ours and the PyTorch peer's alternating.
+        #[arg(long, alias = "repeats", default_value_t = 5)]
+        rounds: usize,
     },
     /// One training step (loss, backward, AdamW) of the whole policy, per encoder variant.
     TrainStep {
@@ -199,13 +200,13 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             preset,
             action_dim,
             cond_dim,
-            repeats,
+            rounds,
         } => sp_bench::unet::run(
             sp_bench::unet::UnetSetup {
                 preset,
                 action_dim,
                 cond_dim,
-                repeats,
+                rounds,
             },
             peer,
         ),
