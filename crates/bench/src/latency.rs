@@ -31,7 +31,7 @@ use sp_policy::{DiffusionPolicy, ObsBatch, ObsHistory, PolicyPreset, StepInputs,
 use crate::device::DeviceChoice;
 use crate::peer::RoundPeer;
 use crate::setup::{
-    LATENCY_ACTION_DIM, STATE_DIM, policy_config, quantile, random_observation, serde_name as name,
+    LATENCY_ACTION_DIM, STATE_DIM, Spread, policy_config, random_observation, serde_name as name,
     untrained_policy,
 };
 use crate::{Peer, machine, peer};
@@ -271,37 +271,6 @@ fn start_peer(peer: &Peer, setup: &LatencySetup) -> anyhow::Result<RoundPeer> {
     RoundPeer::start(peer, peer::POLICY_SCRIPT, &args)
 }
 
-/// Median and spread of one side's samples.
-#[derive(Debug, Clone, Copy)]
-struct Spread {
-    median: f64,
-    p10: f64,
-    p90: f64,
-}
-
-impl Spread {
-    fn of(samples: &[f64]) -> Option<Self> {
-        if samples.is_empty() {
-            return None;
-        }
-        let mut sorted = samples.to_vec();
-        sorted.sort_by(f64::total_cmp);
-        Some(Self {
-            median: quantile(&sorted, 0.5),
-            p10: quantile(&sorted, 0.1),
-            p90: quantile(&sorted, 0.9),
-        })
-    }
-
-    fn cell(self) -> String {
-        format!("{:.1} [{:.1}-{:.1}]", self.median, self.p10, self.p90)
-    }
-
-    fn to_json(self, samples: &[f64]) -> Value {
-        json!({"median_ms": self.median, "p10_ms": self.p10, "p90_ms": self.p90, "samples_ms": samples})
-    }
-}
-
 pub fn run(setup: &LatencySetup, peer: Option<&Peer>, json_out: Option<PathBuf>) -> anyhow::Result<()> {
     let context = crate::setup::RunContext::start();
     let device = setup.device.device()?;
@@ -362,12 +331,12 @@ pub fn run(setup: &LatencySetup, peer: Option<&Peer>, json_out: Option<PathBuf>)
                 (Some(_), Some(b)) => println!(
                     "| {} | {} | {} | {:.2} |",
                     row.label,
-                    a.cell(),
-                    b.cell(),
+                    a.cell(1),
+                    b.cell(1),
                     a.median / b.median
                 ),
-                (Some(_), None) => println!("| {} | {} | (not measured) | |", row.label, a.cell()),
-                (None, _) => println!("| {} | {} |", row.label, a.cell()),
+                (Some(_), None) => println!("| {} | {} | (not measured) | |", row.label, a.cell(1)),
+                (None, _) => println!("| {} | {} |", row.label, a.cell(1)),
             }
             rows_json.insert(
                 row.key.clone(),

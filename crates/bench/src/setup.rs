@@ -1,8 +1,6 @@
 //! What every policy bench shares: the benchmarked dimensions, untrained policies of a preset,
 //! random observations, and medians of repeated timings.
 
-use std::time::Instant;
-
 use burn::prelude::*;
 use burn::tensor::Distribution;
 use sp_policy::encoder::EncoderVariant;
@@ -79,18 +77,44 @@ pub fn quantile(sorted: &[f64], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
-/// (median, p90) wall time in milliseconds of `repeats` calls after one warm-up.
-pub fn timed(repeats: usize, mut f: impl FnMut()) -> (f64, f64) {
-    f();
-    let mut times: Vec<f64> = (0..repeats.max(1))
-        .map(|_| {
-            let start = Instant::now();
-            f();
-            start.elapsed().as_secs_f64() * 1e3
+/// Median and spread (p10-p90) of one side's timings, as every bench reports them.
+#[derive(Debug, Clone, Copy)]
+pub struct Spread {
+    pub median: f64,
+    pub p10: f64,
+    pub p90: f64,
+}
+
+impl Spread {
+    /// None for no samples.
+    pub fn of(samples: &[f64]) -> Option<Self> {
+        if samples.is_empty() {
+            return None;
+        }
+        let mut sorted = samples.to_vec();
+        sorted.sort_by(f64::total_cmp);
+        Some(Self {
+            median: quantile(&sorted, 0.5),
+            p10: quantile(&sorted, 0.1),
+            p90: quantile(&sorted, 0.9),
         })
-        .collect();
-    times.sort_by(f64::total_cmp);
-    (quantile(&times, 0.5), quantile(&times, 0.9))
+    }
+
+    /// `median [p10-p90]` with `decimals` digits.
+    pub fn cell(self, decimals: usize) -> String {
+        format!(
+            "{:.d$} [{:.d$}-{:.d$}]",
+            self.median,
+            self.p10,
+            self.p90,
+            d = decimals
+        )
+    }
+
+    /// The spread and its samples, in milliseconds.
+    pub fn to_json(self, samples: &[f64]) -> serde_json::Value {
+        serde_json::json!({"median_ms": self.median, "p10_ms": self.p10, "p90_ms": self.p90, "samples_ms": samples})
+    }
 }
 
 /// The median of `values` (upper median for even counts).

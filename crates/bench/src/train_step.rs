@@ -32,7 +32,7 @@ use crate::device::DeviceChoice;
 use crate::memory::PeakRss;
 use crate::peer::RoundPeer;
 use crate::setup::{
-    STATE_DIM, TRAIN_ACTION_DIM as ACTION_DIM, policy_config, random_observation, serde_name,
+    STATE_DIM, Spread, TRAIN_ACTION_DIM as ACTION_DIM, policy_config, random_observation, serde_name,
     untrained_policy,
 };
 use crate::{Peer, peer};
@@ -142,14 +142,8 @@ fn peer_sample(reply: &Value) -> anyhow::Result<[f64; 3]> {
 }
 
 /// Median and p10-p90 of one phase over `samples`.
-fn spread(samples: &[[f64; 3]], phase: Phase) -> Option<(f64, f64, f64)> {
-    if samples.is_empty() {
-        return None;
-    }
-    let mut values: Vec<f64> = samples.iter().map(|s| phase.of(s)).collect();
-    values.sort_by(f64::total_cmp);
-    let q = |p| crate::setup::quantile(&values, p);
-    Some((q(0.5), q(0.1), q(0.9)))
+fn spread(samples: &[[f64; 3]], phase: Phase) -> Option<Spread> {
+    Spread::of(&samples.iter().map(|s| phase.of(s)).collect::<Vec<_>>())
 }
 
 fn measure(
@@ -305,25 +299,24 @@ pub fn run(
         } else {
             vec![Phase::Forward, Phase::Backward]
         };
-        let cell = |(median, p10, p90): (f64, f64, f64)| format!("{median:.0} [{p10:.0}-{p90:.0}]");
         for phase in rows.into_iter().chain([Phase::Optimizer, Phase::Step]) {
             let Some(mine) = spread(&m.ours, phase) else {
                 continue;
             };
-            phases.insert(phase.name().to_string(), mine.0.into());
+            phases.insert(phase.name().to_string(), mine.median.into());
             match spread(&m.theirs, phase) {
                 Some(other) => println!(
                     "| {name} | {} | {} | {} | {:.2} |",
                     phase.name(),
-                    cell(mine),
-                    cell(other),
-                    mine.0 / other.0
+                    mine.cell(0),
+                    other.cell(0),
+                    mine.median / other.median
                 ),
-                None => println!("| {name} | {} | {} |", phase.name(), cell(mine)),
+                None => println!("| {name} | {} | {} |", phase.name(), mine.cell(0)),
             }
         }
-        let step_ms = spread(&m.ours, Phase::Step).map_or(f64::NAN, |s| s.0);
-        let peer_step_ms = spread(&m.theirs, Phase::Step).map(|s| s.0);
+        let step_ms = spread(&m.ours, Phase::Step).map_or(f64::NAN, |s| s.median);
+        let peer_step_ms = spread(&m.theirs, Phase::Step).map(|s| s.median);
         ours.insert(
             name.clone(),
             serde_json::json!({

@@ -13,7 +13,7 @@ use sp_diffusion::{SchedulerConfig, sample_chunk, standard_normal};
 use sp_policy::PolicyPreset;
 
 use crate::peer::RoundPeer;
-use crate::setup::quantile;
+use crate::setup::Spread;
 use crate::{Peer, peer};
 
 /// Forward and step timings per round; each sampling loop once.
@@ -38,22 +38,11 @@ struct Row {
     per_round: usize,
 }
 
-/// "median [p10-p90]" of `samples`, or "-".
+/// `median [p10-p90]` of `samples` and the median, or "-" and NaN.
 fn cell(samples: Option<&Vec<f64>>) -> (String, f64) {
-    let Some(samples) = samples.filter(|s| !s.is_empty()) else {
-        return ("-".into(), f64::NAN);
-    };
-    let mut sorted = samples.clone();
-    sorted.sort_by(f64::total_cmp);
-    let median = quantile(&sorted, 0.5);
-    (
-        format!(
-            "{median:.2} [{:.2}-{:.2}]",
-            quantile(&sorted, 0.1),
-            quantile(&sorted, 0.9)
-        ),
-        median,
-    )
+    samples
+        .and_then(|s| Spread::of(s))
+        .map_or(("-".into(), f64::NAN), |s| (s.cell(2), s.median))
 }
 
 pub fn run(setup: UnetSetup, peer: Option<&Peer>) -> anyhow::Result<()> {

@@ -123,15 +123,22 @@ impl DiffusionPolicy {
         let [b, to, ds] = obs.state.dims();
         self.check("state (B, To, Ds)", &[b, to, ds], &[b, c.obs_steps, c.state_dim])?;
         self.check_images(obs)?;
-        let state = self.state_normalizer.normalize(obs.state.clone());
-        let per_step = match &self.encoder {
-            // (B, To, F) ++ (B, To, Ds) -> (B, To, F + Ds)
-            Some(encoder) => Tensor::cat(vec![encoder.encode(&obs.views, crop), state], 2),
+        let features = self.encoder.as_ref().map(|e| e.encode(&obs.views, crop));
+        Ok(self.join_state(features, obs.state.clone()))
+    }
+
+    /// Per-step features (B, To, F) (none without an encoder) and the state (B, To, Ds) in data
+    /// units -> the global condition (B, To*(F + Ds)): per step [features, normalised state],
+    /// flattened time-major.
+    fn join_state(&self, features: Option<Tensor<3>>, state: Tensor<3>) -> Tensor<2> {
+        let [b, to, _] = state.dims();
+        let state = self.state_normalizer.normalize(state);
+        let per_step = match features {
+            Some(features) => Tensor::cat(vec![features, state], 2),
             None => state,
         };
         let width = per_step.dims()[2];
-        // (B, To, F + Ds) -> (B, To*(F + Ds)), time-major
-        Ok(per_step.reshape([b, to * width]))
+        per_step.reshape([b, to * width])
     }
 
     /// The UNet's global condition for observations in data units, as sampling computes it
@@ -233,12 +240,9 @@ impl DiffusionPolicy {
                 })
             })
             .collect::<Result<Vec<_>, _>>()?;
-        // To of (1, F) -> (1, To, F) ++ (1, To, Ds) -> (1, To*(F + Ds))
+        // To of (1, F) -> (1, To, F)
         let features = Tensor::stack::<3>(per_frame, 1);
-        let state = self.state_normalizer.normalize(state);
-        let per_step = Tensor::cat(vec![features, state], 2);
-        let width = per_step.dims()[2];
-        Ok(per_step.reshape([1, to * width]))
+        Ok(self.join_state(Some(features), state))
     }
 
     /// Samples a chunk of T actions in data units. obs (B, To, ...) -> (B, T, Da)
