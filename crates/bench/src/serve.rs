@@ -35,12 +35,24 @@ fn policy(checkpoint: Option<&PathBuf>, device: &Device) -> anyhow::Result<(Diff
     ))
 }
 
-pub fn run(
-    checkpoint: Option<PathBuf>,
-    schedulers: &[SchedulerConfig],
-    clients: &[usize],
-    requests: usize,
-) -> anyhow::Result<()> {
+/// What `bench serve` compares: every sampler x server batch limit x client count.
+pub struct Grid {
+    pub schedulers: Vec<SchedulerConfig>,
+    pub clients: Vec<usize>,
+    /// The server's `max_batch` values (1: one request at a time).
+    pub max_batch: Vec<usize>,
+}
+
+/// One client's timed requests: (round trip ms, server infer ms) each, and when the first was
+/// sent and the last answered.
+struct ClientTimes {
+    requests: Vec<(f64, f64)>,
+    first_sent: Instant,
+    last_answered: Instant,
+}
+
+pub fn run(checkpoint: Option<PathBuf>, grid: &Grid, requests: usize, json: Option<PathBuf>) -> anyhow::Result<()> {
+    let context = crate::setup::RunContext::start();
     let device = Device::flex();
     let (policy, name) = policy(checkpoint.as_ref(), &device)?;
     let cameras = [EXTERNAL_VIEW.to_string(), WRIST_VIEW.to_string()];
@@ -61,67 +73,105 @@ pub fn run(
         state: vec![0.0; mapping.state_dim],
     };
     println!(
-        "policy server round trip on loopback: {name}; {requests} requests per client after 2 warm-up; {} threads available",
+        "policy server round trip on loopback: {name}; {requests} timed requests per client after 2 warm-up, each a new frame of a chunked client (Ta 8 >= To 2: every history frame is new); {}; {} threads available",
+        crate::machine::describe(),
         std::thread::available_parallelism().map_or(1, |n| n.get())
     );
-    println!("| sampler | clients | median ms | p90 ms | p99 ms | server infer ms (median) | replies/s |");
-    println!("|---|---|---|---|---|---|---|");
-    for scheduler in schedulers {
+    println!("| sampler | max batch | clients | median ms | p90 ms | p99 ms | server infer ms (median) | replies/s |");
+    println!("|---|---|---|---|---|---|---|---|");
+    let mut rows = Vec::new();
+    for scheduler in &grid.schedulers {
         let served = policy.clone().with_scheduler(scheduler.clone())?;
-        let server = sp_serve::spawn(
-            served,
-            mapping.clone(),
-            ServerConfig {
-                port: 0,
-                ..ServerConfig::default()
-            },
-        )?;
-        let url = format!("ws://{}", server.addr);
-        for &n in clients {
-            let started = Instant::now();
-            let threads: Vec<_> = (0..n)
-                .map(|c| {
-                    let (url, message) = (
-                        url.clone(),
-                        mapping.message(std::slice::from_ref(&step), Some(c as u64)),
-                    );
-                    std::thread::spawn(move || -> anyhow::Result<Vec<(f64, f64)>> {
-                        let mut client = PolicyClient::connect(&url, None)?;
-                        for _ in 0..2 {
-                            client.infer(&message)?;
-                        }
-                        (0..requests)
-                            .map(|_| {
-                                let sent = Instant::now();
-                                let reply = client.infer(&message)?;
-                                Ok((sent.elapsed().as_secs_f64() * 1e3, reply.infer_ms))
-                            })
-                            .collect()
-                    })
-                })
-                .collect();
-            let mut round_trips = Vec::new();
-            let mut infer = Vec::new();
-            for thread in threads {
-                let times = thread
-                    .join()
-                    .map_err(|_| anyhow::anyhow!("a client thread panicked"))??;
-                round_trips.extend(times.iter().map(|t| t.0));
-                infer.extend(times.iter().map(|t| t.1));
+        for &max_batch in &grid.max_batch {
+            let server = sp_serve::spawn(
+                served.clone(),
+                mapping.clone(),
+                ServerConfig {
+                    port: 0,
+                    max_batch,
+                    ..ServerConfig::default()
+                },
+            )?;
+            let url = format!("ws://{}", server.addr);
+            for &n in &grid.clients {
+                let times = clients(&url, &mapping, &step, n, requests)?;
+                let mut round_trips: Vec<f64> = times.iter().flat_map(|c| c.requests.iter().map(|t| t.0)).collect();
+                let mut infer: Vec<f64> = times.iter().flat_map(|c| c.requests.iter().map(|t| t.1)).collect();
+                round_trips.sort_by(f64::total_cmp);
+                infer.sort_by(f64::total_cmp);
+                let start = times.iter().map(|c| c.first_sent).min();
+                let end = times.iter().map(|c| c.last_answered).max();
+                let wall = match (start, end) {
+                    (Some(start), Some(end)) => end.duration_since(start).as_secs_f64(),
+                    _ => f64::NAN,
+                };
+                let replies_per_s = round_trips.len() as f64 / wall;
+                let [median, p90, p99] = [0.5, 0.9, 0.99].map(|q| quantile(&round_trips, q));
+                let infer_median = quantile(&infer, 0.5);
+                println!(
+                    "| {} | {max_batch} | {n} | {median:.1} | {p90:.1} | {p99:.1} | {infer_median:.1} | {replies_per_s:.1} |",
+                    scheduler.label(),
+                );
+                rows.push(serde_json::json!({
+                    "sampler": scheduler.label(),
+                    "max_batch": max_batch,
+                    "clients": n,
+                    "round_trip_ms": {"median": median, "p90": p90, "p99": p99},
+                    "server_infer_ms_median": infer_median,
+                    "replies_per_s": replies_per_s,
+                }));
             }
-            let wall = started.elapsed().as_secs_f64();
-            round_trips.sort_by(f64::total_cmp);
-            infer.sort_by(f64::total_cmp);
-            println!(
-                "| {} | {n} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
-                scheduler.label(),
-                quantile(&round_trips, 0.5),
-                quantile(&round_trips, 0.9),
-                quantile(&round_trips, 0.99),
-                quantile(&infer, 0.5),
-                (n * (requests + 2)) as f64 / wall
-            );
         }
     }
+    if let Some(path) = json {
+        let report = serde_json::json!({"bench": "serve", "policy": name, "requests_per_client": requests, "rows": rows});
+        crate::setup::write_report(&path, &report, &context)?;
+    }
     Ok(())
+}
+
+/// `n` clients on their own threads, each sending `requests` timed observations back to back
+/// (after 2 untimed), each with its own seed.
+fn clients(
+    url: &str,
+    mapping: &ObservationMapping,
+    step: &StepInputs,
+    n: usize,
+    requests: usize,
+) -> anyhow::Result<Vec<ClientTimes>> {
+    let threads: Vec<_> = (0..n)
+        .map(|c| {
+            let (url, message) = (
+                url.to_string(),
+                mapping.message(std::slice::from_ref(step), Some(c as u64)),
+            );
+            std::thread::spawn(move || -> anyhow::Result<ClientTimes> {
+                let mut client = PolicyClient::connect(&url, None)?;
+                for _ in 0..2 {
+                    client.infer(&message)?;
+                }
+                let first_sent = Instant::now();
+                let requests = (0..requests)
+                    .map(|_| {
+                        let sent = Instant::now();
+                        let reply = client.infer(&message)?;
+                        Ok((sent.elapsed().as_secs_f64() * 1e3, reply.infer_ms))
+                    })
+                    .collect::<anyhow::Result<Vec<_>>>()?;
+                Ok(ClientTimes {
+                    requests,
+                    first_sent,
+                    last_answered: Instant::now(),
+                })
+            })
+        })
+        .collect();
+    threads
+        .into_iter()
+        .map(|thread| {
+            thread
+                .join()
+                .map_err(|_| anyhow::anyhow!("a client thread panicked"))?
+        })
+        .collect()
 }

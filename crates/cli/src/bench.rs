@@ -131,9 +131,15 @@ enum BenchWhat {
         schedulers: Vec<SchedulerConfig>,
         #[arg(long, value_delimiter = ',', default_value = "1,8")]
         clients: Vec<usize>,
+        /// The server's `--max-batch` values to compare (1: one request at a time).
+        #[arg(long, value_delimiter = ',', default_value = "1,8")]
+        max_batch: Vec<usize>,
         /// Timed requests per client.
         #[arg(long, default_value_t = 30)]
         requests: usize,
+        /// Also write the rows and the machine as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
     },
     /// Video decode and encode speed (AV1, H.264) of rendered frames, bytes against PNG, and
     /// the round-trip error: what reading a LeRobot video dataset costs here.
@@ -188,8 +194,19 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             checkpoint,
             schedulers,
             clients,
+            max_batch,
             requests,
-        } => sp_bench::serve::run(checkpoint, &schedulers, &clients, requests),
+            json,
+        } => sp_bench::serve::run(
+            checkpoint,
+            &sp_bench::serve::Grid {
+                schedulers,
+                clients,
+                max_batch,
+            },
+            requests,
+            json,
+        ),
         #[cfg(feature = "video")]
         BenchWhat::Decode {
             sizes,

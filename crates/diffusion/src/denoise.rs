@@ -51,6 +51,34 @@ pub fn sample_chunk(
     })
 }
 
+/// [`sample_chunk`] for requests batched into one forward: row b of `global_cond` draws all its
+/// noise from `rngs[b]` in the order `sample_chunk` draws it for a batch of one, so each row's
+/// chunk is the one it would get alone (to float rounding) whatever else shares the batch.
+///
+/// global_cond (B, G), B RNGs -> normalised action chunks (B, T, Da)
+pub fn sample_chunks_apart(
+    unet: &ConditionalUnet1D,
+    scheduler: &dyn NoiseScheduler,
+    global_cond: Tensor<2>,
+    rngs: &mut [&mut dyn RngCore],
+) -> Tensor<3> {
+    let device = global_cond.device();
+    let [b, _] = global_cond.dims();
+    assert_eq!(rngs.len(), b, "one RNG per row of the global condition");
+    let config = unet.config();
+    let row = [1, config.horizon, config.action_dim];
+    // (B, T, Da) as B draws of (1, T, Da), one from each row's RNG.
+    let mut per_row = || {
+        let draws = rngs.iter_mut().map(|rng| standard_normal(row, &device, &mut **rng)).collect();
+        Tensor::cat(draws, 0)
+    };
+    let initial = per_row();
+    reverse_process(unet, scheduler, global_cond, initial, |output, t, x| {
+        let (mean, std) = scheduler.step_mean(output, t, x);
+        if std > 0.0 { mean + per_row() * std } else { mean }
+    })
+}
+
 /// The noise of one sampling run, given instead of drawn: what a reference implementation
 /// recorded (x_T and, for a sampler that adds noise, one tensor per inference timestep), so
 /// that the same network gives the same chunk in both.

@@ -15,7 +15,7 @@ pub mod error;
 pub mod scheduler;
 pub mod unet;
 
-pub use denoise::{GivenNoise, denoising_loss, sample_chunk, sample_chunk_with_noise};
+pub use denoise::{GivenNoise, denoising_loss, sample_chunk, sample_chunk_with_noise, sample_chunks_apart};
 pub use ema::{EmaConfig, EmaModel};
 pub use error::DiffusionError;
 pub use scheduler::{

@@ -56,6 +56,32 @@ impl ObsBatch {
         self.state.dims()[0]
     }
 
+    /// Batches of one episode each, (1, k_i, ...), as one (1, sum k_i, ...) along the step axis:
+    /// the frames of several episodes through one encoder call (the encoder encodes every frame
+    /// on its own). A side or depth is kept only when every batch has it; the batches must have
+    /// passed the same [`Self::check_views`].
+    pub fn cat_steps(batches: Vec<ObsBatch>) -> ObsBatch {
+        let views = batches.first().map_or(0, |b| b.views.len());
+        let all = |pick: &dyn Fn(&ViewFrames) -> Option<Tensor<5>>, v: usize| -> Option<Tensor<5>> {
+            let parts: Option<Vec<Tensor<5>>> = batches.iter().map(|b| pick(&b.views[v])).collect();
+            parts.map(|parts| Tensor::cat(parts, 1))
+        };
+        ObsBatch {
+            views: (0..views)
+                .map(|v| ViewFrames {
+                    left: Tensor::cat(batches.iter().map(|b| b.views[v].left.clone()).collect(), 1),
+                    right: all(&|f: &ViewFrames| f.right.clone(), v),
+                    depth: {
+                        let parts: Option<Vec<Tensor<4>>> =
+                            batches.iter().map(|b| b.views[v].depth.clone()).collect();
+                        parts.map(|parts| Tensor::cat(parts, 1))
+                    },
+                })
+                .collect(),
+            state: Tensor::cat(batches.iter().map(|b| b.state.clone()).collect(), 1),
+        }
+    }
+
     /// Checks every view against the expected count and image size (and its depth, when the
     /// encoder reads depth), naming the view and shape.
     pub fn check_views(

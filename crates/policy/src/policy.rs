@@ -11,7 +11,7 @@ use burn::prelude::*;
 use rand::RngCore;
 use sp_diffusion::{
     ConditionalUnet1D, GivenNoise, NoiseScheduler, SchedulerConfig, denoising_loss, sample_chunk,
-    sample_chunk_with_noise,
+    sample_chunk_with_noise, sample_chunks_apart,
 };
 
 use crate::encoder::{Crop, EncoderVariant, ObsEncoder, ObsEncoderModule};
@@ -182,67 +182,146 @@ impl DiffusionPolicy {
     /// features of the history's frames are kept in it, so a frame is encoded once however many
     /// requests see it (the same condition as encoding every frame, to float rounding).
     pub fn act(&self, history: &mut ObsHistory, rng: &mut dyn RngCore) -> Result<Vec<Vec<f32>>, PolicyError> {
-        let cond = self.history_condition(history)?;
-        let chunk = self
-            .action_normalizer
-            .unnormalize(sample_chunk(&self.unet, self.scheduler(), cond, rng));
-        let [_, t, da] = chunk.dims();
-        let values = chunk
-            .into_data()
-            .try_to_vec::<f32>()
-            .map_err(|e| PolicyError::Data {
-                field: "sampled actions".into(),
-                reason: format!("{e:?}"),
-            })?;
-        let first = self.config.obs_steps - 1;
-        Ok((first..(first + self.config.action_steps).min(t))
-            .map(|k| values[k * da..(k + 1) * da].to_vec())
-            .collect())
+        match self.act_batch(&mut [history], &mut [rng]).pop() {
+            Some(actions) => actions,
+            None => unreachable!("act_batch answers every history"),
+        }
     }
 
-    /// The global condition (1, To*(F + Ds)) of a history, encoding only the frames whose
-    /// features it does not hold yet (and storing theirs).
-    fn history_condition(&self, history: &mut ObsHistory) -> Result<Tensor<2>, PolicyError> {
+    /// [`Self::act`] for several episodes at once (a server's queued requests): the new frames of
+    /// every history go through one encoder call and all chunks through one batched reverse
+    /// process, each history drawing its noise from its own RNG, so each gets the actions it
+    /// would get alone (to float rounding). A history that cannot be conditioned fails alone.
+    /// One answer per history, in order.
+    pub fn act_batch(
+        &self,
+        histories: &mut [&mut ObsHistory],
+        rngs: &mut [&mut dyn RngCore],
+    ) -> Vec<Result<Vec<Vec<f32>>, PolicyError>> {
+        assert_eq!(histories.len(), rngs.len(), "one RNG per history");
+        let conditions = self.history_conditions(histories);
+        let ready: Vec<Tensor<2>> = conditions.iter().filter_map(|c| c.as_ref().ok().cloned()).collect();
+        let mut chunks = if ready.is_empty() {
+            Vec::new().into_iter()
+        } else {
+            let mut ready_rngs: Vec<&mut dyn RngCore> = rngs
+                .iter_mut()
+                .zip(&conditions)
+                .filter(|(_, c)| c.is_ok())
+                .map(|(rng, _)| &mut **rng as &mut dyn RngCore)
+                .collect();
+            let chunk = sample_chunks_apart(&self.unet, self.scheduler(), Tensor::cat(ready, 0), &mut ready_rngs);
+            self.executable_actions(self.action_normalizer.unnormalize(chunk)).into_iter()
+        };
+        conditions
+            .into_iter()
+            .map(|condition| {
+                condition.and_then(|_| match chunks.next() {
+                    Some(actions) => actions,
+                    None => unreachable!("one chunk per conditioned history"),
+                })
+            })
+            .collect()
+    }
+
+    /// Chunks (B, T, Da) in data units -> per chunk its Ta executable actions (steps To-1 ..
+    /// To-1+Ta) as rows.
+    fn executable_actions(&self, chunks: Tensor<3>) -> Vec<Result<Vec<Vec<f32>>, PolicyError>> {
+        let [b, t, da] = chunks.dims();
+        let values = match chunks.into_data().try_to_vec::<f32>() {
+            Ok(values) => values,
+            Err(e) => {
+                let failed = || PolicyError::Data {
+                    field: "sampled actions".into(),
+                    reason: format!("{e:?}"),
+                };
+                return (0..b).map(|_| Err(failed())).collect();
+            }
+        };
+        let first = self.config.obs_steps - 1;
+        let steps = first..(first + self.config.action_steps).min(t);
+        values
+            .chunks(t * da)
+            .map(|chunk| Ok(steps.clone().map(|k| chunk[k * da..(k + 1) * da].to_vec()).collect()))
+            .collect()
+    }
+
+    /// The global condition (1, To*(F + Ds)) of each history, encoding only the frames whose
+    /// features it does not hold yet (those of all histories in one encoder call) and storing
+    /// theirs. A history whose state or images do not fit the policy fails alone.
+    fn history_conditions(&self, histories: &mut [&mut ObsHistory]) -> Vec<Result<Tensor<2>, PolicyError>> {
         let image_size = self.config.encoder.images().map_or([0, 0], |i| i.image_size);
         let device = self.device();
         let Some(encoder) = &self.encoder else {
-            return self.condition(&history.batch(image_size, &device), &mut Crop::Center);
+            return histories
+                .iter()
+                .map(|history| self.condition(&history.batch(image_size, &device), &mut Crop::Center))
+                .collect();
         };
-        let ids = history.frame_ids();
-        let mut missing: Vec<usize> = Vec::new();
-        for (position, id) in ids.iter().enumerate() {
-            let new = history.features(*id).is_none() && !missing.iter().any(|&p| ids[p] == *id);
-            if new {
-                missing.push(position);
-            }
-        }
-        let state = history.state(&device);
-        let [b, to, ds] = state.dims();
         let c = &self.config;
-        self.check("state (B, To, Ds)", &[b, to, ds], &[1, c.obs_steps, c.state_dim])?;
-        if !missing.is_empty() {
-            let frames = history.batch_of(&missing, image_size, &device);
-            self.check_images(&frames)?;
-            // (1, k, F): the new frames, each encoded as in a full history (center crops).
-            let features = encoder.encode(&frames.views, &mut Crop::Center);
+        // Per history: its state and the positions of the frames it has no features of.
+        let mut plans: Vec<Result<(Tensor<3>, Vec<usize>), PolicyError>> = Vec::new();
+        let mut new_frames = Vec::new();
+        for history in histories.iter() {
+            let ids = history.frame_ids();
+            let mut missing: Vec<usize> = Vec::new();
+            for (position, id) in ids.iter().enumerate() {
+                if history.features(*id).is_none() && !missing.iter().any(|&p| ids[p] == *id) {
+                    missing.push(position);
+                }
+            }
+            let state = history.state(&device);
+            let [b, to, ds] = state.dims();
+            let plan = self
+                .check("state (B, To, Ds)", &[b, to, ds], &[1, c.obs_steps, c.state_dim])
+                .and_then(|()| {
+                    if missing.is_empty() {
+                        return Ok(());
+                    }
+                    let frames = history.batch_of(&missing, image_size, &device);
+                    self.check_images(&frames)?;
+                    new_frames.push(frames);
+                    Ok(())
+                })
+                .map(|()| (state, missing));
+            plans.push(plan);
+        }
+        if !new_frames.is_empty() {
+            // (1, k, F): the new frames of every history, each encoded as in a full history
+            // (center crops).
+            let features = encoder.encode(&ObsBatch::cat_steps(new_frames).views, &mut Crop::Center);
             let f = features.dims()[2];
-            for (j, &position) in missing.iter().enumerate() {
-                let one = features.clone().slice([0..1, j..j + 1, 0..f]).reshape([1, f]);
-                history.store_features(ids[position], one);
+            let mut next = 0;
+            for (history, plan) in histories.iter_mut().zip(&plans) {
+                let Ok((_, missing)) = plan else { continue };
+                let ids = history.frame_ids();
+                for &position in missing {
+                    let one = features.clone().slice([0..1, next..next + 1, 0..f]).reshape([1, f]);
+                    history.store_features(ids[position], one);
+                    next += 1;
+                }
             }
         }
-        let per_frame = ids
+        histories
             .iter()
-            .map(|id| {
-                history.features(*id).ok_or_else(|| PolicyError::Data {
-                    field: "observation history".into(),
-                    reason: format!("frame {id} has no encoder features"),
-                })
+            .zip(plans)
+            .map(|(history, plan)| {
+                let (state, _) = plan?;
+                let per_frame = history
+                    .frame_ids()
+                    .iter()
+                    .map(|id| {
+                        history.features(*id).ok_or_else(|| PolicyError::Data {
+                            field: "observation history".into(),
+                            reason: format!("frame {id} has no encoder features"),
+                        })
+                    })
+                    .collect::<Result<Vec<_>, _>>()?;
+                // To of (1, F) -> (1, To, F)
+                let features = Tensor::stack::<3>(per_frame, 1);
+                Ok(self.join_state(Some(features), state))
             })
-            .collect::<Result<Vec<_>, _>>()?;
-        // To of (1, F) -> (1, To, F)
-        let features = Tensor::stack::<3>(per_frame, 1);
-        Ok(self.join_state(Some(features), state))
+            .collect()
     }
 
     /// Samples a chunk of T actions in data units. obs (B, To, ...) -> (B, T, Da)

@@ -250,6 +250,49 @@ fn c5_keypoints_and_the_left_only_ablation_read_what_they_say() {
 }
 
 #[test]
+fn keypoints_of_a_finer_stage_and_their_train_time_drop() {
+    use sp_policy::encoder::{KeypointStage, ObsEncoder, ObsEncoderModule, StereoEncoderConfig};
+    let device = Device::flex();
+    let pair = || {
+        vec![ViewFrames {
+            left: images(2, SIZE, &device),
+            right: Some(images(2, SIZE, &device)),
+            depth: None,
+        }]
+    };
+    let (a, b) = (pair(), pair());
+    let c3 = |c: &mut StereoEncoderConfig| {
+        c.keypoints = 8;
+        c.keypoint_stage = KeypointStage::C3;
+    };
+    assert!(stereo_change(c3, &a, &b) > 1e-4, "C3 keypoints run");
+    // The whole image as the crop, so training and evaluation crop alike and only the drop
+    // tells them apart.
+    let train_minus_eval = |drop: f64| {
+        let mut config = EncoderConfig::cpu_small(EncoderVariant::Stereo, ImageConfig::new(1, SIZE));
+        if let EncoderConfig::Stereo(c) = &mut config {
+            c.keypoints = 8;
+            c.keypoint_drop = drop;
+            c.images.crop_size = SIZE;
+        }
+        config.validate().unwrap();
+        let encoder = ObsEncoderModule::new(&config, &device).unwrap().unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let train = encoder.encode(&a, &mut Crop::Random(&mut rng));
+        let eval = encoder.encode(&a, &mut Crop::Center);
+        (train - eval).abs().max().into_scalar::<f32>()
+    };
+    assert_eq!(train_minus_eval(0.0), 0.0, "without a drop, training reads what evaluation reads");
+    assert!(train_minus_eval(0.999) > 1e-4, "dropped keypoints change the training features");
+    let mut config = EncoderConfig::cpu_small(EncoderVariant::Stereo, ImageConfig::new(1, SIZE));
+    if let EncoderConfig::Stereo(c) = &mut config {
+        c.keypoint_drop = 1.0;
+    }
+    let error = config.validate().unwrap_err().to_string();
+    assert!(error.contains("keypoint_drop"), "{error}");
+}
+
+#[test]
 fn depth_encoders_refuse_observations_without_depth() {
     let device = Device::flex();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
@@ -421,6 +464,48 @@ fn acting_encodes_each_frame_once_and_matches_encoding_the_whole_history() {
                 for (d, v) in row.iter().enumerate() {
                     let r = reference[(1 + k) * 2 + d];
                     assert!((v - r).abs() < 1e-4, "{variant:?} step {t}: {v} vs {r}");
+                }
+            }
+        }
+    }
+}
+
+/// Three episodes acting together give each the actions it gets alone (its own noise, its own
+/// frames), with DDPM's per-step noise too; a history with the wrong state width fails alone.
+#[test]
+fn acting_for_several_episodes_at_once_keeps_them_apart() {
+    use rand::RngCore;
+    let device = Device::flex();
+    for variant in [EncoderVariant::Stereo, EncoderVariant::StateOnly] {
+        let p = policy(variant, &device);
+        let episode = |e: u8| {
+            let mut history = sp_policy::ObsHistory::new(2);
+            history.push(control_step(3 * e, false));
+            history.push(control_step(3 * e + 1, false));
+            history
+        };
+        let alone: Vec<Vec<Vec<f32>>> = (0..3u8)
+            .map(|e| p.act(&mut episode(e), &mut ChaCha8Rng::seed_from_u64(u64::from(e))).unwrap())
+            .collect();
+        let mut bad = sp_policy::ObsHistory::new(2);
+        let mut step = control_step(0, false);
+        step.state.push(1.0);
+        bad.push(step);
+        // The bad history sits second, so the good ones after it must keep their own noise.
+        let (mut e0, mut e1, mut e2) = (episode(0), episode(1), episode(2));
+        let mut histories = vec![&mut e0, &mut bad, &mut e1, &mut e2];
+        let mut rngs: Vec<ChaCha8Rng> = [0, 99, 1, 2].into_iter().map(ChaCha8Rng::seed_from_u64).collect();
+        let mut rng_refs: Vec<&mut dyn RngCore> = rngs.iter_mut().map(|r| r as &mut dyn RngCore).collect();
+        let together = p.act_batch(&mut histories, &mut rng_refs);
+        assert_eq!(together.len(), 4);
+        let error = together[1].as_ref().unwrap_err().to_string();
+        assert!(error.contains("state"), "{variant:?}: {error}");
+        for (slot, episode) in [(0, 0), (2, 1), (3, 2)] {
+            let got = together[slot].as_ref().unwrap();
+            assert_eq!(got.len(), alone[episode].len());
+            for (row, expected) in got.iter().zip(&alone[episode]) {
+                for (v, e) in row.iter().zip(expected) {
+                    assert!((v - e).abs() < 1e-4, "{variant:?} episode {episode}: {v} vs {e}");
                 }
             }
         }

@@ -50,6 +50,15 @@ fn cameras() -> Vec<String> {
     vec!["front".into()]
 }
 
+/// The largest absolute difference between two action lists of the same shape.
+fn max_difference(a: &[Vec<f32>], b: &[Vec<f32>]) -> f32 {
+    assert_eq!(a.len(), b.len(), "action rows");
+    a.iter()
+        .zip(b)
+        .flat_map(|(x, y)| x.iter().zip(y).map(|(p, q)| (p - q).abs()))
+        .fold(0.0, f32::max)
+}
+
 fn config(port_seed: u64) -> ServerConfig {
     ServerConfig {
         port: 0,
@@ -480,7 +489,9 @@ fn eight_concurrent_clients_lose_no_request_and_get_their_own_replies() {
                     let reply = client
                         .infer(&mapping.message(&[request(c, k)], Some(seed(c, k))))
                         .unwrap();
-                    assert_eq!(reply.actions, expected[k], "client {c} request {i}");
+                    // Batched with other clients' requests: the lone reply to float rounding.
+                    let difference = max_difference(&reply.actions, &expected[k]);
+                    assert!(difference < 1e-5, "client {c} request {i}: {difference}");
                     answered += 1;
                 }
                 answered
@@ -604,6 +615,8 @@ fn well_behaved_clients_are_served_while_others_attack() {
     const CLIENTS: usize = 8;
     const REQUESTS: usize = 100;
     let trickled = std::sync::atomic::AtomicUsize::new(0);
+    // The largest difference from the lone reply, as f32 bits (ordered as the values are).
+    let worst = std::sync::atomic::AtomicU32::new(0);
     let message = mapping.message(&[random_step(&mut ChaCha8Rng::seed_from_u64(5))], Some(3));
     let expected = PolicyClient::connect(&url, None)
         .unwrap()
@@ -625,9 +638,14 @@ fn well_behaved_clients_are_served_while_others_attack() {
     std::thread::scope(|scope| {
         for mut client in good {
             let (message, expected, served) = (&message, &expected, &served);
+            let worst = &worst;
             scope.spawn(move || {
                 for _ in 0..REQUESTS {
-                    assert_eq!(&client.infer(message).unwrap().actions, expected);
+                    // A batched inference rounds differently from a lone one: the same actions
+                    // to float rounding. Counted, not asserted here, so that a failure cannot
+                    // leave the hostile loop below waiting for requests that never come.
+                    let difference = max_difference(&client.infer(message).unwrap().actions, expected);
+                    worst.fetch_max(difference.to_bits(), std::sync::atomic::Ordering::Relaxed);
                     served.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                 }
             });
@@ -682,11 +700,13 @@ fn well_behaved_clients_are_served_while_others_attack() {
         });
     });
     let served = served.into_inner();
+    let worst = f32::from_bits(worst.into_inner());
+    assert!(worst < 1e-4, "a reply differed from the lone one by {worst}");
     let (rejected, refused) = (rejected.into_inner(), refused.into_inner());
     let trickled = trickled.into_inner();
     let peak = peak_rss_mib();
     eprintln!(
-        "abuse: {served} well-behaved replies; {rejected} hostile messages rejected by name; \
+        "abuse: {served} well-behaved replies (largest difference from the lone reply {worst:.1e}); {rejected} hostile messages rejected by name; \
          {refused} hostile connections refused while idle ones held the slots; a slow 30 MiB \
          message cut off after {:.1} MiB; peak RSS of the test process {peak:?} MiB",
         trickled as f64 / (1 << 20) as f64

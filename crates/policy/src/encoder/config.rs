@@ -106,11 +106,49 @@ pub struct StereoEncoderConfig {
     /// stereo (what the right image adds, measured).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub left_only: bool,
-    /// K spatial-softmax keypoints of the backbone's C5 (the RGB encoder's readout), taken from
-    /// the left and the right image with shared weights and joined to the Stereo Transformer's
-    /// readout before its head (ours, not the paper's; see [`super::stereo`]); 0 for none.
+    /// K spatial-softmax keypoints of a backbone stage (C5 by default: the RGB encoder's
+    /// readout), taken from the left and the right image with shared weights and joined to the
+    /// Stereo Transformer's readout before its head (ours, not the paper's; see
+    /// [`super::stereo`]); 0 for none.
     #[serde(default)]
     pub keypoints: usize,
+    /// The backbone stage the keypoints read: a finer one resolves disparity more finely.
+    #[serde(default, skip_serializing_if = "KeypointStage::is_c5")]
+    pub keypoint_stage: KeypointStage,
+    /// Training only: the probability that a sample's keypoints (left and right together) are
+    /// zeroed, so the head cannot lean on them alone and keeps reading the transformer's fused
+    /// features. Never applied at evaluation.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub keypoint_drop: f64,
+}
+
+fn is_zero(p: &f64) -> bool {
+    *p == 0.0
+}
+
+/// A stage of the ResNet18 backbone (stride 8, 16 or 32).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum KeypointStage {
+    C3,
+    C4,
+    #[default]
+    C5,
+}
+
+impl KeypointStage {
+    /// Index into `ResNet18::forward`'s stages (C2..C5).
+    pub fn index(self) -> usize {
+        match self {
+            Self::C3 => 1,
+            Self::C4 => 2,
+            Self::C5 => 3,
+        }
+    }
+
+    fn is_c5(&self) -> bool {
+        *self == Self::C5
+    }
 }
 
 impl StereoEncoderConfig {
@@ -217,6 +255,8 @@ impl EncoderConfig {
                 dino: size.dino.then(|| DinoFeaturesConfig::paper(vec![0])),
                 left_only: false,
                 keypoints: size.keypoints,
+                keypoint_stage: KeypointStage::C5,
+                keypoint_drop: 0.0,
             }),
             EncoderVariant::Rgb => Self::Rgb(rgb(false)),
             EncoderVariant::MultiView => Self::Rgb(rgb(true)),
@@ -355,6 +395,12 @@ impl EncoderConfig {
                     return Err(bad(
                         "encoder.transformer.extra_dim",
                         "must be 0: the encoder sets it from `encoder.keypoints`".into(),
+                    ));
+                }
+                if !(0.0..1.0).contains(&c.keypoint_drop) {
+                    return Err(bad(
+                        "encoder.keypoint_drop",
+                        format!("{} must be a probability in [0, 1)", c.keypoint_drop),
                     ));
                 }
                 c.transformer.validate()?;

@@ -13,6 +13,15 @@ pub enum Crop<'a> {
 }
 
 impl Crop<'_> {
+    /// The training RNG (`Random` is the training mode): what other train-time augmentations
+    /// draw from; `None` at evaluation.
+    pub fn training_rng(&mut self) -> Option<&mut dyn RngCore> {
+        match self {
+            Self::Random(rng) => Some(&mut **rng),
+            Self::Center => None,
+        }
+    }
+
     /// Crop offsets (row, col) of `n` samples of images of `size` cropped to `crop`.
     pub fn offsets(&mut self, n: usize, size: [usize; 2], crop: [usize; 2]) -> Vec<[usize; 2]> {
         let range = [size[0] - crop[0], size[1] - crop[1]];

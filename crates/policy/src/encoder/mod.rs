@@ -13,7 +13,8 @@ mod rgbd_3dda;
 mod stereo;
 
 pub use config::{
-    EncoderConfig, EncoderVariant, ImageConfig, RgbEncoderConfig, StereoEncoderConfig, TokenLevel,
+    EncoderConfig, EncoderVariant, ImageConfig, KeypointStage, RgbEncoderConfig, StereoEncoderConfig,
+    TokenLevel,
 };
 pub use crop::Crop;
 pub use depth_config::{PointCloudEncoderConfig, Rgbd3ddaEncoderConfig, RgbdEncoderConfig, ViewCamera};

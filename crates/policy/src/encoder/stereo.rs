@@ -3,6 +3,7 @@
 //! Transformer, a 128-d vector per view.
 
 use burn::prelude::*;
+use rand::{Rng, RngCore};
 use sp_stereo::StereoTransformer;
 use sp_vision::{Fpn, ResNet18, SpatialSoftmax};
 
@@ -16,7 +17,8 @@ pub struct StereoViewEncoder {
     pub fpn: Fpn,
     /// On external views only.
     pub dino: Option<DinoFeatures>,
-    /// With `keypoints` K > 0: C5 keypoints of both images, shared by left and right.
+    /// With `keypoints` K > 0: keypoints of both images at `keypoint_stage`, shared by left and
+    /// right.
     pub keypoints: Option<SpatialSoftmax>,
     pub transformer: StereoTransformer,
 }
@@ -42,7 +44,8 @@ impl StereoEncoder {
                         .unwrap_or_else(|e| unreachable!("validated DINOv2 config: {e}"))
                 }),
                 keypoints: (config.keypoints > 0).then(|| {
-                    SpatialSoftmax::new(config.backbone.stage_channels()[3], config.keypoints, device)
+                    let channels = config.backbone.stage_channels()[config.keypoint_stage.index()];
+                    SpatialSoftmax::new(channels, config.keypoints, device)
                 }),
                 transformer: config
                     .view_transformer(view)
@@ -91,17 +94,23 @@ impl ObsEncoder for StereoEncoder {
                 // Shared weights: left and right go through the backbone as one batch of 2N.
                 let pair = Tensor::cat(vec![left, right], 0);
                 let stages = net.backbone.forward(pair.clone());
-                // C5 keypoints of left and right: (2N, 2K) -> (N, 4K) as [left | right].
+                // Keypoints of left and right: (2N, 2K) -> (N, 4K) as [left | right].
                 let keypoints = net.keypoints.as_ref().map(|pool| {
-                    let points = pool.forward(stages[3].clone());
+                    let points = pool.forward(stages[self.config.keypoint_stage.index()].clone());
                     let k2 = points.dims()[1];
-                    Tensor::cat(
+                    let joined = Tensor::cat(
                         vec![
                             points.clone().slice([0..n, 0..k2]),
                             points.slice([n..2 * n, 0..k2]),
                         ],
                         1,
-                    )
+                    );
+                    match crop_mode.training_rng() {
+                        Some(rng) if self.config.keypoint_drop > 0.0 => {
+                            drop_samples(joined, self.config.keypoint_drop, rng)
+                        }
+                        _ => joined,
+                    }
                 });
                 let mut tokens = net.fpn.level(&stages, level);
                 let [_, _, th, tw] = tokens.dims();
@@ -119,4 +128,13 @@ impl ObsEncoder for StereoEncoder {
             .collect();
         Tensor::cat(features, 2)
     }
+}
+
+/// Zeroes each row of (N, F) with probability `p` (no rescaling: at evaluation every row is
+/// kept as it is, the case the head saw with probability 1 - p).
+fn drop_samples(x: Tensor<2>, p: f64, rng: &mut dyn RngCore) -> Tensor<2> {
+    let [n, _] = x.dims();
+    let keep: Vec<f32> = (0..n).map(|_| if rng.random_bool(p) { 0.0 } else { 1.0 }).collect();
+    let mask = Tensor::<1>::from_floats(keep.as_slice(), &x.device()).reshape([n, 1]);
+    x * mask
 }
