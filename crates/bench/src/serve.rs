@@ -10,6 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use sp_diffusion::SchedulerConfig;
 use sp_policy::encoder::EncoderVariant;
 use sp_policy::{DiffusionPolicy, PolicyPreset, StepInputs, ViewImages};
+use sp_serve::inference::Workers;
 use sp_serve::{ObservationMapping, PolicyClient, ServerConfig};
 use sp_sim::scene::{EXTERNAL_VIEW, WRIST_VIEW};
 
@@ -41,6 +42,8 @@ pub struct Grid {
     pub clients: Vec<usize>,
     /// The server's `max_batch` values (1: one request at a time).
     pub max_batch: Vec<usize>,
+    /// The server's inference worker counts.
+    pub workers: Vec<usize>,
 }
 
 /// One client's timed requests: (round trip ms, server infer ms) each, and when the first was
@@ -77,18 +80,22 @@ pub fn run(checkpoint: Option<PathBuf>, grid: &Grid, requests: usize, json: Opti
         crate::machine::describe(),
         std::thread::available_parallelism().map_or(1, |n| n.get())
     );
-    println!("| sampler | max batch | clients | median ms | p90 ms | p99 ms | server infer ms (median) | replies/s |");
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("| sampler | workers | max batch | clients | median ms | p90 ms | p99 ms | server infer ms (median) | replies/s |");
+    println!("|---|---|---|---|---|---|---|---|---|");
     let mut rows = Vec::new();
     for scheduler in &grid.schedulers {
         let served = policy.clone().with_scheduler(scheduler.clone())?;
-        for &max_batch in &grid.max_batch {
+        let servers = grid.workers.iter().flat_map(|&w| grid.max_batch.iter().map(move |&b| (w, b)));
+        for (workers, max_batch) in servers {
             let server = sp_serve::spawn(
                 served.clone(),
                 mapping.clone(),
                 ServerConfig {
                     port: 0,
-                    max_batch,
+                    workers: Workers {
+                        threads: workers,
+                        max_batch,
+                    },
                     ..ServerConfig::default()
                 },
             )?;
@@ -109,11 +116,12 @@ pub fn run(checkpoint: Option<PathBuf>, grid: &Grid, requests: usize, json: Opti
                 let [median, p90, p99] = [0.5, 0.9, 0.99].map(|q| quantile(&round_trips, q));
                 let infer_median = quantile(&infer, 0.5);
                 println!(
-                    "| {} | {max_batch} | {n} | {median:.1} | {p90:.1} | {p99:.1} | {infer_median:.1} | {replies_per_s:.1} |",
+                    "| {} | {workers} | {max_batch} | {n} | {median:.1} | {p90:.1} | {p99:.1} | {infer_median:.1} | {replies_per_s:.1} |",
                     scheduler.label(),
                 );
                 rows.push(serde_json::json!({
                     "sampler": scheduler.label(),
+                    "workers": workers,
                     "max_batch": max_batch,
                     "clients": n,
                     "round_trip_ms": {"median": median, "p90": p90, "p99": p99},

@@ -134,6 +134,9 @@ enum BenchWhat {
         /// The server's `--max-batch` values to compare (1: one request at a time).
         #[arg(long, value_delimiter = ',', default_value = "1,8")]
         max_batch: Vec<usize>,
+        /// The server's `--inference-workers` values to compare.
+        #[arg(long, value_delimiter = ',', default_value = "1,2")]
+        inference_workers: Vec<usize>,
         /// Timed requests per client.
         #[arg(long, default_value_t = 30)]
         requests: usize,
@@ -195,6 +198,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             schedulers,
             clients,
             max_batch,
+            inference_workers,
             requests,
             json,
         } => sp_bench::serve::run(
@@ -203,6 +207,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
                 schedulers,
                 clients,
                 max_batch,
+                workers: inference_workers,
             },
             requests,
             json,

@@ -56,8 +56,12 @@ pub struct ServeArgs {
     pub idle_timeout_secs: u64,
     /// Requests that queue while the model is busy are answered by one batched inference of at
     /// most this many (each with its own noise and history); 1 answers them one at a time.
-    #[arg(long, default_value_t = ServerConfig::default().max_batch, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
+    #[arg(long, default_value_t = ServerConfig::default().workers.max_batch, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
     pub max_batch: usize,
+    /// Inference threads sharing the policy (each answers its own requests or batch) [default:
+    /// one per core].
+    #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
+    pub inference_workers: Option<usize>,
 }
 
 /// The environment variable an API key may come from.
@@ -117,7 +121,10 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
         memory_budget_bytes: args.memory_budget_mib << 20,
         handshake_timeout: std::time::Duration::from_secs(args.handshake_timeout_secs),
         idle_timeout: std::time::Duration::from_secs(args.idle_timeout_secs),
-        max_batch: args.max_batch,
+        workers: sp_serve::inference::Workers {
+            threads: args.inference_workers.unwrap_or_else(sp_serve::inference::default_workers),
+            max_batch: args.max_batch,
+        },
     };
     let variant = policy.variant();
     let server = sp_serve::spawn(policy, mapping.clone(), config)?;

@@ -1,19 +1,20 @@
-//! The inference worker: one thread owns the policy and answers jobs in arrival order, the jobs
-//! that queued while it was busy together.
+//! The inference workers: threads that share the policy and answer jobs in arrival order, the
+//! jobs that queued while they were busy together.
 //!
 //! Network tasks never run the model. Each connection has at most one job in flight (the
-//! protocol is request-reply). The worker takes every job waiting (up to `max_batch`) into one
-//! batched inference ([`DiffusionPolicy::act_batch`]: one encoder call, one reverse process,
-//! each request's noise from its own connection's RNG and its history kept apart), so with N
-//! clients a request waits for at most one batch before its own, and replies per second grow
-//! with the clients. A lone request runs alone, as before batching. A panic inside a batch is
-//! retried request by request, so it fails the request that caused it only; the worker goes
-//! on, and [`InferenceQueue::is_alive`] (what `/healthz` reports) turns false only if the
-//! thread itself ends.
+//! protocol is request-reply). A free worker takes every job waiting (up to `max_batch`) into
+//! one batched inference ([`DiffusionPolicy::act_batch`]: one encoder call, one reverse
+//! process, each request's noise from its own connection's RNG and its history kept apart), so
+//! replies per second grow with the clients. burn's CPU backend keeps about one core busy on
+//! one inference of these models, so there is a worker per core by default: two clients are
+//! answered at once on two cores. A lone request runs alone on one worker, as before. A panic
+//! inside a batch is retried request by request, so it fails the request that caused it only;
+//! the worker goes on, and [`InferenceQueue::is_alive`] (what `/healthz` reports) turns false
+//! only if a worker thread itself ends.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, mpsc};
+use std::sync::{Arc, Mutex, mpsc};
 use std::thread::JoinHandle;
 use std::time::Instant;
 
@@ -49,7 +50,7 @@ struct Job {
     reply: oneshot::Sender<Answer>,
 }
 
-/// A handle to the worker thread; cloned by every connection.
+/// A handle to the worker threads; cloned by every connection.
 #[derive(Clone)]
 pub struct InferenceQueue {
     jobs: mpsc::Sender<Job>,
@@ -59,10 +60,23 @@ pub struct InferenceQueue {
 /// Requests a worker takes into one batched inference by default.
 pub const DEFAULT_MAX_BATCH: usize = 8;
 
-/// What the worker runs for each batch of jobs: for each, executable actions for its history
+/// Inference workers by default: one per core.
+pub fn default_workers() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// How the workers run: threads, and the most jobs one inference takes.
+#[derive(Debug, Clone, Copy)]
+pub struct Workers {
+    pub threads: usize,
+    pub max_batch: usize,
+}
+
+/// What a worker runs for each batch of jobs: for each, executable actions for its history
 /// (which keeps the encoder features of its frames for the connection's next request), or why
-/// not.
-type Act = Box<dyn FnMut(&mut [Job]) -> Vec<Result<Vec<Vec<f32>>, String>> + Send>;
+/// not. Shared by every worker.
+type Act = Arc<ActFn>;
+type ActFn = dyn Fn(&mut [Job]) -> Vec<Result<Vec<Vec<f32>>, String>> + Send + Sync;
 
 /// Marks the worker gone when its thread ends, however it ends.
 struct AliveGuard(Arc<AtomicBool>);
@@ -82,9 +96,25 @@ fn panic_text(payload: &(dyn std::any::Any + Send)) -> String {
         .unwrap_or_else(|| "a panic without a message".into())
 }
 
+/// The next jobs for a free worker: waits for one, then takes those already queued behind it
+/// (up to `max_batch` in all); `None` once every sender is gone. One worker waits at a time.
+fn next_batch(inbox: &Mutex<mpsc::Receiver<Job>>, max_batch: usize) -> Option<Vec<Job>> {
+    let inbox = inbox.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    let mut batch = vec![inbox.recv().ok()?];
+    while batch.len() < max_batch
+        && let Ok(job) = inbox.try_recv()
+    {
+        batch.push(job);
+    }
+    Some(batch)
+}
+
 /// One answer per job. A panic fails the job that caused it: a batch that panics is run again
 /// job by job.
-fn run_batch(act: &mut Act, batch: &mut [Job]) -> Vec<Result<Vec<Vec<f32>>, String>> {
+fn run_batch(
+    act: &ActFn,
+    batch: &mut [Job],
+) -> Vec<Result<Vec<Vec<f32>>, String>> {
     let panicked = |payload: Box<dyn std::any::Any + Send>| {
         format!("the policy panicked: {}", panic_text(payload.as_ref()))
     };
@@ -102,10 +132,9 @@ fn run_batch(act: &mut Act, batch: &mut [Job]) -> Vec<Result<Vec<Vec<f32>>, Stri
 }
 
 impl InferenceQueue {
-    /// Starts the worker thread that owns `policy`, batching up to `max_batch` (at least 1)
-    /// queued requests.
-    pub fn start(policy: DiffusionPolicy, max_batch: usize) -> Result<(Self, JoinHandle<()>), ServeError> {
-        let act: Act = Box::new(move |jobs: &mut [Job]| {
+    /// Starts the worker threads that share `policy`.
+    pub fn start(policy: DiffusionPolicy, workers: Workers) -> Result<(Self, Vec<JoinHandle<()>>), ServeError> {
+        let act: Act = Arc::new(move |jobs: &mut [Job]| {
             let (mut histories, mut rngs): (Vec<&mut ObsHistory>, Vec<&mut dyn RngCore>) = jobs
                 .iter_mut()
                 .map(|job| (&mut job.history, &mut job.rng as &mut dyn RngCore))
@@ -116,48 +145,48 @@ impl InferenceQueue {
                 .map(|answer| answer.map_err(|e| e.to_string()))
                 .collect()
         });
-        Self::start_with(act, max_batch)
+        Self::start_with(act, workers)
     }
 
-    fn start_with(mut act: Act, max_batch: usize) -> Result<(Self, JoinHandle<()>), ServeError> {
+    fn start_with(act: Act, workers: Workers) -> Result<(Self, Vec<JoinHandle<()>>), ServeError> {
         let (jobs, inbox) = mpsc::channel::<Job>();
+        let inbox = Arc::new(Mutex::new(inbox));
         let alive = Arc::new(AtomicBool::new(true));
-        let guard = AliveGuard(alive.clone());
-        let handle = std::thread::Builder::new()
-            .name("inference".into())
-            .spawn(move || {
-                let _guard = guard;
-                while let Ok(first) = inbox.recv() {
-                    let mut batch = vec![first];
-                    while batch.len() < max_batch.max(1)
-                        && let Ok(job) = inbox.try_recv()
-                    {
-                        batch.push(job);
-                    }
-                    let started = Instant::now();
-                    let results = run_batch(&mut act, &mut batch);
-                    let (infer_ms, batch_size) = (started.elapsed().as_secs_f64() * 1e3, batch.len());
-                    for (job, result) in batch.into_iter().zip(results) {
-                        let _ = job.reply.send(Answer {
-                            result: result.map(|actions| Inference {
-                                actions,
-                                infer_ms,
-                                batch_size,
-                            }),
-                            rng: job.rng,
-                            history: job.history,
-                        });
-                    }
-                }
+        let max_batch = workers.max_batch.max(1);
+        let handles = (0..workers.threads.max(1))
+            .map(|k| {
+                let (act, inbox, guard) = (act.clone(), inbox.clone(), AliveGuard(alive.clone()));
+                std::thread::Builder::new()
+                    .name(format!("inference-{k}"))
+                    .spawn(move || {
+                        let _guard = guard;
+                        while let Some(mut batch) = next_batch(&inbox, max_batch) {
+                            let started = Instant::now();
+                            let results = run_batch(act.as_ref(), &mut batch);
+                            let (infer_ms, batch_size) = (started.elapsed().as_secs_f64() * 1e3, batch.len());
+                            for (job, result) in batch.into_iter().zip(results) {
+                                let _ = job.reply.send(Answer {
+                                    result: result.map(|actions| Inference {
+                                        actions,
+                                        infer_ms,
+                                        batch_size,
+                                    }),
+                                    rng: job.rng,
+                                    history: job.history,
+                                });
+                            }
+                        }
+                    })
+                    .map_err(|source| ServeError::Io {
+                        what: "starting an inference thread".into(),
+                        source,
+                    })
             })
-            .map_err(|source| ServeError::Io {
-                what: "starting the inference thread".into(),
-                source,
-            })?;
-        Ok((Self { jobs, alive }, handle))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok((Self { jobs, alive }, handles))
     }
 
-    /// Whether the worker thread still takes jobs.
+    /// Whether every worker thread still takes jobs.
     pub fn is_alive(&self) -> bool {
         self.alive.load(Ordering::SeqCst)
     }
@@ -190,17 +219,21 @@ mod tests {
             .unwrap()
     }
 
+    const ONE_WORKER: Workers = Workers {
+        threads: 1,
+        max_batch: DEFAULT_MAX_BATCH,
+    };
+
     #[test]
     fn a_panicking_inference_fails_its_request_and_the_worker_goes_on() {
-        let mut calls = 0;
-        let act: Act = Box::new(move |jobs: &mut [Job]| {
-            calls += 1;
-            if calls == 1 {
+        let calls = std::sync::atomic::AtomicUsize::new(0);
+        let act: Act = Arc::new(move |jobs: &mut [Job]| {
+            if calls.fetch_add(1, Ordering::SeqCst) == 0 {
                 panic!("bad tensor shape");
             }
             jobs.iter().map(|_| Ok(vec![vec![1.0, 2.0]])).collect()
         });
-        let (queue, _worker) = InferenceQueue::start_with(act, DEFAULT_MAX_BATCH).unwrap();
+        let (queue, _workers) = InferenceQueue::start_with(act, ONE_WORKER).unwrap();
         let first = ask(&queue, 0).result;
         assert!(first.unwrap_err().contains("panicked: bad tensor shape"));
         assert!(queue.is_alive());
@@ -215,20 +248,21 @@ mod tests {
     fn jobs_that_queue_are_batched_and_a_panic_fails_only_its_own() {
         let (started_tx, started_rx) = mpsc::channel::<()>();
         let (release_tx, release_rx) = mpsc::channel::<()>();
+        let release_rx = Mutex::new(release_rx);
         let sizes = Arc::new(Mutex::new(Vec::new()));
         let seen = sizes.clone();
-        let act: Act = Box::new(move |jobs: &mut [Job]| {
+        let act: Act = Arc::new(move |jobs: &mut [Job]| {
             seen.lock().unwrap().push(jobs.len());
             if seen.lock().unwrap().len() == 1 {
                 started_tx.send(()).unwrap();
-                release_rx.recv().unwrap();
+                release_rx.lock().unwrap().recv().unwrap();
             }
             if jobs.iter().any(|job| job.rng.get_seed()[0] == 13) {
                 panic!("request 13 is malformed");
             }
             jobs.iter().map(|job| Ok(vec![vec![f32::from(job.rng.get_seed()[0])]])).collect()
         });
-        let (queue, _worker) = InferenceQueue::start_with(act, DEFAULT_MAX_BATCH).unwrap();
+        let (queue, _workers) = InferenceQueue::start_with(act, ONE_WORKER).unwrap();
         let ask_in_thread = |seed: u8| {
             let queue = queue.clone();
             std::thread::spawn(move || ask(&queue, seed))
@@ -249,15 +283,46 @@ mod tests {
         assert_eq!(answers[0].result.as_ref().unwrap().batch_size, 3);
     }
 
+    /// Two workers answer two jobs at once: the first holds its worker until the second has
+    /// been answered by the other.
+    #[test]
+    fn two_workers_answer_two_clients_at_once() {
+        let (second_done_tx, second_done_rx) = mpsc::channel::<()>();
+        let second_done_rx = Mutex::new(second_done_rx);
+        let act: Act = Arc::new(move |jobs: &mut [Job]| {
+            if jobs[0].rng.get_seed()[0] == 1 {
+                second_done_rx
+                    .lock()
+                    .unwrap()
+                    .recv_timeout(Duration::from_secs(20))
+                    .expect("the second job was answered meanwhile");
+            }
+            jobs.iter().map(|_| Ok(Vec::new())).collect()
+        });
+        let workers = Workers {
+            threads: 2,
+            max_batch: 1,
+        };
+        let (queue, _workers) = InferenceQueue::start_with(act, workers).unwrap();
+        let first = {
+            let queue = queue.clone();
+            std::thread::spawn(move || ask(&queue, 1))
+        };
+        std::thread::sleep(Duration::from_millis(100));
+        assert!(ask(&queue, 2).result.is_ok());
+        second_done_tx.send(()).unwrap();
+        assert!(first.join().unwrap().result.is_ok());
+    }
+
     #[test]
     fn the_queue_reports_a_worker_that_is_gone() {
-        let act: Act = Box::new(|jobs: &mut [Job]| jobs.iter().map(|_| Ok(Vec::new())).collect());
-        let (queue, worker) = InferenceQueue::start_with(act, 1).unwrap();
+        let act: Act = Arc::new(|jobs: &mut [Job]| jobs.iter().map(|_| Ok(Vec::new())).collect());
+        let (queue, workers) = InferenceQueue::start_with(act, ONE_WORKER).unwrap();
         assert!(queue.is_alive());
-        // Dropping every sender ends the worker's loop, as a dead thread would.
+        // Dropping every sender ends the workers' loop, as a dead thread would.
         let alive = queue.alive.clone();
         drop(queue);
-        worker.join().unwrap();
+        workers.into_iter().for_each(|w| w.join().unwrap());
         assert!(!alive.load(Ordering::SeqCst));
     }
 }

@@ -23,7 +23,7 @@ use tokio_tungstenite::tungstenite::protocol::frame::coding::CloseCode;
 use tokio_tungstenite::tungstenite::{self, Message};
 use tungstenite::handshake::server::{ErrorResponse, Request as HttpRequest, Response as HttpResponse};
 
-use crate::inference::{DEFAULT_MAX_BATCH, InferenceQueue};
+use crate::inference::{DEFAULT_MAX_BATCH, InferenceQueue, Workers, default_workers};
 use crate::mapping::{ObservationMapping, Request};
 use crate::metadata::metadata;
 use crate::ndarray::NdArray;
@@ -54,9 +54,9 @@ pub struct ServerConfig {
     pub handshake_timeout: Duration,
     /// A connection that sends nothing for this long is closed.
     pub idle_timeout: Duration,
-    /// Requests that queued while the model was busy are answered by one batched inference
-    /// of at most this many (1: one at a time).
-    pub max_batch: usize,
+    /// Inference threads sharing the policy, and the most queued requests one inference
+    /// answers together (see [`crate::inference`]).
+    pub workers: Workers,
 }
 
 impl Default for ServerConfig {
@@ -71,7 +71,10 @@ impl Default for ServerConfig {
             memory_budget_bytes: DEFAULT_MAX_CONNECTIONS * DEFAULT_MAX_MESSAGE_BYTES,
             handshake_timeout: Duration::from_secs(10),
             idle_timeout: Duration::from_secs(600),
-            max_batch: DEFAULT_MAX_BATCH,
+            workers: Workers {
+                threads: default_workers(),
+                max_batch: DEFAULT_MAX_BATCH,
+            },
         }
     }
 }
@@ -154,7 +157,7 @@ pub fn spawn(
         .map_err(io(format!("binding {address}")))?;
     let addr = listener.local_addr().map_err(io(format!("binding {address}")))?;
     let obs_steps = policy.config().obs_steps;
-    let (queue, _worker) = InferenceQueue::start(policy, config.max_batch)?;
+    let (queue, _workers) = InferenceQueue::start(policy, config.workers)?;
     let shared = Arc::new(Shared {
         queue,
         mapping,
