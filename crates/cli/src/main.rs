@@ -16,6 +16,7 @@ mod plot;
 mod progress;
 mod recipe;
 mod render;
+mod rig;
 mod serve;
 mod study;
 mod train;
@@ -94,6 +95,12 @@ enum Command {
         after_long_help = "Example:\n  stereopolicy render --task hang --wrist --baseline-m 0.1 --out scene.png"
     )]
     Render(render::RenderArgs),
+    /// Plan a stereo camera: baseline / distance against the paper's band, disparity in pixels
+    /// and encoder tokens over the workspace, depth resolution, left/right overlap.
+    #[command(
+        after_long_help = "Examples:\n  stereopolicy rig --distance-m 0.8                       # recommends a baseline\n  stereopolicy rig --distance-m 0.8 --baseline-m 0.06 --image-size 84 84 --preset paper\n  stereopolicy rig --distance-m 1.0 --dataset data/my-rig --json"
+    )]
+    Rig(rig::RigArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -107,6 +114,7 @@ fn main() -> anyhow::Result<()> {
         Command::TrainSynthetic(args) => train_synthetic::run(args),
         Command::Bench(args) => bench::run(args),
         Command::Render(args) => render::run(args),
+        Command::Rig(args) => rig::run(args),
         Command::Collect(args) => collect::run(args),
         Command::Convert(args) => convert::run(args),
         Command::Import(args) => import::run(args),
