@@ -16,24 +16,27 @@ use sp_sim::scene::{EXTERNAL_VIEW, WRIST_VIEW};
 
 use crate::setup::{TRAIN_ACTION_DIM, policy_config, quantile, untrained_policy};
 
-/// A checkpoint, or an untrained cpu-small StereoPolicy-DP on one 64x64 view (latency does not
-/// depend on the weights' values).
-fn policy(checkpoint: Option<&PathBuf>, device: &Device) -> anyhow::Result<(DiffusionPolicy, String)> {
-    if let Some(dir) = checkpoint {
-        return Ok((DiffusionPolicy::load(dir, device)?, dir.display().to_string()));
+/// A checkpoint, or an untrained StereoPolicy-DP of a preset on one stereo view of (H, W)
+/// (latency does not depend on the weights' values).
+pub enum PolicySource {
+    Checkpoint(PathBuf),
+    Untrained { preset: PolicyPreset, size: [usize; 2] },
+}
+
+fn policy(source: &PolicySource, device: &Device) -> anyhow::Result<(DiffusionPolicy, String)> {
+    match source {
+        PolicySource::Checkpoint(dir) => Ok((DiffusionPolicy::load(dir, device)?, dir.display().to_string())),
+        PolicySource::Untrained { preset, size } => {
+            let config = policy_config(*preset, EncoderVariant::Stereo, 1, *size, TRAIN_ACTION_DIM);
+            let name = format!(
+                "untrained {} StereoPolicy-DP, 1 view of {}x{}",
+                crate::setup::serde_name(preset),
+                size[0],
+                size[1]
+            );
+            Ok((untrained_policy(config, device)?, name))
+        }
     }
-    let config = policy_config(
-        PolicyPreset::CpuSmall,
-        EncoderVariant::Stereo,
-        1,
-        [64, 64],
-        TRAIN_ACTION_DIM,
-    );
-    let policy = untrained_policy(config, device)?;
-    Ok((
-        policy,
-        "untrained cpu-small StereoPolicy-DP, 1 view of 64x64".into(),
-    ))
 }
 
 /// What `bench serve` compares: every sampler x server batch limit x client count.
@@ -54,10 +57,10 @@ struct ClientTimes {
     last_answered: Instant,
 }
 
-pub fn run(checkpoint: Option<PathBuf>, grid: &Grid, requests: usize, json: Option<PathBuf>) -> anyhow::Result<()> {
+pub fn run(source: PolicySource, grid: &Grid, requests: usize, json: Option<PathBuf>) -> anyhow::Result<()> {
     let context = crate::setup::RunContext::start();
     let device = Device::flex();
-    let (policy, name) = policy(checkpoint.as_ref(), &device)?;
+    let (policy, name) = policy(&source, &device)?;
     let cameras = [EXTERNAL_VIEW.to_string(), WRIST_VIEW.to_string()];
     let mapping = ObservationMapping::for_policy(&policy, &cameras)?;
     let [h, w] = mapping.image_size;

@@ -124,9 +124,15 @@ enum BenchWhat {
     },
     /// Round-trip latency of `serve` on loopback with 1 and more concurrent clients.
     Serve {
-        /// A checkpoint to serve; without one, an untrained cpu-small StereoPolicy-DP at 64x64.
+        /// A checkpoint to serve; without one, an untrained StereoPolicy-DP of --preset.
         #[arg(long)]
         checkpoint: Option<PathBuf>,
+        /// The untrained policy's preset (without --checkpoint).
+        #[arg(long, default_value = "cpu-small", value_parser = kebab::<PolicyPreset>)]
+        preset: PolicyPreset,
+        /// The untrained policy's image size (one stereo view).
+        #[arg(long, num_args = 2, value_names = ["H", "W"], default_values_t = [64, 64])]
+        image_size: Vec<usize>,
         #[arg(long, value_delimiter = ',', default_value = "ddim-8,ddpm-100", value_parser = crate::args::scheduler)]
         schedulers: Vec<SchedulerConfig>,
         #[arg(long, value_delimiter = ',', default_value = "1,8")]
@@ -195,6 +201,8 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         } => sp_bench::sim::run(&tasks, size(&image_size), wrist, seconds),
         BenchWhat::Serve {
             checkpoint,
+            preset,
+            image_size,
             schedulers,
             clients,
             max_batch,
@@ -202,7 +210,13 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             requests,
             json,
         } => sp_bench::serve::run(
-            checkpoint,
+            match checkpoint {
+                Some(dir) => sp_bench::serve::PolicySource::Checkpoint(dir),
+                None => sp_bench::serve::PolicySource::Untrained {
+                    preset,
+                    size: [image_size[0], image_size[1]],
+                },
+            },
             &sp_bench::serve::Grid {
                 schedulers,
                 clients,
