@@ -14,8 +14,9 @@ fn git(args: &[&str]) -> Option<String> {
 
 fn main() {
     sp_mujoco_link::rpath();
-    // `<sha>-dirty` when tracked files differ from the commit, as of this script's last run
-    // (after a commit, a checkout or staging files).
+    // `<sha>-dirty` when tracked files differ from the commit. The script reruns after a
+    // commit, a checkout or staging files, and after any edit under crates/ (a directory is
+    // scanned whole), so a binary built from edited sources never claims the clean commit.
     let commit = git(&["describe", "--always", "--dirty", "--abbrev=40", "--match=NONE"])
         .unwrap_or_else(|| "unknown".into());
     println!("cargo:rustc-env=STEREOPOLICY_COMMIT={commit}");
@@ -26,4 +27,6 @@ fn main() {
             println!("cargo:rerun-if-changed={git_dir}/{file}");
         }
     }
+    let manifest = std::env::var("CARGO_MANIFEST_DIR").unwrap_or_default();
+    println!("cargo:rerun-if-changed={manifest}/..");
 }
