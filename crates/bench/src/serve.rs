@@ -83,12 +83,17 @@ pub fn run(source: PolicySource, grid: &Grid, requests: usize, json: Option<Path
         crate::machine::describe(),
         std::thread::available_parallelism().map_or(1, |n| n.get())
     );
-    println!("| sampler | workers | max batch | clients | median ms | p90 ms | p99 ms | server infer ms (median) | replies/s |");
+    println!(
+        "| sampler | workers | max batch | clients | median ms | p90 ms | p99 ms | server infer ms (median) | replies/s |"
+    );
     println!("|---|---|---|---|---|---|---|---|---|");
     let mut rows = Vec::new();
     for scheduler in &grid.schedulers {
         let served = policy.clone().with_scheduler(scheduler.clone())?;
-        let servers = grid.workers.iter().flat_map(|&w| grid.max_batch.iter().map(move |&b| (w, b)));
+        let servers = grid
+            .workers
+            .iter()
+            .flat_map(|&w| grid.max_batch.iter().map(move |&b| (w, b)));
         for (workers, max_batch) in servers {
             let server = sp_serve::spawn(
                 served.clone(),
@@ -105,8 +110,14 @@ pub fn run(source: PolicySource, grid: &Grid, requests: usize, json: Option<Path
             let url = format!("ws://{}", server.addr);
             for &n in &grid.clients {
                 let times = clients(&url, &mapping, &step, n, requests)?;
-                let mut round_trips: Vec<f64> = times.iter().flat_map(|c| c.requests.iter().map(|t| t.0)).collect();
-                let mut infer: Vec<f64> = times.iter().flat_map(|c| c.requests.iter().map(|t| t.1)).collect();
+                let mut round_trips: Vec<f64> = times
+                    .iter()
+                    .flat_map(|c| c.requests.iter().map(|t| t.0))
+                    .collect();
+                let mut infer: Vec<f64> = times
+                    .iter()
+                    .flat_map(|c| c.requests.iter().map(|t| t.1))
+                    .collect();
                 round_trips.sort_by(f64::total_cmp);
                 infer.sort_by(f64::total_cmp);
                 let start = times.iter().map(|c| c.first_sent).min();

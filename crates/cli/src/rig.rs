@@ -15,9 +15,9 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
+use burn::prelude::Device;
 use clap::Args;
 use serde::Serialize;
-use burn::prelude::Device;
 use sp_policy::encoder::{EncoderConfig, EncoderVariant, ImageConfig};
 use sp_policy::{DiffusionPolicy, PolicyPreset};
 
@@ -171,7 +171,9 @@ fn token_stride(config: &EncoderConfig) -> anyhow::Result<usize> {
 
 fn rig_from_args(args: &RigArgs) -> anyhow::Result<(Rig, bool)> {
     anyhow::ensure!(
-        args.distance_m > 0.0 && args.workspace_depth_m >= 0.0 && args.workspace_depth_m < 2.0 * args.distance_m,
+        args.distance_m > 0.0
+            && args.workspace_depth_m >= 0.0
+            && args.workspace_depth_m < 2.0 * args.distance_m,
         "--distance-m must be positive and --workspace-depth-m under twice it (the near plane in front of the camera)"
     );
     let (mut baseline, mut fx, mut width) = (args.baseline_m, None, args.image_size[1]);
@@ -187,7 +189,10 @@ fn rig_from_args(args: &RigArgs) -> anyhow::Result<(Rig, bool)> {
                 format!(
                     "{}: no calibrated stereo camera{} (info.stereo of a `<view>_left` feature)",
                     dir.display(),
-                    args.view.as_ref().map(|v| format!(" of view `{v}`")).unwrap_or_default()
+                    args.view
+                        .as_ref()
+                        .map(|v| format!(" of view `{v}`"))
+                        .unwrap_or_default()
                 )
             })?;
         baseline = baseline.or(Some(camera.1.baseline_m));
@@ -195,10 +200,16 @@ fn rig_from_args(args: &RigArgs) -> anyhow::Result<(Rig, bool)> {
         width = camera.0.size[1];
     }
     let height = args.image_size[0];
-    let fx = fx.or(args.fx).unwrap_or_else(|| height as f64 / 2.0 / (args.fovy_deg.to_radians() / 2.0).tan());
+    let fx = fx
+        .or(args.fx)
+        .unwrap_or_else(|| height as f64 / 2.0 / (args.fovy_deg.to_radians() / 2.0).tan());
     let token_stride = match &args.checkpoint {
         Some(dir) => token_stride(&DiffusionPolicy::load(dir, &Device::flex())?.config().encoder)?,
-        None => token_stride(&args.preset.encoder(EncoderVariant::Stereo, ImageConfig::new(1, [height, width])))?,
+        None => token_stride(
+            &args
+                .preset
+                .encoder(EncoderVariant::Stereo, ImageConfig::new(1, [height, width])),
+        )?,
     };
     let given = baseline.is_some();
     let half = args.workspace_depth_m / 2.0;
@@ -211,7 +222,10 @@ fn rig_from_args(args: &RigArgs) -> anyhow::Result<(Rig, bool)> {
         width,
         token_stride,
     };
-    anyhow::ensure!(rig.baseline_m > 0.0 && rig.fx > 0.0, "baseline and focal length must be positive");
+    anyhow::ensure!(
+        rig.baseline_m > 0.0 && rig.fx > 0.0,
+        "baseline and focal length must be positive"
+    );
     Ok((rig, given))
 }
 
@@ -223,7 +237,11 @@ pub fn run(args: RigArgs) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string_pretty(&value)?);
         return Ok(());
     }
-    let source = if given { "given" } else { "recommended: the centre of the paper's band" };
+    let source = if given {
+        "given"
+    } else {
+        "recommended: the centre of the paper's band"
+    };
     println!(
         "rig: baseline {:.3} m ({source}), {:.2} m to the workspace (depth {:.2}-{:.2} m), f {:.1} px, {} px wide, encoder tokens of {} px",
         rig.baseline_m, rig.distance_m, rig.near_m, rig.far_m, rig.fx, rig.width, rig.token_stride
@@ -294,8 +312,16 @@ mod tests {
         assert_eq!(short.warnings.len(), 2, "{:?}", short.warnings);
         assert!(short.warnings[0].contains("outside the paper's band"));
         assert!(short.warnings[1].contains("within one token"));
-        let long = Rig { fx: 800.0, ..rig(0.25) }.plan();
-        assert!(long.warnings.iter().any(|w| w.contains("overlap") || w.contains("also in the right")));
+        let long = Rig {
+            fx: 800.0,
+            ..rig(0.25)
+        }
+        .plan();
+        assert!(
+            long.warnings
+                .iter()
+                .any(|w| w.contains("overlap") || w.contains("also in the right"))
+        );
         assert!((recommended_baseline(0.8) - 0.088).abs() < 1e-12);
     }
 

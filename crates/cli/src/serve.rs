@@ -122,7 +122,9 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
         handshake_timeout: std::time::Duration::from_secs(args.handshake_timeout_secs),
         idle_timeout: std::time::Duration::from_secs(args.idle_timeout_secs),
         workers: sp_serve::inference::Workers {
-            threads: args.inference_workers.unwrap_or_else(sp_serve::inference::default_workers),
+            threads: args
+                .inference_workers
+                .unwrap_or_else(sp_serve::inference::default_workers),
             max_batch: args.max_batch,
         },
     };

@@ -69,7 +69,10 @@ pub fn sample_chunks_apart(
     let row = [1, config.horizon, config.action_dim];
     // (B, T, Da) as B draws of (1, T, Da), one from each row's RNG.
     let mut per_row = || {
-        let draws = rngs.iter_mut().map(|rng| standard_normal(row, &device, &mut **rng)).collect();
+        let draws = rngs
+            .iter_mut()
+            .map(|rng| standard_normal(row, &device, &mut **rng))
+            .collect();
         Tensor::cat(draws, 0)
     };
     let initial = per_row();

@@ -200,7 +200,10 @@ impl DiffusionPolicy {
     ) -> Vec<Result<Vec<Vec<f32>>, PolicyError>> {
         assert_eq!(histories.len(), rngs.len(), "one RNG per history");
         let conditions = self.history_conditions(histories);
-        let ready: Vec<Tensor<2>> = conditions.iter().filter_map(|c| c.as_ref().ok().cloned()).collect();
+        let ready: Vec<Tensor<2>> = conditions
+            .iter()
+            .filter_map(|c| c.as_ref().ok().cloned())
+            .collect();
         let mut chunks = if ready.is_empty() {
             Vec::new().into_iter()
         } else {
@@ -210,8 +213,14 @@ impl DiffusionPolicy {
                 .filter(|(_, c)| c.is_ok())
                 .map(|(rng, _)| &mut **rng as &mut dyn RngCore)
                 .collect();
-            let chunk = sample_chunks_apart(&self.unet, self.scheduler(), Tensor::cat(ready, 0), &mut ready_rngs);
-            self.executable_actions(self.action_normalizer.unnormalize(chunk)).into_iter()
+            let chunk = sample_chunks_apart(
+                &self.unet,
+                self.scheduler(),
+                Tensor::cat(ready, 0),
+                &mut ready_rngs,
+            );
+            self.executable_actions(self.action_normalizer.unnormalize(chunk))
+                .into_iter()
         };
         conditions
             .into_iter()
@@ -242,7 +251,12 @@ impl DiffusionPolicy {
         let steps = first..(first + self.config.action_steps).min(t);
         values
             .chunks(t * da)
-            .map(|chunk| Ok(steps.clone().map(|k| chunk[k * da..(k + 1) * da].to_vec()).collect()))
+            .map(|chunk| {
+                Ok(steps
+                    .clone()
+                    .map(|k| chunk[k * da..(k + 1) * da].to_vec())
+                    .collect())
+            })
             .collect()
     }
 
@@ -296,7 +310,10 @@ impl DiffusionPolicy {
                 let Ok((_, missing)) = plan else { continue };
                 let ids = history.frame_ids();
                 for &position in missing {
-                    let one = features.clone().slice([0..1, next..next + 1, 0..f]).reshape([1, f]);
+                    let one = features
+                        .clone()
+                        .slice([0..1, next..next + 1, 0..f])
+                        .reshape([1, f]);
                     history.store_features(ids[position], one);
                     next += 1;
                 }

@@ -282,8 +282,15 @@ fn keypoints_of_a_finer_stage_and_their_train_time_drop() {
         let eval = encoder.encode(&a, &mut Crop::Center);
         (train - eval).abs().max().into_scalar::<f32>()
     };
-    assert_eq!(train_minus_eval(0.0), 0.0, "without a drop, training reads what evaluation reads");
-    assert!(train_minus_eval(0.999) > 1e-4, "dropped keypoints change the training features");
+    assert_eq!(
+        train_minus_eval(0.0),
+        0.0,
+        "without a drop, training reads what evaluation reads"
+    );
+    assert!(
+        train_minus_eval(0.999) > 1e-4,
+        "dropped keypoints change the training features"
+    );
     let mut config = EncoderConfig::cpu_small(EncoderVariant::Stereo, ImageConfig::new(1, SIZE));
     if let EncoderConfig::Stereo(c) = &mut config {
         c.keypoint_drop = 1.0;
@@ -485,7 +492,10 @@ fn acting_for_several_episodes_at_once_keeps_them_apart() {
             history
         };
         let alone: Vec<Vec<Vec<f32>>> = (0..3u8)
-            .map(|e| p.act(&mut episode(e), &mut ChaCha8Rng::seed_from_u64(u64::from(e))).unwrap())
+            .map(|e| {
+                p.act(&mut episode(e), &mut ChaCha8Rng::seed_from_u64(u64::from(e)))
+                    .unwrap()
+            })
             .collect();
         let mut bad = sp_policy::ObsHistory::new(2);
         let mut step = control_step(0, false);

@@ -111,10 +111,7 @@ fn next_batch(inbox: &Mutex<mpsc::Receiver<Job>>, max_batch: usize) -> Option<Ve
 
 /// One answer per job. A panic fails the job that caused it: a batch that panics is run again
 /// job by job.
-fn run_batch(
-    act: &ActFn,
-    batch: &mut [Job],
-) -> Vec<Result<Vec<Vec<f32>>, String>> {
+fn run_batch(act: &ActFn, batch: &mut [Job]) -> Vec<Result<Vec<Vec<f32>>, String>> {
     let panicked = |payload: Box<dyn std::any::Any + Send>| {
         format!("the policy panicked: {}", panic_text(payload.as_ref()))
     };
@@ -123,17 +120,22 @@ fn run_batch(
         Err(payload) if batch.len() == 1 => vec![Err(panicked(payload))],
         Err(_) => batch
             .iter_mut()
-            .map(|job| match catch_unwind(AssertUnwindSafe(|| act(std::slice::from_mut(job)))) {
-                Ok(mut results) => results.pop().unwrap_or_else(|| Err("no answer".into())),
-                Err(payload) => Err(panicked(payload)),
-            })
+            .map(
+                |job| match catch_unwind(AssertUnwindSafe(|| act(std::slice::from_mut(job)))) {
+                    Ok(mut results) => results.pop().unwrap_or_else(|| Err("no answer".into())),
+                    Err(payload) => Err(panicked(payload)),
+                },
+            )
             .collect(),
     }
 }
 
 impl InferenceQueue {
     /// Starts the worker threads that share `policy`.
-    pub fn start(policy: DiffusionPolicy, workers: Workers) -> Result<(Self, Vec<JoinHandle<()>>), ServeError> {
+    pub fn start(
+        policy: DiffusionPolicy,
+        workers: Workers,
+    ) -> Result<(Self, Vec<JoinHandle<()>>), ServeError> {
         let act: Act = Arc::new(move |jobs: &mut [Job]| {
             let (mut histories, mut rngs): (Vec<&mut ObsHistory>, Vec<&mut dyn RngCore>) = jobs
                 .iter_mut()
@@ -260,7 +262,9 @@ mod tests {
             if jobs.iter().any(|job| job.rng.get_seed()[0] == 13) {
                 panic!("request 13 is malformed");
             }
-            jobs.iter().map(|job| Ok(vec![vec![f32::from(job.rng.get_seed()[0])]])).collect()
+            jobs.iter()
+                .map(|job| Ok(vec![vec![f32::from(job.rng.get_seed()[0])]]))
+                .collect()
         });
         let (queue, _workers) = InferenceQueue::start_with(act, ONE_WORKER).unwrap();
         let ask_in_thread = |seed: u8| {
@@ -276,7 +280,13 @@ mod tests {
         assert_eq!(first.join().unwrap().result.unwrap().batch_size, 1);
         let answers: Vec<Answer> = later.into_iter().map(|t| t.join().unwrap()).collect();
         assert_eq!(answers[0].result.as_ref().unwrap().actions, vec![vec![2.0]]);
-        assert!(answers[1].result.as_ref().unwrap_err().contains("request 13 is malformed"));
+        assert!(
+            answers[1]
+                .result
+                .as_ref()
+                .unwrap_err()
+                .contains("request 13 is malformed")
+        );
         assert_eq!(answers[2].result.as_ref().unwrap().actions, vec![vec![4.0]]);
         // [first alone, the three together (panicked), then each of the three again alone]
         assert_eq!(*sizes.lock().unwrap(), vec![1, 3, 1, 1, 1]);

@@ -134,7 +134,9 @@ impl ObsEncoder for StereoEncoder {
 /// kept as it is, the case the head saw with probability 1 - p).
 fn drop_samples(x: Tensor<2>, p: f64, rng: &mut dyn RngCore) -> Tensor<2> {
     let [n, _] = x.dims();
-    let keep: Vec<f32> = (0..n).map(|_| if rng.random_bool(p) { 0.0 } else { 1.0 }).collect();
+    let keep: Vec<f32> = (0..n)
+        .map(|_| if rng.random_bool(p) { 0.0 } else { 1.0 })
+        .collect();
     let mask = Tensor::<1>::from_floats(keep.as_slice(), &x.device()).reshape([n, 1]);
     x * mask
 }
