@@ -15,7 +15,6 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use burn::prelude::Device;
 use clap::Args;
 use serde::Serialize;
 use sp_policy::encoder::{EncoderConfig, EncoderVariant, ImageConfig};
@@ -204,7 +203,7 @@ fn rig_from_args(args: &RigArgs) -> anyhow::Result<(Rig, bool)> {
         .or(args.fx)
         .unwrap_or_else(|| height as f64 / 2.0 / (args.fovy_deg.to_radians() / 2.0).tan());
     let token_stride = match &args.checkpoint {
-        Some(dir) => token_stride(&DiffusionPolicy::load(dir, &Device::flex())?.config().encoder)?,
+        Some(dir) => token_stride(&DiffusionPolicy::saved_config(dir)?.encoder)?,
         None => token_stride(
             &args
                 .preset

@@ -77,8 +77,7 @@ pub fn sample_chunks_apart(
     };
     let initial = per_row();
     reverse_process(unet, scheduler, global_cond, initial, |output, t, x| {
-        let (mean, std) = scheduler.step_mean(output, t, x);
-        if std > 0.0 { mean + per_row() * std } else { mean }
+        scheduler.step_drawing(output, t, x, &mut |_| per_row())
     })
 }
 

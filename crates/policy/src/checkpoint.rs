@@ -53,6 +53,11 @@ impl DiffusionPolicy {
         })
     }
 
+    /// The config of a policy saved by [`Self::save`], without reading its weights.
+    pub fn saved_config(dir: &Path) -> Result<PolicyConfig, PolicyError> {
+        Ok(read_meta(dir)?.config)
+    }
+
     /// Loads a policy saved by [`Self::save`] onto `device`; every weight must be present with
     /// the shape the saved config implies.
     pub fn load(dir: &Path, device: &Device) -> Result<Self, PolicyError> {

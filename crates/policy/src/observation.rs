@@ -62,20 +62,16 @@ impl ObsBatch {
     /// passed the same [`Self::check_views`].
     pub fn cat_steps(batches: Vec<ObsBatch>) -> ObsBatch {
         let views = batches.first().map_or(0, |b| b.views.len());
-        let all = |pick: &dyn Fn(&ViewFrames) -> Option<Tensor<5>>, v: usize| -> Option<Tensor<5>> {
-            let parts: Option<Vec<Tensor<5>>> = batches.iter().map(|b| pick(&b.views[v])).collect();
+        // Every batch's tensor of view v, joined along the steps; None if one lacks it.
+        fn along_steps<const D: usize>(parts: Option<Vec<Tensor<D>>>) -> Option<Tensor<D>> {
             parts.map(|parts| Tensor::cat(parts, 1))
-        };
+        }
         ObsBatch {
             views: (0..views)
                 .map(|v| ViewFrames {
                     left: Tensor::cat(batches.iter().map(|b| b.views[v].left.clone()).collect(), 1),
-                    right: all(&|f: &ViewFrames| f.right.clone(), v),
-                    depth: {
-                        let parts: Option<Vec<Tensor<4>>> =
-                            batches.iter().map(|b| b.views[v].depth.clone()).collect();
-                        parts.map(|parts| Tensor::cat(parts, 1))
-                    },
+                    right: along_steps(batches.iter().map(|b| b.views[v].right.clone()).collect()),
+                    depth: along_steps(batches.iter().map(|b| b.views[v].depth.clone()).collect()),
                 })
                 .collect(),
             state: Tensor::cat(batches.iter().map(|b| b.state.clone()).collect(), 1),

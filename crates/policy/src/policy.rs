@@ -273,8 +273,8 @@ impl DiffusionPolicy {
                 .collect();
         };
         let c = &self.config;
-        // Per history: its state and the positions of the frames it has no features of.
-        let mut plans: Vec<Result<(Tensor<3>, Vec<usize>), PolicyError>> = Vec::new();
+        // Per history: its state, its frame ids and the positions of those it has no features of.
+        let mut plans: Vec<Result<(Tensor<3>, Vec<u64>, Vec<usize>), PolicyError>> = Vec::new();
         let mut new_frames = Vec::new();
         for history in histories.iter() {
             let ids = history.frame_ids();
@@ -297,7 +297,7 @@ impl DiffusionPolicy {
                     new_frames.push(frames);
                     Ok(())
                 })
-                .map(|()| (state, missing));
+                .map(|()| (state, ids, missing));
             plans.push(plan);
         }
         if !new_frames.is_empty() {
@@ -307,8 +307,7 @@ impl DiffusionPolicy {
             let f = features.dims()[2];
             let mut next = 0;
             for (history, plan) in histories.iter_mut().zip(&plans) {
-                let Ok((_, missing)) = plan else { continue };
-                let ids = history.frame_ids();
+                let Ok((_, ids, missing)) = plan else { continue };
                 for &position in missing {
                     let one = features
                         .clone()
@@ -323,9 +322,8 @@ impl DiffusionPolicy {
             .iter()
             .zip(plans)
             .map(|(history, plan)| {
-                let (state, _) = plan?;
-                let per_frame = history
-                    .frame_ids()
+                let (state, ids, _) = plan?;
+                let per_frame = ids
                     .iter()
                     .map(|id| {
                         history.features(*id).ok_or_else(|| PolicyError::Data {

@@ -65,6 +65,22 @@ pub trait NoiseScheduler: Send + Sync + std::fmt::Debug {
     /// model_output, sample (B, T, Da) -> (B, T, Da), std
     fn step_mean(&self, model_output: Tensor<3>, t: usize, sample: Tensor<3>) -> (Tensor<3>, f64);
 
+    /// x_t -> x_{t-1}, calling `draw` for the (B, T, Da) noise only when the step adds noise
+    /// (its std is above 0), so a caller's RNG advances exactly when noise is used.
+    ///
+    /// model_output, sample (B, T, Da) -> (B, T, Da)
+    fn step_drawing(
+        &self,
+        model_output: Tensor<3>,
+        t: usize,
+        sample: Tensor<3>,
+        draw: &mut dyn FnMut([usize; 3]) -> Tensor<3>,
+    ) -> Tensor<3> {
+        let dims = sample.dims();
+        let (mean, std) = self.step_mean(model_output, t, sample);
+        if std > 0.0 { mean + draw(dims) * std } else { mean }
+    }
+
     /// x_t -> x_{t-1} with the noise given (diffusers draws it from its generator).
     ///
     /// model_output, sample, noise (B, T, Da) -> (B, T, Da)
@@ -75,8 +91,7 @@ pub trait NoiseScheduler: Send + Sync + std::fmt::Debug {
         sample: Tensor<3>,
         noise: Tensor<3>,
     ) -> Tensor<3> {
-        let (mean, std) = self.step_mean(model_output, t, sample);
-        if std > 0.0 { mean + noise * std } else { mean }
+        self.step_drawing(model_output, t, sample, &mut |_| noise.clone())
     }
 
     /// x_t -> x_{t-1}, drawing the noise from `rng`.
@@ -84,13 +99,9 @@ pub trait NoiseScheduler: Send + Sync + std::fmt::Debug {
     /// model_output, sample (B, T, Da) -> (B, T, Da)
     fn step(&self, model_output: Tensor<3>, t: usize, sample: Tensor<3>, rng: &mut dyn RngCore) -> Tensor<3> {
         let device = sample.device();
-        let dims = sample.dims();
-        let (mean, std) = self.step_mean(model_output, t, sample);
-        if std > 0.0 {
-            mean + standard_normal(dims, &device, rng) * std
-        } else {
-            mean
-        }
+        self.step_drawing(model_output, t, sample, &mut |dims| {
+            standard_normal(dims, &device, rng)
+        })
     }
 }
 

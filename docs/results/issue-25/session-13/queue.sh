@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Issue 25, third queue: a smaller keypoint drop, and the RGB-DP reference on pick-place.
+# Issue 25, session 13: every run of the report, in the order they ran (the session ran them
+# from three queues with this run() function; the collects are those of `collect` below).
 # Each run: train (demo's recipe) on a 1000-demo dataset, eval 50 episodes on dev seeds (offset 5000).
 set -u
 B=/var/tmp/exp/kp/stereopolicy-bin
@@ -17,6 +18,14 @@ run() { # task name extra-toml [variant]
 collect() { # task
   [ -f /var/tmp/exp/$1-1000/meta/info.json ] || $B collect --task $1 --episodes 1000 --out /var/tmp/exp/$1-1000 > $E/collect-$1.log 2>&1
 }
+collect reach
+run reach c5 ''
+run reach c3 'keypoint_stage = "c3"'
+run reach c5-drop50 'keypoint_drop = 0.5'
+collect pick-place
+run pick-place c5 ''
+run pick-place c5-drop50 'keypoint_drop = 0.5'
 run reach c5-drop15 'keypoint_drop = 0.15'
 run pick-place c5-drop15 'keypoint_drop = 0.15'
 run pick-place rgb '' rgb
+run reach p2 'token_level = "p2"'
