@@ -274,7 +274,7 @@ impl DiffusionPolicy {
         };
         let c = &self.config;
         // Per history: its state, its frame ids and the positions of those it has no features of.
-        let mut plans: Vec<Result<(Tensor<3>, Vec<u64>, Vec<usize>), PolicyError>> = Vec::new();
+        let mut plans = Vec::new();
         let mut new_frames = Vec::new();
         for history in histories.iter() {
             let ids = history.frame_ids();
