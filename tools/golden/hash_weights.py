@@ -24,11 +24,11 @@ def uniform(name: str, n: int) -> np.ndarray:
 
 
 def value(name: str, shape) -> np.ndarray:
-    """1-D `*weight` (norm gammas) and `*running_var`: 1 + 0.2u; 1-D others (biases, betas): 0.1u;
+    """1-D `*weight` (norm gammas) and `*running_var`: 1 + 0.2u; other 0-D and 1-D (biases, betas): 0.1u;
     2-D and up (conv, linear): u / sqrt(fan_in), fan_in = numel / shape[0]."""
     n = int(np.prod(shape))
     u = uniform(name, n)
-    if len(shape) == 1:
+    if len(shape) <= 1:
         v = 1.0 + 0.2 * u if name.endswith(("weight", "running_var")) else 0.1 * u
     else:
         v = u * np.sqrt(1.0 / (n // shape[0]))

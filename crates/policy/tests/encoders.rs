@@ -137,7 +137,7 @@ fn dino_features_on_the_external_view_are_frozen_and_used() {
     use burn::module::Module;
     use sp_policy::encoder::{DinoFeaturesConfig, ObsEncoder, ObsEncoderModule};
     use sp_policy::param_count::count_params;
-    use sp_vision::DinoV2Config;
+    use sp_vision::VitConfig;
 
     let device = Device::flex().autodiff();
     device.seed(3);
@@ -145,12 +145,13 @@ fn dino_features_on_the_external_view_are_frozen_and_used() {
     let EncoderConfig::Stereo(c) = &mut config else {
         unreachable!()
     };
-    let vit = DinoV2Config {
+    let vit = VitConfig {
         dim: 32,
         depth: 1,
         heads: 2,
+        mlp_hidden: 128,
         position_grid: 4,
-        ..DinoV2Config::vit_small()
+        ..VitConfig::dinov2_vits14()
     };
     c.dino = Some(DinoFeaturesConfig {
         vit,

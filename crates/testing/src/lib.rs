@@ -140,7 +140,7 @@ fn splitmix64(x: u64) -> u64 {
 }
 
 /// The deterministic weights of `tools/golden/hash_weights.py`, bit for bit: 1-D `*weight` and
-/// `*running_var` 1 + 0.2u, other 1-D 0.1u, else u / sqrt(fan_in), with u in [-1, 1) from
+/// `*running_var` 1 + 0.2u, other 0-D and 1-D 0.1u, else u / sqrt(fan_in), with u in [-1, 1) from
 /// splitmix64.
 pub fn hash_weights(name: &str, shape: &[usize]) -> Vec<f32> {
     let n: usize = shape.iter().product();
@@ -150,7 +150,7 @@ pub fn hash_weights(name: &str, shape: &[usize]) -> Vec<f32> {
             let u = (splitmix64(seed ^ i) >> 40) as f64 / (1u64 << 24) as f64 * 2.0 - 1.0;
             let v = match shape.len() {
                 1 if name.ends_with("weight") || name.ends_with("running_var") => 1.0 + 0.2 * u,
-                1 => 0.1 * u,
+                0 | 1 => 0.1 * u,
                 _ => u * (1.0 / (n / shape[0]) as f64).sqrt(),
             };
             v as f32

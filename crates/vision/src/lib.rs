@@ -5,25 +5,26 @@
 //!   pretrained weights; returns the stage outputs C2..C5 (strides 4..32).
 //! - [`Fpn`]: torchvision's FeaturePyramidNetwork over C2..C5 -> P2..P5 of one width.
 //! - [`SpatialSoftmax`]: robomimic's keypoint pooling, (B, C, H, W) -> (B, 2K).
-//! - [`DinoV2`]: DINOv2's ViT (ViT-S/14), frozen patch features from a local checkpoint.
+//! - [`Vit`]: the pretrained Vision Transformers (DINOv2 ViT-S/14 and B/14, OpenCLIP ViT-B/16,
+//!   SigLIP So400m/14), frozen patch features from a local checkpoint in its publisher's layout.
 //! - [`PointNet`]: the point-cloud encoders of the PCD-PointNet and DP3 baselines,
 //!   (B, N, C) -> (B, out).
 //!
 //! Field names are torchvision's, so its state dicts load with few remappings.
 
 pub mod conv_grad;
-pub mod dinov2;
 pub mod error;
 pub mod fpn;
 pub mod norm;
 pub mod point_net;
 pub mod resnet;
 pub mod spatial_softmax;
+pub mod vit;
 
-pub use dinov2::{DinoV2, DinoV2Config};
 pub use error::VisionError;
 pub use fpn::Fpn;
 pub use norm::{FrozenBatchNorm2d, Norm2d, NormKind};
 pub use point_net::{PointMlpStyle, PointNet, PointNetConfig};
 pub use resnet::{ResNet18, ResNet18Config};
 pub use spatial_softmax::SpatialSoftmax;
+pub use vit::{PixelStats, Vit, VitConfig, VitLayout};

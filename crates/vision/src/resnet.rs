@@ -7,8 +7,22 @@ use burn::prelude::*;
 use burn::tensor::activation::relu;
 use serde::{Deserialize, Serialize};
 
+use sp_weights::{KeyMap, WeightError, WeightSource, load_pytorch_weights};
+
 use crate::conv_grad::conv2d;
 use crate::{Norm2d, NormKind};
+
+/// torchvision's `resnet18` state dict onto our paths: `downsample.0` / `.1` are our
+/// `downsample.conv` / `.norm`; the ImageNet classifier `fc` and BatchNorm's
+/// `num_batches_tracked` are not used.
+const TORCHVISION_KEYS: KeyMap<'static> = KeyMap {
+    rules: &[
+        (r"\.downsample\.0\.", ".downsample.conv."),
+        (r"\.downsample\.1\.", ".downsample.norm."),
+    ],
+    ignored: &[r"^fc\.(weight|bias)$", r"\.num_batches_tracked$"],
+    ..KeyMap::IDENTITY
+};
 
 fn conv(c_in: usize, c_out: usize, kernel: usize, stride: usize, padding: usize, device: &Device) -> Conv2d {
     Conv2dConfig::new([c_in, c_out], [kernel, kernel])
@@ -122,6 +136,24 @@ pub struct ResNet18 {
 }
 
 impl ResNet18 {
+    /// Loads torchvision's `resnet18` weights (a local safetensors file of its state dict) into
+    /// a network built with frozen BatchNorm and the standard width; every key is checked.
+    pub fn load_torchvision_weights(self, source: WeightSource) -> Result<Self, WeightError> {
+        let frozen = matches!(self.bn1, Norm2d::FrozenBatch(_));
+        let width = self.conv1.weight.dims()[0];
+        if !frozen || width != 64 {
+            return Err(WeightError {
+                origin: source.origin(),
+                reason: format!(
+                    "torchvision's ResNet18 weights need the standard network with frozen BatchNorm \
+                     (`norm = \"frozen-batch\"`, `base_width = 64`); this one has {} and width {width}",
+                    if frozen { "frozen BatchNorm" } else { "GroupNorm" }
+                ),
+            });
+        }
+        load_pytorch_weights(self, source, TORCHVISION_KEYS)
+    }
+
     /// image (B, 3, H, W) -> [C2 (B, w, H/4, W/4), C3 (B, 2w, H/8), C4 (B, 4w, H/16), C5 (B, 8w, H/32)],
     /// w = base width (64 for the standard network)
     pub fn forward(&self, image: Tensor<4>) -> [Tensor<4>; 4] {

@@ -7,7 +7,7 @@ use std::collections::HashMap;
 
 use burn::prelude::*;
 use sp_testing::{Array, fixture_path, load, max_abs_diff, serialize_f32, state_dict, values};
-use sp_vision::DinoV2Config;
+use sp_vision::VitConfig;
 use sp_weights::WeightSource;
 
 fn fixture() -> HashMap<String, Array> {
@@ -17,13 +17,14 @@ fn fixture() -> HashMap<String, Array> {
     ))
 }
 
-fn tiny() -> DinoV2Config {
-    DinoV2Config {
+fn tiny() -> VitConfig {
+    VitConfig {
         dim: 32,
         depth: 2,
         heads: 2,
+        mlp_hidden: 128,
         position_grid: 4,
-        ..DinoV2Config::vit_small()
+        ..VitConfig::dinov2_vits14()
     }
 }
 
@@ -107,7 +108,7 @@ fn public_vit_small_checkpoint_keys_load() {
         total, 22_056_576,
         "ViT-S/14 tensor count of the public checkpoint"
     );
-    let model = DinoV2Config::vit_small()
+    let model = VitConfig::dinov2_vits14()
         .init(&device)
         .unwrap()
         .load_pytorch_weights(WeightSource::Bytes(synthetic(&keys)))
@@ -122,7 +123,7 @@ fn public_vit_small_checkpoint_keys_load() {
     // element (in 1, out 0) is PyTorch's [0][1], ramp position 1
     assert!((w[1536] - (index + 1e-3)).abs() < 1e-6, "{}", w[1536]);
     let gamma = keys.iter().position(|(k, _)| k == "blocks.11.ls2.gamma").unwrap() as f32;
-    assert!((values(model.blocks[11].ls2.gamma.val())[0] - gamma).abs() < 1e-6);
+    assert!((values(model.blocks[11].ls2.as_ref().unwrap().gamma.val())[0] - gamma).abs() < 1e-6);
     // The public 37x37 grid is resized to a 224 px input's 16x16 grid.
     let out = model.forward(Tensor::zeros([1, 3, 224, 224], &device));
     assert_eq!(out.dims(), [1, 384, 16, 16]);
@@ -133,7 +134,7 @@ fn a_checkpoint_missing_a_key_or_with_a_wrong_shape_is_refused_by_name() {
     let device = Device::flex();
     let mut keys = vit_small_keys();
     keys.retain(|(k, _)| k != "blocks.7.ls1.gamma");
-    let err = DinoV2Config::vit_small()
+    let err = VitConfig::dinov2_vits14()
         .init(&device)
         .unwrap()
         .load_pytorch_weights(WeightSource::Bytes(synthetic(&keys)))
@@ -143,7 +144,7 @@ fn a_checkpoint_missing_a_key_or_with_a_wrong_shape_is_refused_by_name() {
 
     let mut keys = vit_small_keys();
     keys.iter_mut().find(|(k, _)| k == "pos_embed").unwrap().1 = vec![1, 1 + 16 * 16, 384];
-    let err = DinoV2Config::vit_small()
+    let err = VitConfig::dinov2_vits14()
         .init(&device)
         .unwrap()
         .load_pytorch_weights(WeightSource::Bytes(synthetic(&keys)))

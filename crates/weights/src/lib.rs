@@ -4,9 +4,15 @@
 //! DINOv2) describes its checkpoint by regex rewrites from the checkpoint's keys to the module's
 //! field paths, and the keys it deliberately leaves unused. Linear weights are transposed by
 //! burn-store's PyTorch adapter. Every other key must be used and every parameter filled, or
-//! loading fails with the keys named. Nothing here downloads.
+//! loading fails with the keys named. Where a publisher stores tensors apart that a module holds
+//! as one, or with other leading unit dimensions, [`Join`] and `squeeze` rewrite the checkpoint
+//! first (see `rewrite`). Nothing here downloads.
+
+mod rewrite;
 
 use std::path::{Path, PathBuf};
+
+pub use rewrite::Join;
 
 use burn::store::{KeyRemapper, ModuleSnapshot, PyTorchToBurnAdapter, SafetensorsStore};
 
@@ -38,6 +44,24 @@ pub struct KeyMap<'a> {
     pub rules: &'a [(&'a str, &'a str)],
     /// Regexes of checkpoint keys the module does not use (e.g. `num_batches_tracked`).
     pub ignored: &'a [&'a str],
+    /// When some key starts with this prefix, only those keys are read, with the prefix cut
+    /// (the image tower of a whole CLIP file: `visual.`). Before everything else.
+    pub tower: Option<&'a str>,
+    /// Tensors joined before the rewrites (their joined keys are renamed by `rules`).
+    pub joins: &'a [Join<'a>],
+    /// Regexes of checkpoint keys whose leading unit dimensions are dropped.
+    pub squeeze: &'a [&'a str],
+}
+
+impl KeyMap<'static> {
+    /// No rewrite, nothing ignored: the checkpoint's keys are the module's paths.
+    pub const IDENTITY: Self = Self {
+        rules: &[],
+        ignored: &[],
+        tower: None,
+        joins: &[],
+        squeeze: &[],
+    };
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -45,6 +69,85 @@ pub struct KeyMap<'a> {
 pub struct WeightError {
     pub origin: String,
     pub reason: String,
+}
+
+/// The sha256 of a weights file, hex: what a checkpoint records of the file it started from.
+pub fn file_sha256(path: &Path) -> Result<String, WeightError> {
+    use sha2::{Digest, Sha256};
+    let fail = |e: std::io::Error| WeightError {
+        origin: path.display().to_string(),
+        reason: format!("reading: {e}"),
+    };
+    let mut file = std::fs::File::open(path).map_err(fail)?;
+    let mut hasher = Sha256::new();
+    std::io::copy(&mut file, &mut hasher).map_err(fail)?;
+    Ok(format!("{:x}", hasher.finalize()))
+}
+
+/// The keys of a checkpoint, sorted (to tell one publisher's layout from another's); reads only
+/// the file's header.
+pub fn checkpoint_keys(source: &WeightSource) -> Result<Vec<String>, WeightError> {
+    use std::io::Read;
+    let fail = |reason: String| WeightError {
+        origin: source.origin(),
+        reason,
+    };
+    let header = match source {
+        WeightSource::File(path) => {
+            let mut file = std::fs::File::open(path).map_err(|e| fail(format!("reading: {e}")))?;
+            let mut len = [0u8; 8];
+            file.read_exact(&mut len)
+                .map_err(|e| fail(format!("not a safetensors file: {e}")))?;
+            let mut header = vec![0u8; header_len(u64::from_le_bytes(len)).map_err(fail)?];
+            file.read_exact(&mut header)
+                .map_err(|e| fail(format!("not a safetensors file: {e}")))?;
+            header
+        }
+        WeightSource::Bytes(bytes) => {
+            let len = bytes
+                .get(..8)
+                .ok_or_else(|| fail("not a safetensors file: too short".into()))?;
+            let n = header_len(u64::from_le_bytes(len.try_into().unwrap_or([0; 8]))).map_err(fail)?;
+            bytes
+                .get(8..8 + n)
+                .ok_or_else(|| fail("not a safetensors file: header cut off".into()))?
+                .to_vec()
+        }
+    };
+    let header: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_slice(&header).map_err(|e| fail(format!("not a safetensors header: {e}")))?;
+    let mut keys: Vec<String> = header
+        .into_iter()
+        .map(|(k, _)| k)
+        .filter(|k| k != "__metadata__")
+        .collect();
+    keys.sort();
+    Ok(keys)
+}
+
+fn describe(error: &burn::store::ApplyError) -> String {
+    match error {
+        burn::store::ApplyError::ShapeMismatch {
+            path,
+            expected,
+            found,
+        } => {
+            format!(
+                "`{path}` has shape {:?} in the checkpoint, {:?} in the model",
+                found.as_slice(),
+                expected.as_slice()
+            )
+        }
+        other => other.to_string(),
+    }
+}
+
+fn header_len(n: u64) -> Result<usize, String> {
+    const MAX: u64 = 100 << 20;
+    if n > MAX {
+        return Err(format!("not a safetensors file: a header of {n} bytes"));
+    }
+    Ok(n as usize)
 }
 
 /// Replaces every parameter of `module` with the checkpoint's (shapes checked).
@@ -69,6 +172,18 @@ pub fn load_pytorch_weights<M: ModuleSnapshot>(
         .map(|pattern| regex::Regex::new(pattern))
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| fail(format!("bad ignore pattern: {e}")))?;
+    let squeeze = keys
+        .squeeze
+        .iter()
+        .map(|pattern| regex::Regex::new(pattern))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| fail(format!("bad squeeze pattern: {e}")))?;
+    let source = if keys.tower.is_none() && keys.joins.is_empty() && squeeze.is_empty() {
+        source
+    } else {
+        let bytes = rewrite::source_bytes(&source).map_err(fail)?;
+        WeightSource::Bytes(rewrite::rewrite(&bytes, keys.tower, keys.joins, &squeeze).map_err(fail)?)
+    };
     let store = match source {
         WeightSource::File(path) => SafetensorsStore::from_file(path),
         WeightSource::Bytes(bytes) => SafetensorsStore::from_bytes(Some(bytes)),
@@ -80,10 +195,23 @@ pub fn load_pytorch_weights<M: ModuleSnapshot>(
         // `encoder.Rgb.cameras.0.backbone.bn1.Group.gamma`.
         .skip_enum_variants(true)
         .allow_partial(true)
-        .validate(true);
+        // mismatches come back in `result.errors`, summarised below
+        .validate(false);
     let result = module.load_from(&mut store).map_err(|e| fail(e.to_string()))?;
-    if let Some(error) = result.errors.first() {
-        return Err(fail(error.to_string()));
+    if !result.errors.is_empty() {
+        const SHOWN: usize = 4;
+        let shown: Vec<String> = result.errors.iter().take(SHOWN).map(describe).collect();
+        let more = result.errors.len().saturating_sub(SHOWN);
+        let more = if more > 0 {
+            format!("; and {more} more")
+        } else {
+            String::new()
+        };
+        return Err(fail(format!(
+            "{} tensor(s) do not fit the model: {}{more}",
+            result.errors.len(),
+            shown.join("; ")
+        )));
     }
     if !result.missing.is_empty() {
         let keys: Vec<&str> = result.missing.iter().map(|(path, _)| path.as_str()).collect();

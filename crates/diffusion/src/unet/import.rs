@@ -38,7 +38,7 @@ impl ConditionalUnet1D {
     pub fn load_reference_state_dict(self, source: WeightSource) -> Result<Self, DiffusionError> {
         let keys = KeyMap {
             rules: KEY_RULES,
-            ignored: &[],
+            ..KeyMap::IDENTITY
         };
         Ok(load_pytorch_weights(self, source, keys)?)
     }

@@ -117,6 +117,7 @@ pub fn load(
     let keys = KeyMap {
         rules: KEY_RULES,
         ignored: IGNORED,
+        ..KeyMap::IDENTITY
     };
     load_pytorch_weights(policy, WeightSource::Bytes(bytes), keys).map_err(|e| ImportError::File {
         path: path.to_path_buf(),

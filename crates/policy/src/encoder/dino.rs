@@ -9,13 +9,12 @@ use burn::prelude::*;
 use burn::tensor::module::interpolate;
 use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
 use serde::{Deserialize, Serialize};
-use sp_vision::dinov2::{IMAGENET_MEAN, IMAGENET_STD};
-use sp_vision::{DinoV2, DinoV2Config};
+use sp_vision::{Vit, VitConfig};
 use sp_weights::{WeightError, WeightSource};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DinoFeaturesConfig {
-    pub vit: DinoV2Config,
+    pub vit: VitConfig,
     /// Side of the square ViT input the images are resized to (224).
     pub input_size: usize,
     /// Channels of the trainable down-convolution, concatenated with the CNN's.
@@ -28,7 +27,7 @@ impl DinoFeaturesConfig {
     /// ViT-S/14 at 224 px on the given views, 256 channels.
     pub fn paper(views: Vec<usize>) -> Self {
         Self {
-            vit: DinoV2Config::vit_small(),
+            vit: VitConfig::dinov2_vits14(),
             input_size: 224,
             channels: 256,
             views,
@@ -39,7 +38,7 @@ impl DinoFeaturesConfig {
 #[derive(Module, Debug)]
 pub struct DinoFeatures {
     /// Frozen: its parameters never require gradients.
-    pub vit: DinoV2,
+    pub vit: Vit,
     pub down: Conv2d,
     #[module(skip)]
     input_size: usize,
@@ -75,8 +74,9 @@ impl DinoFeatures {
     pub fn forward(&self, images: Tensor<4>, [gh, gw]: [usize; 2]) -> Tensor<4> {
         let device = images.device();
         let stats = |v: [f32; 3]| Tensor::<1>::from_floats(v, &device).reshape([1, 3, 1, 1]);
-        // [-1, 1] -> [0, 1] -> ImageNet-normalised
-        let x = ((images.detach() + 1.0) * 0.5 - stats(IMAGENET_MEAN)) / stats(IMAGENET_STD);
+        let pixels = self.vit.config().pixels;
+        // [-1, 1] -> [0, 1] -> normalised as the ViT's weights were trained
+        let x = ((images.detach() + 1.0) * 0.5 - stats(pixels.mean)) / stats(pixels.std);
         let bilinear = |size: [usize; 2]| {
             InterpolateOptions::new(InterpolateMode::Bilinear)
                 .with_align_corners(false)
