@@ -65,6 +65,13 @@ impl DiffusionPolicy {
         })
     }
 
+    /// The policy with the pretrained backbone files its config names loaded (what a run does
+    /// before its first step; a checkpoint already holds the trained weights).
+    pub fn load_pretrained(mut self) -> Result<Self, PolicyError> {
+        self.encoder = self.encoder.map(ObsEncoderModule::load_pretrained).transpose()?;
+        Ok(self)
+    }
+
     pub fn config(&self) -> &PolicyConfig {
         &self.config
     }

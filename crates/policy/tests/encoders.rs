@@ -158,6 +158,7 @@ fn dino_features_on_the_external_view_are_frozen_and_used() {
         input_size: 56,
         channels: 8,
         views: vec![0],
+        weights: None,
     });
     let encoder = ObsEncoderModule::new(&config, &device).unwrap().unwrap();
     let ObsEncoderModule::Stereo(stereo) = &encoder else {
@@ -521,4 +522,67 @@ fn acting_for_several_episodes_at_once_keeps_them_apart() {
             }
         }
     }
+}
+
+/// `--backbone dinov2-vits14` with a transformers-layout file: the stereo encoder gets the ViT
+/// branch (at 224 px, the layout's position resize), the file's weights, frozen; a ViT-B
+/// preset refuses the ViT-S file naming a shape.
+#[test]
+fn a_pretrained_vit_becomes_the_frozen_feature_branch() {
+    use sp_policy::encoder::{Backbone, ObsEncoderModule, use_pretrained};
+    use sp_vision::vit::PositionResize;
+
+    let dir = std::env::temp_dir().join(format!("sp-pretrained-vit-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("dinov2-small.safetensors");
+    let fixture = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../vision/tests/fixtures/backbones.safetensors");
+    sp_testing::write_hashed_state_dict(&file, &sp_testing::metadata_json(fixture, "weights.dinov2-hf"));
+
+    let device = Device::flex().autodiff();
+    let mut config = EncoderConfig::cpu_small(EncoderVariant::Stereo, ImageConfig::new(1, SIZE));
+    use_pretrained(&mut config, Backbone::Dinov2Vits14, &file).unwrap();
+    let EncoderConfig::Stereo(c) = &config else {
+        unreachable!()
+    };
+    let dino = c.dino.as_ref().unwrap();
+    assert_eq!(
+        (dino.input_size, dino.views.as_slice(), dino.channels),
+        (224, &[0][..], c.fpn_width)
+    );
+    assert_eq!(dino.vit.position_resize, PositionResize::ToSize);
+    assert_eq!(dino.weights.as_ref().unwrap().backbone, Backbone::Dinov2Vits14);
+
+    let encoder = ObsEncoderModule::new(&config, &device)
+        .unwrap()
+        .unwrap()
+        .load_pretrained()
+        .unwrap();
+    let ObsEncoderModule::Stereo(stereo) = &encoder else {
+        unreachable!()
+    };
+    let vit = &stereo.views[0].dino.as_ref().unwrap().vit;
+    let expected = sp_testing::hash_weights("encoder.layer.3.layer_scale2.lambda1", &[384]);
+    assert_eq!(
+        sp_testing::values(vit.blocks[3].ls2.as_ref().unwrap().gamma.val()),
+        expected
+    );
+    assert!(
+        !vit.blocks[3].mlp.fc1.weight.is_require_grad(),
+        "the loaded ViT must stay frozen"
+    );
+
+    let mut config = EncoderConfig::cpu_small(EncoderVariant::Stereo, ImageConfig::new(1, SIZE));
+    use_pretrained(&mut config, Backbone::Dinov2Vitb14, &file).unwrap();
+    let err = ObsEncoderModule::new(&config, &device)
+        .unwrap()
+        .unwrap()
+        .load_pretrained()
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("dinov2-small.safetensors") && err.contains("in the checkpoint"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }

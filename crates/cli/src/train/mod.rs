@@ -14,7 +14,7 @@ use serde::Serialize;
 use sp_data::Dataset;
 use sp_data::sampler::split_episodes;
 use sp_policy::DiffusionPolicy;
-use sp_policy::encoder::EncoderVariant;
+use sp_policy::encoder::{Backbone, EncoderVariant};
 use sp_train::{BatchSource, Checkpointing, CosineWithWarmup, DatasetSource, FitConfig, FitHooks, fit};
 
 use crate::args::{SceneArgs, kebab};
@@ -44,6 +44,18 @@ pub struct TrainArgs {
     /// Observation encoder [default: the recipe's, else stereo; recipe: policy.encoder.variant].
     #[arg(long, value_parser = kebab::<EncoderVariant>)]
     pub variant: Option<EncoderVariant>,
+    /// Start from a pretrained network: `resnet18` (torchvision's, in place of the from-scratch
+    /// CNN: full width, frozen BatchNorm, ImageNet pixels; `stereo`, `rgb`, `multi-view`), or a
+    /// ViT as the stereo encoder's frozen feature branch on the external view (`dinov2-vits14`,
+    /// `dinov2-vitb14`, `openclip-vitb16`, `siglip-so400m14`) [recipe: the encoder's
+    /// backbone_weights / dino.weights, with the file's sha256].
+    #[arg(long, value_parser = kebab::<Backbone>, requires = "backbone_weights")]
+    pub backbone: Option<Backbone>,
+    /// A local safetensors file of --backbone's weights in its publisher's key names
+    /// (torchvision; facebookresearch/dinov2 or transformers; open_clip, alone or a whole CLIP
+    /// file; transformers SigLIP); nothing is downloaded.
+    #[arg(long, requires = "backbone")]
+    pub backbone_weights: Option<PathBuf>,
     /// [default: 0; recipe: run.seed]
     #[arg(long)]
     pub seed: Option<u64>,
@@ -138,7 +150,7 @@ pub fn train(
     let (state_norm, action_norm) = train_source.normalizers()?;
     let device = Device::flex().autodiff();
     device.seed(recipe.run.seed);
-    let policy = DiffusionPolicy::new(config.clone(), state_norm, action_norm, &device)?;
+    let policy = DiffusionPolicy::new(config.clone(), state_norm, action_norm, &device)?.load_pretrained()?;
     let fit_config = FitConfig {
         seed: recipe.run.seed,
         workers: recipe.workers(),

@@ -265,3 +265,103 @@ fn a_lerobot_video_dataset_with_a_named_pair_trains() {
     assert!(out.join("checkpoint").is_dir());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// torchvision's ResNet18 state dict (hash weights of its names and shapes, as
+/// crates/vision's backbone fixture records them) written to `path`.
+fn torchvision_resnet18(path: &Path) {
+    let fixture =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../vision/tests/fixtures/backbones.safetensors");
+    sp_testing::write_hashed_state_dict(path, &sp_testing::metadata_json(fixture, "weights.resnet18"));
+}
+
+#[test]
+fn a_pretrained_resnet18_is_loaded_recorded_frozen_and_checked_again() {
+    use sp_policy::encoder::{Backbone, EncoderConfig};
+    use sp_vision::{Norm2d, NormKind};
+
+    let dir = scratch("pretrained");
+    let data = dataset(&dir, 10);
+    let weights = dir.join("resnet18.safetensors");
+    torchvision_resnet18(&weights);
+    let out = dir.join("run");
+    let (args, given) = parse(&[
+        "--dataset",
+        data.to_str().unwrap(),
+        "--backbone",
+        "resnet18",
+        "--backbone-weights",
+        weights.to_str().unwrap(),
+        "--steps",
+        "2",
+        "--batch-size",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let (recipe, dataset) = resolve(&args, &given).unwrap();
+    let EncoderConfig::Stereo(c) = &recipe.policy.encoder else {
+        unreachable!("the default variant is stereo")
+    };
+    let file = c.backbone_weights.as_ref().unwrap();
+    assert_eq!((file.backbone, &file.path), (Backbone::Resnet18, &weights));
+    assert_eq!(file.sha256, sp_weights::file_sha256(&weights).unwrap());
+    assert_eq!(
+        (c.backbone.norm, c.backbone.base_width),
+        (NormKind::FrozenBatch, 64)
+    );
+    assert!(c.pixel_norm.is_some());
+
+    super::train(&recipe, &dataset, &out, false).unwrap();
+    let policy =
+        sp_policy::DiffusionPolicy::load(&out.join("checkpoint"), &burn::prelude::Device::flex()).unwrap();
+    assert_eq!(policy.config(), &recipe.policy, "the checkpoint records the file");
+    let Some(sp_policy::encoder::ObsEncoderModule::Stereo(stereo)) = &policy.encoder else {
+        unreachable!()
+    };
+    // The convolutions train on from the file's weights ...
+    let conv1 = sp_testing::values(stereo.views[0].backbone.conv1.weight.val());
+    let start = sp_testing::hash_weights("conv1.weight", &[64, 3, 7, 7]);
+    let moved = sp_testing::max_abs_diff(&conv1, &start);
+    assert!(moved > 0.0 && moved < 1e-2, "conv1 moved by {moved}");
+    // ... and BatchNorm stays at the file's statistics and affine.
+    let Norm2d::FrozenBatch(bn) = &stereo.views[0].backbone.layer4[1].bn2 else {
+        unreachable!()
+    };
+    for (name, param) in [("running_var", &bn.running_var), ("weight", &bn.weight)] {
+        let expected = sp_testing::hash_weights(&format!("layer4.1.bn2.{name}"), &[512]);
+        assert_eq!(sp_testing::values(param.val()), expected, "{name}");
+    }
+
+    // Another file under the same name is refused when a run starts from the recipe again.
+    std::fs::write(&weights, b"not the weights").unwrap();
+    let (args, given) = parse(&[
+        "--config",
+        out.join("recipe.toml").to_str().unwrap(),
+        "--out",
+        dir.join("again").to_str().unwrap(),
+    ]);
+    let (recipe, dataset) = resolve(&args, &given).unwrap();
+    let err = format!(
+        "{:#}",
+        super::train(&recipe, &dataset, &dir.join("again"), false).unwrap_err()
+    );
+    assert!(err.contains("has changed since the run recorded it"), "{err}");
+
+    // Into an encoder that has no such backbone: refused by name.
+    torchvision_resnet18(&weights);
+    let (args, given) = parse(&[
+        "--dataset",
+        data.to_str().unwrap(),
+        "--variant",
+        "pcd-dp3",
+        "--backbone",
+        "resnet18",
+        "--backbone-weights",
+        weights.to_str().unwrap(),
+        "--out",
+        "x",
+    ]);
+    let err = format!("{:#}", resolve(&args, &given).unwrap_err());
+    assert!(err.contains("resnet18") && err.contains("pcd-dp3"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

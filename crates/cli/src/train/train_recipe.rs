@@ -10,8 +10,8 @@ use crate::recipe::{self, Given, Provenance, RECIPE_FILE};
 use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
 use sp_data::{Dataset, StereoMapping};
-use sp_policy::encoder::EncoderVariant;
 use sp_policy::encoder::ViewCamera;
+use sp_policy::encoder::{EncoderVariant, use_pretrained};
 use sp_policy::{DataShape, PolicyConfig, PolicyPreset};
 
 /// How this run is carried out (the policy's config holds what is learned and how).
@@ -206,6 +206,9 @@ pub fn resolve(args: &TrainArgs, given: &Given) -> anyhow::Result<(TrainRecipe, 
     recipe::set_given_scene(&mut table, &args.scene, given)?;
     let mut resolved: TrainRecipe = recipe::resolve(table, config.as_deref().zip(file_keys.as_ref()))?;
     resolved.run.workers = Some(resolved.workers());
+    if let (Some(backbone), Some(file)) = (args.backbone, &args.backbone_weights) {
+        use_pretrained(&mut resolved.policy.encoder, backbone, file)?;
+    }
     resolved.policy.validate()?;
     let expected = data_shape(&dataset)?;
     let shape = resolved.policy.data_shape();

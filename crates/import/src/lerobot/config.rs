@@ -244,6 +244,7 @@ pub fn translate(file: &LeRobotDiffusionConfig, path: &Path) -> Result<Translati
         feature_dim: 2 * keypoints,
         right_as_camera: false,
         pixel_norm: Vec::new(),
+        backbone_weights: None,
     });
     let config = PolicyConfig {
         encoder,

@@ -6,8 +6,8 @@ use sp_stereo::StereoTransformerConfig;
 use sp_vision::{NormKind, ResNet18Config};
 
 use super::{
-    DinoFeaturesConfig, PixelNorm, PointCloudEncoderConfig, Rgbd3ddaEncoderConfig, RgbdEncoderConfig,
-    ViewCamera,
+    DinoFeaturesConfig, PixelNorm, PointCloudEncoderConfig, PretrainedFile, Rgbd3ddaEncoderConfig,
+    RgbdEncoderConfig, ViewCamera,
 };
 use crate::{PolicyError, Sides};
 use sp_data::point_cloud::Bounds;
@@ -120,6 +120,13 @@ pub struct StereoEncoderConfig {
     /// features. Never applied at evaluation.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub keypoint_drop: f64,
+    /// The pixel normalisation of a pretrained backbone (ImageNet's for torchvision's
+    /// ResNet18) on the [-1, 1] pixels the backbone reads; None reads them as they are.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pixel_norm: Option<PixelNorm>,
+    /// The file the backbone started from (see [`super::pretrained`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub backbone_weights: Option<PretrainedFile>,
 }
 
 fn is_zero(p: &f64) -> bool {
@@ -181,9 +188,14 @@ pub struct RgbEncoderConfig {
     /// [-1, 1] pixels that policies trained here read.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub pixel_norm: Vec<PixelNorm>,
+    /// The file every camera's backbone started from (see [`super::pretrained`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub backbone_weights: Option<PretrainedFile>,
 }
 
 /// A policy's observation encoder, validated into a module by `ObsEncoderModule::new`.
+// Built once per run and moved rarely: the stereo config's size (its ViT branch) costs nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "variant", rename_all = "kebab-case")]
 pub enum EncoderConfig {
@@ -231,6 +243,7 @@ impl EncoderConfig {
             feature_dim: 64,
             right_as_camera,
             pixel_norm: Vec::new(),
+            backbone_weights: None,
         };
         let cloud = |net| PointCloudEncoderConfig {
             images,
@@ -257,6 +270,8 @@ impl EncoderConfig {
                 keypoints: size.keypoints,
                 keypoint_stage: KeypointStage::C5,
                 keypoint_drop: 0.0,
+                pixel_norm: None,
+                backbone_weights: None,
             }),
             EncoderVariant::Rgb => Self::Rgb(rgb(false)),
             EncoderVariant::MultiView => Self::Rgb(rgb(true)),

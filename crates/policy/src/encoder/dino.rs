@@ -12,6 +12,8 @@ use serde::{Deserialize, Serialize};
 use sp_vision::{Vit, VitConfig};
 use sp_weights::{WeightError, WeightSource};
 
+use super::PretrainedFile;
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DinoFeaturesConfig {
     pub vit: VitConfig,
@@ -21,6 +23,10 @@ pub struct DinoFeaturesConfig {
     pub channels: usize,
     /// Indices of the external views that get these features (wrist views do not).
     pub views: Vec<usize>,
+    /// The file the ViT's weights come from (see [`super::pretrained`]); without one the ViT
+    /// keeps random weights, which only tests want.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weights: Option<PretrainedFile>,
 }
 
 impl DinoFeaturesConfig {
@@ -31,6 +37,7 @@ impl DinoFeaturesConfig {
             input_size: 224,
             channels: 256,
             views,
+            weights: None,
         }
     }
 }

@@ -7,6 +7,7 @@ mod depth_config;
 mod dino;
 mod pixel_norm;
 mod point_cloud;
+mod pretrained;
 mod rgb;
 mod rgbd;
 mod rgbd_3dda;
@@ -21,6 +22,7 @@ pub use depth_config::{PointCloudEncoderConfig, Rgbd3ddaEncoderConfig, RgbdEncod
 pub use dino::{DinoFeatures, DinoFeaturesConfig};
 pub use pixel_norm::PixelNorm;
 pub use point_cloud::PointCloudEncoder;
+pub use pretrained::{Backbone, PretrainedFile, use_pretrained};
 pub use rgb::{CameraEncoder, RgbEncoder};
 pub use rgbd::RgbdEncoder;
 pub use rgbd_3dda::{LiftedTokenHead, Rgbd3ddaEncoder, lift_tokens};
@@ -50,6 +52,16 @@ pub enum ObsEncoderModule {
 }
 
 impl ObsEncoderModule {
+    /// The encoder with the pretrained files its config names loaded (a no-op for encoders
+    /// without any).
+    pub fn load_pretrained(self) -> Result<Self, PolicyError> {
+        Ok(match self {
+            Self::Stereo(e) => Self::Stereo(e.load_pretrained()?),
+            Self::Rgb(e) => Self::Rgb(e.load_pretrained()?),
+            other => other,
+        })
+    }
+
     /// None for `state-only`, which has no image encoder.
     pub fn new(config: &EncoderConfig, device: &Device) -> Result<Option<Self>, PolicyError> {
         config.validate()?;

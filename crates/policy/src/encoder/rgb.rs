@@ -9,7 +9,7 @@ use sp_vision::{ResNet18, SpatialSoftmax};
 
 use super::crop::{Crop, crop_frames};
 use super::{ObsEncoder, RgbEncoderConfig};
-use crate::ViewFrames;
+use crate::{PolicyError, ViewFrames};
 
 #[derive(Module, Debug)]
 pub struct CameraEncoder {
@@ -44,6 +44,25 @@ pub struct RgbEncoder {
 }
 
 impl RgbEncoder {
+    /// Loads the pretrained backbone file the config names into every camera's backbone.
+    pub fn load_pretrained(mut self) -> Result<Self, PolicyError> {
+        let Some(file) = &self.config.backbone_weights else {
+            return Ok(self);
+        };
+        let source = file.source()?;
+        self.cameras = std::mem::take(&mut self.cameras)
+            .into_iter()
+            .map(|mut camera| {
+                camera.backbone = camera
+                    .backbone
+                    .load_torchvision_weights(source.clone())
+                    .map_err(|e| PolicyError::config("backbone_weights", e.to_string()))?;
+                Ok(camera)
+            })
+            .collect::<Result<_, PolicyError>>()?;
+        Ok(self)
+    }
+
     /// From a config that `EncoderConfig::validate` accepted.
     pub fn new(config: &RgbEncoderConfig, device: &Device) -> Self {
         let per_view = if config.right_as_camera { 2 } else { 1 };

@@ -8,8 +8,8 @@ use sp_stereo::StereoTransformer;
 use sp_vision::{Fpn, ResNet18, SpatialSoftmax};
 
 use super::crop::{Crop, crop_frames};
-use super::{DinoFeatures, ObsEncoder, StereoEncoderConfig};
-use crate::ViewFrames;
+use super::{DinoFeatures, ObsEncoder, PretrainedFile, StereoEncoderConfig};
+use crate::{PolicyError, ViewFrames};
 
 #[derive(Module, Debug)]
 pub struct StereoViewEncoder {
@@ -61,13 +61,38 @@ impl StereoEncoder {
 }
 
 impl StereoEncoder {
-    /// Loads the public DINOv2 checkpoint (a local safetensors file) into every external view.
-    pub fn load_dino_weights(mut self, path: &std::path::Path) -> Result<Self, sp_weights::WeightError> {
-        for view in &mut self.views {
-            if let Some(dino) = view.dino.take() {
-                view.dino = Some(dino.load_vit(sp_weights::WeightSource::file(path))?);
-            }
-        }
+    /// Loads the pretrained files the config names (its backbone's, its ViT branch's) into every
+    /// view that has the network.
+    pub fn load_pretrained(mut self) -> Result<Self, PolicyError> {
+        let weights = |e: sp_weights::WeightError| PolicyError::config("backbone_weights", e.to_string());
+        let backbone = self
+            .config
+            .backbone_weights
+            .as_ref()
+            .map(PretrainedFile::source)
+            .transpose()?;
+        let vit = self
+            .config
+            .dino
+            .as_ref()
+            .and_then(|d| d.weights.as_ref())
+            .map(PretrainedFile::source)
+            .transpose()?;
+        self.views = std::mem::take(&mut self.views)
+            .into_iter()
+            .map(|mut view| {
+                if let Some(source) = &backbone {
+                    view.backbone = view
+                        .backbone
+                        .load_torchvision_weights(source.clone())
+                        .map_err(weights)?;
+                }
+                if let (Some(source), Some(dino)) = (&vit, view.dino.take()) {
+                    view.dino = Some(dino.load_vit(source.clone()).map_err(weights)?);
+                }
+                Ok(view)
+            })
+            .collect::<Result<_, PolicyError>>()?;
         Ok(self)
     }
 }
@@ -93,7 +118,10 @@ impl ObsEncoder for StereoEncoder {
                 let right = crop_frames(right, &offsets, crop);
                 // Shared weights: left and right go through the backbone as one batch of 2N.
                 let pair = Tensor::cat(vec![left, right], 0);
-                let stages = net.backbone.forward(pair.clone());
+                let stages = net.backbone.forward(match &self.config.pixel_norm {
+                    Some(norm) => norm.apply(pair.clone()),
+                    None => pair.clone(),
+                });
                 // Keypoints of left and right: (2N, 2K) -> (N, 4K) as [left | right].
                 let keypoints = net.keypoints.as_ref().map(|pool| {
                     let points = pool.forward(stages[self.config.keypoint_stage.index()].clone());
