@@ -121,6 +121,8 @@ pub fn collect(
     })?;
     bar.finish();
     let path = writer.finish()?;
+    let scene = crate::args::SceneArgs::of_env(config);
+    crate::scene_record::write(&path.join(crate::scene_record::DATASET_FILE), &scene)?;
     Ok(Collected {
         path,
         episodes: kept,

@@ -40,6 +40,8 @@ pub struct EvalArgs {
     /// The server's API key.
     #[arg(long, requires = "server")]
     pub api_key: Option<String>,
+    /// The scene [default: the one the checkpoint's training data was recorded in (its
+    /// scene.json), else the flags' defaults].
     #[command(flatten)]
     pub scene: SceneArgs,
     #[arg(long, default_value_t = 50)]
@@ -119,7 +121,11 @@ pub fn eval(args: &EvalArgs, label: &str) -> anyhow::Result<EvalReport> {
     Ok(report)
 }
 
-pub fn run(args: EvalArgs) -> anyhow::Result<()> {
+pub fn run(mut args: EvalArgs, given: &crate::recipe::Given) -> anyhow::Result<()> {
+    if let Some(dir) = &args.checkpoint {
+        let record = dir.join(crate::scene_record::CHECKPOINT_FILE);
+        args.scene = crate::scene_record::evaluation_scene(&args.scene, given, Some(&record))?;
+    }
     let report = eval(&args, "policy")?;
     println!(
         "success {:.1}% +- {:.1} over {} episodes ({:.1} s); results in {}",

@@ -17,6 +17,7 @@ mod progress;
 mod recipe;
 mod render;
 mod rig;
+mod scene_record;
 mod serve;
 mod study;
 mod train;
@@ -120,7 +121,7 @@ fn main() -> anyhow::Result<()> {
         Command::Import(args) => import::run(args),
         Command::Train(args) => train::run(args, &given),
         Command::Demo(args) => demo::run(args, &given),
-        Command::Eval(args) => eval::run(args),
+        Command::Eval(args) => eval::run(args, &given),
         Command::Serve(args) => serve::run(args),
         Command::Study(args) => study::run(args),
     }

@@ -190,6 +190,9 @@ pub fn train(
     let validation_loss = mean_loss(ema.model(), val, 4, training.batch_size, &Device::flex())?;
     let checkpoint = out.join("checkpoint");
     ema.model().save(&checkpoint)?;
+    if let Some(scene) = crate::scene_record::read(&dataset.root.join(crate::scene_record::DATASET_FILE))? {
+        crate::scene_record::write(&checkpoint.join(crate::scene_record::CHECKPOINT_FILE), &scene)?;
+    }
     write_metrics(
         &out.join("metrics.jsonl"),
         &report.losses,

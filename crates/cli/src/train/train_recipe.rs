@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use super::TrainArgs;
 use crate::args::SceneArgs;
 use crate::recipe::{self, Given, Provenance, RECIPE_FILE};
+use crate::scene_record;
 use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
 use sp_data::{Dataset, StereoMapping};
@@ -173,6 +174,10 @@ pub fn resolve(args: &TrainArgs, given: &Given) -> anyhow::Result<(TrainRecipe, 
         .or(recipe::choice(file.as_ref(), "policy.encoder.variant")?)
         .unwrap_or(EncoderVariant::Stereo);
     let mut table = recipe::to_table(&TrainRecipe::preset(preset, variant, &dataset)?)?;
+    // The scene the data was recorded in, unless the file or a flag names another.
+    if let Some(recorded) = scene_record::read(&dataset.root.join(scene_record::DATASET_FILE))? {
+        recipe::set(&mut table, "scene", recipe::to_value(&recorded)?);
+    }
     let mut file_keys = file.clone();
     if let Some(f) = file_keys.as_mut() {
         // A preset or encoder chosen on the command line replaces the file's own.
