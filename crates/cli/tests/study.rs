@@ -122,3 +122,61 @@ fn a_design_study_records_a_dataset_per_scene_and_applies_its_overrides() {
     assert!(recipe.contains("readout = \"mean\""), "{recipe}");
     std::fs::remove_dir_all(&out).unwrap();
 }
+
+/// `study backbones` runs the networks whose files are present beside the from-scratch default,
+/// names the missing ones as skipped, and each pretrained run's recipe records its file.
+#[test]
+fn the_backbone_study_runs_the_files_it_has_and_names_the_ones_it_lacks() {
+    let out = std::env::temp_dir().join(format!("sp-study-backbones-{}", std::process::id()));
+    let weights = out.join("weights");
+    std::fs::create_dir_all(&weights).unwrap();
+    let fixture = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../vision/tests/fixtures/backbones.safetensors");
+    sp_testing::write_hashed_state_dict(
+        &weights.join("resnet18.safetensors"),
+        &sp_testing::metadata_json(fixture, "weights.resnet18"),
+    );
+    let study = Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
+        .args([
+            "study",
+            "backbones",
+            "--demos",
+            "3",
+            "--steps",
+            "2",
+            "--eval-episodes",
+            "1",
+        ])
+        .arg("--weights-dir")
+        .arg(&weights)
+        .arg("--out")
+        .arg(out.join("study"))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&study.stdout);
+    assert!(
+        study.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&study.stderr)
+    );
+    for text in [
+        "| ResNet18-GN from scratch + FPN (the default) | StereoPolicy-DP |",
+        "| ResNet18 ImageNet (torchvision) + FPN | StereoPolicy-DP |",
+        "skipped, no weights file: `dinov2-vits14`",
+        "skipped, no weights file: `siglip-so400m14`",
+    ] {
+        assert!(stdout.contains(text), "{text} missing from\n{stdout}");
+    }
+    let report = std::fs::read_to_string(out.join("study/report.md")).unwrap();
+    assert!(
+        report.contains("**Skipped, no weights file:** `dinov2-vits14`"),
+        "{report}"
+    );
+    assert!(report.contains("--weights-dir"), "{report}");
+    let recipe = std::fs::read_to_string(out.join("study/runs/resnet18/stereo/seed-0/recipe.toml")).unwrap();
+    assert!(
+        recipe.contains("sha256") && recipe.contains("resnet18.safetensors"),
+        "{recipe}"
+    );
+    std::fs::remove_dir_all(&out).unwrap();
+}

@@ -7,10 +7,11 @@
 //! - `no-wrist` (table 5): with and without the wrist stereo camera.
 //! - `data`: success against the number of demonstrations.
 //! - `components` (fig. 7): StereoPolicy-DP with a part removed or swapped (recipe overrides).
+//! - `backbones` (fig. 7): StereoPolicy-DP from each pretrained network whose file is present.
 
 use std::path::PathBuf;
 
-use sp_policy::encoder::EncoderVariant;
+use sp_policy::encoder::{Backbone, EncoderVariant};
 use sp_sim::ViewAngle;
 
 use super::runner::{self, RunSpec, StudyRecipe};
@@ -30,6 +31,10 @@ pub enum DesignStudy {
         demos: Vec<usize>,
     },
     Components,
+    Backbones {
+        /// Holds `<backbone>.safetensors` for the networks to compare.
+        weights_dir: PathBuf,
+    },
 }
 
 /// What every design study takes.
@@ -52,6 +57,31 @@ pub struct BaselineDistanceArgs {
     /// Camera distances in metres.
     #[arg(long, value_delimiter = ',', default_value = "0.6,0.8,1.0")]
     pub distances: Vec<f64>,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct BackbonesArgs {
+    #[command(flatten)]
+    pub design: DesignArgs,
+    /// A folder of local weights files named `<backbone>.safetensors` (resnet18,
+    /// dinov2-vits14, dinov2-vitb14, openclip-vitb16, siglip-so400m14); a network without its
+    /// file is reported as skipped, never run on random weights.
+    #[arg(long)]
+    pub weights_dir: PathBuf,
+}
+
+/// The backbones without their file in `dir`, named with the file looked for.
+fn skipped(dir: &std::path::Path) -> Vec<String> {
+    Backbone::ALL
+        .into_iter()
+        .filter(|b| !weights_file(dir, *b).is_file())
+        .map(|b| format!("`{}` ({})", b.name(), weights_file(dir, b).display()))
+        .collect()
+}
+
+/// The weights file of `backbone` in `dir`.
+fn weights_file(dir: &std::path::Path, backbone: Backbone) -> PathBuf {
+    dir.join(format!("{}.safetensors", backbone.name()))
 }
 
 const STEREO: (EncoderVariant, &str) = (EncoderVariant::Stereo, "StereoPolicy-DP");
@@ -103,6 +133,7 @@ fn plan(study: &DesignStudy, recipe: &StudyRecipe, seeds: usize) -> Vec<RunSpec>
     // One seed-0 run per cell, under its condition; the seeds are added at the end.
     let mut cells: Vec<RunSpec> = Vec::new();
     let mut overrides: Vec<Vec<(String, toml::Value)>> = Vec::new();
+    let mut pretrained: Vec<Option<(Backbone, PathBuf)>> = Vec::new();
     let mut add = |method: (EncoderVariant, &str),
                    scene: SceneArgs,
                    demos: usize,
@@ -188,10 +219,37 @@ fn plan(study: &DesignStudy, recipe: &StudyRecipe, seeds: usize) -> Vec<RunSpec>
                 overrides.push(ablation.overrides);
             }
         }
+        DesignStudy::Backbones { weights_dir } => {
+            add(
+                STEREO,
+                scene.clone(),
+                recipe.demos,
+                "ResNet18-GN from scratch + FPN (the default)".into(),
+                "scratch".into(),
+            );
+            pretrained.push(None);
+            for backbone in Backbone::ALL {
+                let file = weights_file(weights_dir, backbone);
+                if file.is_file() {
+                    add(
+                        STEREO,
+                        scene.clone(),
+                        recipe.demos,
+                        backbone.describe().into(),
+                        backbone.name(),
+                    );
+                    pretrained.push(Some((backbone, file)));
+                }
+            }
+        }
     }
-    // The ablations' recipe edits, one per cell in order (none for the other studies).
+    // The ablations' recipe edits and pretrained files, one per cell in order (none for the
+    // other studies).
     for (cell, edits) in cells.iter_mut().zip(overrides) {
         cell.overrides = edits;
+    }
+    for (cell, file) in cells.iter_mut().zip(pretrained) {
+        cell.pretrained = file;
     }
     cells
         .into_iter()
@@ -262,11 +320,12 @@ fn name(study: &DesignStudy) -> &'static str {
         DesignStudy::NoWrist => "no-wrist",
         DesignStudy::Data { .. } => "data",
         DesignStudy::Components => "components",
+        DesignStudy::Backbones { .. } => "backbones",
     }
 }
 
-fn about(study: &DesignStudy) -> &'static str {
-    match study {
+fn about(study: &DesignStudy) -> String {
+    let text = match study {
         DesignStudy::BaselineDistance { .. } => {
             "Each (baseline, distance) cell records its own dataset with that external rig; RGB-DP trains once per distance (it reads the left image alone). The paper (fig. 6) finds stereo best at r = baseline / distance in about [0.09, 0.13].\n\n![StereoPolicy-DP's success against r, RGB-DP dashed](success_vs_r.png)"
         }
@@ -280,7 +339,18 @@ fn about(study: &DesignStudy) -> &'static str {
         DesignStudy::Components => {
             "StereoPolicy-DP with one part removed or swapped, by recipe overrides of the cpu-small stereo encoder (`runs/<part>/stereo/seed-<s>/recipe.toml` holds each). The paper's fig. 7 removes the Stereo Transformer (0.94 -> 0.85); that ablation, no cross-attention and no RoPE need encoder switches that do not exist yet. Without pretrained weights a frozen DINOv2 would be random features, so the cpu-small preset has none."
         }
-    }
+        DesignStudy::Backbones { weights_dir } => {
+            let skipped = match skipped(weights_dir).as_slice() {
+                [] => String::new(),
+                list => format!("\n\n**Skipped, no weights file:** {}.", list.join(", ")),
+            };
+            return format!(
+                "StereoPolicy-DP from the pretrained networks whose files are in `{}` (`train --backbone NAME --backbone-weights FILE`: torchvision's ResNet18 in place of the from-scratch CNN; a ViT as the frozen feature branch on the external view, the slot of the paper's DINOv2), beside the from-scratch default. Each run's recipe records its file's sha256. The paper's fig. 7 also swaps the whole 2D encoder for each ViT; here the ViTs join the CNN's tokens.{skipped}",
+                weights_dir.display()
+            );
+        }
+    };
+    text.to_string()
 }
 
 pub fn run(kind: DesignStudy, args: &DesignArgs) -> anyhow::Result<()> {
@@ -300,6 +370,11 @@ pub fn run(kind: DesignStudy, args: &DesignArgs) -> anyhow::Result<()> {
         recipe.eval_episodes,
         recipe.eval_seed
     );
+    if let DesignStudy::Backbones { weights_dir } = &kind {
+        for missing in skipped(weights_dir) {
+            println!("study {study}: skipped, no weights file: {missing}");
+        }
+    }
     let results = runner::run_all(&recipe, &specs, &out)?;
     let task = recipe.scene.task.name();
     if let DesignStudy::BaselineDistance { distances, .. } = &kind {
@@ -312,11 +387,16 @@ pub fn run(kind: DesignStudy, args: &DesignArgs) -> anyhow::Result<()> {
         &report::ReportText {
             title: &format!("Study {study}: {task}"),
             command: &format!(
-                "stereopolicy study {study} --task {task} --budget {}{}",
+                "stereopolicy study {study} --task {task} --budget {}{}{}",
                 kebab_name(&args.flags.budget),
-                args.flags.overrides()
+                args.flags.overrides(),
+                match &kind {
+                    DesignStudy::Backbones { weights_dir } =>
+                        format!(" --weights-dir {}", weights_dir.display()),
+                    _ => String::new(),
+                }
             ),
-            about: about(&kind),
+            about: &about(&kind),
         },
     )
 }

@@ -37,6 +37,9 @@ pub enum Study {
     Data(design::DesignArgs),
     /// StereoPolicy-DP with each part removed or swapped (fig. 7).
     Components(design::DesignArgs),
+    /// StereoPolicy-DP from pretrained networks (fig. 7's backbones) whose local files are in
+    /// `--weights-dir`; missing ones are reported as skipped.
+    Backbones(design::BackbonesArgs),
 }
 
 /// How much a study spends.
@@ -161,5 +164,11 @@ pub fn run(args: StudyArgs) -> anyhow::Result<()> {
             design::run(design::DesignStudy::Data { demos }, &args)
         }
         Study::Components(args) => design::run(design::DesignStudy::Components, &args),
+        Study::Backbones(args) => design::run(
+            design::DesignStudy::Backbones {
+                weights_dir: args.weights_dir.clone(),
+            },
+            &args.design,
+        ),
     }
 }

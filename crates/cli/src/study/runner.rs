@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use serde::{Deserialize, Serialize};
 use sp_data::Dataset;
-use sp_policy::encoder::EncoderVariant;
+use sp_policy::encoder::{Backbone, EncoderVariant, use_pretrained};
 use sp_policy::{PolicyPreset, TrainingConfig};
 
 use crate::args::{SceneArgs, kebab_name};
@@ -57,6 +57,8 @@ pub struct RunSpec {
     /// Dotted recipe keys set on the run's training recipe (`policy.encoder.transformer.readout`):
     /// ablations.
     pub overrides: Vec<(String, toml::Value)>,
+    /// A pretrained network the run starts from (`train --backbone`): the backbone study.
+    pub pretrained: Option<(Backbone, PathBuf)>,
 }
 
 impl RunSpec {
@@ -71,6 +73,7 @@ impl RunSpec {
             scene: recipe.scene.clone(),
             demos: recipe.demos,
             overrides: Vec::new(),
+            pretrained: None,
         }
     }
 
@@ -289,6 +292,9 @@ fn run(recipe: &StudyRecipe, dataset: &Dataset, spec: &RunSpec, out: &Path) -> a
                 spec.name.display()
             )
         })?;
+    }
+    if let Some((backbone, file)) = &spec.pretrained {
+        use_pretrained(&mut method.policy.encoder, *backbone, file)?;
     }
     method.run.seed = spec.seed;
     method.run.workers = Some(method.workers());

@@ -28,6 +28,30 @@ pub enum Backbone {
 }
 
 impl Backbone {
+    pub const ALL: [Self; 5] = [
+        Self::Resnet18,
+        Self::Dinov2Vits14,
+        Self::Dinov2Vitb14,
+        Self::OpenclipVitb16,
+        Self::SiglipSo400m14,
+    ];
+
+    /// Its name on the command line and in file names (`dinov2-vits14`).
+    pub fn name(self) -> String {
+        name(&self)
+    }
+
+    /// What it is, for tables.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Self::Resnet18 => "ResNet18 ImageNet (torchvision) + FPN",
+            Self::Dinov2Vits14 => "+ frozen DINOv2 ViT-S/14 features",
+            Self::Dinov2Vitb14 => "+ frozen DINOv2 ViT-B/14 features",
+            Self::OpenclipVitb16 => "+ frozen OpenCLIP ViT-B/16 features",
+            Self::SiglipSo400m14 => "+ frozen SigLIP So400m/14 features",
+        }
+    }
+
     /// The ViT's shapes, for the ViTs.
     pub fn vit(self) -> Option<VitConfig> {
         match self {
