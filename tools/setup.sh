@@ -31,3 +31,4 @@ if [ ${#missing[@]} -gt 0 ]; then
 fi
 
 "$ROOT/tools/setup_mujoco.sh"
+"$ROOT/tools/setup_aloha.sh"

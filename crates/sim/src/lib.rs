@@ -11,11 +11,13 @@
 //! - [`material`]: glass and steel variants of a task's object (holes in sensor depth).
 //! - [`point_cloud`]: camera poses from the simulation, as the calibration point clouds use.
 //! - [`record`]: expert episodes and the dataset spec (LeRobot keys, calibration).
+//! - [`aloha`]: LeRobot's ALOHA tasks (two ViperX arms) from gym-aloha's own models.
 
 use std::sync::Arc;
 
 use mujoco_rs::prelude::{MjData, MjModel};
 
+pub mod aloha;
 pub mod depth_sensor;
 pub mod env;
 pub mod material;
@@ -54,4 +56,6 @@ pub enum SimError {
     BadAction { name: String, reason: String },
     #[error("could not place the task's objects in 1000 tries")]
     Placement,
+    #[error("{0}")]
+    MissingAssets(String),
 }

@@ -1,0 +1,164 @@
+//! The ALOHA tasks against gym-aloha 0.1.5's definitions: its initial poses for a seed (numpy's
+//! generator, values printed by numpy 2.4.6 running gym-aloha's own `utils.py`:
+//! `[sample_box_pose(s)[:3], concatenate(sample_insertion_pose(s))[[0,1,2,7,8,9]]]`), its
+//! start pose, and its reward stages on states built for each stage.
+#![allow(clippy::unwrap_used)] // a failing unwrap is a failing test
+
+use mujoco_rs::prelude::*;
+use sp_sim::aloha::{AlohaEnv, AlohaTask, START_ARM_POSE, normalize_gripper_position};
+
+const NUMPY: [(u32, [f64; 3], [f64; 6]); 4] = [
+    (
+        0,
+        [0.10976270078546496, 0.5430378732744838, 0.05],
+        [
+            0.1548813503927325,
+            0.5430378732744838,
+            0.05,
+            -0.1455116817003103,
+            0.4847309598677809,
+            0.05,
+        ],
+    ),
+    (
+        1,
+        [0.08340440094051481, 0.5440648986884316, 0.05],
+        [
+            0.14170220047025742,
+            0.5440648986884316,
+            0.05,
+            -0.16976674273681602,
+            0.4293511781634226,
+            0.05,
+        ],
+    ),
+    (
+        42,
+        [0.0749080237694725, 0.5901428612819832, 0.05],
+        [
+            0.13745401188473627,
+            0.5901428612819832,
+            0.05,
+            -0.14013415158029635,
+            0.43120372808848734,
+            0.05,
+        ],
+    ),
+    (
+        4294967295,
+        [0.01952640579880276, 0.5824765690605244, 0.05],
+        [
+            0.10976320289940139,
+            0.5824765690605244,
+            0.05,
+            -0.12199964018865322,
+            0.40358793479734906,
+            0.05,
+        ],
+    ),
+];
+
+#[test]
+fn initial_objects_are_gym_alohas_for_the_seed_bit_for_bit() {
+    for (seed, cube, insertion) in NUMPY {
+        assert_eq!(
+            AlohaTask::TransferCube.initial_objects(seed),
+            vec![cube],
+            "seed {seed}"
+        );
+        let objects = AlohaTask::Insertion.initial_objects(seed);
+        assert_eq!(objects.concat(), insertion.to_vec(), "seed {seed}");
+    }
+}
+
+/// The free joint of object `i` (after the 16 arm joints) moved to `position`; contacts recomputed.
+fn place(env: &mut AlohaEnv, i: usize, position: [f64; 3]) {
+    let at = 16 + 7 * i;
+    env.data_mut().qpos_mut()[at..at + 3].copy_from_slice(&position);
+    env.data_mut().forward();
+}
+
+fn geom_position(env: &AlohaEnv, name: &str) -> [f64; 3] {
+    let id = env
+        .data()
+        .model()
+        .name_to_id(MjtObjBase::mjOBJ_GEOM, name)
+        .unwrap();
+    env.data().geom_xpos()[id]
+}
+
+/// Between the two fingers of `arm`'s gripper (`left` or `right`).
+fn between_fingers(env: &AlohaEnv, arm: &str) -> [f64; 3] {
+    let a = geom_position(env, &format!("vx300s_{arm}/10_left_gripper_finger"));
+    let b = geom_position(env, &format!("vx300s_{arm}/10_right_gripper_finger"));
+    std::array::from_fn(|i| (a[i] + b[i]) / 2.0)
+}
+
+#[test]
+fn episodes_start_at_gym_alohas_pose_and_hold_it() {
+    for task in AlohaTask::ALL {
+        let mut env = AlohaEnv::new(task, 7).unwrap();
+        assert_eq!(env.physics_per_step(), 10, "2 ms physics under 50 Hz control");
+        let q = env.qpos();
+        let start_gripper = normalize_gripper_position(START_ARM_POSE[6]) as f32;
+        for arm in 0..2 {
+            let start: Vec<f32> = START_ARM_POSE[..6].iter().map(|&v| v as f32).collect();
+            assert_eq!(q[7 * arm..7 * arm + 6], start[..]);
+            assert_eq!(q[7 * arm + 6], start_gripper);
+        }
+        assert_eq!(env.reward(), 0, "{}", task.name());
+        // Holding the start pose for a second keeps the arms there; the objects settle on the table.
+        let hold: Vec<f32> = q.to_vec();
+        for _ in 0..50 {
+            let step = env.step(&hold).unwrap();
+            assert!(!step.done);
+        }
+        let after = env.qpos();
+        let drift = after
+            .iter()
+            .zip(&q)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0f32, f32::max);
+        assert!(
+            drift < 0.05,
+            "{}: the arms drifted {drift} rad from the held pose",
+            task.name()
+        );
+        assert_eq!(env.reward(), 0, "{}: nothing grasped yet", task.name());
+    }
+}
+
+#[test]
+fn transfer_cube_stages_follow_which_finger_holds_the_cube_and_whether_it_is_lifted() {
+    let mut env = AlohaEnv::new(AlohaTask::TransferCube, 0).unwrap();
+    assert_eq!(env.reward(), 0);
+    let right = between_fingers(&env, "right");
+    place(&mut env, 0, right);
+    assert_eq!(env.reward(), 2, "in the right gripper, off the table: lifted");
+    let left = between_fingers(&env, "left");
+    place(&mut env, 0, left);
+    assert_eq!(env.reward(), 4, "in the left gripper, off the table: transferred");
+    // On the table again, touching nothing else.
+    place(&mut env, 0, [0.1, 0.5, 0.02]);
+    assert_eq!(env.reward(), 0);
+}
+
+#[test]
+fn insertion_succeeds_when_the_peg_touches_the_pin() {
+    let mut env = AlohaEnv::new(AlohaTask::Insertion, 0).unwrap();
+    assert_eq!(env.reward(), 0);
+    let pin = geom_position(&env, "pin");
+    place(&mut env, 0, pin);
+    assert_eq!(env.reward(), 4);
+}
+
+#[test]
+fn a_malformed_action_is_refused_by_name() {
+    let mut env = AlohaEnv::new(AlohaTask::TransferCube, 0).unwrap();
+    let err = env.step(&[0.0; 10]).unwrap_err().to_string();
+    assert!(err.contains("10 numbers") && err.contains("14"), "{err}");
+    let mut action = env.qpos();
+    action[8] = f32::NAN;
+    let err = env.step(&action).unwrap_err().to_string();
+    assert!(err.contains("action[8]"), "{err}");
+}
