@@ -66,5 +66,48 @@ pub fn run(tasks: &[TaskKind], image_size: [usize; 2], wrist: bool, seconds: f64
         })?;
         println!("| {} | {steps:.0} | {pairs:.0} | {resets:.1} |", task.name());
     }
+    aloha(seconds)
+}
+
+/// The ALOHA tasks' physics (gym-aloha's models: two ViperX arms, meshes): control steps/s with
+/// the arms tracking a slow joint sine, physics steps/s, and what 50 episodes of 400 steps cost.
+/// Their cameras are not rendered yet.
+fn aloha(seconds: f64) -> anyhow::Result<()> {
+    use sp_sim::aloha::{AlohaEnv, AlohaTask};
+    let mut rows = Vec::new();
+    for task in AlohaTask::ALL {
+        let mut env = match AlohaEnv::new(task, 0) {
+            Ok(env) => env,
+            Err(e) => {
+                println!("\nALOHA: skipped ({e})");
+                return Ok(());
+            }
+        };
+        let start = env.qpos();
+        let mut t = 0usize;
+        let steps = rate(seconds, || {
+            let phase = t as f32 * 0.02 * std::f32::consts::TAU * 0.5;
+            let action: Vec<f32> = start
+                .iter()
+                .enumerate()
+                .map(|(j, q)| q + 0.2 * (phase + j as f32).sin())
+                .collect();
+            t += 1;
+            if env.step(&action)?.done {
+                env.reset(t as u32);
+            }
+            Ok(())
+        })?;
+        rows.push((task.name(), steps, steps * env.physics_per_step() as f64));
+    }
+    println!("\nALOHA (gym-aloha 0.1.5 models, physics only: their cameras are not rendered yet)\n");
+    println!("| task | control steps/s (50 Hz) | physics steps/s | 50 episodes of 400 steps, one worker |");
+    println!("|---|---|---|---|");
+    for (name, steps, physics) in rows {
+        println!(
+            "| {name} | {steps:.0} | {physics:.0} | {:.0} s |",
+            50.0 * 400.0 / steps
+        );
+    }
     Ok(())
 }
