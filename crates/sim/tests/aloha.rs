@@ -162,3 +162,57 @@ fn a_malformed_action_is_refused_by_name() {
     let err = env.step(&action).unwrap_err().to_string();
     assert!(err.contains("action[8]"), "{err}");
 }
+
+/// The pair on `top` is rectified: same orientation as `top`, `baseline` apart along its x axis,
+/// centred on it; a point on the table shows the disparity f b / z between the two images.
+#[test]
+fn the_top_stereo_pair_is_rectified_around_top() {
+    let env = AlohaEnv::new(AlohaTask::TransferCube, 0).unwrap();
+    let (data, model) = (env.data(), env.data().model());
+    let cam = |name: &str| model.name_to_id(MjtObjBase::mjOBJ_CAMERA, name).unwrap();
+    let (top, left, right) = (cam("top"), cam("top_left"), cam("top_right"));
+    for i in 0..9 {
+        assert!((data.cam_xmat()[left][i] - data.cam_xmat()[top][i]).abs() < 1e-9);
+        assert!((data.cam_xmat()[right][i] - data.cam_xmat()[top][i]).abs() < 1e-9);
+    }
+    let x_axis = [
+        data.cam_xmat()[top][0],
+        data.cam_xmat()[top][3],
+        data.cam_xmat()[top][6],
+    ];
+    let offset: Vec<f64> = (0..3)
+        .map(|i| data.cam_xpos()[right][i] - data.cam_xpos()[left][i])
+        .collect();
+    for i in 0..3 {
+        assert!((offset[i] - sp_sim::aloha::cameras::TOP_STEREO_BASELINE_M * x_axis[i]).abs() < 1e-9);
+        let centre = (data.cam_xpos()[left][i] + data.cam_xpos()[right][i]) / 2.0;
+        assert!((centre - data.cam_xpos()[top][i]).abs() < 1e-9);
+    }
+}
+
+/// The pair renders (EGL), and the two images differ by the horizontal shift of stereo.
+#[test]
+fn the_top_stereo_pair_renders() {
+    let mut env = AlohaEnv::new(AlohaTask::Insertion, 3).unwrap();
+    let mut cameras = sp_sim::render::Cameras::new(env.data().model(), &["top"], [240, 320], false).unwrap();
+    if !cameras.can_render() {
+        assert!(
+            std::env::var_os("STEREOPOLICY_SKIP_WITHOUT_EGL").is_some(),
+            "no EGL renderer"
+        );
+        return;
+    }
+    let frames = cameras.render(env.data_mut()).unwrap();
+    let (l, r) = (&frames[0].left, &frames[0].right);
+    assert_eq!((l.height, l.width), (240, 320));
+    assert_ne!(l.rgb, r.rgb, "the two cameras see different images");
+    let mean =
+        |img: &sp_sim::Image| img.rgb.iter().map(|&v| f64::from(v)).sum::<f64>() / img.rgb.len() as f64;
+    assert!(mean(l) > 10.0, "the table scene is lit");
+    // To look at it: STEREOPOLICY_ALOHA_PNG=pair.png cargo test -p sp-sim --test aloha renders
+    if let Some(path) = std::env::var_os("STEREOPOLICY_ALOHA_PNG") {
+        sp_sim::sheet::contact_sheet(&[l.clone(), r.clone()], 2)
+            .write_png(std::path::Path::new(&path))
+            .unwrap();
+    }
+}

@@ -10,9 +10,12 @@
 //! - reward stages 0-4 from contacts ([`reward`]); success is stage 4;
 //! - the episode starts at gym-aloha's `START_ARM_POSE` with the objects where its
 //!   `sample_box_pose` / `sample_insertion_pose` put them for the seed (numpy's generator,
-//!   reproduced bit for bit in [`numpy_random`]).
+//!   reproduced bit for bit in [`numpy_random`]);
+//! - its cameras, plus a stereo pair centred on `top` ([`cameras`]), rendered with
+//!   [`crate::render::Cameras`] (view `top`: `top_left`, `top_right`).
 
 pub mod assets;
+pub mod cameras;
 pub mod numpy_random;
 pub mod reward;
 
@@ -119,12 +122,16 @@ impl std::fmt::Debug for AlohaEnv {
 }
 
 impl AlohaEnv {
-    /// `task`'s model from gym-aloha's assets, at the start of episode `seed`.
+    /// `task`'s model from gym-aloha's assets with the default stereo pair on `top`, at the
+    /// start of episode `seed`.
     pub fn new(task: AlohaTask, seed: u32) -> Result<Self, SimError> {
+        Self::with_baseline(task, seed, cameras::TOP_STEREO_BASELINE_M)
+    }
+
+    /// As [`AlohaEnv::new`], the stereo pair `baseline_m` wide.
+    pub fn with_baseline(task: AlohaTask, seed: u32, baseline_m: f64) -> Result<Self, SimError> {
         let path = assets::assets_dir()?.join(task.model_file());
-        let model =
-            MjModel::from_xml(&path).map_err(|e| SimError::Model(format!("{}: {e}", path.display())))?;
-        let model = Arc::new(model);
+        let model = Arc::new(cameras::model_with_top_stereo(&path, baseline_m)?);
         let physics_per_step = (CONTROL_DT / model.opt().timestep).round().max(1.0) as usize;
         let rewards = RewardGeoms::find(&model, task)?;
         let mut env = Self {
