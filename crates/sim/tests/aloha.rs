@@ -216,3 +216,30 @@ fn the_top_stereo_pair_renders() {
             .unwrap();
     }
 }
+
+/// The scripted experts over 10 seeds (deterministic physics, so the counts are exact). The
+/// floors are what this code reaches today, well below ACT's ~90%: transfer-cube succeeds on
+/// half the seeds; insertion grasps and lifts both parts but does not yet bring the peg into the
+/// socket. A regression shows as fewer.
+#[test]
+fn scripted_experts_reach_their_floors() {
+    let mut report = Vec::new();
+    for task in AlohaTask::ALL {
+        let mut env = AlohaEnv::new(task, 0).unwrap();
+        let mut rewards = Vec::new();
+        for seed in 0..10 {
+            let episode = sp_sim::aloha::expert::scripted_episode(&mut env, seed).unwrap();
+            assert_eq!(episode.actions.len(), sp_sim::aloha::expert::EPISODE_STEPS);
+            rewards.push(episode.max_reward);
+        }
+        eprintln!("{}: max reward per seed {rewards:?}", task.name());
+        report.push((task, rewards));
+    }
+    let reaching = |rewards: &[u8], stage: u8| rewards.iter().filter(|&&r| r >= stage).count();
+    let (transfer, insertion) = (&report[0].1, &report[1].1);
+    assert!(reaching(transfer, 4) >= 5, "transfer-cube successes {transfer:?}");
+    assert!(
+        reaching(insertion, 2) >= 4,
+        "insertion: both parts grasped and lifted {insertion:?}"
+    );
+}

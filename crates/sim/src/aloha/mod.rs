@@ -16,6 +16,7 @@
 
 pub mod assets;
 pub mod cameras;
+pub mod expert;
 pub mod numpy_random;
 pub mod reward;
 

@@ -1,0 +1,260 @@
+//! Scripted experts for the ALOHA tasks, made as ACT made its demonstrations: timed
+//! end-effector waypoints (position, orientation, gripper) for each arm, interpolated and fed to
+//! the mocap bodies of gym-aloha's end-effector model, whose welds drag the arms along; the
+//! joint positions that result (and the gripper commands) are the joint-space actions, replayed
+//! on the joint-controlled model ([`super::AlohaEnv`]) from the same seed. An episode counts as
+//! an expert demonstration only when the replay reaches the task's last reward stage.
+//!
+//! The waypoints (times in 50 Hz control steps, offsets in metres) follow ACT's scripted
+//! policies for these tasks (Zhao et al. 2023, `scripted_policy.py`): the right arm picks, the
+//! arms meet above the table's centre.
+
+use std::sync::Arc;
+
+use mujoco_rs::prelude::*;
+
+use super::{
+    ACTION_DIM, AlohaEnv, AlohaTask, CONTROL_DT, MAX_REWARD, START_ARM_POSE, assets,
+    unnormalize_gripper_position,
+};
+use crate::{Data, SimError};
+
+/// When the transfer's left arm aims at the cube the right arm holds (it has arrived at the
+/// meeting point).
+const HANDOVER_AIM_STEP: usize = 220;
+
+/// Control steps of a scripted episode (ACT's episode length for these tasks).
+pub const EPISODE_STEPS: usize = 400;
+
+/// An arm's target at step `t`.
+#[derive(Debug, Clone, Copy)]
+struct Waypoint {
+    t: usize,
+    xyz: [f64; 3],
+    /// (w, x, y, z)
+    quat: [f64; 4],
+    /// [0 closed, 1 open]
+    gripper: f64,
+}
+
+/// Hamilton product a * b.
+fn mul(a: [f64; 4], b: [f64; 4]) -> [f64; 4] {
+    [
+        a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+        a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+        a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+        a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
+    ]
+}
+
+/// The rotation of `degrees` about the unit `axis`.
+fn rotation(axis: [f64; 3], degrees: f64) -> [f64; 4] {
+    let half = degrees.to_radians() / 2.0;
+    [
+        half.cos(),
+        axis[0] * half.sin(),
+        axis[1] * half.sin(),
+        axis[2] * half.sin(),
+    ]
+}
+
+fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    std::array::from_fn(|i| a[i] + b[i])
+}
+
+/// Linear between the waypoints around `t` (the quaternion renormalised), held after the last.
+fn interpolate(path: &[Waypoint], t: usize) -> Waypoint {
+    let next = path.iter().position(|w| w.t > t);
+    match next {
+        None | Some(0) => path[path.len() - 1],
+        Some(i) => {
+            let (a, b) = (path[i - 1], path[i]);
+            let f = (t - a.t) as f64 / (b.t - a.t) as f64;
+            let lerp = |x: f64, y: f64| x + (y - x) * f;
+            let quat: [f64; 4] = std::array::from_fn(|k| lerp(a.quat[k], b.quat[k]));
+            let n = quat.iter().map(|v| v * v).sum::<f64>().sqrt();
+            Waypoint {
+                t,
+                xyz: std::array::from_fn(|k| lerp(a.xyz[k], b.xyz[k])),
+                quat: quat.map(|v| v / n),
+                gripper: lerp(a.gripper, b.gripper),
+            }
+        }
+    }
+}
+
+/// (left, right) waypoints for `task` from the arms' start poses and the objects' positions.
+fn waypoints(task: AlohaTask, start: [Waypoint; 2], objects: &[[f64; 3]]) -> [Vec<Waypoint>; 2] {
+    let [left, right] = start;
+    let at = |t: usize, xyz: [f64; 3], quat: [f64; 4], gripper: f64| Waypoint {
+        t,
+        xyz,
+        quat,
+        gripper,
+    };
+    match task {
+        AlohaTask::TransferCube => {
+            let cube = objects[0];
+            let pick = mul(right.quat, rotation([0.0, 1.0, 0.0], -60.0));
+            let meet = [0.0, 0.5, 0.25];
+            let receive = rotation([1.0, 0.0, 0.0], 90.0);
+            [
+                vec![
+                    left,
+                    at(100, add(meet, [-0.1, 0.0, -0.02]), receive, 1.0),
+                    at(260, add(meet, [0.02, 0.0, -0.02]), receive, 1.0),
+                    at(310, add(meet, [0.02, 0.0, -0.02]), receive, 0.0),
+                    at(360, add(meet, [-0.1, 0.0, -0.02]), receive, 0.0),
+                    at(400, add(meet, [-0.1, 0.0, -0.02]), receive, 0.0),
+                ],
+                vec![
+                    right,
+                    at(90, add(cube, [0.0, 0.0, 0.08]), pick, 1.0),
+                    // 1.5 cm deeper than ACT's -0.015: in MuJoCo 3.17 the shallower grasp slips
+                    at(130, add(cube, [0.0, 0.0, -0.03]), pick, 1.0),
+                    at(170, add(cube, [0.0, 0.0, -0.03]), pick, 0.0),
+                    at(200, add(meet, [0.05, 0.0, 0.0]), pick, 0.0),
+                    at(220, meet, pick, 0.0),
+                    at(310, meet, pick, 1.0),
+                    at(360, add(meet, [0.1, 0.0, 0.0]), pick, 1.0),
+                    at(400, add(meet, [0.1, 0.0, 0.0]), pick, 1.0),
+                ],
+            ]
+        }
+        AlohaTask::Insertion => {
+            let (peg, socket) = (objects[0], objects[1]);
+            let pick_right = mul(right.quat, rotation([0.0, 1.0, 0.0], -60.0));
+            let pick_left = mul(left.quat, rotation([0.0, 1.0, 0.0], 60.0));
+            let meet = [0.0, 0.5, 0.15];
+            let lift = 0.00715;
+            [
+                vec![
+                    left,
+                    at(120, add(socket, [0.0, 0.0, 0.08]), pick_left, 1.0),
+                    at(170, add(socket, [0.0, 0.0, -0.045]), pick_left, 1.0),
+                    at(220, add(socket, [0.0, 0.0, -0.045]), pick_left, 0.0),
+                    at(285, add(meet, [-0.1, 0.0, 0.0]), pick_left, 0.0),
+                    at(340, add(meet, [-0.05, 0.0, 0.0]), pick_left, 0.0),
+                    at(400, add(meet, [-0.05, 0.0, 0.0]), pick_left, 0.0),
+                ],
+                vec![
+                    right,
+                    at(120, add(peg, [0.0, 0.0, 0.08]), pick_right, 1.0),
+                    at(170, add(peg, [0.0, 0.0, -0.045]), pick_right, 1.0),
+                    at(220, add(peg, [0.0, 0.0, -0.045]), pick_right, 0.0),
+                    at(285, add(meet, [0.1, 0.0, lift]), pick_right, 0.0),
+                    at(340, add(meet, [0.05, 0.0, lift]), pick_right, 0.0),
+                    at(400, add(meet, [0.05, 0.0, lift]), pick_right, 0.0),
+                ],
+            ]
+        }
+    }
+}
+
+fn end_effector_model(task: AlohaTask) -> &'static str {
+    match task {
+        AlohaTask::TransferCube => "bimanual_viperx_end_effector_transfer_cube.xml",
+        AlohaTask::Insertion => "bimanual_viperx_end_effector_insertion.xml",
+    }
+}
+
+/// A scripted demonstration: the joint-space actions and how their replay ended.
+#[derive(Debug, Clone)]
+pub struct ScriptedEpisode {
+    pub seed: u32,
+    /// One 14-D action per control step (see [`super`]).
+    pub actions: Vec<[f32; ACTION_DIM]>,
+    /// The highest reward stage the joint-space replay reached.
+    pub max_reward: u8,
+}
+
+impl ScriptedEpisode {
+    pub fn success(&self) -> bool {
+        self.max_reward == MAX_REWARD
+    }
+}
+
+/// The joint positions (grippers: the normalised gripper commands) of the end-effector run.
+fn record_end_effector_run(task: AlohaTask, seed: u32) -> Result<Vec<[f32; ACTION_DIM]>, SimError> {
+    let path = assets::assets_dir()?.join(end_effector_model(task));
+    let model = MjModel::from_xml(&path).map_err(|e| SimError::Model(format!("{}: {e}", path.display())))?;
+    let model = Arc::new(model);
+    let per_step = (CONTROL_DT / model.opt().timestep).round().max(1.0) as usize;
+    let mut data: Data = MjData::new(model.clone());
+    let objects = task.initial_objects(seed);
+    let qpos = data.qpos_mut();
+    qpos[..16].copy_from_slice(&START_ARM_POSE);
+    for (i, position) in objects.iter().enumerate() {
+        let at = 16 + 7 * i;
+        qpos[at..at + 3].copy_from_slice(position);
+        qpos[at + 3..at + 7].copy_from_slice(&[1.0, 0.0, 0.0, 0.0]);
+    }
+    data.forward();
+    // The mocap bodies start on the grippers (gym-aloha's hard-coded poses are these).
+    let start: [Waypoint; 2] = std::array::from_fn(|arm| {
+        let side = ["left", "right"][arm];
+        let body = model
+            .name_to_id(MjtObjBase::mjOBJ_BODY, &format!("vx300s_{side}/gripper_link"))
+            .unwrap_or_else(|| unreachable!("gym-aloha's arms have gripper links"));
+        Waypoint {
+            t: 0,
+            xyz: data.xpos()[body],
+            quat: [1.0, 0.0, 0.0, 0.0],
+            gripper: 0.0,
+        }
+    });
+    let mut paths = waypoints(task, start, &objects);
+    let cube_body = model.name_to_id(MjtObjBase::mjOBJ_BODY, "box");
+    let mut record = Vec::with_capacity(EPISODE_STEPS);
+    let mut gripper = [0.0; 2];
+    for t in 0..EPISODE_STEPS {
+        // what the arms are at now, with the gripper commands that brought them there
+        record.push(joint_action(&data, gripper));
+        // The handover aims at where the right gripper holds the cube, not where it should.
+        if let (AlohaTask::TransferCube, Some(cube), HANDOVER_AIM_STEP) = (task, cube_body, t) {
+            let held = data.xpos()[cube];
+            for w in paths[0].iter_mut().filter(|w| w.t > HANDOVER_AIM_STEP + 40) {
+                let dx = if w.t >= 360 { -0.1 } else { 0.02 };
+                w.xyz = add(held, [dx, 0.0, -0.02]);
+            }
+        }
+        for (arm, path) in paths.iter().enumerate() {
+            let w = interpolate(path, t);
+            data.mocap_pos_mut()[arm] = w.xyz;
+            data.mocap_quat_mut()[arm] = w.quat;
+            let finger = unnormalize_gripper_position(w.gripper);
+            data.ctrl_mut()[2 * arm] = finger;
+            data.ctrl_mut()[2 * arm + 1] = -finger;
+            gripper[arm] = w.gripper;
+        }
+        for _ in 0..per_step {
+            data.step();
+        }
+    }
+    Ok(record)
+}
+
+/// Arm joints from the state, grippers as commanded: a joint-space action.
+fn joint_action(data: &Data, gripper: [f64; 2]) -> [f32; ACTION_DIM] {
+    let q = data.qpos();
+    std::array::from_fn(|i| {
+        let (arm, j) = (i / 7, i % 7);
+        (if j < 6 { q[8 * arm + j] } else { gripper[arm] }) as f32
+    })
+}
+
+/// The scripted demonstration of `task` on `seed`: recorded on the end-effector model, replayed
+/// on `env` (reset to `seed`), which it leaves at the replay's end.
+pub fn scripted_episode(env: &mut AlohaEnv, seed: u32) -> Result<ScriptedEpisode, SimError> {
+    let actions = record_end_effector_run(env.task(), seed)?;
+    env.reset(seed);
+    let mut max_reward = 0;
+    for action in &actions {
+        max_reward = max_reward.max(env.step(action)?.reward);
+    }
+    Ok(ScriptedEpisode {
+        seed,
+        actions,
+        max_reward,
+    })
+}
