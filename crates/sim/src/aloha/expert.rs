@@ -20,8 +20,9 @@ use super::{
 use crate::{Data, SimError};
 
 /// When the transfer's left arm aims at the cube the right arm holds (it has arrived at the
-/// meeting point).
+/// meeting point), and when the insertion's arms, both parts lifted, aim the peg at the socket.
 const HANDOVER_AIM_STEP: usize = 220;
+const INSERTION_AIM_STEP: usize = 240;
 
 /// Control steps of a scripted episode (ACT's episode length for these tasks).
 pub const EPISODE_STEPS: usize = 400;
@@ -204,20 +205,12 @@ fn record_end_effector_run(task: AlohaTask, seed: u32) -> Result<Vec<[f32; ACTIO
         }
     });
     let mut paths = waypoints(task, start, &objects);
-    let cube_body = model.name_to_id(MjtObjBase::mjOBJ_BODY, "box");
     let mut record = Vec::with_capacity(EPISODE_STEPS);
     let mut gripper = [0.0; 2];
     for t in 0..EPISODE_STEPS {
         // what the arms are at now, with the gripper commands that brought them there
         record.push(joint_action(&data, gripper));
-        // The handover aims at where the right gripper holds the cube, not where it should.
-        if let (AlohaTask::TransferCube, Some(cube), HANDOVER_AIM_STEP) = (task, cube_body, t) {
-            let held = data.xpos()[cube];
-            for w in paths[0].iter_mut().filter(|w| w.t > HANDOVER_AIM_STEP + 40) {
-                let dx = if w.t >= 360 { -0.1 } else { 0.02 };
-                w.xyz = add(held, [dx, 0.0, -0.02]);
-            }
-        }
+        aim_at_what_is_held(task, t, &data, &mut paths);
         for (arm, path) in paths.iter().enumerate() {
             let w = interpolate(path, t);
             data.mocap_pos_mut()[arm] = w.xyz;
@@ -232,6 +225,45 @@ fn record_end_effector_run(task: AlohaTask, seed: u32) -> Result<Vec<[f32; ACTIO
         }
     }
     Ok(record)
+}
+
+/// The later waypoints re-aimed at where the objects are held, not where the script assumed they
+/// would be (privileged state, as scripted experts have): the transfer's receiving gripper goes
+/// to the cube; the insertion brings the socket to its meeting point and the peg onto its axis,
+/// 10 cm out, then in until it meets the pin (peg centre 10 cm from the socket's).
+fn aim_at_what_is_held(task: AlohaTask, t: usize, data: &Data, paths: &mut [Vec<Waypoint>; 2]) {
+    let model = data.model();
+    let position = |body: &str| {
+        model
+            .name_to_id(MjtObjBase::mjOBJ_BODY, body)
+            .map(|id| data.xpos()[id])
+            .unwrap_or_else(|| unreachable!("gym-aloha's {} model has a body `{body}`", task.name()))
+    };
+    match task {
+        AlohaTask::TransferCube if t == HANDOVER_AIM_STEP => {
+            let held = position("box");
+            for w in paths[0].iter_mut().filter(|w| w.t > HANDOVER_AIM_STEP + 40) {
+                let dx = if w.t >= 360 { -0.1 } else { 0.02 };
+                w.xyz = add(held, [dx, 0.0, -0.02]);
+            }
+        }
+        AlohaTask::Insertion if t == INSERTION_AIM_STEP => {
+            let mocap = data.mocap_pos();
+            let sub = |a: [f64; 3], b: [f64; 3]| -> [f64; 3] { std::array::from_fn(|i| a[i] - b[i]) };
+            // where each object sits relative to its arm's mocap target
+            let socket_offset = sub(position("socket"), mocap[0]);
+            let peg_offset = sub(position("peg"), mocap[1]);
+            let socket_at = [-0.05, 0.5, 0.15];
+            for w in paths[0].iter_mut().filter(|w| w.t > INSERTION_AIM_STEP) {
+                w.xyz = sub(socket_at, socket_offset);
+            }
+            for w in paths[1].iter_mut().filter(|w| w.t > INSERTION_AIM_STEP) {
+                let out = if w.t < 340 { 0.20 } else { 0.09 };
+                w.xyz = sub(add(socket_at, [out, 0.0, 0.0]), peg_offset);
+            }
+        }
+        _ => {}
+    }
 }
 
 /// Arm joints from the state, grippers as commanded: a joint-space action.
