@@ -6,9 +6,12 @@ use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 
 use anyhow::Context;
-use sp_data::{Episode, ImageStorage, LeRobotWriter};
+use sp_data::{DatasetSpec, Episode, ImageStorage, LeRobotWriter};
 use sp_sim::EnvConfig;
+use sp_sim::aloha::cameras::TOP_STEREO_VIEW;
+use sp_sim::aloha::{AlohaEnv, AlohaTask};
 use sp_sim::record::{dataset_spec, expert_episode};
+use sp_sim::render::Cameras;
 
 use crate::args::SceneArgs;
 
@@ -32,6 +35,12 @@ pub struct CollectArgs {
     /// 16-bit PNG millimetres), for depth and point-cloud baselines.
     #[arg(long)]
     pub depth: bool,
+    /// Record one of LeRobot's ALOHA tasks (gym-aloha's models; `transfer-cube`, `insertion`)
+    /// with its scripted expert instead of `--task`, at `--image-size` (LeRobot's aloha
+    /// datasets are 480 640): `observation.images.top` as gym-aloha renders it, the stereo pair
+    /// on it (`top_left`, `top_right`), 14-D state and action at 50 fps.
+    #[arg(long, value_parser = crate::args::kebab::<AlohaTask>, conflicts_with = "depth")]
+    pub aloha: Option<AlohaTask>,
     /// Store the camera images as video, as LeRobot does by default (AV1 through libsvtav1,
     /// yuv420p, GOP 2, CRF 30: lossy, about a tenth of the PNG size); depth stays 16-bit PNG.
     #[arg(long)]
@@ -59,11 +68,77 @@ pub fn collect(
     storage: ImageStorage,
     out: &Path,
 ) -> anyhow::Result<Collected> {
+    let collected = record(
+        dataset_spec(config).with_image_storage(storage),
+        episodes,
+        first_seed,
+        workers,
+        out,
+        |env: &mut Option<sp_sim::Env>, seed| {
+            let mut e = sp_sim::Env::next(env.take(), config, seed)?;
+            let episode = expert_episode(&mut e);
+            *env = Some(e);
+            episode
+        },
+    )?;
+    let scene = crate::args::SceneArgs::of_env(config);
+    crate::scene_record::write(&collected.path.join(crate::scene_record::DATASET_FILE), &scene)?;
+    Ok(collected)
+}
+
+/// Records `episodes` successful scripted demonstrations of the ALOHA task `task` (images
+/// `size` [H, W]) from seeds `first_seed..`.
+pub fn collect_aloha(
+    task: AlohaTask,
+    size: [usize; 2],
+    episodes: usize,
+    first_seed: u64,
+    workers: usize,
+    storage: ImageStorage,
+    out: &Path,
+) -> anyhow::Result<Collected> {
+    let spec = sp_sim::aloha::record::dataset_spec(&AlohaEnv::new(task, 0)?, size)?;
+    record(
+        spec.with_image_storage(storage),
+        episodes,
+        first_seed,
+        workers,
+        out,
+        |state: &mut Option<(AlohaEnv, Cameras)>, seed| {
+            if state.is_none() {
+                let env = AlohaEnv::new(task, 0)?;
+                let cameras = Cameras::new(env.data().model(), &[TOP_STEREO_VIEW], size, false)?;
+                if !cameras.can_render() {
+                    return Err(sp_sim::SimError::NoRenderer);
+                }
+                *state = Some((env, cameras));
+            }
+            let (env, cameras) = state.as_mut().unwrap_or_else(|| unreachable!("made above"));
+            let seed = u32::try_from(seed).map_err(|_| sp_sim::SimError::BadAction {
+                name: "seed".into(),
+                reason: format!("{seed} is above gym-aloha's 2^32 - 1"),
+            })?;
+            sp_sim::aloha::record::expert_episode(env, cameras, seed)
+        },
+    )
+}
+
+/// Writes `episodes` successful episodes from seeds `first_seed..` in seed order as a LeRobot
+/// dataset in `out`: `episode(state, seed)` runs on `workers` threads, each keeping its own
+/// state (a simulation and its renderer) from seed to seed; seeds are dealt round-robin and
+/// their results written in seed order.
+fn record<S>(
+    spec: DatasetSpec,
+    episodes: usize,
+    first_seed: u64,
+    workers: usize,
+    out: &Path,
+    episode: impl Fn(&mut Option<S>, u64) -> Result<Option<Episode>, sp_sim::SimError> + Sync,
+) -> anyhow::Result<Collected> {
     let started = std::time::Instant::now();
-    let mut writer = LeRobotWriter::create(out, dataset_spec(config).with_image_storage(storage))?;
+    let mut writer = LeRobotWriter::create(out, spec)?;
     let bar = crate::progress::progress_bar(episodes as u64, "collect");
     let workers = workers.max(1);
-    // Seeds are dealt round-robin; results come back in any order and are written in seed order.
     let (tx, rx) = mpsc::channel::<(u64, Result<Option<Episode>, sp_sim::SimError>)>();
     let stop = std::sync::atomic::AtomicBool::new(false);
     let mut kept = 0;
@@ -72,17 +147,12 @@ pub fn collect(
     std::thread::scope(|scope| -> anyhow::Result<()> {
         for w in 0..workers {
             let tx = tx.clone();
-            let stop = &stop;
+            let (stop, episode) = (&stop, &episode);
             scope.spawn(move || {
                 let mut seed = first_seed + w as u64;
-                let mut env: Option<sp_sim::Env> = None;
+                let mut state: Option<S> = None;
                 while !stop.load(std::sync::atomic::Ordering::Relaxed) {
-                    let episode = sp_sim::Env::next(env.take(), config, seed).and_then(|mut e| {
-                        let episode = expert_episode(&mut e);
-                        env = Some(e);
-                        episode
-                    });
-                    if tx.send((seed, episode)).is_err() {
+                    if tx.send((seed, episode(&mut state, seed))).is_err() {
                         break;
                     }
                     seed += workers as u64;
@@ -120,11 +190,8 @@ pub fn collect(
         result
     })?;
     bar.finish();
-    let path = writer.finish()?;
-    let scene = crate::args::SceneArgs::of_env(config);
-    crate::scene_record::write(&path.join(crate::scene_record::DATASET_FILE), &scene)?;
     Ok(Collected {
-        path,
+        path: writer.finish()?,
         episodes: kept,
         frames,
         tried,
@@ -133,25 +200,42 @@ pub fn collect(
 }
 
 pub fn run(args: CollectArgs) -> anyhow::Result<()> {
-    let config = EnvConfig {
-        depth: args.depth,
-        ..args.scene.env_config()
-    };
     let storage = ImageStorage::video_if(args.video);
-    let c = collect(
-        &config,
-        args.episodes,
-        args.seed,
-        args.workers,
-        storage,
-        &args.out,
-    )?;
+    let (c, task) = match args.aloha {
+        Some(task) => {
+            let size = [args.scene.image_size[0], args.scene.image_size[1]];
+            let c = collect_aloha(
+                task,
+                size,
+                args.episodes,
+                args.seed,
+                args.workers,
+                storage,
+                &args.out,
+            )?;
+            (c, task.name())
+        }
+        None => {
+            let config = EnvConfig {
+                depth: args.depth,
+                ..args.scene.env_config()
+            };
+            let c = collect(
+                &config,
+                args.episodes,
+                args.seed,
+                args.workers,
+                storage,
+                &args.out,
+            )?;
+            (c, args.scene.task.name())
+        }
+    };
     println!(
-        "{}: {} episodes, {} frames of task {} ({} seeds tried: expert success {:.0}%), {:.1} s ({:.0} frames/s)",
+        "{}: {} episodes, {} frames of task {task} ({} seeds tried: expert success {:.0}%), {:.1} s ({:.0} frames/s)",
         c.path.display(),
         c.episodes,
         c.frames,
-        args.scene.task.name(),
         c.tried,
         100.0 * c.episodes as f64 / c.tried.max(1) as f64,
         c.seconds,

@@ -111,36 +111,52 @@ impl Cameras {
 
     /// Every view's pair at the data's current state.
     pub fn render(&mut self, data: &mut Data) -> Result<Vec<StereoFrame>, SimError> {
-        let _rendering = GL.read().unwrap_or_else(|p| p.into_inner());
-        let renderer = self.renderer.as_mut().ok_or(SimError::NoRenderer)?;
-        let [h, w] = self.size;
-        let mut shoot = |camera: usize, depth: bool| -> Result<(Image, Option<Vec<f32>>), SimError> {
-            renderer.set_camera(MjvCamera::new_fixed(camera));
-            renderer
-                .sync_data(data)
-                .map_err(|e| SimError::Render(e.to_string()))?;
-            renderer.render().map_err(|e| SimError::Render(e.to_string()))?;
-            let rgb = renderer.rgb_flat().ok_or(SimError::NoRenderer)?.to_vec();
-            let depth = depth
-                .then(|| renderer.depth_flat().map(<[f32]>::to_vec))
-                .flatten();
-            Ok((
-                Image {
-                    width: w,
-                    height: h,
-                    rgb,
-                },
-                depth,
-            ))
-        };
-        self.ids
-            .iter()
+        let ids = self.ids.clone();
+        ids.iter()
             .map(|&(l, r)| {
-                let (left, depth) = shoot(l, self.depth)?;
-                let (right, _) = shoot(r, false)?;
+                let (left, depth) = self.shoot(data, l, self.depth)?;
+                let (right, _) = self.shoot(data, r, false)?;
                 Ok(StereoFrame { left, right, depth })
             })
             .collect()
+    }
+
+    /// One image of the camera named `name` (any camera of the model, at this renderer's size).
+    pub fn render_camera(&mut self, data: &mut Data, name: &str) -> Result<Image, SimError> {
+        let id = data
+            .model()
+            .name_to_id(MjtObjBase::mjOBJ_CAMERA, name)
+            .ok_or_else(|| SimError::MissingCamera(name.to_string()))?;
+        Ok(self.shoot(data, id, false)?.0)
+    }
+
+    /// Camera `camera`'s RGB image (and z-depth when `depth`).
+    fn shoot(
+        &mut self,
+        data: &mut Data,
+        camera: usize,
+        depth: bool,
+    ) -> Result<(Image, Option<Vec<f32>>), SimError> {
+        let _rendering = GL.read().unwrap_or_else(|p| p.into_inner());
+        let renderer = self.renderer.as_mut().ok_or(SimError::NoRenderer)?;
+        let [h, w] = self.size;
+        renderer.set_camera(MjvCamera::new_fixed(camera));
+        renderer
+            .sync_data(data)
+            .map_err(|e| SimError::Render(e.to_string()))?;
+        renderer.render().map_err(|e| SimError::Render(e.to_string()))?;
+        let rgb = renderer.rgb_flat().ok_or(SimError::NoRenderer)?.to_vec();
+        let depth = depth
+            .then(|| renderer.depth_flat().map(<[f32]>::to_vec))
+            .flatten();
+        Ok((
+            Image {
+                width: w,
+                height: h,
+                rgb,
+            },
+            depth,
+        ))
     }
 }
 

@@ -18,6 +18,7 @@ pub mod assets;
 pub mod cameras;
 pub mod expert;
 pub mod numpy_random;
+pub mod record;
 pub mod reward;
 
 use std::sync::Arc;
