@@ -57,6 +57,11 @@ pub struct EvalArgs {
     /// Output folder: results.json, rollouts.png.
     #[arg(long)]
     pub out: PathBuf,
+    /// Evaluate on one of LeRobot's ALOHA tasks (`transfer-cube`, `insertion`) in place of
+    /// `--task`: the stereo pair on `top` at the size the policy was trained on (a server's
+    /// policy: `--image-size`), 14-D joint state and actions, gym-aloha's 300 steps.
+    #[arg(long, value_parser = crate::args::kebab::<sp_sim::aloha::AlohaTask>)]
+    pub aloha: Option<sp_sim::aloha::AlohaTask>,
 }
 
 impl EvalArgs {
@@ -78,6 +83,7 @@ impl EvalArgs {
             seed,
             scheduler: None,
             out,
+            aloha: None,
         }
     }
 }
@@ -94,14 +100,31 @@ pub fn eval(args: &EvalArgs, label: &str) -> anyhow::Result<EvalReport> {
         (None, Some(url)) => Box::new(RemoteActor::connect(url, args.api_key.as_deref())?),
         (None, None) => anyhow::bail!("give --checkpoint or --server"),
     };
-    let (report, kept) = evaluate(
-        actor.as_mut(),
-        &env_config,
-        args.episodes,
-        args.seed,
-        4,
-        Some(&bar),
-    )?;
+    let (report, kept) = match args.aloha {
+        Some(task) => {
+            let size = match &policy {
+                Some(policy) => policy.config().data_shape().image_size,
+                None => [args.scene.image_size[0], args.scene.image_size[1]],
+            };
+            sp_eval::aloha::evaluate_aloha(
+                actor.as_mut(),
+                task,
+                size,
+                args.episodes,
+                args.seed,
+                4,
+                Some(&bar),
+            )?
+        }
+        None => evaluate(
+            actor.as_mut(),
+            &env_config,
+            args.episodes,
+            args.seed,
+            4,
+            Some(&bar),
+        )?,
+    };
     bar.finish();
     std::fs::create_dir_all(&args.out)?;
     std::fs::write(

@@ -1,5 +1,6 @@
 //! `collect --aloha`: gym-aloha's scripted demonstrations written with LeRobot's aloha keys and
-//! the stereo pair on `top`, which `train` reads like any stereo dataset.
+//! the stereo pair on `top`, which `train` reads like any stereo dataset and `eval --aloha`
+//! runs closed loop.
 #![allow(clippy::unwrap_used)] // a failing unwrap is a failing test
 
 use std::process::Command;

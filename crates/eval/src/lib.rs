@@ -11,6 +11,7 @@ use sp_policy::{ObsHistory, PolicyError, StepInputs, ViewImages};
 use sp_sim::{Env, EnvConfig, Observation, SimError};
 
 pub mod actor;
+pub mod aloha;
 pub mod first_chunk;
 
 pub use actor::{Actor, LocalActor, RemoteActor};
@@ -105,18 +106,22 @@ pub(crate) fn step_inputs(observation: &Observation) -> StepInputs {
 }
 
 /// One rollout; returns its result and the left external frames seen.
-pub fn rollout(actor: &mut dyn Actor, env: &mut Env, seed: u64) -> Result<RecordedRollout, EvalError> {
+pub fn rollout(
+    actor: &mut dyn Actor,
+    env: &mut dyn ClosedLoop,
+    seed: u64,
+) -> Result<RecordedRollout, EvalError> {
     let first = env.observe()?;
-    let mut frames = vec![first.frames[0].left.clone()];
+    let mut frames = vec![first.frame];
     let mut history = ObsHistory::new(actor.obs_steps());
-    history.push(step_inputs(&first));
+    history.push(first.inputs);
     let mut steps = 0;
     loop {
         for action in actor.act(&mut history)? {
             let outcome = env.step(&action)?;
             steps += 1;
-            frames.push(outcome.observation.frames[0].left.clone());
-            history.push(step_inputs(&outcome.observation));
+            frames.push(outcome.seen.frame);
+            history.push(outcome.seen.inputs);
             if outcome.done {
                 return Ok((
                     EpisodeResult {
@@ -128,6 +133,47 @@ pub fn rollout(actor: &mut dyn Actor, env: &mut Env, seed: u64) -> Result<Record
                 ));
             }
         }
+    }
+}
+
+/// What a policy sees at one step, and the frame kept for contact sheets.
+pub struct Seen {
+    pub inputs: StepInputs,
+    pub frame: Image,
+}
+
+pub struct Stepped {
+    pub seen: Seen,
+    pub success: bool,
+    /// Success, or the step limit reached.
+    pub done: bool,
+}
+
+/// A benchmark episode a rollout drives: observed, then stepped with actions.
+pub trait ClosedLoop {
+    fn observe(&mut self) -> Result<Seen, EvalError>;
+    fn step(&mut self, action: &[f32]) -> Result<Stepped, EvalError>;
+}
+
+fn seen(observation: &Observation) -> Seen {
+    Seen {
+        inputs: step_inputs(observation),
+        frame: observation.frames[0].left.clone(),
+    }
+}
+
+impl ClosedLoop for Env {
+    fn observe(&mut self) -> Result<Seen, EvalError> {
+        Ok(seen(&Env::observe(self)?))
+    }
+
+    fn step(&mut self, action: &[f32]) -> Result<Stepped, EvalError> {
+        let outcome = Env::step(self, action)?;
+        Ok(Stepped {
+            seen: seen(&outcome.observation),
+            success: outcome.success,
+            done: outcome.done,
+        })
     }
 }
 

@@ -1,0 +1,94 @@
+//! Closed-loop evaluation on LeRobot's ALOHA tasks: the policy sees the stereo pair on `top`
+//! and the 14-D joint state, as `collect --aloha` records them; success is gym-aloha's last
+//! reward stage within its 300 steps.
+
+use indicatif::ProgressBar;
+use sp_policy::{StepInputs, ViewImages};
+use sp_sim::aloha::cameras::TOP_STEREO_VIEW;
+use sp_sim::aloha::{AlohaEnv, AlohaTask};
+use sp_sim::render::Cameras;
+
+use crate::{
+    Actor, ClosedLoop, EVAL_SEED_BASE, EpisodeResult, EvalError, EvalReport, RecordedRollout, Seen, Stepped,
+    rollout,
+};
+
+/// An ALOHA episode with its renderer.
+pub struct AlohaEpisode {
+    pub env: AlohaEnv,
+    pub cameras: Cameras,
+}
+
+impl AlohaEpisode {
+    /// `task` rendered at `size` [H, W] (the size the policy was trained on).
+    pub fn new(task: AlohaTask, size: [usize; 2]) -> Result<Self, EvalError> {
+        let env = AlohaEnv::new(task, 0)?;
+        let cameras = Cameras::new(env.data().model(), &[TOP_STEREO_VIEW], size, false)?;
+        if !cameras.can_render() {
+            return Err(sp_sim::SimError::NoRenderer.into());
+        }
+        Ok(Self { env, cameras })
+    }
+}
+
+impl ClosedLoop for AlohaEpisode {
+    fn observe(&mut self) -> Result<Seen, EvalError> {
+        let pair = self.cameras.render(self.env.data_mut())?.swap_remove(0);
+        Ok(Seen {
+            inputs: StepInputs {
+                views: vec![ViewImages {
+                    left: pair.left.rgb.clone(),
+                    right: Some(pair.right.rgb),
+                    depth: None,
+                }],
+                state: self.env.qpos().to_vec(),
+            },
+            frame: pair.left,
+        })
+    }
+
+    fn step(&mut self, action: &[f32]) -> Result<Stepped, EvalError> {
+        let step = self.env.step(action)?;
+        Ok(Stepped {
+            seen: self.observe()?,
+            success: step.success,
+            done: step.done,
+        })
+    }
+}
+
+/// `episodes` rollouts of `task` on seeds EVAL_SEED_BASE + offset ..; the frames of the first
+/// `keep_frames` episodes are returned for contact sheets.
+pub fn evaluate_aloha(
+    actor: &mut dyn Actor,
+    task: AlohaTask,
+    size: [usize; 2],
+    episodes: usize,
+    seed_offset: u64,
+    keep_frames: usize,
+    progress: Option<&ProgressBar>,
+) -> Result<(EvalReport, Vec<RecordedRollout>), EvalError> {
+    let started = std::time::Instant::now();
+    let mut episode = AlohaEpisode::new(task, size)?;
+    let (mut results, mut kept): (Vec<EpisodeResult>, Vec<RecordedRollout>) = (Vec::new(), Vec::new());
+    for i in 0..episodes {
+        let seed = EVAL_SEED_BASE + seed_offset + i as u64;
+        let gym_seed = u32::try_from(seed)
+            .map_err(|_| EvalError::Unsupported(format!("seed {seed} is above gym-aloha's 2^32 - 1")))?;
+        episode.env.reset(gym_seed);
+        let (result, frames) = rollout(actor, &mut episode, seed)?;
+        if kept.len() < keep_frames {
+            kept.push((result.clone(), frames));
+        }
+        results.push(result);
+        if let Some(bar) = progress {
+            let ok = results.iter().filter(|r| r.success).count();
+            bar.set_message(format!("success {ok}/{}", results.len()));
+            bar.inc(1);
+        }
+    }
+    Ok((
+        EvalReport::from_episodes(results, started.elapsed().as_secs_f64()),
+        kept,
+    ))
+}
