@@ -123,6 +123,12 @@ pub fn collect_aloha(
     )
 }
 
+/// Seeds tried at most for `episodes` demonstrations: an expert below 10% success is refused
+/// rather than searched for seeds forever.
+fn max_tries(episodes: usize) -> usize {
+    10 * episodes + 20
+}
+
 /// Writes `episodes` successful episodes from seeds `first_seed..` in seed order as a LeRobot
 /// dataset in `out`: `episode(state, seed)` runs on `workers` threads, each keeping its own
 /// state (a simulation and its renderer) from seed to seed; seeds are dealt round-robin and
@@ -180,6 +186,12 @@ fn record<S>(
                     }
                 }
                 bar.set_message(format!("{frames} frames, expert {kept}/{tried}"));
+                if tried >= max_tries(episodes) && kept < episodes {
+                    anyhow::bail!(
+                        "the expert succeeded on {kept} of {tried} seeds from {first_seed}; stopped before \
+                         recording {episodes} (no dataset written)"
+                    );
+                }
             }
             Ok(())
         })();

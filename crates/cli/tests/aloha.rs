@@ -66,3 +66,31 @@ fn an_aloha_dataset_records_with_lerobots_keys_and_trains() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// An expert that rarely succeeds is refused after a bounded number of seeds, naming its rate,
+/// and leaves no dataset (insertion's scripted expert does not insert yet).
+#[test]
+fn a_failing_expert_is_refused_instead_of_searched_forever() {
+    let dir = std::env::temp_dir().join(format!("sp-aloha-insertion-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let collect = Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
+        .args([
+            "collect",
+            "--aloha",
+            "insertion",
+            "--episodes",
+            "1",
+            "--image-size",
+            "48",
+            "64",
+            "--out",
+        ])
+        .arg(dir.join("data"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&collect.stderr);
+    assert!(!collect.status.success());
+    assert!(err.contains("the expert succeeded on 0 of 30 seeds"), "{err}");
+    assert!(!dir.join("data").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
