@@ -9,8 +9,7 @@ use sp_sim::aloha::{AlohaEnv, AlohaTask};
 use sp_sim::render::Cameras;
 
 use crate::{
-    Actor, ClosedLoop, EVAL_SEED_BASE, EpisodeResult, EvalError, EvalReport, RecordedRollout, Seen, Stepped,
-    rollout,
+    Actor, ClosedLoop, EvalError, EvalReport, RecordedRollout, Seen, Stepped, evaluate_seeds, rollout,
 };
 
 /// An ALOHA episode with its renderer.
@@ -68,27 +67,11 @@ pub fn evaluate_aloha(
     keep_frames: usize,
     progress: Option<&ProgressBar>,
 ) -> Result<(EvalReport, Vec<RecordedRollout>), EvalError> {
-    let started = std::time::Instant::now();
     let mut episode = AlohaEpisode::new(task, size)?;
-    let (mut results, mut kept): (Vec<EpisodeResult>, Vec<RecordedRollout>) = (Vec::new(), Vec::new());
-    for i in 0..episodes {
-        let seed = EVAL_SEED_BASE + seed_offset + i as u64;
+    evaluate_seeds(episodes, seed_offset, keep_frames, progress, |seed| {
         let gym_seed = u32::try_from(seed)
             .map_err(|_| EvalError::Unsupported(format!("seed {seed} is above gym-aloha's 2^32 - 1")))?;
         episode.env.reset(gym_seed);
-        let (result, frames) = rollout(actor, &mut episode, seed)?;
-        if kept.len() < keep_frames {
-            kept.push((result.clone(), frames));
-        }
-        results.push(result);
-        if let Some(bar) = progress {
-            let ok = results.iter().filter(|r| r.success).count();
-            bar.set_message(format!("success {ok}/{}", results.len()));
-            bar.inc(1);
-        }
-    }
-    Ok((
-        EvalReport::from_episodes(results, started.elapsed().as_secs_f64()),
-        kept,
-    ))
+        rollout(actor, &mut episode, seed)
+    })
 }

@@ -187,19 +187,32 @@ pub fn evaluate(
     keep_frames: usize,
     progress: Option<&ProgressBar>,
 ) -> Result<(EvalReport, Vec<RecordedRollout>), EvalError> {
-    let started = std::time::Instant::now();
-    let mut results = Vec::new();
-    let mut kept = Vec::new();
     let mut env: Option<Env> = None;
     let env_config = &EnvConfig {
         depth: env_config.depth || actor.reads_depth(),
         ..env_config.clone()
     };
-    for i in 0..episodes {
-        let seed = EVAL_SEED_BASE + seed_offset + i as u64;
+    evaluate_seeds(episodes, seed_offset, keep_frames, progress, |seed| {
         let mut e = Env::next(env.take(), env_config, seed)?;
-        let (result, frames) = rollout(actor, &mut e, seed)?;
+        let rollout = rollout(actor, &mut e, seed);
         env = Some(e);
+        rollout
+    })
+}
+
+/// `run(seed)` on seeds EVAL_SEED_BASE + offset .. for `episodes` episodes, the progress shown;
+/// the frames of the first `keep_frames` are kept.
+pub(crate) fn evaluate_seeds(
+    episodes: usize,
+    seed_offset: u64,
+    keep_frames: usize,
+    progress: Option<&ProgressBar>,
+    mut run: impl FnMut(u64) -> Result<RecordedRollout, EvalError>,
+) -> Result<(EvalReport, Vec<RecordedRollout>), EvalError> {
+    let started = std::time::Instant::now();
+    let (mut results, mut kept): (Vec<EpisodeResult>, Vec<RecordedRollout>) = (Vec::new(), Vec::new());
+    for i in 0..episodes {
+        let (result, frames) = run(EVAL_SEED_BASE + seed_offset + i as u64)?;
         if kept.len() < keep_frames {
             kept.push((result.clone(), frames));
         }
