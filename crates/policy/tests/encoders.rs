@@ -159,6 +159,7 @@ fn dino_features_on_the_external_view_are_frozen_and_used() {
         channels: 8,
         views: vec![0],
         weights: None,
+        cache_mib: 0,
     });
     let encoder = ObsEncoderModule::new(&config, &device).unwrap().unwrap();
     let ObsEncoderModule::Stereo(stereo) = &encoder else {
@@ -585,4 +586,69 @@ fn a_pretrained_vit_becomes_the_frozen_feature_branch() {
         "{err}"
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// With the crop covering the whole image (augmentation off), the frozen ViT's features are
+/// computed once per distinct image: a second pass over the same images hits the cache for every
+/// image and gives exactly what the first pass (every image through the ViT) gave; an image
+/// changed by one value misses. Without a budget there is no cache.
+#[test]
+fn frozen_vit_features_are_cached_per_image_when_augmentation_is_off() {
+    use sp_policy::encoder::{DinoFeaturesConfig, ObsEncoder, ObsEncoderModule};
+    use sp_vision::VitConfig;
+
+    let device = Device::flex();
+    let encoder = |cache_mib: usize| {
+        device.seed(3);
+        let mut images = ImageConfig::new(1, SIZE);
+        images.crop_size = SIZE;
+        let mut config = EncoderConfig::cpu_small(EncoderVariant::Stereo, images);
+        let EncoderConfig::Stereo(c) = &mut config else {
+            unreachable!()
+        };
+        c.dino = Some(DinoFeaturesConfig {
+            vit: VitConfig {
+                dim: 32,
+                depth: 1,
+                heads: 2,
+                mlp_hidden: 128,
+                position_grid: 4,
+                ..VitConfig::dinov2_vits14()
+            },
+            input_size: 56,
+            channels: 8,
+            views: vec![0],
+            weights: None,
+            cache_mib,
+        });
+        ObsEncoderModule::new(&config, &device).unwrap().unwrap()
+    };
+    let (cached, plain) = (encoder(64), encoder(0));
+    let counts = |e: &ObsEncoderModule| match e {
+        ObsEncoderModule::Stereo(s) => s.views[0].dino.as_ref().unwrap().cache_counts(),
+        _ => unreachable!(),
+    };
+    assert_eq!(counts(&plain), None);
+    let batch = obs(2, &device);
+    let first = cached.encode(&batch.views, &mut Crop::Center);
+    // 2 samples x 2 steps x (left, right)
+    assert_eq!(counts(&cached), Some((0, 8)));
+    let again = cached.encode(&batch.views, &mut Crop::Center);
+    assert_eq!(counts(&cached), Some((8, 8)));
+    // the first pass ran the ViT on every image; the second read them all from the cache
+    assert_eq!(values(again), values(first));
+
+    let mut changed = batch.clone();
+    let left = changed.views[0].left.clone();
+    let bump = Tensor::<5>::zeros(left.dims(), &device).slice_assign(
+        [0..1, 0..1, 0..1, 0..1, 0..1],
+        Tensor::<5>::ones([1, 1, 1, 1, 1], &device) * 0.5,
+    );
+    changed.views[0].left = left + bump;
+    cached.encode(&changed.views, &mut Crop::Center);
+    assert_eq!(counts(&cached), Some((15, 9)), "one changed image, one miss");
+}
+
+fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().try_to_vec::<f32>().unwrap()
 }

@@ -12,7 +12,10 @@ use serde::{Deserialize, Serialize};
 use sp_vision::{Vit, VitConfig};
 use sp_weights::{WeightError, WeightSource};
 
+use std::sync::Arc;
+
 use super::PretrainedFile;
+use super::feature_cache::FeatureCache;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DinoFeaturesConfig {
@@ -27,6 +30,15 @@ pub struct DinoFeaturesConfig {
     /// keeps random weights, which only tests want.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub weights: Option<PretrainedFile>,
+    /// Memory (MiB) for the frozen ViT's features of every distinct image seen, when the
+    /// encoder's crop is the whole image (augmentation off: each epoch shows the same images;
+    /// see [`super::feature_cache`]); 0 turns it off.
+    #[serde(default = "default_cache_mib")]
+    pub cache_mib: usize,
+}
+
+fn default_cache_mib() -> usize {
+    4096
 }
 
 impl DinoFeaturesConfig {
@@ -38,6 +50,7 @@ impl DinoFeaturesConfig {
             channels: 256,
             views,
             weights: None,
+            cache_mib: default_cache_mib(),
         }
     }
 }
@@ -51,15 +64,23 @@ pub struct DinoFeatures {
     input_size: usize,
     #[module(skip)]
     stride: usize,
+    /// The ViT's features per distinct input image, when augmentation is off.
+    #[module(skip)]
+    cache: Option<Arc<FeatureCache>>,
+    #[module(skip)]
+    cache_mib: usize,
 }
 
 impl DinoFeatures {
-    /// `stride`: pixels per token of the grid the features go to.
+    /// `stride`: pixels per token of the grid the features go to; `cached`: keep the ViT's
+    /// features per distinct image (the encoder's crop is the whole image).
     pub fn new(
         config: &DinoFeaturesConfig,
         stride: usize,
+        cached: bool,
         device: &Device,
     ) -> Result<Self, sp_vision::VisionError> {
+        let cache_mib = if cached { config.cache_mib } else { 0 };
         let vit = config.vit.init(device)?.no_grad();
         Ok(Self {
             vit,
@@ -68,12 +89,21 @@ impl DinoFeatures {
                 .init(device),
             input_size: config.input_size,
             stride,
+            cache: (cache_mib > 0).then(|| Arc::new(FeatureCache::new(cache_mib))),
+            cache_mib,
         })
+    }
+
+    /// (hits, misses) of the feature cache, when there is one.
+    pub fn cache_counts(&self) -> Option<(u64, u64)> {
+        self.cache.as_ref().map(|c| c.counts())
     }
 
     /// Replaces the ViT's random weights with a local copy of the public checkpoint.
     pub fn load_vit(mut self, source: WeightSource) -> Result<Self, WeightError> {
         self.vit = self.vit.load_pytorch_weights(source)?.no_grad();
+        // features of the old weights must not be served
+        self.cache = (self.cache_mib > 0).then(|| Arc::new(FeatureCache::new(self.cache_mib)));
         Ok(self)
     }
 
@@ -89,8 +119,15 @@ impl DinoFeatures {
                 .with_align_corners(false)
                 .with_output_size(size)
         };
-        let x = interpolate(x, bilinear([self.input_size, self.input_size]));
-        let patches = self.vit.forward(x).detach();
+        let vit = |x: Tensor<4>| {
+            self.vit
+                .forward(interpolate(x, bilinear([self.input_size, self.input_size])))
+                .detach()
+        };
+        let patches = match &self.cache {
+            Some(cache) => cache.features(x, vit),
+            None => vit(x),
+        };
         let up = interpolate(patches, bilinear([gh * self.stride, gw * self.stride]));
         sp_vision::conv_grad::conv2d(&self.down, up)
     }

@@ -5,6 +5,7 @@ mod config;
 pub mod crop;
 mod depth_config;
 mod dino;
+pub mod feature_cache;
 mod pixel_norm;
 mod point_cloud;
 mod pretrained;

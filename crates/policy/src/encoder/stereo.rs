@@ -40,8 +40,13 @@ impl StereoEncoder {
                 backbone: config.backbone.init(device),
                 fpn: Fpn::new(&config.backbone.stage_channels(), config.fpn_width, device),
                 dino: config.dino.as_ref().filter(|d| d.views.contains(&view)).map(|d| {
-                    DinoFeatures::new(d, stride, device)
-                        .unwrap_or_else(|e| unreachable!("validated DINOv2 config: {e}"))
+                    DinoFeatures::new(
+                        d,
+                        stride,
+                        config.images.crop_size == config.images.image_size,
+                        device,
+                    )
+                    .unwrap_or_else(|e| unreachable!("validated DINOv2 config: {e}"))
                 }),
                 keypoints: (config.keypoints > 0).then(|| {
                     let channels = config.backbone.stage_channels()[config.keypoint_stage.index()];
