@@ -68,8 +68,10 @@ pub fn collect(
     storage: ImageStorage,
     out: &Path,
 ) -> anyhow::Result<Collected> {
-    let collected = record(
+    let scene = serde_json::to_string_pretty(&crate::args::SceneArgs::of_env(config))?;
+    record(
         dataset_spec(config).with_image_storage(storage),
+        Some((Path::new(crate::scene_record::DATASET_FILE), scene.as_bytes())),
         episodes,
         first_seed,
         workers,
@@ -80,10 +82,7 @@ pub fn collect(
             *env = Some(e);
             episode
         },
-    )?;
-    let scene = crate::args::SceneArgs::of_env(config);
-    crate::scene_record::write(&collected.path.join(crate::scene_record::DATASET_FILE), &scene)?;
-    Ok(collected)
+    )
 }
 
 /// Records `episodes` successful scripted demonstrations of the ALOHA task `task` (images
@@ -100,6 +99,7 @@ pub fn collect_aloha(
     let spec = sp_sim::aloha::record::dataset_spec(&AlohaEnv::new(task, 0)?, size)?;
     record(
         spec.with_image_storage(storage),
+        None,
         episodes,
         first_seed,
         workers,
@@ -130,11 +130,12 @@ fn max_tries(episodes: usize) -> usize {
 }
 
 /// Writes `episodes` successful episodes from seeds `first_seed..` in seed order as a LeRobot
-/// dataset in `out`: `episode(state, seed)` runs on `workers` threads, each keeping its own
-/// state (a simulation and its renderer) from seed to seed; seeds are dealt round-robin and
-/// their results written in seed order.
+/// dataset in `out` (with the file `extra`, placed with it): `episode(state, seed)` runs on
+/// `workers` threads, each keeping its own state (a simulation and its renderer) from seed to
+/// seed; seeds are dealt round-robin and their results written in seed order.
 fn record<S>(
     spec: DatasetSpec,
+    extra: Option<(&Path, &[u8])>,
     episodes: usize,
     first_seed: u64,
     workers: usize,
@@ -202,6 +203,9 @@ fn record<S>(
         result
     })?;
     bar.finish();
+    if let Some((path, bytes)) = extra {
+        writer.add_file(path, bytes)?;
+    }
     Ok(Collected {
         path: writer.finish()?,
         episodes: kept,

@@ -59,7 +59,7 @@ pub struct EvalArgs {
     pub out: PathBuf,
     /// Evaluate on one of LeRobot's ALOHA tasks (`transfer-cube`, `insertion`) in place of
     /// `--task`: the stereo pair on `top` at the size the policy was trained on (a server's
-    /// policy: `--image-size`), 14-D joint state and actions, gym-aloha's 300 steps.
+    /// policy: `--image-size`), 14-D joint state and actions, 400 steps as LeRobot evaluates them.
     #[arg(long, value_parser = crate::args::kebab::<sp_sim::aloha::AlohaTask>)]
     pub aloha: Option<sp_sim::aloha::AlohaTask>,
 }

@@ -1,6 +1,6 @@
 //! Closed-loop evaluation on LeRobot's ALOHA tasks: the policy sees the stereo pair on `top`
 //! and the 14-D joint state, as `collect --aloha` records them; success is gym-aloha's last
-//! reward stage within its 300 steps.
+//! reward stage within 400 steps (LeRobot's episode length for these tasks).
 
 use indicatif::ProgressBar;
 use sp_policy::{StepInputs, ViewImages};

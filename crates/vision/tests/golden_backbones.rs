@@ -235,3 +235,22 @@ fn a_missing_a_mis_shaped_or_an_unknown_key_is_named() {
         "{err}"
     );
 }
+
+/// A half-precision file is refused by key before anything loads.
+#[test]
+fn half_precision_weights_are_refused_naming_the_tensor() {
+    use safetensors::tensor::{Dtype, TensorView};
+    let data = vec![0u8; 2 * 384 * 1152];
+    let view = TensorView::new(Dtype::F16, vec![1152, 384], &data).unwrap();
+    let bytes = safetensors::serialize([("blocks.0.attn.qkv.weight", view)], None).unwrap();
+    let err = VitConfig::dinov2_vits14()
+        .init(&Device::flex())
+        .unwrap()
+        .load_pytorch_weights(WeightSource::Bytes(bytes))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("`blocks.0.attn.qkv.weight` is F16") && err.contains("float32"),
+        "{err}"
+    );
+}

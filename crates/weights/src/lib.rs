@@ -87,6 +87,13 @@ pub fn file_sha256(path: &Path) -> Result<String, WeightError> {
 /// The keys of a checkpoint, sorted (to tell one publisher's layout from another's); reads only
 /// the file's header.
 pub fn checkpoint_keys(source: &WeightSource) -> Result<Vec<String>, WeightError> {
+    let mut keys: Vec<String> = header(source)?.into_iter().map(|(k, _)| k).collect();
+    keys.sort();
+    Ok(keys)
+}
+
+/// The tensor entries of a safetensors header (name -> {dtype, shape, data_offsets}).
+fn header(source: &WeightSource) -> Result<serde_json::Map<String, serde_json::Value>, WeightError> {
     use std::io::Read;
     let fail = |reason: String| WeightError {
         origin: source.origin(),
@@ -114,15 +121,35 @@ pub fn checkpoint_keys(source: &WeightSource) -> Result<Vec<String>, WeightError
                 .to_vec()
         }
     };
-    let header: serde_json::Map<String, serde_json::Value> =
+    let mut header: serde_json::Map<String, serde_json::Value> =
         serde_json::from_slice(&header).map_err(|e| fail(format!("not a safetensors header: {e}")))?;
-    let mut keys: Vec<String> = header
-        .into_iter()
-        .map(|(k, _)| k)
-        .filter(|k| k != "__metadata__")
-        .collect();
-    keys.sort();
-    Ok(keys)
+    header.remove("__metadata__");
+    Ok(header)
+}
+
+/// Refuses a checkpoint with reduced-precision float tensors (F16, BF16, F8), naming the first:
+/// burn would load them as they are and fail later, far from the file. (Integer buffers such as
+/// BatchNorm's `num_batches_tracked` are left to the key map, which ignores them.)
+fn require_f32(source: &WeightSource) -> Result<(), WeightError> {
+    let entries = header(source)?;
+    let other = entries.iter().find(|(_, entry)| {
+        let dtype = entry.get("dtype").and_then(|d| d.as_str()).unwrap_or("");
+        dtype == "F16" || dtype == "BF16" || dtype.starts_with("F8")
+    });
+    match other {
+        None => Ok(()),
+        Some((key, entry)) => Err(WeightError {
+            origin: source.origin(),
+            reason: format!(
+                "`{key}` is {}; the models read float32 weights: save the file with float32 tensors \
+                 (torch: `{{k: v.float() for k, v in state_dict.items()}}`)",
+                entry
+                    .get("dtype")
+                    .and_then(|d| d.as_str())
+                    .unwrap_or("of no dtype")
+            ),
+        }),
+    }
 }
 
 fn describe(error: &burn::store::ApplyError) -> String {
@@ -172,6 +199,7 @@ pub fn load_pytorch_weights<M: ModuleSnapshot>(
         .map(|pattern| regex::Regex::new(pattern))
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| fail(format!("bad ignore pattern: {e}")))?;
+    require_f32(&source)?;
     let squeeze = keys
         .squeeze
         .iter()

@@ -150,7 +150,13 @@ pub fn train(
     let (state_norm, action_norm) = train_source.normalizers()?;
     let device = Device::flex().autodiff();
     device.seed(recipe.run.seed);
-    let policy = DiffusionPolicy::new(config.clone(), state_norm, action_norm, &device)?.load_pretrained()?;
+    let policy = DiffusionPolicy::new(config.clone(), state_norm, action_norm, &device)?;
+    // A resumed run's weights come from its state; only a fresh one reads the pretrained files.
+    let policy = if resume && out.join("state").exists() {
+        policy
+    } else {
+        policy.load_pretrained()?
+    };
     let fit_config = FitConfig {
         seed: recipe.run.seed,
         workers: recipe.workers(),

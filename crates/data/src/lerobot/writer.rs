@@ -421,6 +421,16 @@ impl LeRobotWriter {
         )
     }
 
+    /// Writes `bytes` as the file `relative` inside the dataset (e.g. a `meta/` record of how
+    /// it was made), placed with the dataset by [`LeRobotWriter::finish`] and never without it.
+    pub fn add_file(&mut self, relative: &Path, bytes: &[u8]) -> Result<(), DataError> {
+        let path = self.staging.path().join(relative);
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(DataError::io(dir))?;
+        }
+        std::fs::write(&path, bytes).map_err(DataError::io(&path))
+    }
+
     /// Writes the metadata and moves the dataset into place. Returns its path.
     pub fn finish(mut self) -> Result<PathBuf, DataError> {
         if self.episodes.is_empty() {

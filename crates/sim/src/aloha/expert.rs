@@ -24,8 +24,9 @@ use crate::{Data, SimError};
 const HANDOVER_AIM_STEP: usize = 220;
 const INSERTION_AIM_STEP: usize = 240;
 
-/// Control steps of a scripted episode (ACT's episode length for these tasks).
-pub const EPISODE_STEPS: usize = 400;
+/// Control steps of a scripted episode (ACT's episode length for these tasks, and the
+/// evaluation's).
+pub const EPISODE_STEPS: usize = super::MAX_STEPS;
 
 /// An arm's target at step `t`.
 #[derive(Debug, Clone, Copy)]

@@ -34,8 +34,10 @@ use reward::RewardGeoms;
 pub const ACTION_DIM: usize = 14;
 /// Control period (s): 50 Hz.
 pub const CONTROL_DT: f64 = 0.02;
-/// gym-aloha registers both tasks with 300 steps (6 s).
-pub const MAX_STEPS: usize = 300;
+/// Steps of an episode (8 s): LeRobot evaluates gym-aloha with `episode_length = 400`, and
+/// ACT's scripted demonstrations are that long (gym-aloha's own registration says 300, which
+/// would cut demonstrations whose handover completes after step 300).
+pub const MAX_STEPS: usize = 400;
 pub const MAX_REWARD: u8 = 4;
 
 /// Joint positions of both arms at the start of an episode (gym-aloha's `START_ARM_POSE`): per
@@ -245,6 +247,9 @@ impl AlohaEnv {
         for _ in 0..self.physics_per_step {
             self.data.step();
         }
+        // mj_step leaves the contacts of the state before its last integration; dm_control's
+        // step ends with mj_step1, so gym-aloha's reward reads the new state's contacts.
+        self.data.forward();
         self.steps += 1;
         let reward = self.reward();
         let success = reward == MAX_REWARD;

@@ -7,7 +7,7 @@ use sp_data::lerobot::Side;
 use sp_data::lerobot::keys::image_key;
 use sp_data::{CameraSpec, DatasetSpec, Episode, Frame, StereoCalibration};
 
-use super::cameras::{TOP_STEREO_BASELINE_M, TOP_STEREO_VIEW};
+use super::cameras::TOP_STEREO_VIEW;
 use super::expert::scripted_episode;
 use super::{AlohaEnv, AlohaTask};
 use crate::SimError;
@@ -59,7 +59,12 @@ pub fn dataset_spec(env: &AlohaEnv, size: [usize; 2]) -> Result<DatasetSpec, Sim
     };
     let top = camera("top")?;
     let k = Intrinsics::from_fovy(model.cam_fovy()[top], size[1], size[0]);
-    let b = TOP_STEREO_BASELINE_M;
+    // the pair's own baseline (AlohaEnv::with_baseline may have chosen another than the default)
+    let (l, r) = (camera("top_left")?, camera("top_right")?);
+    let b = (0..3)
+        .map(|i| (data.cam_xpos()[r][i] - data.cam_xpos()[l][i]).powi(2))
+        .sum::<f64>()
+        .sqrt();
     let stereo = |side: Side| -> Result<CameraSpec, SimError> {
         let id = camera(&format!("{TOP_STEREO_VIEW}_{}", side.name()))?;
         Ok(CameraSpec {

@@ -108,7 +108,9 @@ impl VitConfig {
         Self::dinov2(768, 12)
     }
 
-    /// OpenCLIP's ViT-B/16 image tower (224 px, 14 x 14 patches, LAION weights: erf GELU).
+    /// OpenCLIP's ViT-B/16 image tower (224 px, 14 x 14 patches) with LAION weights (erf GELU).
+    /// OpenAI's CLIP weights have the same keys but were trained with QuickGELU: set
+    /// `activation` to [`VitActivation::QuickGelu`] for them (a file cannot tell which it is).
     pub fn openclip_vitb16() -> Self {
         Self {
             patch_size: 16,
