@@ -92,7 +92,7 @@ impl FeatureCache {
             e.shape = Some([fc, gh, gw]);
             shape = e.shape;
             for (chunk, &i) in computed.chunks(fc * gh * gw).zip(&missing) {
-                let bytes = chunk.len() * std::mem::size_of::<f32>();
+                let bytes = std::mem::size_of_val(chunk);
                 if e.bytes + bytes <= self.budget_bytes && !e.features.contains_key(&keys[i]) {
                     e.features.insert(keys[i], chunk.to_vec());
                     e.bytes += bytes;
