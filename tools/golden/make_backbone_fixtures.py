@@ -18,7 +18,9 @@ token is kept (each depends on all the others through attention), to keep the fi
   12 blocks, at img_size 112 (an 8x8 grid, native: timm resamples position embeddings otherwise);
   output the normed patch tokens (`forward_features` without the CLS token).
 - dinov2-hf: transformers Dinov2Model, ViT-S/14 with all 12 blocks and the public 37x37 position
-  grid (518 px), on a 224x224 input (16x16: its bicubic `interpolate_pos_encoding`).
+  grid (518 px), on a 224x224 input (16x16: its bicubic `interpolate_pos_encoding`); also the
+  patch tokens after blocks 3, 6 and 9 through the final LayerNorm (`<case>.taps.<k>`, from
+  `output_hidden_states`), what DINOv2's `get_intermediate_layers(norm=True)` returns.
 - dinov2-hf-base: transformers Dinov2Model, ViT-B/14 widths, 2 blocks, 112x112 input (8x8).
 - openclip: a whole open_clip CLIP model (keys under `visual.` and a tiny text tower), its image
   tower ViT-B/16 widths with 2 blocks at its native 224 px; output the `tokens` of
@@ -59,6 +61,8 @@ def fill(model):
 
 
 STRIDE = 8
+# Intermediate blocks whose normed patch tokens the ViT token trunk reads (`Vit::forward_taps`).
+TAPS = (3, 6, 9)
 
 
 def published(model, load):
@@ -125,9 +129,12 @@ def dinov2_hf(case, hidden, heads, layers, size):
     )
     shapes, model = published(Dinov2Model(config), Dinov2Model.from_pretrained)
     x = image(case, (1, 3, size, size))
+    model = model.double()
     with torch.no_grad():
-        out = model.double()(pixel_values=x.double()).last_hidden_state
-    return shapes, {"output": out[:, 1::STRIDE]}
+        out = model(pixel_values=x.double(), output_hidden_states=True)
+        # hidden_states[k]: after the first k blocks, before the final LayerNorm
+        taps = {f"taps.{k}": model.layernorm(out.hidden_states[k])[:, 1::STRIDE] for k in TAPS if k < layers}
+    return shapes, {"output": out.last_hidden_state[:, 1::STRIDE], **taps}
 
 
 def openclip():

@@ -530,7 +530,7 @@ fn acting_for_several_episodes_at_once_keeps_them_apart() {
 /// preset refuses the ViT-S file naming a shape.
 #[test]
 fn a_pretrained_vit_becomes_the_frozen_feature_branch() {
-    use sp_policy::encoder::{Backbone, ObsEncoderModule, use_pretrained};
+    use sp_policy::encoder::{Backbone, ObsEncoderModule, VitRole, use_pretrained};
     use sp_vision::vit::PositionResize;
 
     let dir = std::env::temp_dir().join(format!("sp-pretrained-vit-{}", std::process::id()));
@@ -542,7 +542,7 @@ fn a_pretrained_vit_becomes_the_frozen_feature_branch() {
 
     let device = Device::flex().autodiff();
     let mut config = EncoderConfig::cpu_small(EncoderVariant::Stereo, ImageConfig::new(1, SIZE));
-    use_pretrained(&mut config, Backbone::Dinov2Vits14, &file).unwrap();
+    use_pretrained(&mut config, Backbone::Dinov2Vits14, &file, VitRole::Features).unwrap();
     let EncoderConfig::Stereo(c) = &config else {
         unreachable!()
     };
@@ -574,7 +574,7 @@ fn a_pretrained_vit_becomes_the_frozen_feature_branch() {
     );
 
     let mut config = EncoderConfig::cpu_small(EncoderVariant::Stereo, ImageConfig::new(1, SIZE));
-    use_pretrained(&mut config, Backbone::Dinov2Vitb14, &file).unwrap();
+    use_pretrained(&mut config, Backbone::Dinov2Vitb14, &file, VitRole::Features).unwrap();
     let err = ObsEncoderModule::new(&config, &device)
         .unwrap()
         .unwrap()
@@ -586,6 +586,177 @@ fn a_pretrained_vit_becomes_the_frozen_feature_branch() {
         "{err}"
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Without any file to load, loading the pretrained files keeps every network: the paper
+/// preset's random-weight DINOv2 branch and the CNN stay (a run without files used to lose the
+/// branch here and then fail on the transformer's input width).
+#[test]
+fn loading_no_pretrained_file_keeps_every_network() {
+    use sp_policy::encoder::{ObsEncoder, ObsEncoderModule};
+    use sp_vision::VitConfig;
+
+    let device = Device::flex();
+    let mut config = EncoderConfig::paper(EncoderVariant::Stereo, ImageConfig::new(1, SIZE));
+    let EncoderConfig::Stereo(c) = &mut config else {
+        unreachable!()
+    };
+    // the paper's branch, small enough for a test
+    let dino = c.dino.as_mut().unwrap();
+    dino.vit = VitConfig {
+        dim: 32,
+        depth: 1,
+        heads: 2,
+        mlp_hidden: 64,
+        position_grid: 4,
+        ..VitConfig::dinov2_vits14()
+    };
+    dino.input_size = 28;
+    let encoder = ObsEncoderModule::new(&config, &device)
+        .unwrap()
+        .unwrap()
+        .load_pretrained()
+        .unwrap();
+    let ObsEncoderModule::Stereo(stereo) = &encoder else {
+        unreachable!()
+    };
+    assert!(stereo.views[0].dino.is_some() && stereo.views[0].backbone.is_some());
+    let out = encoder.encode(&obs(1, &device).views, &mut Crop::Center);
+    assert_eq!(out.dims()[2], 128);
+}
+
+/// `--backbone dinov2-vits14 --vit-role tokens`: the ViT replaces the CNN (no ResNet is built),
+/// tapped after blocks 3, 6, 9, 12 at 224 px, with the file's weights and frozen; the FPN reads
+/// the ViT's width.
+#[test]
+fn a_pretrained_vit_becomes_the_token_source_in_place_of_the_cnn() {
+    use sp_policy::encoder::{Backbone, ObsEncoderModule, VitRole, use_pretrained};
+
+    let dir = std::env::temp_dir().join(format!("sp-vit-trunk-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("dinov2-small.safetensors");
+    let fixture = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../vision/tests/fixtures/backbones.safetensors");
+    sp_testing::write_hashed_state_dict(&file, &sp_testing::metadata_json(fixture, "weights.dinov2-hf"));
+
+    let mut config = EncoderConfig::cpu_small(EncoderVariant::Stereo, ImageConfig::new(1, SIZE));
+    use_pretrained(&mut config, Backbone::Dinov2Vits14, &file, VitRole::Tokens).unwrap();
+    let EncoderConfig::Stereo(c) = &config else {
+        unreachable!()
+    };
+    assert!(c.dino.is_none(), "the cpu-small preset keeps its branch off");
+    let trunk = c.vit_trunk.as_ref().unwrap();
+    assert_eq!((trunk.taps, trunk.input_size), ([3, 6, 9, 12], 224));
+    assert_eq!(trunk.weights.as_ref().unwrap().backbone, Backbone::Dinov2Vits14);
+
+    let encoder = ObsEncoderModule::new(&config, &Device::flex())
+        .unwrap()
+        .unwrap()
+        .load_pretrained()
+        .unwrap();
+    let ObsEncoderModule::Stereo(stereo) = &encoder else {
+        unreachable!()
+    };
+    let view = &stereo.views[0];
+    assert!(view.backbone.is_none(), "no CNN beside the ViT trunk");
+    let vit = &view.vit_trunk.as_ref().unwrap().vit;
+    let expected = sp_testing::hash_weights("encoder.layer.3.layer_scale2.lambda1", &[384]);
+    assert_eq!(
+        sp_testing::values(vit.blocks[3].ls2.as_ref().unwrap().gamma.val()),
+        expected
+    );
+    assert!(!vit.blocks[3].mlp.fc1.weight.is_require_grad(), "frozen");
+    assert_eq!(view.fpn.inner_blocks[0].weight.dims()[1], 384);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A small ViT trunk through the whole stereo encoder: its stages come at the CNN's grids, the
+/// output is what the CNN version's shape is, gradients reach the FPN and the transformer but
+/// not the frozen ViT, and its features are cached per image with augmentation off. Bad taps are
+/// refused by name.
+#[test]
+fn a_vit_trunk_feeds_the_stereo_transformer_at_the_cnn_token_grid() {
+    use sp_policy::encoder::{ObsEncoder, ObsEncoderModule, VitTrunk, VitTrunkConfig};
+    use sp_vision::VitConfig;
+
+    let device = Device::flex().autodiff();
+    device.seed(4);
+    let vit = VitConfig {
+        dim: 32,
+        depth: 4,
+        heads: 2,
+        mlp_hidden: 64,
+        position_grid: 4,
+        ..VitConfig::dinov2_vits14()
+    };
+    let trunk = VitTrunkConfig::new(vit, 56);
+    assert_eq!(trunk.taps, [1, 2, 3, 4]);
+    let stages = VitTrunk::new(&trunk, false, &device)
+        .unwrap()
+        .forward(Tensor::random(
+            [2, 3, 58, 58],
+            Distribution::Uniform(-1.0, 1.0),
+            &device,
+        ));
+    let grids: Vec<_> = stages.iter().map(|s| s.dims()).collect();
+    // ResNet18 on 58 px: 15, 8, 4, 2
+    assert_eq!(
+        grids,
+        [[2, 32, 15, 15], [2, 32, 8, 8], [2, 32, 4, 4], [2, 32, 2, 2]]
+    );
+
+    let mut images = ImageConfig::new(1, SIZE);
+    images.crop_size = SIZE;
+    let config = |trunk: Option<VitTrunkConfig>| {
+        let mut config = EncoderConfig::cpu_small(EncoderVariant::Stereo, images);
+        let EncoderConfig::Stereo(c) = &mut config else {
+            unreachable!()
+        };
+        c.vit_trunk = trunk;
+        config
+    };
+    let encoder = ObsEncoderModule::new(&config(Some(trunk.clone())), &device)
+        .unwrap()
+        .unwrap();
+    let cnn = ObsEncoderModule::new(&config(None), &device).unwrap().unwrap();
+    let batch = obs(2, &device);
+    let out = encoder.encode(&batch.views, &mut Crop::Center);
+    assert_eq!(out.dims(), cnn.encode(&batch.views, &mut Crop::Center).dims());
+    let grads = out.sum().backward();
+    let ObsEncoderModule::Stereo(stereo) = &encoder else {
+        unreachable!()
+    };
+    let view = &stereo.views[0];
+    // the C5 lateral (P2's is unused at the preset's P3 tokens)
+    assert!(
+        view.fpn.inner_blocks[3].weight.grad(&grads).is_some(),
+        "the FPN trains"
+    );
+    let vit = &view.vit_trunk.as_ref().unwrap().vit;
+    assert!(
+        vit.blocks[0].attn.qkv.weight.grad(&grads).is_none(),
+        "the ViT is frozen"
+    );
+    let hits = view.vit_trunk.as_ref().unwrap().cache_counts();
+    assert_eq!(
+        hits,
+        Some((0, 8)),
+        "2 samples x 2 steps x (left, right), all computed"
+    );
+    encoder.encode(&batch.views, &mut Crop::Center);
+    assert_eq!(view.vit_trunk.as_ref().unwrap().cache_counts(), Some((8, 8)));
+
+    let bad = VitTrunkConfig {
+        taps: [1, 2, 4, 5],
+        ..trunk
+    };
+    let err = ObsEncoderModule::new(&config(Some(bad)), &device)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("encoder.vit_trunk.taps") && err.contains("1..=4"),
+        "{err}"
+    );
 }
 
 /// With the crop covering the whole image (augmentation off), the frozen ViT's features are

@@ -37,29 +37,33 @@ pub struct LayerRope<'a> {
     pub right: &'a RopeTables,
     /// Also rotate queries and keys of the self-attention (the paper rotates only cross-attention).
     pub in_self_attention: bool,
+    /// Rotate the cross-attention's queries and keys (the paper; off in the no-RoPE ablation).
+    pub in_cross_attention: bool,
 }
 
 #[derive(Module, Debug)]
 pub struct StereoLayer {
     pub norm_self: LayerNorm,
     pub self_attn: Attention,
-    pub norm_cross: LayerNorm,
+    /// The cross-attention's three parts: all None in the no-cross-attention ablation.
+    pub norm_cross: Option<LayerNorm>,
     /// Layer norm of the other view (keys and values of the cross-attention).
-    pub norm_other: LayerNorm,
-    pub cross_attn: Attention,
+    pub norm_other: Option<LayerNorm>,
+    pub cross_attn: Option<Attention>,
     pub norm_mlp: LayerNorm,
     pub mlp: Mlp,
 }
 
 impl StereoLayer {
-    pub fn new(dim: usize, heads: usize, mlp_ratio: usize, device: &Device) -> Self {
+    /// `cross`: with the cross-attention (the paper's layer).
+    pub fn new(dim: usize, heads: usize, mlp_ratio: usize, cross: bool, device: &Device) -> Self {
         let norm = || LayerNormConfig::new(dim).init(device);
         Self {
             norm_self: norm(),
             self_attn: Attention::new(dim, heads, device),
-            norm_cross: norm(),
-            norm_other: norm(),
-            cross_attn: Attention::new(dim, heads, device),
+            norm_cross: cross.then(norm),
+            norm_other: cross.then(norm),
+            cross_attn: cross.then(|| Attention::new(dim, heads, device)),
             norm_mlp: norm(),
             mlp: Mlp::new(dim, dim * mlp_ratio, dim, device),
         }
@@ -93,23 +97,28 @@ impl StereoLayer {
         x + self.self_attn.forward(query, h, r)
     }
 
-    /// Cross-attention of x's tokens to the other image's, then the MLP.
+    /// Cross-attention of x's tokens to the other image's (rotated when `rotate`), then the MLP.
     ///
     /// x (B, Nx, d), other (B, No, d) -> (B, Nx, d)
     fn attend_other_and_feed(
         &self,
         x: Tensor<3>,
         other: Tensor<3>,
-        own: &RopeTables,
-        theirs: &RopeTables,
+        [own, theirs]: [&RopeTables; 2],
+        rotate: bool,
     ) -> Tensor<3> {
-        let q = self.norm_cross.forward(x.clone());
-        let kv = self.norm_other.forward(other);
-        let r = RopeInputs {
-            query: own,
-            key: theirs,
+        let x = match (&self.norm_cross, &self.norm_other, &self.cross_attn) {
+            (Some(norm_cross), Some(norm_other), Some(attn)) => {
+                let q = norm_cross.forward(x.clone());
+                let kv = norm_other.forward(other);
+                let r = rotate.then_some(RopeInputs {
+                    query: own,
+                    key: theirs,
+                });
+                x + attn.forward(q, kv, r)
+            }
+            _ => x,
         };
-        let x = x + self.cross_attn.forward(q, kv, Some(r));
         x.clone() + self.mlp.forward(self.norm_mlp.forward(x))
     }
 
@@ -119,8 +128,10 @@ impl StereoLayer {
         let left = self.attend_self(left, rope.left, 0..nl, rope.in_self_attention);
         let right = self.attend_self(right, rope.right, 0..nr, rope.in_self_attention);
         // Both directions read the streams as they were before this block.
-        let new_left = self.attend_other_and_feed(left.clone(), right.clone(), rope.left, rope.right);
-        let new_right = self.attend_other_and_feed(right, left, rope.right, rope.left);
+        let rotate = rope.in_cross_attention;
+        let new_left =
+            self.attend_other_and_feed(left.clone(), right.clone(), [rope.left, rope.right], rotate);
+        let new_right = self.attend_other_and_feed(right, left, [rope.right, rope.left], rotate);
         (new_left, new_right)
     }
 
@@ -133,7 +144,8 @@ impl StereoLayer {
         let nr = right.dims()[1];
         let first = self.attend_self(left, rope.left, 0..1, rope.in_self_attention);
         let right = self.attend_self(right, rope.right, 0..nr, rope.in_self_attention);
-        self.attend_other_and_feed(first, right, &rope.left.slice(0..1), rope.right)
+        let first_tables = rope.left.slice(0..1);
+        self.attend_other_and_feed(first, right, [&first_tables, rope.right], rope.in_cross_attention)
     }
 }
 
@@ -146,7 +158,7 @@ mod tests {
     #[test]
     fn the_first_left_token_alone_matches_the_full_layer() {
         let device = Device::flex();
-        let layer = StereoLayer::new(32, 4, 2, &device);
+        let layer = StereoLayer::new(32, 4, 2, true, &device);
         let rope = Rope2d::new(8, 100.0);
         let grid: Vec<[usize; 2]> = (0..2).flat_map(|y| (0..3).map(move |x| [y, x])).collect();
         let mut left_positions = grid.clone();
@@ -160,6 +172,7 @@ mod tests {
                 left: &left_tables,
                 right: &right_tables,
                 in_self_attention,
+                in_cross_attention: true,
             };
             let (full, _) = layer.forward(left.clone(), right.clone(), rope);
             let first = layer.forward_first_left(left.clone(), right.clone(), rope);

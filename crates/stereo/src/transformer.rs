@@ -17,6 +17,9 @@ pub enum Readout {
     Cls,
     /// The mean of every token of both streams (symmetric in left and right).
     Mean,
+    /// Each image's mean token, left then right, concatenated (2d wide): the readout that keeps
+    /// which image a feature came from; with `layers = 0`, the "no Stereo Transformer" ablation.
+    Concat,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -43,6 +46,22 @@ pub struct StereoTransformerConfig {
     /// [`StereoTransformer::forward_with`]); 0 for none, the paper's setting.
     #[serde(default)]
     pub extra_dim: usize,
+    /// Ablation when false: layers without their cross-attention, so no token of one image
+    /// ever attends to the other's (self-attention and MLP only).
+    #[serde(default = "yes", skip_serializing_if = "is_true")]
+    pub cross_attention: bool,
+    /// Ablation when false: no 2D RoPE on any query or key (token positions then come only
+    /// from `absolute_positions`, if on).
+    #[serde(default = "yes", skip_serializing_if = "is_true")]
+    pub rope: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+fn is_true(b: &bool) -> bool {
+    *b
 }
 
 impl StereoTransformerConfig {
@@ -60,6 +79,16 @@ impl StereoTransformerConfig {
             rope_in_self_attention: false,
             absolute_positions: false,
             extra_dim: 0,
+            cross_attention: true,
+            rope: true,
+        }
+    }
+
+    /// Width of the readout before the head (without `extra_dim`).
+    fn readout_dim(&self) -> usize {
+        match self.readout {
+            Readout::Concat => 2 * self.dim,
+            Readout::Cls | Readout::Mean => self.dim,
         }
     }
 
@@ -89,14 +118,17 @@ impl StereoTransformerConfig {
                 ),
             ));
         }
-        for (field, value) in [
-            ("in_channels", self.in_channels),
-            ("out_dim", self.out_dim),
-            ("layers", self.layers),
-        ] {
+        for (field, value) in [("in_channels", self.in_channels), ("out_dim", self.out_dim)] {
             if value == 0 {
                 return Err(StereoError::config(field, "must be at least 1"));
             }
+        }
+        if self.layers == 0 && self.readout != Readout::Concat {
+            return Err(StereoError::config(
+                "layers",
+                "0 (no Stereo Transformer) needs the `concat` readout: a CLS token or a joint mean \
+                 without layers reads nothing of the pair",
+            ));
         }
         Ok(())
     }
@@ -114,10 +146,10 @@ impl StereoTransformerConfig {
                 ))
             }),
             layers: (0..self.layers)
-                .map(|_| StereoLayer::new(d, self.heads, self.mlp_ratio, device))
+                .map(|_| StereoLayer::new(d, self.heads, self.mlp_ratio, self.cross_attention, device))
                 .collect(),
             norm: LayerNormConfig::new(d).init(device),
-            head: Mlp::new(d + self.extra_dim, d, self.out_dim, device),
+            head: Mlp::new(self.readout_dim() + self.extra_dim, d, self.out_dim, device),
             rope: Rope2d::new(d / self.heads, self.rope_base),
             grids: GridCache::default(),
             config: self.clone(),
@@ -133,7 +165,8 @@ pub struct StereoTransformer {
     pub cls: Option<Param<Tensor<3>>>,
     pub layers: Vec<StereoLayer>,
     pub norm: LayerNorm,
-    /// Linear(d + extra_dim, d) - GELU - Linear(d, out).
+    /// Linear(readout + extra_dim, d) - GELU - Linear(d, out); the readout is d wide (2d for
+    /// `concat`).
     pub head: Mlp,
     #[module(skip)]
     rope: Rope2d,
@@ -182,7 +215,8 @@ impl StereoTransformer {
         let layer_rope = LayerRope {
             left: &tables.left,
             right: &tables.right,
-            in_self_attention: self.config.rope_in_self_attention,
+            in_self_attention: self.config.rope && self.config.rope_in_self_attention,
+            in_cross_attention: self.config.rope,
         };
         let d = self.config.dim;
         let pooled = match self.config.readout {
@@ -207,6 +241,14 @@ impl StereoTransformer {
                 let (l, r) = (self.norm.forward(l), self.norm.forward(r));
                 // (B, Nl + Nr, d) -> (B, d)
                 Tensor::cat(vec![l, r], 1).mean_dim(1).reshape([b, d])
+            }
+            Readout::Concat => {
+                for layer in &self.layers {
+                    (l, r) = layer.forward(l, r, layer_rope);
+                }
+                // (B, N, d) -> (B, d) per image, then (B, 2d)
+                let mean = |x: Tensor<3>| self.norm.forward(x).mean_dim(1).reshape([b, d]);
+                Tensor::cat(vec![mean(l), mean(r)], 1)
             }
         };
         let pooled = match extra {
@@ -267,6 +309,71 @@ mod tests {
             max_abs(same, pair) > 1e-3,
             "a shifted right view must change the output"
         );
+    }
+
+    /// The ablations: without cross-attention the left stream never sees the right image (a
+    /// CLS readout is then blind to it), without RoPE a shifted right view still changes the
+    /// output through the cross-attention's content, and without layers the concatenated means
+    /// keep left and right apart.
+    #[test]
+    fn the_ablation_switches_cut_what_they_name() {
+        let device = Device::flex();
+        let image = Tensor::<4>::random([1, 8, 4, 6], Distribution::Normal(0.0, 1.0), &device);
+        let other = Tensor::<4>::random([1, 8, 4, 6], Distribution::Normal(0.0, 1.0), &device);
+        let no_cross = StereoTransformerConfig {
+            cross_attention: false,
+            ..small(Readout::Cls)
+        }
+        .init(&device)
+        .unwrap();
+        assert!(no_cross.layers[0].cross_attn.is_none());
+        let blind = max_abs(
+            no_cross.forward(image.clone(), image.clone()),
+            no_cross.forward(image.clone(), other.clone()),
+        );
+        assert!(blind < 1e-6, "the CLS token saw the right image: {blind}");
+
+        let no_rope = StereoTransformerConfig {
+            rope: false,
+            ..small(Readout::Cls)
+        }
+        .init(&device)
+        .unwrap();
+        let with_rope = small(Readout::Cls).init(&device).unwrap();
+        let seen = max_abs(
+            no_rope.forward(image.clone(), image.clone()),
+            no_rope.forward(image.clone(), other.clone()),
+        );
+        assert!(seen > 1e-3, "without RoPE the right image still counts: {seen}");
+        assert_eq!(
+            (no_rope.layers.len(), with_rope.layers.len()),
+            (2, 2),
+            "same weights, only the rotations differ"
+        );
+
+        let none = StereoTransformerConfig {
+            layers: 0,
+            ..small(Readout::Concat)
+        }
+        .init(&device)
+        .unwrap();
+        assert!(none.layers.is_empty() && none.cls.is_none());
+        let swapped = max_abs(
+            none.forward(image.clone(), other.clone()),
+            none.forward(other, image),
+        );
+        assert!(
+            swapped > 1e-4,
+            "concatenation keeps left and right apart: {swapped}"
+        );
+        let err = StereoTransformerConfig {
+            layers: 0,
+            ..small(Readout::Cls)
+        }
+        .validate()
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("layers") && err.contains("concat"), "{err}");
     }
 
     #[test]

@@ -35,7 +35,7 @@ fn rope_matches_reference() {
 fn stereo_layer_matches_reference() {
     let f = fixture();
     let device = Device::flex();
-    let mut layer = StereoLayer::new(32, 4, 4, &device);
+    let mut layer = StereoLayer::new(32, 4, 4, true, &device);
     let bytes = serialize_f32(&state_dict(&f, "weights."));
     let mut store = SafetensorsStore::from_bytes(Some(bytes)).with_from_adapter(PyTorchToBurnAdapter);
     let result = layer.load_from(&mut store).unwrap();
@@ -58,6 +58,7 @@ fn stereo_layer_matches_reference() {
             left: &left_tables,
             right: &right_tables,
             in_self_attention: false,
+            in_cross_attention: true,
         },
     );
     let (el, er) = (

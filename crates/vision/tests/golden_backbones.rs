@@ -153,6 +153,31 @@ fn dinov2_transformers_layout_matches_transformers_with_its_position_resize() {
     vit_case("dinov2-hf-base", base, VitLayout::DinoV2Hf, &[("", 112)]);
 }
 
+/// The intermediate blocks the token trunk reads, through the final LayerNorm, against
+/// transformers' `hidden_states` normed the same way; a tap one block off is told apart.
+#[test]
+fn intermediate_block_features_match_transformers_hidden_states() {
+    let device = Device::flex();
+    let model: Vit = VitConfig::dinov2_vits14()
+        .init(&device)
+        .unwrap()
+        .load_pytorch_weights(state_dict(&shapes("dinov2-hf")))
+        .unwrap();
+    let x = input("dinov2-hf", [1, 3, 224, 224], &device);
+    let taps = model.forward_taps(x.clone(), &[3, 6, 9, 12]);
+    for (tap, features) in [3, 6, 9].into_iter().zip(&taps) {
+        let expected = &fixture()[&format!("dinov2-hf.taps.{tap}")];
+        let err = relative_error(&strided_tokens(features.clone()), expected);
+        eprintln!("dinov2-hf after block {tap}: max error {err:.2e} of the largest value");
+        assert!(err < 1e-4, "tap {tap}: relative error {err}");
+    }
+    let last = relative_error(&strided_tokens(taps[3].clone()), &fixture()["dinov2-hf.output"]);
+    assert!(last < 1e-4, "after all 12 blocks: {last}");
+    let off_by_one = model.forward_taps(x, &[4]).swap_remove(0);
+    let err = relative_error(&strided_tokens(off_by_one), &fixture()["dinov2-hf.taps.3"]);
+    assert!(err > 1e-2, "block 4 read as block 3: {err}");
+}
+
 #[test]
 fn openclip_image_tower_of_a_whole_clip_file_matches_open_clip() {
     let config = VitConfig {

@@ -11,7 +11,7 @@
 
 use std::path::PathBuf;
 
-use sp_policy::encoder::{Backbone, EncoderVariant};
+use sp_policy::encoder::{Backbone, EncoderVariant, VitRole};
 use sp_sim::ViewAngle;
 
 use super::runner::{self, RunSpec, StudyRecipe};
@@ -97,32 +97,56 @@ struct Ablation {
 
 fn components() -> Vec<Ablation> {
     let s = |v: &str| toml::Value::String(v.to_string());
-    let ablation = |condition, folder, set: Option<(&str, toml::Value)>| Ablation {
+    let ablation = |condition, folder, set: Vec<(&str, toml::Value)>| Ablation {
         condition,
         folder,
-        overrides: set.map(|(k, v)| (k.to_string(), v)).into_iter().collect(),
+        overrides: set.into_iter().map(|(k, v)| (k.to_string(), v)).collect(),
     };
+    let transformer = |key: &str| format!("policy.encoder.transformer.{key}");
+    let (layers, readout) = (transformer("layers"), transformer("readout"));
+    let (cross, rope) = (transformer("cross_attention"), transformer("rope"));
     vec![
-        ablation("full", "full", None),
+        ablation("full", "full", vec![]),
+        ablation(
+            "no Stereo Transformer (each image's mean token, concatenated)",
+            "no-transformer",
+            vec![
+                (layers.as_str(), toml::Value::Integer(0)),
+                (readout.as_str(), s("concat")),
+            ],
+        ),
+        ablation(
+            "no cross-attention (each image's mean token, concatenated)",
+            "no-cross-attention",
+            vec![
+                (cross.as_str(), toml::Value::Boolean(false)),
+                (readout.as_str(), s("concat")),
+            ],
+        ),
+        ablation(
+            "no RoPE",
+            "no-rope",
+            vec![(rope.as_str(), toml::Value::Boolean(false))],
+        ),
         ablation(
             "mean readout",
             "mean-readout",
-            Some(("policy.encoder.transformer.readout", s("mean"))),
+            vec![(readout.as_str(), s("mean"))],
         ),
         ablation(
             "left image only",
             "left-only",
-            Some(("policy.encoder.left_only", toml::Value::Boolean(true))),
+            vec![("policy.encoder.left_only", toml::Value::Boolean(true))],
         ),
         ablation(
             "no C5 keypoints",
             "no-keypoints",
-            Some(("policy.encoder.keypoints", toml::Value::Integer(0))),
+            vec![("policy.encoder.keypoints", toml::Value::Integer(0))],
         ),
         ablation(
             "P2 tokens",
             "p2-tokens",
-            Some(("policy.encoder.token_level", s("p2"))),
+            vec![("policy.encoder.token_level", s("p2"))],
         ),
     ]
 }
@@ -133,7 +157,7 @@ fn plan(study: &DesignStudy, recipe: &StudyRecipe, seeds: usize) -> Vec<RunSpec>
     // One seed-0 run per cell, under its condition; the seeds are added at the end.
     let mut cells: Vec<RunSpec> = Vec::new();
     let mut overrides: Vec<Vec<(String, toml::Value)>> = Vec::new();
-    let mut pretrained: Vec<Option<(Backbone, PathBuf)>> = Vec::new();
+    let mut pretrained: Vec<Option<(Backbone, PathBuf, VitRole)>> = Vec::new();
     let mut add = |method: (EncoderVariant, &str),
                    scene: SceneArgs,
                    demos: usize,
@@ -230,15 +254,28 @@ fn plan(study: &DesignStudy, recipe: &StudyRecipe, seeds: usize) -> Vec<RunSpec>
             pretrained.push(None);
             for backbone in Backbone::ALL {
                 let file = weights_file(weights_dir, backbone);
-                if file.is_file() {
+                if !file.is_file() {
+                    continue;
+                }
+                // A ViT both ways: the 2D encoder in place of the CNN (fig. 7's axis), and the
+                // frozen branch beside it (the DINOv2 slot).
+                let roles: &[VitRole] = match backbone.vit() {
+                    Some(_) => &[VitRole::Tokens, VitRole::Features],
+                    None => &[VitRole::Features],
+                };
+                for &role in roles {
+                    let folder = match (backbone.vit(), role) {
+                        (Some(_), VitRole::Tokens) => format!("{}-tokens", backbone.name()),
+                        _ => backbone.name(),
+                    };
                     add(
                         STEREO,
                         scene.clone(),
                         recipe.demos,
-                        backbone.describe().into(),
-                        backbone.name(),
+                        backbone.describe(role).into(),
+                        folder,
                     );
-                    pretrained.push(Some((backbone, file)));
+                    pretrained.push(Some((backbone, file.clone(), role)));
                 }
             }
         }
@@ -337,7 +374,7 @@ fn about(study: &DesignStudy) -> String {
         }
         DesignStudy::Data { .. } => "The first n demonstrations of the same seeds at each size.",
         DesignStudy::Components => {
-            "StereoPolicy-DP with one part removed or swapped, by recipe overrides of the cpu-small stereo encoder (`runs/<part>/stereo/seed-<s>/recipe.toml` holds each). The paper's fig. 7 removes the Stereo Transformer (0.94 -> 0.85); that ablation, no cross-attention and no RoPE need encoder switches that do not exist yet. Without pretrained weights a frozen DINOv2 would be random features, so the cpu-small preset has none."
+            "StereoPolicy-DP with one part removed or swapped, by recipe overrides of the cpu-small stereo encoder (`runs/<part>/stereo/seed-<s>/recipe.toml` holds each). The paper's fig. 7 removes the Stereo Transformer (0.94 -> 0.85): here its tokens go through the token MLP and each image's mean token is concatenated (`transformer.layers = 0`, `readout = \"concat\"`). Without cross-attention a CLS token on the left stream would never see the right image, so that ablation reads out the same concatenation. No RoPE keeps the sin-cos grid positions of the cpu-small preset. The C5 keypoints (ours, not the paper's) stay in every ablation but their own. Without pretrained weights a frozen DINOv2 would be random features, so the cpu-small preset has none (`study backbones` takes weights files)."
         }
         DesignStudy::Backbones { weights_dir } => {
             let skipped = match skipped(weights_dir).as_slice() {
@@ -345,7 +382,7 @@ fn about(study: &DesignStudy) -> String {
                 list => format!("\n\n**Skipped, no weights file:** {}.", list.join(", ")),
             };
             return format!(
-                "StereoPolicy-DP from the pretrained networks whose files are in `{}` (`train --backbone NAME --backbone-weights FILE`: torchvision's ResNet18 in place of the from-scratch CNN; a ViT as the frozen feature branch on the external view, the slot of the paper's DINOv2), beside the from-scratch default. Each run's recipe records its file's sha256. The paper's fig. 7 also swaps the whole 2D encoder for each ViT; here the ViTs join the CNN's tokens.{skipped}",
+                "StereoPolicy-DP from the pretrained networks whose files are in `{}` (`train --backbone NAME --backbone-weights FILE [--vit-role tokens|features]`), beside the from-scratch default: torchvision's ResNet18 in place of the from-scratch CNN; each ViT twice, frozen: as the 2D encoder of both images in place of the CNN (its blocks 1/4, 1/2, 3/4 and all the way through the FPN to the token grid: the paper's fig. 7 comparison) and as the feature branch on the external view beside the CNN (the slot of the paper's DINOv2). Each run's recipe records its file's sha256.{skipped}",
                 weights_dir.display()
             );
         }
@@ -399,4 +436,78 @@ pub fn run(kind: DesignStudy, args: &DesignArgs) -> anyhow::Result<()> {
             about: &about(&kind),
         },
     )
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use clap::Parser;
+
+    use super::*;
+
+    #[derive(Parser)]
+    struct Flags {
+        #[command(flatten)]
+        study: super::super::StudyFlags,
+    }
+
+    /// A ViT's file gives two runs (in place of the CNN and beside it), a CNN's one; the
+    /// components study removes the transformer, the cross-attention and RoPE by recipe keys.
+    #[test]
+    fn each_vit_file_runs_in_both_roles_and_components_cut_the_transformer() {
+        let dir = std::env::temp_dir().join(format!("sp-design-plan-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for name in ["resnet18", "openclip-vitb16"] {
+            std::fs::write(dir.join(format!("{name}.safetensors")), b"").unwrap();
+        }
+        let recipe = Flags::parse_from(["study"]).study.recipe(false);
+        let study = DesignStudy::Backbones {
+            weights_dir: dir.clone(),
+        };
+        let runs: Vec<_> = plan(&study, &recipe, 1)
+            .into_iter()
+            .map(|r| {
+                (
+                    r.name.display().to_string(),
+                    r.pretrained.map(|(b, _, role)| (b, role)),
+                )
+            })
+            .collect();
+        assert_eq!(
+            runs,
+            [
+                ("scratch/stereo/seed-0".to_string(), None),
+                (
+                    "resnet18/stereo/seed-0".into(),
+                    Some((Backbone::Resnet18, VitRole::Features))
+                ),
+                (
+                    "openclip-vitb16-tokens/stereo/seed-0".into(),
+                    Some((Backbone::OpenclipVitb16, VitRole::Tokens))
+                ),
+                (
+                    "openclip-vitb16/stereo/seed-0".into(),
+                    Some((Backbone::OpenclipVitb16, VitRole::Features))
+                ),
+            ]
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+
+        let cut: Vec<_> = plan(&DesignStudy::Components, &recipe, 1)
+            .into_iter()
+            .filter(|r| r.name.starts_with("no-transformer") || r.name.starts_with("no-rope"))
+            .map(|r| r.overrides)
+            .collect();
+        let key = |k: &str| format!("policy.encoder.transformer.{k}");
+        assert_eq!(
+            cut,
+            [
+                vec![
+                    (key("layers"), toml::Value::Integer(0)),
+                    (key("readout"), toml::Value::String("concat".into()))
+                ],
+                vec![(key("rope"), toml::Value::Boolean(false))],
+            ]
+        );
+    }
 }

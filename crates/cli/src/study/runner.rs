@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use serde::{Deserialize, Serialize};
 use sp_data::Dataset;
-use sp_policy::encoder::{Backbone, EncoderVariant, use_pretrained};
+use sp_policy::encoder::{Backbone, EncoderVariant, VitRole, use_pretrained};
 use sp_policy::{PolicyPreset, TrainingConfig};
 
 use crate::args::{SceneArgs, kebab_name};
@@ -57,8 +57,9 @@ pub struct RunSpec {
     /// Dotted recipe keys set on the run's training recipe (`policy.encoder.transformer.readout`):
     /// ablations.
     pub overrides: Vec<(String, toml::Value)>,
-    /// A pretrained network the run starts from (`train --backbone`): the backbone study.
-    pub pretrained: Option<(Backbone, PathBuf)>,
+    /// A pretrained network the run starts from (`train --backbone --vit-role`): the backbone
+    /// study.
+    pub pretrained: Option<(Backbone, PathBuf, VitRole)>,
 }
 
 impl RunSpec {
@@ -293,8 +294,8 @@ fn run(recipe: &StudyRecipe, dataset: &Dataset, spec: &RunSpec, out: &Path) -> a
             )
         })?;
     }
-    if let Some((backbone, file)) = &spec.pretrained {
-        use_pretrained(&mut method.policy.encoder, *backbone, file)?;
+    if let Some((backbone, file, role)) = &spec.pretrained {
+        use_pretrained(&mut method.policy.encoder, *backbone, file, *role)?;
     }
     method.run.seed = spec.seed;
     method.run.workers = Some(method.workers());

@@ -14,7 +14,7 @@ use serde::Serialize;
 use sp_data::Dataset;
 use sp_data::sampler::split_episodes;
 use sp_policy::DiffusionPolicy;
-use sp_policy::encoder::{Backbone, EncoderVariant};
+use sp_policy::encoder::{Backbone, EncoderVariant, VitRole};
 use sp_train::{BatchSource, Checkpointing, CosineWithWarmup, DatasetSource, FitConfig, FitHooks, fit};
 
 use crate::args::{SceneArgs, kebab};
@@ -46,11 +46,17 @@ pub struct TrainArgs {
     pub variant: Option<EncoderVariant>,
     /// Start from a pretrained network: `resnet18` (torchvision's, in place of the from-scratch
     /// CNN: full width, frozen BatchNorm, ImageNet pixels; `stereo`, `rgb`, `multi-view`), or a
-    /// ViT as the stereo encoder's frozen feature branch on the external view (`dinov2-vits14`,
+    /// frozen ViT in the stereo encoder in the role `--vit-role` names (`dinov2-vits14`,
     /// `dinov2-vitb14`, `openclip-vitb16`, `siglip-so400m14`) [recipe: the encoder's
-    /// backbone_weights / dino.weights, with the file's sha256].
+    /// backbone_weights / dino.weights / vit_trunk.weights, with the file's sha256].
     #[arg(long, value_parser = kebab::<Backbone>, requires = "backbone_weights")]
     pub backbone: Option<Backbone>,
+    /// What a ViT --backbone does: `features` (the frozen feature branch on the external view
+    /// beside the CNN, the paper's DINOv2 slot) or `tokens` (the 2D encoder of both images in
+    /// place of the CNN, its blocks through the FPN to the token grid: the paper's fig. 7
+    /// backbone comparison) [default: features].
+    #[arg(long, value_parser = kebab::<VitRole>, requires = "backbone")]
+    pub vit_role: Option<VitRole>,
     /// A local safetensors file of --backbone's weights in its publisher's key names
     /// (torchvision; facebookresearch/dinov2 or transformers; open_clip, alone or a whole CLIP
     /// file; transformers SigLIP); nothing is downloaded.

@@ -319,12 +319,13 @@ fn a_pretrained_resnet18_is_loaded_recorded_frozen_and_checked_again() {
         unreachable!()
     };
     // The convolutions train on from the file's weights ...
-    let conv1 = sp_testing::values(stereo.views[0].backbone.conv1.weight.val());
+    let cnn = stereo.views[0].backbone.as_ref().unwrap();
+    let conv1 = sp_testing::values(cnn.conv1.weight.val());
     let start = sp_testing::hash_weights("conv1.weight", &[64, 3, 7, 7]);
     let moved = sp_testing::max_abs_diff(&conv1, &start);
     assert!(moved > 0.0 && moved < 1e-2, "conv1 moved by {moved}");
     // ... and BatchNorm stays at the file's statistics and affine.
-    let Norm2d::FrozenBatch(bn) = &stereo.views[0].backbone.layer4[1].bn2 else {
+    let Norm2d::FrozenBatch(bn) = &cnn.layer4[1].bn2 else {
         unreachable!()
     };
     for (name, param) in [("running_var", &bn.running_var), ("weight", &bn.weight)] {
@@ -363,5 +364,21 @@ fn a_pretrained_resnet18_is_loaded_recorded_frozen_and_checked_again() {
     ]);
     let err = format!("{:#}", resolve(&args, &given).unwrap_err());
     assert!(err.contains("resnet18") && err.contains("pcd-dp3"), "{err}");
+
+    // A CNN has no ViT role.
+    let (args, given) = parse(&[
+        "--dataset",
+        data.to_str().unwrap(),
+        "--backbone",
+        "resnet18",
+        "--backbone-weights",
+        weights.to_str().unwrap(),
+        "--vit-role",
+        "tokens",
+        "--out",
+        "x",
+    ]);
+    let err = format!("{:#}", resolve(&args, &given).unwrap_err());
+    assert!(err.contains("--vit-role") && err.contains("CNN"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }

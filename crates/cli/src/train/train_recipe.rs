@@ -212,7 +212,18 @@ pub fn resolve(args: &TrainArgs, given: &Given) -> anyhow::Result<(TrainRecipe, 
     let mut resolved: TrainRecipe = recipe::resolve(table, config.as_deref().zip(file_keys.as_ref()))?;
     resolved.run.workers = Some(resolved.workers());
     if let (Some(backbone), Some(file)) = (args.backbone, &args.backbone_weights) {
-        use_pretrained(&mut resolved.policy.encoder, backbone, file)?;
+        if backbone.vit().is_none() && args.vit_role.is_some() {
+            bail!(
+                "--vit-role is for a ViT --backbone; `{}` is a CNN",
+                backbone.name()
+            );
+        }
+        use_pretrained(
+            &mut resolved.policy.encoder,
+            backbone,
+            file,
+            args.vit_role.unwrap_or_default(),
+        )?;
     }
     resolved.policy.validate()?;
     let expected = data_shape(&dataset)?;

@@ -7,7 +7,7 @@ use sp_vision::{NormKind, ResNet18Config};
 
 use super::{
     DinoFeaturesConfig, PixelNorm, PointCloudEncoderConfig, PretrainedFile, Rgbd3ddaEncoderConfig,
-    RgbdEncoderConfig, ViewCamera,
+    RgbdEncoderConfig, ViewCamera, VitTrunkConfig,
 };
 use crate::{PolicyError, Sides};
 use sp_data::point_cloud::Bounds;
@@ -127,6 +127,10 @@ pub struct StereoEncoderConfig {
     /// The file the backbone started from (see [`super::pretrained`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub backbone_weights: Option<PretrainedFile>,
+    /// A frozen ViT in place of the CNN: its blocks feed the FPN (see [`super::vit_trunk`]);
+    /// `backbone` is then not built.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vit_trunk: Option<VitTrunkConfig>,
 }
 
 fn is_zero(p: &f64) -> bool {
@@ -159,6 +163,14 @@ impl KeypointStage {
 }
 
 impl StereoEncoderConfig {
+    /// Channels of the token source's stages C2..C5 (the CNN's, or the ViT trunk's).
+    pub fn stage_channels(&self) -> [usize; 4] {
+        match &self.vit_trunk {
+            Some(trunk) => trunk.stage_channels(),
+            None => self.backbone.stage_channels(),
+        }
+    }
+
     /// The transformer of view `view`: its tokens carry the DINOv2 channels on external views.
     pub fn view_transformer(&self, view: usize) -> StereoTransformerConfig {
         let extra = self
@@ -272,6 +284,7 @@ impl EncoderConfig {
                 keypoint_drop: 0.0,
                 pixel_norm: None,
                 backbone_weights: None,
+                vit_trunk: None,
             }),
             EncoderVariant::Rgb => Self::Rgb(rgb(false)),
             EncoderVariant::MultiView => Self::Rgb(rgb(true)),
@@ -419,6 +432,17 @@ impl EncoderConfig {
                     ));
                 }
                 c.transformer.validate()?;
+                if let Some(trunk) = &c.vit_trunk {
+                    trunk.validate()?;
+                    if c.backbone_weights.is_some() || c.pixel_norm.is_some() {
+                        return Err(bad(
+                            "encoder.vit_trunk",
+                            "replaces the CNN: the CNN's backbone_weights and pixel_norm must be unset \
+                             (the ViT normalises pixels as its weights were trained)"
+                                .into(),
+                        ));
+                    }
+                }
                 if let Some(dino) = &c.dino {
                     dino.vit.validate()?;
                     if let Some(v) = dino.views.iter().find(|&&v| v >= c.images.views) {

@@ -6,8 +6,6 @@
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::prelude::*;
-use burn::tensor::module::interpolate;
-use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
 use serde::{Deserialize, Serialize};
 use sp_vision::{Vit, VitConfig};
 use sp_weights::{WeightError, WeightSource};
@@ -16,6 +14,7 @@ use std::sync::Arc;
 
 use super::PretrainedFile;
 use super::feature_cache::FeatureCache;
+use super::frozen_vit::{bilinear, frozen_vit_features, new_cache};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DinoFeaturesConfig {
@@ -37,7 +36,7 @@ pub struct DinoFeaturesConfig {
     pub cache_mib: usize,
 }
 
-fn default_cache_mib() -> usize {
+pub(super) fn default_cache_mib() -> usize {
     4096
 }
 
@@ -89,7 +88,7 @@ impl DinoFeatures {
                 .init(device),
             input_size: config.input_size,
             stride,
-            cache: (cache_mib > 0).then(|| Arc::new(FeatureCache::new(cache_mib))),
+            cache: new_cache(cache_mib),
             cache_mib,
         })
     }
@@ -103,32 +102,22 @@ impl DinoFeatures {
     pub fn load_vit(mut self, source: WeightSource) -> Result<Self, WeightError> {
         self.vit = self.vit.load_pytorch_weights(source)?.no_grad();
         // features of the old weights must not be served
-        self.cache = (self.cache_mib > 0).then(|| Arc::new(FeatureCache::new(self.cache_mib)));
+        self.cache = new_cache(self.cache_mib);
         Ok(self)
     }
 
     /// images (N, 3, h, w) in [-1, 1], token grid [gh, gw] -> (N, channels, gh, gw)
     pub fn forward(&self, images: Tensor<4>, [gh, gw]: [usize; 2]) -> Tensor<4> {
-        let device = images.device();
-        let stats = |v: [f32; 3]| Tensor::<1>::from_floats(v, &device).reshape([1, 3, 1, 1]);
-        let pixels = self.vit.config().pixels;
-        // [-1, 1] -> [0, 1] -> normalised as the ViT's weights were trained
-        let x = ((images.detach() + 1.0) * 0.5 - stats(pixels.mean)) / stats(pixels.std);
-        let bilinear = |size: [usize; 2]| {
-            InterpolateOptions::new(InterpolateMode::Bilinear)
-                .with_align_corners(false)
-                .with_output_size(size)
-        };
-        let vit = |x: Tensor<4>| {
-            self.vit
-                .forward(interpolate(x, bilinear([self.input_size, self.input_size])))
-                .detach()
-        };
-        let patches = match &self.cache {
-            Some(cache) => cache.features(x, vit),
-            None => vit(x),
-        };
-        let up = interpolate(patches, bilinear([gh * self.stride, gw * self.stride]));
+        let depth = self.vit.config().depth;
+        let patches = frozen_vit_features(
+            &self.vit,
+            self.input_size,
+            self.cache.as_deref(),
+            images,
+            &[depth],
+        )
+        .swap_remove(0);
+        let up = bilinear(patches, [gh * self.stride, gw * self.stride]);
         sp_vision::conv_grad::conv2d(&self.down, up)
     }
 }

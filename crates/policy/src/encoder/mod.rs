@@ -6,6 +6,7 @@ pub mod crop;
 mod depth_config;
 mod dino;
 pub mod feature_cache;
+mod frozen_vit;
 mod pixel_norm;
 mod point_cloud;
 mod pretrained;
@@ -13,6 +14,7 @@ mod rgb;
 mod rgbd;
 mod rgbd_3dda;
 mod stereo;
+mod vit_trunk;
 
 pub use config::{
     EncoderConfig, EncoderVariant, ImageConfig, KeypointStage, RgbEncoderConfig, StereoEncoderConfig,
@@ -23,11 +25,12 @@ pub use depth_config::{PointCloudEncoderConfig, Rgbd3ddaEncoderConfig, RgbdEncod
 pub use dino::{DinoFeatures, DinoFeaturesConfig};
 pub use pixel_norm::PixelNorm;
 pub use point_cloud::PointCloudEncoder;
-pub use pretrained::{Backbone, PretrainedFile, use_pretrained};
+pub use pretrained::{Backbone, PretrainedFile, VitRole, use_pretrained};
 pub use rgb::{CameraEncoder, RgbEncoder};
 pub use rgbd::RgbdEncoder;
 pub use rgbd_3dda::{LiftedTokenHead, Rgbd3ddaEncoder, lift_tokens};
 pub use stereo::{StereoEncoder, StereoViewEncoder};
+pub use vit_trunk::{VitTrunk, VitTrunkConfig};
 
 use burn::prelude::*;
 

@@ -3,9 +3,10 @@
 //!
 //! `resnet18` is torchvision's ImageNet ResNet18 in place of the from-scratch CNN (standard
 //! width, BatchNorm frozen at its statistics, ImageNet pixel normalisation; it trains on).
-//! The ViTs (DINOv2 S/14 and B/14, OpenCLIP ViT-B/16, SigLIP So400m/14) become the stereo
-//! encoder's frozen feature branch on the external view: the paper's DINOv2 branch, which
-//! takes any of them (appendix A).
+//! A ViT (DINOv2 S/14 and B/14, OpenCLIP ViT-B/16, SigLIP So400m/14) serves the stereo encoder
+//! in one of two roles ([`VitRole`]): the frozen feature branch on the external view beside the
+//! CNN (the paper's DINOv2 branch, which takes any of them, appendix A), or the token source in
+//! place of the CNN (the paper's fig. 7 backbone comparison; [`super::vit_trunk`]).
 
 use std::path::{Path, PathBuf};
 
@@ -13,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use sp_vision::{NormKind, ResNet18Config, VitConfig, VitLayout};
 use sp_weights::{WeightSource, checkpoint_keys, file_sha256};
 
-use super::{DinoFeaturesConfig, EncoderConfig, PixelNorm};
+use super::{DinoFeaturesConfig, EncoderConfig, PixelNorm, VitTrunkConfig};
 use crate::PolicyError;
 
 /// The networks `--backbone` names.
@@ -41,14 +42,18 @@ impl Backbone {
         name(&self)
     }
 
-    /// What it is, for tables.
-    pub fn describe(self) -> &'static str {
-        match self {
-            Self::Resnet18 => "ResNet18 ImageNet (torchvision) + FPN",
-            Self::Dinov2Vits14 => "+ frozen DINOv2 ViT-S/14 features",
-            Self::Dinov2Vitb14 => "+ frozen DINOv2 ViT-B/14 features",
-            Self::OpenclipVitb16 => "+ frozen OpenCLIP ViT-B/16 features",
-            Self::SiglipSo400m14 => "+ frozen SigLIP So400m/14 features",
+    /// What it is in `role`, for tables (a CNN has no role).
+    pub fn describe(self, role: VitRole) -> String {
+        let vit = match self {
+            Self::Resnet18 => return "ResNet18 ImageNet (torchvision) + FPN".into(),
+            Self::Dinov2Vits14 => "DINOv2 ViT-S/14",
+            Self::Dinov2Vitb14 => "DINOv2 ViT-B/14",
+            Self::OpenclipVitb16 => "OpenCLIP ViT-B/16",
+            Self::SiglipSo400m14 => "SigLIP So400m/14",
+        };
+        match role {
+            VitRole::Features => format!("+ frozen {vit} features"),
+            VitRole::Tokens => format!("frozen {vit} blocks + FPN (no CNN)"),
         }
     }
 
@@ -70,6 +75,26 @@ impl Backbone {
             Self::SiglipSo400m14 => 384,
             _ => 224,
         }
+    }
+}
+
+/// What a ViT does in the stereo encoder.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum VitRole {
+    /// Frozen features on the external view, concatenated with the CNN's tokens (the paper's
+    /// DINOv2 branch).
+    #[default]
+    Features,
+    /// The 2D encoder of both images in place of the CNN: its blocks through the FPN to the
+    /// token grid.
+    Tokens,
+}
+
+impl VitRole {
+    /// Its name on the command line (`features`, `tokens`).
+    pub fn name(self) -> String {
+        name(&self)
     }
 }
 
@@ -117,12 +142,14 @@ impl PretrainedFile {
     }
 }
 
-/// `encoder` changed to start from `backbone`'s weights in `path` (see the module doc); the
-/// file's layout is read from its keys, and its sha256 recorded.
+/// `encoder` changed to start from `backbone`'s weights in `path`, a ViT in `role` (see the
+/// module doc; `resnet18` has no role); the file's layout is read from its keys, and its sha256
+/// recorded.
 pub fn use_pretrained(
     encoder: &mut EncoderConfig,
     backbone: Backbone,
     path: &Path,
+    role: VitRole,
 ) -> Result<(), PolicyError> {
     let file = PretrainedFile::new(backbone, path)?;
     let imagenet = PixelNorm::mean_std_of_unit_pixels(
@@ -153,16 +180,28 @@ pub fn use_pretrained(
                 )
             })?;
             vit.position_resize = layout.position_resize();
-            let base = c.dino.take().unwrap_or_else(|| DinoFeaturesConfig {
-                channels: c.fpn_width,
-                ..DinoFeaturesConfig::paper(vec![0])
-            });
-            c.dino = Some(DinoFeaturesConfig {
-                vit,
-                input_size: backbone.vit_input_size(),
-                weights: Some(file),
-                ..base
-            });
+            match role {
+                VitRole::Features => {
+                    let base = c.dino.take().unwrap_or_else(|| DinoFeaturesConfig {
+                        channels: c.fpn_width,
+                        ..DinoFeaturesConfig::paper(vec![0])
+                    });
+                    c.dino = Some(DinoFeaturesConfig {
+                        vit,
+                        input_size: backbone.vit_input_size(),
+                        weights: Some(file),
+                        ..base
+                    });
+                }
+                VitRole::Tokens => {
+                    c.backbone_weights = None;
+                    c.pixel_norm = None;
+                    c.vit_trunk = Some(VitTrunkConfig {
+                        weights: Some(file),
+                        ..VitTrunkConfig::new(vit, backbone.vit_input_size())
+                    });
+                }
+            }
         }
         (_, other) => {
             return Err(PolicyError::config(

@@ -1,6 +1,7 @@
 //! The StereoPolicy encoder, per camera view: one ResNet18+FPN shared by the left and right
-//! images, tokens at one FPN level (with frozen DINOv2 features on external views), the Stereo
-//! Transformer, a 128-d vector per view.
+//! images (or a frozen ViT's blocks through the FPN, [`super::vit_trunk`]), tokens at one FPN
+//! level (with frozen DINOv2 features on external views), the Stereo Transformer, a 128-d vector
+//! per view.
 
 use burn::prelude::*;
 use rand::{Rng, RngCore};
@@ -8,12 +9,14 @@ use sp_stereo::StereoTransformer;
 use sp_vision::{Fpn, ResNet18, SpatialSoftmax};
 
 use super::crop::{Crop, crop_frames};
-use super::{DinoFeatures, ObsEncoder, PretrainedFile, StereoEncoderConfig};
+use super::{DinoFeatures, ObsEncoder, PretrainedFile, StereoEncoderConfig, VitTrunk};
 use crate::{PolicyError, ViewFrames};
 
 #[derive(Module, Debug)]
 pub struct StereoViewEncoder {
-    pub backbone: ResNet18,
+    /// The CNN; None when `vit_trunk` stands in for it.
+    pub backbone: Option<ResNet18>,
+    pub vit_trunk: Option<VitTrunk>,
     pub fpn: Fpn,
     /// On external views only.
     pub dino: Option<DinoFeatures>,
@@ -35,21 +38,21 @@ impl StereoEncoder {
     /// From a config that `EncoderConfig::validate` accepted.
     pub fn new(config: &StereoEncoderConfig, device: &Device) -> Self {
         let stride = config.token_level.stride();
+        let whole_image = config.images.crop_size == config.images.image_size;
         let views = (0..config.images.views)
             .map(|view| StereoViewEncoder {
-                backbone: config.backbone.init(device),
-                fpn: Fpn::new(&config.backbone.stage_channels(), config.fpn_width, device),
+                backbone: config.vit_trunk.is_none().then(|| config.backbone.init(device)),
+                vit_trunk: config.vit_trunk.as_ref().map(|trunk| {
+                    VitTrunk::new(trunk, whole_image, device)
+                        .unwrap_or_else(|e| unreachable!("validated ViT trunk config: {e}"))
+                }),
+                fpn: Fpn::new(&config.stage_channels(), config.fpn_width, device),
                 dino: config.dino.as_ref().filter(|d| d.views.contains(&view)).map(|d| {
-                    DinoFeatures::new(
-                        d,
-                        stride,
-                        config.images.crop_size == config.images.image_size,
-                        device,
-                    )
-                    .unwrap_or_else(|e| unreachable!("validated DINOv2 config: {e}"))
+                    DinoFeatures::new(d, stride, whole_image, device)
+                        .unwrap_or_else(|e| unreachable!("validated DINOv2 config: {e}"))
                 }),
                 keypoints: (config.keypoints > 0).then(|| {
-                    let channels = config.backbone.stage_channels()[config.keypoint_stage.index()];
+                    let channels = config.stage_channels()[config.keypoint_stage.index()];
                     SpatialSoftmax::new(channels, config.keypoints, device)
                 }),
                 transformer: config
@@ -66,14 +69,21 @@ impl StereoEncoder {
 }
 
 impl StereoEncoder {
-    /// Loads the pretrained files the config names (its backbone's, its ViT branch's) into every
-    /// view that has the network.
+    /// Loads the pretrained files the config names (its backbone's, its ViT trunk's, its ViT
+    /// branch's) into every view that has the network.
     pub fn load_pretrained(mut self) -> Result<Self, PolicyError> {
         let weights = |e: sp_weights::WeightError| PolicyError::config("backbone_weights", e.to_string());
         let backbone = self
             .config
             .backbone_weights
             .as_ref()
+            .map(PretrainedFile::source)
+            .transpose()?;
+        let trunk = self
+            .config
+            .vit_trunk
+            .as_ref()
+            .and_then(|t| t.weights.as_ref())
             .map(PretrainedFile::source)
             .transpose()?;
         let vit = self
@@ -86,19 +96,40 @@ impl StereoEncoder {
         self.views = std::mem::take(&mut self.views)
             .into_iter()
             .map(|mut view| {
+                // Each network is taken out only where a file replaces its weights.
                 if let Some(source) = &backbone {
-                    view.backbone = view
-                        .backbone
-                        .load_torchvision_weights(source.clone())
+                    view.backbone = (view.backbone.take())
+                        .map(|cnn| cnn.load_torchvision_weights(source.clone()))
+                        .transpose()
                         .map_err(weights)?;
                 }
-                if let (Some(source), Some(dino)) = (&vit, view.dino.take()) {
-                    view.dino = Some(dino.load_vit(source.clone()).map_err(weights)?);
+                if let Some(source) = &trunk {
+                    view.vit_trunk = (view.vit_trunk.take())
+                        .map(|t| t.load_vit(source.clone()))
+                        .transpose()
+                        .map_err(weights)?;
+                }
+                if let Some(source) = &vit {
+                    view.dino = (view.dino.take())
+                        .map(|d| d.load_vit(source.clone()))
+                        .transpose()
+                        .map_err(weights)?;
                 }
                 Ok(view)
             })
             .collect::<Result<_, PolicyError>>()?;
         Ok(self)
+    }
+}
+
+impl StereoViewEncoder {
+    /// images (N, 3, h, w) -> the token source's stages [C2..C5] (strides 4 to 32).
+    fn stages(&self, images: Tensor<4>) -> Vec<Tensor<4>> {
+        match (&self.backbone, &self.vit_trunk) {
+            (None, Some(trunk)) => trunk.forward(images),
+            (Some(cnn), None) => Vec::from(cnn.forward(images)),
+            _ => unreachable!("a stereo view encoder has either a CNN or a ViT trunk"),
+        }
     }
 }
 
@@ -123,7 +154,7 @@ impl ObsEncoder for StereoEncoder {
                 let right = crop_frames(right, &offsets, crop);
                 // Shared weights: left and right go through the backbone as one batch of 2N.
                 let pair = Tensor::cat(vec![left, right], 0);
-                let stages = net.backbone.forward(match &self.config.pixel_norm {
+                let stages = net.stages(match &self.config.pixel_norm {
                     Some(norm) => norm.apply(pair.clone()),
                     None => pair.clone(),
                 });

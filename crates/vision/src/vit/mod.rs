@@ -252,6 +252,21 @@ impl Vit {
     /// images (B, 3, H, W), normalised with [`VitConfig::pixels`], H and W multiples of the
     /// patch size -> patch features (B, d, H/p, W/p)
     pub fn forward(&self, images: Tensor<4>) -> Tensor<4> {
+        self.forward_taps(images, &[self.config.depth]).swap_remove(0)
+    }
+
+    /// The patch features after each of the blocks `taps` names (k: after the first k blocks,
+    /// 1..=depth, increasing), each through the final LayerNorm as DINOv2's
+    /// `get_intermediate_layers(norm=True)` gives them: images as [`Self::forward`] takes them
+    /// -> one (B, d, H/p, W/p) per tap. The blocks after the last tap are not run.
+    pub fn forward_taps(&self, images: Tensor<4>, taps: &[usize]) -> Vec<Tensor<4>> {
+        assert!(
+            taps.windows(2).all(|w| w[0] < w[1])
+                && taps.first().is_some_and(|&t| t >= 1)
+                && taps.last().is_some_and(|&t| t <= self.config.depth),
+            "taps {taps:?} must increase within 1..={}",
+            self.config.depth
+        );
         let [b, _, _, _] = images.dims();
         let d = self.config.dim;
         // (B, d, gh, gw) -> (B, gh*gw, d)
@@ -266,14 +281,22 @@ impl Vit {
         if let Some(norm) = &self.norm_pre {
             x = norm.forward(x);
         }
-        for block in &self.blocks {
-            x = block.forward(x);
-        }
-        let x = self.norm.forward(x);
         let prefix = usize::from(self.config.class_token);
-        // drop CLS; (B, gh*gw, d) -> (B, d, gh, gw)
-        x.slice([0..b, prefix..prefix + gh * gw, 0..d])
-            .swap_dims(1, 2)
-            .reshape([b, d, gh, gw])
+        // normed, without CLS; (B, gh*gw, d) -> (B, d, gh, gw)
+        let patch_map = |x: Tensor<3>| {
+            self.norm
+                .forward(x)
+                .slice([0..b, prefix..prefix + gh * gw, 0..d])
+                .swap_dims(1, 2)
+                .reshape([b, d, gh, gw])
+        };
+        let mut outputs = Vec::with_capacity(taps.len());
+        for (k, block) in self.blocks.iter().enumerate().take(taps[taps.len() - 1]) {
+            x = block.forward(x);
+            if taps.contains(&(k + 1)) {
+                outputs.push(patch_map(x.clone()));
+            }
+        }
+        outputs
     }
 }
