@@ -272,7 +272,7 @@ fn plan(study: &DesignStudy, recipe: &StudyRecipe, seeds: usize) -> Vec<RunSpec>
                         STEREO,
                         scene.clone(),
                         recipe.demos,
-                        backbone.describe(role).into(),
+                        backbone.describe(role),
                         folder,
                     );
                     pretrained.push(Some((backbone, file.clone(), role)));
