@@ -525,6 +525,17 @@ fn acting_for_several_episodes_at_once_keeps_them_apart() {
     }
 }
 
+/// A transformers-layout DINOv2 ViT-S/14 state dict (hash weights of the names and shapes the
+/// backbone fixture records) written in `dir`.
+fn dinov2_small_file(dir: &std::path::Path) -> std::path::PathBuf {
+    std::fs::create_dir_all(dir).unwrap();
+    let file = dir.join("dinov2-small.safetensors");
+    let fixture = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../vision/tests/fixtures/backbones.safetensors");
+    sp_testing::write_hashed_state_dict(&file, &sp_testing::metadata_json(fixture, "weights.dinov2-hf"));
+    file
+}
+
 /// `--backbone dinov2-vits14` with a transformers-layout file: the stereo encoder gets the ViT
 /// branch (at 224 px, the layout's position resize), the file's weights, frozen; a ViT-B
 /// preset refuses the ViT-S file naming a shape.
@@ -534,11 +545,7 @@ fn a_pretrained_vit_becomes_the_frozen_feature_branch() {
     use sp_vision::vit::PositionResize;
 
     let dir = std::env::temp_dir().join(format!("sp-pretrained-vit-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let file = dir.join("dinov2-small.safetensors");
-    let fixture = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../vision/tests/fixtures/backbones.safetensors");
-    sp_testing::write_hashed_state_dict(&file, &sp_testing::metadata_json(fixture, "weights.dinov2-hf"));
+    let file = dinov2_small_file(&dir);
 
     let device = Device::flex().autodiff();
     let mut config = EncoderConfig::cpu_small(EncoderVariant::Stereo, ImageConfig::new(1, SIZE));
@@ -633,11 +640,7 @@ fn a_pretrained_vit_becomes_the_token_source_in_place_of_the_cnn() {
     use sp_policy::encoder::{Backbone, ObsEncoderModule, VitRole, use_pretrained};
 
     let dir = std::env::temp_dir().join(format!("sp-vit-trunk-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let file = dir.join("dinov2-small.safetensors");
-    let fixture = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../vision/tests/fixtures/backbones.safetensors");
-    sp_testing::write_hashed_state_dict(&file, &sp_testing::metadata_json(fixture, "weights.dinov2-hf"));
+    let file = dinov2_small_file(&dir);
 
     let mut config = EncoderConfig::cpu_small(EncoderVariant::Stereo, ImageConfig::new(1, SIZE));
     use_pretrained(&mut config, Backbone::Dinov2Vits14, &file, VitRole::Tokens).unwrap();

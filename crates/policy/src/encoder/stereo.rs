@@ -73,26 +73,11 @@ impl StereoEncoder {
     /// branch's) into every view that has the network.
     pub fn load_pretrained(mut self) -> Result<Self, PolicyError> {
         let weights = |e: sp_weights::WeightError| PolicyError::config("backbone_weights", e.to_string());
-        let backbone = self
-            .config
-            .backbone_weights
-            .as_ref()
-            .map(PretrainedFile::source)
-            .transpose()?;
-        let trunk = self
-            .config
-            .vit_trunk
-            .as_ref()
-            .and_then(|t| t.weights.as_ref())
-            .map(PretrainedFile::source)
-            .transpose()?;
-        let vit = self
-            .config
-            .dino
-            .as_ref()
-            .and_then(|d| d.weights.as_ref())
-            .map(PretrainedFile::source)
-            .transpose()?;
+        let source = |file: Option<&PretrainedFile>| file.map(PretrainedFile::source).transpose();
+        let c = &self.config;
+        let backbone = source(c.backbone_weights.as_ref())?;
+        let trunk = source(c.vit_trunk.as_ref().and_then(|t| t.weights.as_ref()))?;
+        let vit = source(c.dino.as_ref().and_then(|d| d.weights.as_ref()))?;
         self.views = std::mem::take(&mut self.views)
             .into_iter()
             .map(|mut view| {
