@@ -158,7 +158,6 @@ mod tests {
     #[test]
     fn the_first_left_token_alone_matches_the_full_layer() {
         let device = Device::flex();
-        let layer = StereoLayer::new(32, 4, 2, true, &device);
         let rope = Rope2d::new(8, 100.0);
         let grid: Vec<[usize; 2]> = (0..2).flat_map(|y| (0..3).map(move |x| [y, x])).collect();
         let mut left_positions = grid.clone();
@@ -167,23 +166,27 @@ mod tests {
             (rope.tables(&left_positions, &device), rope.tables(&grid, &device));
         let left = Tensor::<3>::random([2, 7, 32], Distribution::Normal(0.0, 1.0), &device);
         let right = Tensor::<3>::random([2, 6, 32], Distribution::Normal(0.0, 1.0), &device);
-        for in_self_attention in [false, true] {
-            let rope = LayerRope {
-                left: &left_tables,
-                right: &right_tables,
-                in_self_attention,
-                in_cross_attention: true,
-            };
-            let (full, _) = layer.forward(left.clone(), right.clone(), rope);
-            let first = layer.forward_first_left(left.clone(), right.clone(), rope);
-            let error = (full.slice([0..2, 0..1, 0..32]) - first)
-                .abs()
-                .max()
-                .into_scalar::<f32>();
-            assert!(
-                error < 1e-5,
-                "RoPE in self-attention {in_self_attention}: {error}"
-            );
+        // the paper's layer, and the ablations without cross-attention and without RoPE
+        for (cross, in_cross_attention) in [(true, true), (false, true), (true, false)] {
+            let layer = StereoLayer::new(32, 4, 2, cross, &device);
+            for in_self_attention in [false, true] {
+                let rope = LayerRope {
+                    left: &left_tables,
+                    right: &right_tables,
+                    in_self_attention,
+                    in_cross_attention,
+                };
+                let (full, _) = layer.forward(left.clone(), right.clone(), rope);
+                let first = layer.forward_first_left(left.clone(), right.clone(), rope);
+                let error = (full.slice([0..2, 0..1, 0..32]) - first)
+                    .abs()
+                    .max()
+                    .into_scalar::<f32>();
+                assert!(
+                    error < 1e-5,
+                    "cross {cross}, RoPE in cross {in_cross_attention}, in self {in_self_attention}: {error}"
+                );
+            }
         }
     }
 }

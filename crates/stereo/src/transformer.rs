@@ -48,20 +48,16 @@ pub struct StereoTransformerConfig {
     pub extra_dim: usize,
     /// Ablation when false: layers without their cross-attention, so no token of one image
     /// ever attends to the other's (self-attention and MLP only).
-    #[serde(default = "yes", skip_serializing_if = "is_true")]
+    #[serde(default = "yes")]
     pub cross_attention: bool,
     /// Ablation when false: no 2D RoPE on any query or key (token positions then come only
     /// from `absolute_positions`, if on).
-    #[serde(default = "yes", skip_serializing_if = "is_true")]
+    #[serde(default = "yes")]
     pub rope: bool,
 }
 
 fn yes() -> bool {
     true
-}
-
-fn is_true(b: &bool) -> bool {
-    *b
 }
 
 impl StereoTransformerConfig {
@@ -126,8 +122,8 @@ impl StereoTransformerConfig {
         if self.layers == 0 && self.readout != Readout::Concat {
             return Err(StereoError::config(
                 "layers",
-                "0 (no Stereo Transformer) needs the `concat` readout: a CLS token or a joint mean \
-                 without layers reads nothing of the pair",
+                "0 (no Stereo Transformer) needs the `concat` readout: without layers a CLS token \
+                 reads nothing and a joint mean mixes the two images into one",
             ));
         }
         Ok(())
@@ -333,24 +329,30 @@ mod tests {
         );
         assert!(blind < 1e-6, "the CLS token saw the right image: {blind}");
 
-        let no_rope = StereoTransformerConfig {
+        // Without RoPE (and without absolute positions) cross-attention cannot tell where the
+        // right image's tokens are: reordering them leaves the output as it is; with RoPE the
+        // same reordering changes it.
+        let reordered = other.clone().flip([3]);
+        let moved = |model: &StereoTransformer| {
+            max_abs(
+                model.forward(image.clone(), other.clone()),
+                model.forward(image.clone(), reordered.clone()),
+            )
+        };
+        let rope_off = |readout| StereoTransformerConfig {
             rope: false,
-            ..small(Readout::Cls)
+            ..small(readout)
+        };
+        for readout in [Readout::Cls, Readout::Mean] {
+            let no_rope = rope_off(readout).init(&device).unwrap();
+            let with_rope = small(readout).init(&device).unwrap();
+            assert!(
+                moved(&no_rope) < 1e-5,
+                "{readout:?}: RoPE was applied: {}",
+                moved(&no_rope)
+            );
+            assert!(moved(&with_rope) > 1e-4, "{readout:?}: RoPE had no effect");
         }
-        .init(&device)
-        .unwrap();
-        let with_rope = small(Readout::Cls).init(&device).unwrap();
-        let seen = max_abs(
-            no_rope.forward(image.clone(), image.clone()),
-            no_rope.forward(image.clone(), other.clone()),
-        );
-        assert!(seen > 1e-3, "without RoPE the right image still counts: {seen}");
-        assert_eq!(
-            (no_rope.layers.len(), with_rope.layers.len()),
-            (2, 2),
-            "same weights, only the rotations differ"
-        );
-
         let none = StereoTransformerConfig {
             layers: 0,
             ..small(Readout::Concat)

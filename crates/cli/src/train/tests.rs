@@ -230,6 +230,28 @@ fn bad_recipes_are_refused_naming_the_file_and_key() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A recipe may spell out a field at its default value (`rope = true`, `keypoint_drop = 0.0`):
+/// such keys are known, never refused as unknown.
+#[test]
+fn recipe_keys_at_their_default_values_are_known() {
+    let dir = scratch("defaults");
+    let data = dataset(&dir, 10);
+    let file = dir.join("defaults.toml");
+    let body = "[policy.encoder]\nleft_only = false\nkeypoint_stage = \"c5\"\nkeypoint_drop = 0.0\n\
+                [policy.encoder.transformer]\nrope = true\ncross_attention = true\n";
+    std::fs::write(
+        &file,
+        format!("dataset = {:?}\n{body}", data.display().to_string()),
+    )
+    .unwrap();
+    let recipe = resolved(&["--config", file.to_str().unwrap(), "--out", "x"]).unwrap();
+    let sp_policy::encoder::EncoderConfig::Stereo(c) = &recipe.policy.encoder else {
+        unreachable!("the default variant is stereo")
+    };
+    assert!(c.transformer.rope && c.transformer.cross_attention && !c.left_only);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// A LeRobot video dataset LeRobot itself wrote, its pair named by `--stereo`, trains through
 /// the same path (the fixture of sp-data's video tests: 64x64 AV1, state 3-D, actions 2-D).
 #[cfg(feature = "video")]

@@ -104,7 +104,7 @@ pub struct StereoEncoderConfig {
     pub dino: Option<DinoFeaturesConfig>,
     /// Ablation: the left image stands in for the right one, so the architecture runs without
     /// stereo (what the right image adds, measured).
-    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    #[serde(default)]
     pub left_only: bool,
     /// K spatial-softmax keypoints of a backbone stage (C5 by default: the RGB encoder's
     /// readout), taken from the left and the right image with shared weights and joined to the
@@ -113,12 +113,12 @@ pub struct StereoEncoderConfig {
     #[serde(default)]
     pub keypoints: usize,
     /// The backbone stage the keypoints read: a finer one resolves disparity more finely.
-    #[serde(default, skip_serializing_if = "KeypointStage::is_c5")]
+    #[serde(default)]
     pub keypoint_stage: KeypointStage,
     /// Training only: the probability that a sample's keypoints (left and right together) are
     /// zeroed, so the head cannot lean on them alone and keeps reading the transformer's fused
     /// features. Never applied at evaluation.
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default)]
     pub keypoint_drop: f64,
     /// The pixel normalisation of a pretrained backbone (ImageNet's for torchvision's
     /// ResNet18) on the [-1, 1] pixels the backbone reads; None reads them as they are.
@@ -131,10 +131,6 @@ pub struct StereoEncoderConfig {
     /// `backbone` is then not built.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub vit_trunk: Option<VitTrunkConfig>,
-}
-
-fn is_zero(p: &f64) -> bool {
-    *p == 0.0
 }
 
 /// A stage of the ResNet18 backbone (stride 8, 16 or 32).
@@ -155,10 +151,6 @@ impl KeypointStage {
             Self::C4 => 2,
             Self::C5 => 3,
         }
-    }
-
-    fn is_c5(&self) -> bool {
-        *self == Self::C5
     }
 }
 
@@ -198,7 +190,7 @@ pub struct RgbEncoderConfig {
     pub right_as_camera: bool,
     /// The pixel normalisation of an imported policy, per camera (view-major); empty for the
     /// [-1, 1] pixels that policies trained here read.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    #[serde(default)]
     pub pixel_norm: Vec<PixelNorm>,
     /// The file every camera's backbone started from (see [`super::pretrained`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -160,6 +160,8 @@ pub fn use_pretrained(
     let resnet = ResNet18Config::standard(NormKind::FrozenBatch);
     match (backbone.vit(), encoder) {
         (None, EncoderConfig::Stereo(c)) => {
+            // the CNN is the token source again, in place of a ViT trunk the recipe had
+            c.vit_trunk = None;
             c.backbone = resnet;
             c.pixel_norm = Some(imagenet);
             c.backbone_weights = Some(file);
@@ -194,6 +196,7 @@ pub fn use_pretrained(
                     });
                 }
                 VitRole::Tokens => {
+                    // A DINOv2 branch the preset has (`paper`) stays, with its own weights.
                     c.backbone_weights = None;
                     c.pixel_norm = None;
                     c.vit_trunk = Some(VitTrunkConfig {

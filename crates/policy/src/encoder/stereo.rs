@@ -72,7 +72,8 @@ impl StereoEncoder {
     /// Loads the pretrained files the config names (its backbone's, its ViT trunk's, its ViT
     /// branch's) into every view that has the network.
     pub fn load_pretrained(mut self) -> Result<Self, PolicyError> {
-        let weights = |e: sp_weights::WeightError| PolicyError::config("backbone_weights", e.to_string());
+        let error =
+            |field: &'static str| move |e: sp_weights::WeightError| PolicyError::config(field, e.to_string());
         let source = |file: Option<&PretrainedFile>| file.map(PretrainedFile::source).transpose();
         let c = &self.config;
         let backbone = source(c.backbone_weights.as_ref())?;
@@ -86,19 +87,19 @@ impl StereoEncoder {
                     view.backbone = (view.backbone.take())
                         .map(|cnn| cnn.load_torchvision_weights(source.clone()))
                         .transpose()
-                        .map_err(weights)?;
+                        .map_err(error("encoder.backbone_weights"))?;
                 }
                 if let Some(source) = &trunk {
                     view.vit_trunk = (view.vit_trunk.take())
                         .map(|t| t.load_vit(source.clone()))
                         .transpose()
-                        .map_err(weights)?;
+                        .map_err(error("encoder.vit_trunk.weights"))?;
                 }
                 if let Some(source) = &vit {
                     view.dino = (view.dino.take())
                         .map(|d| d.load_vit(source.clone()))
                         .transpose()
-                        .map_err(weights)?;
+                        .map_err(error("encoder.dino.weights"))?;
                 }
                 Ok(view)
             })

@@ -2,14 +2,17 @@
 //! ViT-B/16, SigLIP So400m/14, DINOv2 as the 2D encoder of both images).
 //!
 //! A ViT has one scale (a patch grid at stride p); the Stereo Transformer reads tokens at the
-//! preset's FPN level. As ViTDet and DPT build a pyramid from a plain ViT, the trunk takes the
-//! normed patch features after four evenly spaced blocks (DINOv2's
-//! `get_intermediate_layers(norm=True)`: blocks 3, 6, 9, 12 of a 12-block ViT) as C2..C5, each
-//! resized bilinearly to the grid the ResNet18's stage would have for the same crop (strides 4,
-//! 8, 16, 32: ceil(h / s)); the encoder's FPN (trainable) merges them top-down and its level is
-//! the token grid, so every backbone feeds the same transformer at the same grid. Earlier blocks
-//! carry the finer, more local features, the later ones the semantic ones, which is the order an
-//! FPN expects of its stages.
+//! preset's FPN level. As DPT and Depth Anything read a plain ViT at several depths, the trunk
+//! takes the normed patch features after four evenly spaced blocks (blocks 3, 6, 9, 12 of a
+//! 12-block ViT, as DINOv2's `get_intermediate_layers(n=[2, 5, 8, 11], norm=True)` gives them) as
+//! C2..C5, each brought to the grid the ResNet18's stage would have for the same crop (strides 4,
+//! 8, 16, 32: ceil(h / s)): averaged over its cells where that grid is coarser than the patch
+//! grid (adaptive average pooling, so every patch counts), bilinearly where it is finer. The
+//! encoder's FPN (trainable) merges them top-down and its level is the token grid, so every
+//! backbone feeds the same transformer at the same grid. Earlier blocks carry the finer, more
+//! local features, the later ones the semantic ones, which is the order an FPN expects of its
+//! stages (the maps themselves share one resolution: this is a pyramid of depths, not of
+//! receptive fields as a CNN's).
 //!
 //! The ViT is frozen (its parameters never require gradients): fine-tuning ViT-B at 224 px is
 //! out of reach of the CPU budgets here, and the paper freezes its DINOv2. With augmentation off
@@ -19,6 +22,7 @@ use std::sync::Arc;
 
 use burn::module::Module;
 use burn::prelude::*;
+use burn::tensor::module::adaptive_avg_pool2d;
 use serde::{Deserialize, Serialize};
 use sp_vision::{Vit, VitConfig};
 use sp_weights::{WeightError, WeightSource};
@@ -41,7 +45,8 @@ pub struct VitTrunkConfig {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub weights: Option<PretrainedFile>,
     /// Memory (MiB) for the ViT's features of every distinct image, when the crop is the whole
-    /// image; 0 turns it off.
+    /// image; 0 turns it off. Per view, and apart from the DINOv2 branch's own budget; an entry
+    /// holds the four taps (4 d (s/p)^2 floats: 1.6 MB an image for ViT-S/14 at 224).
     #[serde(default = "default_cache_mib")]
     pub cache_mib: usize,
 }
@@ -135,7 +140,8 @@ impl VitTrunk {
     }
 
     /// images (N, 3, h, w) in [-1, 1] -> [C2..C5], C_i (N, d, ceil(h / s_i), ceil(w / s_i)) for
-    /// s = 4, 8, 16, 32: the ResNet18's stage grids.
+    /// s = 4, 8, 16, 32: the ResNet18's stage grids (pooled where coarser than the patch grid,
+    /// bilinear where finer).
     pub fn forward(&self, images: Tensor<4>) -> Vec<Tensor<4>> {
         let [_, _, h, w] = images.dims();
         let maps = frozen_vit_features(
@@ -147,7 +153,15 @@ impl VitTrunk {
         );
         maps.into_iter()
             .zip([4, 8, 16, 32])
-            .map(|(map, s)| bilinear(map, [h.div_ceil(s), w.div_ceil(s)]))
+            .map(|(map, s)| {
+                let size = [h.div_ceil(s), w.div_ceil(s)];
+                let [_, _, gh, gw] = map.dims();
+                if size[0] <= gh && size[1] <= gw {
+                    adaptive_avg_pool2d(map, size)
+                } else {
+                    bilinear(map, size)
+                }
+            })
             .collect()
     }
 }
