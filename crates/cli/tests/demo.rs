@@ -130,3 +130,71 @@ fn training_evaluates_on_the_benchmark_every_n_steps_and_refuses_another_task() 
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// With a frozen ViT from a file and augmentation off, a run keeps the ViT's features beside the
+/// dataset (a hidden folder, outside the dataset's fingerprint) and the next run on the same
+/// data and weights starts with them; a damaged file is reported and rebuilt, never fatal.
+#[test]
+fn a_frozen_vits_features_are_kept_beside_the_dataset_for_the_next_run() {
+    let dir = collected("feature-cache", 1);
+    let weights = dir.join("dinov2-small.safetensors");
+    let fixture = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../vision/tests/fixtures/backbones.safetensors");
+    sp_testing::write_hashed_state_dict(&weights, &sp_testing::metadata_json(fixture, "weights.dinov2-hf"));
+    // the whole image, no random crops: the frozen features repeat from epoch to epoch
+    let recipe = dir.join("whole-image.toml");
+    std::fs::write(&recipe, "[policy.encoder.images]\ncrop_size = [64, 64]\n").unwrap();
+    let train = |run: &str| {
+        let out = Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
+            .args(["train", "--steps", "1", "--batch-size", "1", "--workers", "1"])
+            .args(["--backbone", "dinov2-vits14", "--backbone-weights"])
+            .arg(&weights)
+            .arg("--config")
+            .arg(&recipe)
+            .arg("--dataset")
+            .arg(dir.join("data"))
+            .arg("--out")
+            .arg(dir.join(run))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr).to_string();
+        assert!(out.status.success(), "{err}");
+        err
+    };
+    let first = train("first");
+    assert!(first.contains("images kept"), "{first}");
+    let folder = dir.join("data/.stereopolicy-features");
+    let files: Vec<_> = std::fs::read_dir(&folder)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let name = files[0].file_name().unwrap().to_string_lossy().to_string();
+    assert!(
+        name.starts_with("view0-dino-") && name.ends_with(".features"),
+        "{name}"
+    );
+    let second = train("second");
+    assert!(second.contains("features from an earlier run"), "{second}");
+    let first_recipe = std::fs::read_to_string(dir.join("first/recipe.toml")).unwrap();
+    let second_recipe = std::fs::read_to_string(dir.join("second/recipe.toml")).unwrap();
+    let sha = |r: &str| {
+        r.lines()
+            .find(|l| l.starts_with("dataset_sha256"))
+            .map(str::to_string)
+    };
+    assert!(sha(&first_recipe).is_some(), "{first_recipe}");
+    assert_eq!(
+        sha(&first_recipe),
+        sha(&second_recipe),
+        "the cache is not part of the data"
+    );
+
+    std::fs::write(&files[0], b"damaged, not a cache").unwrap();
+    let third = train("third");
+    assert!(
+        third.contains("warning") && third.contains("not a feature cache") && third.contains("images kept"),
+        "{third}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -69,13 +69,18 @@ impl<M: Module> EmaModel<M> {
         }
     }
 
-    /// ema = decay * ema + (1 - decay) * current, for every float parameter.
+    /// ema = decay * ema + (1 - decay) * current, for every float parameter that trains; a
+    /// frozen one (a pretrained ViT) is copied as it is, as Diffusion Policy's `EMAModel` does,
+    /// so the average keeps its exact values (a blend of equal values can move them by an ulp).
     pub fn update(&mut self, current: &M) {
         let decay = self.config.decay(self.optimization_step);
+        let mut frozen = FrozenParams::default();
+        current.visit(&mut frozen);
         let mut collector = ParamCollector::default();
         current.valid().visit(&mut collector);
         let mut blender = ParamBlender {
             current: collector.params,
+            frozen: frozen.ids,
             decay,
         };
         self.model = self.model.clone().map(&mut blender);
@@ -109,9 +114,26 @@ impl ModuleVisitor for ParamCollector {
     }
 }
 
-/// Blends each parameter with the collected one of the same id.
+/// The ids of the parameters that do not train.
+#[derive(Default)]
+struct FrozenParams {
+    ids: std::collections::HashSet<ParamId>,
+}
+
+impl ModuleVisitor for FrozenParams {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        // without autodiff no parameter tracks gradients: none counts as frozen
+        let value = param.val();
+        if value.is_autodiff() && !value.is_require_grad() {
+            self.ids.insert(param.id);
+        }
+    }
+}
+
+/// Blends each parameter with the collected one of the same id (copies the frozen ones).
 struct ParamBlender {
     current: HashMap<ParamId, Tensor<1>>,
+    frozen: std::collections::HashSet<ParamId>,
     decay: f64,
 }
 
@@ -120,7 +142,11 @@ impl ModuleMapper for ParamBlender {
         let Some(current) = self.current.remove(&param.id) else {
             return param;
         };
-        let decay = self.decay;
+        let decay = if self.frozen.contains(&param.id) {
+            0.0
+        } else {
+            self.decay
+        };
         param.map(|ema| {
             let current = current.reshape(ema.shape());
             if decay == 0.0 {
@@ -175,6 +201,47 @@ mod tests {
             assert!((e - expected).abs() < 1e-6, "{e} vs {expected}");
         }
         assert_eq!(ema.optimization_step(), 3);
+    }
+
+    /// A parameter that does not train (a frozen backbone's) is copied from the model, not
+    /// averaged: the average keeps its exact values while the others blend.
+    #[test]
+    fn frozen_parameters_are_copied_not_blended() {
+        use burn::nn::{Linear, LinearConfig};
+        let device = Device::flex().autodiff();
+        let mut model: Linear = LinearConfig::new(2, 3).init(&device);
+        model.weight = model.weight.set_require_grad(false);
+        let mut ema = EmaModel::new(&model, EmaConfig::default());
+        let doubled = model.clone().map(&mut Scale(2.0));
+        ema.update(&model); // decay 0: copies
+        ema.update(&model); // decay 0: copies
+        ema.update(&doubled); // decay 1 - 2^-0.75 for what trains
+        let values = |t: Tensor<1>| t.into_data().try_to_vec::<f32>().unwrap_or_default();
+        let flat = |t: Tensor<2>| values(t.flatten::<1>(0, 1));
+        assert_eq!(
+            flat(ema.model().weight.val()),
+            flat(doubled.weight.val()),
+            "frozen: copied exactly"
+        );
+        let d = EmaConfig::default().decay(2) as f32;
+        let bias = values(
+            model
+                .bias
+                .as_ref()
+                .map(|b| b.val())
+                .unwrap_or_else(|| unreachable!()),
+        );
+        let averaged = values(
+            ema.model()
+                .bias
+                .as_ref()
+                .map(|b| b.val())
+                .unwrap_or_else(|| unreachable!()),
+        );
+        for (b, e) in bias.iter().zip(&averaged) {
+            let expected = d * b + (1.0 - d) * 2.0 * b;
+            assert!((e - expected).abs() < 1e-6, "trains: blended, {e} vs {expected}");
+        }
     }
 
     struct Scale(f32);

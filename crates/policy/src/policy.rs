@@ -14,6 +14,7 @@ use sp_diffusion::{
     sample_chunk_with_noise, sample_chunks_apart,
 };
 
+use crate::encoder::feature_cache::SharedFeatureCache;
 use crate::encoder::{Crop, EncoderVariant, ObsEncoder, ObsEncoderModule};
 use crate::{LinearNormalizer, ObsBatch, ObsHistory, PolicyConfig, PolicyError};
 
@@ -70,6 +71,14 @@ impl DiffusionPolicy {
     pub fn load_pretrained(mut self) -> Result<Self, PolicyError> {
         self.encoder = self.encoder.map(ObsEncoderModule::load_pretrained).transpose()?;
         Ok(self)
+    }
+
+    /// The frozen networks' feature caches a later run can share (see
+    /// [`crate::encoder::feature_cache`]).
+    pub fn shared_feature_caches(&self) -> Vec<SharedFeatureCache> {
+        (self.encoder.as_ref())
+            .map(ObsEncoderModule::shared_feature_caches)
+            .unwrap_or_default()
     }
 
     pub fn config(&self) -> &PolicyConfig {

@@ -21,6 +21,7 @@ use crate::args::{SceneArgs, kebab};
 use crate::periodic_eval::PeriodicEval;
 use crate::recipe::{self, Given, TrainingFlags};
 
+mod feature_files;
 #[cfg(test)]
 mod tests;
 mod train_recipe;
@@ -163,6 +164,7 @@ pub fn train(
     } else {
         policy.load_pretrained()?
     };
+    let feature_caches = feature_files::attach(&policy, &dataset.root);
     let fit_config = FitConfig {
         seed: recipe.run.seed,
         workers: recipe.workers(),
@@ -200,6 +202,7 @@ pub fn train(
         &val_source
     };
     let validation_loss = mean_loss(ema.model(), val, 4, training.batch_size, &Device::flex())?;
+    feature_files::persist(&feature_caches);
     let checkpoint = out.join("checkpoint");
     ema.model().save(&checkpoint)?;
     if let Some(scene) = crate::scene_record::read(&dataset.root.join(crate::scene_record::DATASET_FILE))? {

@@ -13,8 +13,8 @@ use sp_weights::{WeightError, WeightSource};
 use std::sync::Arc;
 
 use super::PretrainedFile;
-use super::feature_cache::FeatureCache;
-use super::frozen_vit::{bilinear, frozen_vit_features, new_cache};
+use super::feature_cache::{FeatureCache, SharedFeatureCache};
+use super::frozen_vit::{bilinear, frozen_vit_features, network_description, new_cache};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DinoFeaturesConfig {
@@ -68,6 +68,9 @@ pub struct DinoFeatures {
     cache: Option<Arc<FeatureCache>>,
     #[module(skip)]
     cache_mib: usize,
+    /// What computes the cached features (see [`super::frozen_vit::network_description`]).
+    #[module(skip)]
+    network: Option<String>,
 }
 
 impl DinoFeatures {
@@ -90,12 +93,23 @@ impl DinoFeatures {
             stride,
             cache: new_cache(cache_mib),
             cache_mib,
+            network: network_description(
+                &config.vit,
+                config.weights.as_ref(),
+                config.input_size,
+                &[config.vit.depth],
+            ),
         })
     }
 
     /// (hits, misses) of the feature cache, when there is one.
     pub fn cache_counts(&self) -> Option<(u64, u64)> {
         self.cache.as_ref().map(|c| c.counts())
+    }
+
+    /// The feature cache, as `name`, when a later run can share it (a ViT from a file).
+    pub fn shared_cache(&self, name: String) -> Option<SharedFeatureCache> {
+        SharedFeatureCache::of(name, self.cache.as_ref(), self.network.as_ref())
     }
 
     /// Replaces the ViT's random weights with a local copy of the public checkpoint.

@@ -9,8 +9,9 @@ use std::sync::Arc;
 use burn::prelude::*;
 use burn::tensor::module::interpolate;
 use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
-use sp_vision::Vit;
+use sp_vision::{Vit, VitConfig};
 
+use super::PretrainedFile;
 use super::feature_cache::FeatureCache;
 
 /// Bilinear resampling to `size`, align_corners = False (torch's default).
@@ -26,6 +27,28 @@ pub(super) fn bilinear(x: Tensor<4>, size: [usize; 2]) -> Tensor<4> {
 /// A cache of `mib` MiB, or none for 0.
 pub(super) fn new_cache(mib: usize) -> Option<Arc<FeatureCache>> {
     (mib > 0).then(|| Arc::new(FeatureCache::new(mib)))
+}
+
+/// Raised whenever the code that computes the features changes (the ViT's forward, the resize,
+/// how taps are joined), so files of the old code are not read.
+const FEATURES_VERSION: u32 = 1;
+
+/// What computes a frozen ViT's features, as its cache file records it: the weights file's
+/// sha256, the input side, the blocks read and the ViT's shapes and pixel statistics. None for
+/// random weights (only tests have them): no later run computes the same features.
+pub(super) fn network_description(
+    vit: &VitConfig,
+    weights: Option<&PretrainedFile>,
+    input_size: usize,
+    taps: &[usize],
+) -> Option<String> {
+    let weights = weights?;
+    let shapes = serde_json::to_string(vit).unwrap_or_else(|e| unreachable!("a ViT config serialises: {e}"));
+    Some(format!(
+        "{} sha256 {} at {input_size} px, blocks {taps:?}, {shapes}; features v{FEATURES_VERSION}, burn Flex f32",
+        weights.backbone.name(),
+        weights.sha256
+    ))
 }
 
 /// images (N, 3, h, w) in [-1, 1] -> the patch features after each block of `taps` (see

@@ -6,6 +6,7 @@ pub mod crop;
 mod depth_config;
 mod dino;
 pub mod feature_cache;
+mod feature_cache_file;
 mod frozen_vit;
 mod pixel_norm;
 mod point_cloud;
@@ -56,6 +57,15 @@ pub enum ObsEncoderModule {
 }
 
 impl ObsEncoderModule {
+    /// The frozen networks' feature caches a later run can share (stereo encoders with a ViT
+    /// from a file; none otherwise).
+    pub fn shared_feature_caches(&self) -> Vec<feature_cache::SharedFeatureCache> {
+        match self {
+            Self::Stereo(e) => e.shared_feature_caches(),
+            _ => Vec::new(),
+        }
+    }
+
     /// The encoder with the pretrained files its config names loaded (a no-op for encoders
     /// without any).
     pub fn load_pretrained(self) -> Result<Self, PolicyError> {

@@ -9,6 +9,7 @@ use sp_stereo::StereoTransformer;
 use sp_vision::{Fpn, ResNet18, SpatialSoftmax};
 
 use super::crop::{Crop, crop_frames};
+use super::feature_cache::SharedFeatureCache;
 use super::{DinoFeatures, ObsEncoder, PretrainedFile, StereoEncoderConfig, VitTrunk};
 use crate::{PolicyError, ViewFrames};
 
@@ -105,6 +106,21 @@ impl StereoEncoder {
             })
             .collect::<Result<_, PolicyError>>()?;
         Ok(self)
+    }
+}
+
+impl StereoEncoder {
+    /// The frozen ViTs' feature caches that a later run can share (those with weights from a
+    /// file), named by view and role.
+    pub fn shared_feature_caches(&self) -> Vec<SharedFeatureCache> {
+        let mut caches = Vec::new();
+        for (i, view) in self.views.iter().enumerate() {
+            let trunk = view.vit_trunk.as_ref();
+            caches.extend(trunk.and_then(|t| t.shared_cache(format!("view{i}-vit-trunk"))));
+            let dino = view.dino.as_ref();
+            caches.extend(dino.and_then(|d| d.shared_cache(format!("view{i}-dino"))));
+        }
+        caches
     }
 }
 

@@ -29,8 +29,8 @@ use sp_weights::{WeightError, WeightSource};
 
 use super::PretrainedFile;
 use super::dino::default_cache_mib;
-use super::feature_cache::FeatureCache;
-use super::frozen_vit::{bilinear, frozen_vit_features, new_cache};
+use super::feature_cache::{FeatureCache, SharedFeatureCache};
+use super::frozen_vit::{bilinear, frozen_vit_features, network_description, new_cache};
 use crate::PolicyError;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -107,6 +107,9 @@ pub struct VitTrunk {
     cache: Option<Arc<FeatureCache>>,
     #[module(skip)]
     cache_mib: usize,
+    /// What computes the cached features (see [`super::frozen_vit::network_description`]).
+    #[module(skip)]
+    network: Option<String>,
 }
 
 impl VitTrunk {
@@ -123,7 +126,18 @@ impl VitTrunk {
             taps: config.taps,
             cache: new_cache(cache_mib),
             cache_mib,
+            network: network_description(
+                &config.vit,
+                config.weights.as_ref(),
+                config.input_size,
+                &config.taps,
+            ),
         })
+    }
+
+    /// The feature cache, as `name`, when a later run can share it (a ViT from a file).
+    pub fn shared_cache(&self, name: String) -> Option<SharedFeatureCache> {
+        SharedFeatureCache::of(name, self.cache.as_ref(), self.network.as_ref())
     }
 
     /// Replaces the ViT's random weights with a local copy of the public checkpoint.
