@@ -173,7 +173,8 @@ fn record<S>(
             while kept < episodes {
                 let (seed, episode) = rx.recv().context("simulation workers stopped")?;
                 pending.insert(seed, episode.with_context(|| format!("seed {seed}"))?);
-                while kept < episodes {
+                // in seed order, and never past the limit (seeds arrive in bursts)
+                while kept < episodes && tried < max_tries(episodes) {
                     let Some(episode) = pending.remove(&next) else {
                         break;
                     };
