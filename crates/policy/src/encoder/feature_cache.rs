@@ -83,8 +83,8 @@ impl Entries {
         if self.bytes + bytes > budget {
             return false;
         }
-        if !self.features.contains_key(&key) {
-            self.features.insert(key, features);
+        if let std::collections::hash_map::Entry::Vacant(slot) = self.features.entry(key) {
+            slot.insert(features);
             self.bytes += bytes;
             self.dirty = true;
         }
