@@ -212,7 +212,9 @@ mod tests {
         let mut model: Linear = LinearConfig::new(2, 3).init(&device);
         model.weight = model.weight.set_require_grad(false);
         let mut ema = EmaModel::new(&model, EmaConfig::default());
-        let doubled = model.clone().map(&mut Scale(2.0));
+        // new leaves, as an optimizer step leaves them (the frozen weight still frozen)
+        let doubled = model.clone().map(&mut ScaleLeaves(2.0));
+        assert!(doubled.bias.as_ref().is_some_and(|b| b.val().is_require_grad()));
         ema.update(&model); // decay 0: copies
         ema.update(&model); // decay 0: copies
         ema.update(&doubled); // decay 1 - 2^-0.75 for what trains
@@ -241,6 +243,15 @@ mod tests {
         for (b, e) in bias.iter().zip(&averaged) {
             let expected = d * b + (1.0 - d) * 2.0 * b;
             assert!((e - expected).abs() < 1e-6, "trains: blended, {e} vs {expected}");
+        }
+    }
+
+    /// Scales every parameter into a new leaf that trains as the old one did.
+    struct ScaleLeaves(f32);
+    impl ModuleMapper for ScaleLeaves {
+        fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+            let (s, trains) = (self.0, param.val().is_require_grad());
+            param.map(|t| (t * s).detach().set_require_grad(trains))
         }
     }
 
