@@ -39,7 +39,8 @@ pub struct StepInputs {
 #[derive(Debug, Clone)]
 pub struct ObsHistory {
     steps: VecDeque<StepInputs>,
-    /// The frame each step is: the padding copies of an episode's first step share its id.
+    /// The frame each step is: the padding copies of an episode's first step, and a step equal to
+    /// the one before it, share its id.
     frame_ids: VecDeque<u64>,
     next_frame: u64,
     obs_steps: usize,
@@ -59,10 +60,19 @@ impl ObsHistory {
         }
     }
 
-    /// Appends a step, dropping the oldest; an empty history is filled with copies of it.
+    /// Appends a step, dropping the oldest; an empty history is filled with copies of it. A step
+    /// equal to the newest one is the same frame (its features are computed once): so a stacked
+    /// history a client padded itself (the first request of an episode) is encoded as the padded
+    /// history of a local rollout is, and a served policy acts as the local one does, bit for bit.
     pub fn push(&mut self, step: StepInputs) {
-        let id = self.next_frame;
-        self.next_frame += 1;
+        let repeated = self.steps.back() == Some(&step);
+        let id = match self.frame_ids.back() {
+            Some(&newest) if repeated => newest,
+            _ => {
+                self.next_frame += 1;
+                self.next_frame - 1
+            }
+        };
         while self.steps.len() + 1 < self.obs_steps {
             self.steps.push_back(step.clone());
             self.frame_ids.push_back(id);
@@ -202,6 +212,23 @@ mod tests {
         history.push(step(9));
         let states: Vec<f32> = history.steps().map(|s| s.state[0]).collect();
         assert_eq!(states, [9.0, 9.0, 9.0]);
+    }
+
+    #[test]
+    fn a_step_equal_to_the_newest_is_the_same_frame() {
+        // A client that stacks its own padding sends the first frame twice: one frame, as when
+        // the history pads it.
+        let (mut padded, mut stacked) = (ObsHistory::new(2), ObsHistory::new(2));
+        padded.push(step(1));
+        stacked.push(step(1));
+        stacked.push(step(1));
+        assert_eq!(padded.frame_ids(), stacked.frame_ids());
+        stacked.push(step(2));
+        let ids = stacked.frame_ids();
+        assert_ne!(ids[0], ids[1], "a changed step is a new frame");
+        // equal to an older step but not the newest: still a new frame
+        stacked.push(step(1));
+        assert!(!ids.contains(&stacked.frame_ids()[1]));
     }
 
     #[test]
