@@ -97,7 +97,10 @@ fn main() {
         EncoderVariant::Stereo
     };
     let steps: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(300);
-    let baseline: f64 = args.get(4).and_then(|s| s.parse().ok()).unwrap_or(0.06);
+    let baseline: f64 = args
+        .get(4)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(RigConfig::default().baseline_m);
     let p2 = args.get(5).map(String::as_str) == Some("p2");
     // Distinct training scenes (the demo records one per demonstration).
     let train_seeds: u64 = args.get(6).and_then(|s| s.parse().ok()).unwrap_or(512);

@@ -1,7 +1,7 @@
 //! The scene a dataset was recorded in, kept beside it (`collect`) and beside every checkpoint
 //! trained on it (`train`), so that a run's periodic evaluations and `eval` render the rig the
-//! policy was trained on unless a flag says otherwise (a policy trained on a 9 cm baseline and
-//! evaluated on the default 6 cm one scores the wrong number, silently).
+//! policy was trained on unless a flag says otherwise (a policy trained on a 6 cm baseline and
+//! evaluated on the default 9 cm one scores the wrong number, silently).
 
 use std::path::Path;
 

@@ -26,13 +26,13 @@ fn a_policy_is_evaluated_on_the_rig_its_data_was_recorded_with() {
     let _ = std::fs::remove_dir_all(&dir);
     let data = dir.join("data");
     ok(&stereopolicy(
-        &["collect", "--episodes", "2", "--baseline-m", "0.09", "--out"],
+        &["collect", "--episodes", "2", "--baseline-m", "0.06", "--out"],
         &[&data],
     ));
     let record: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(data.join("meta/stereopolicy_scene.json")).unwrap())
             .unwrap();
-    assert_eq!(record["baseline_m"], 0.09);
+    assert_eq!(record["baseline_m"], 0.06);
 
     let run = dir.join("run");
     ok(&stereopolicy(
@@ -49,7 +49,7 @@ fn a_policy_is_evaluated_on_the_rig_its_data_was_recorded_with() {
         &[&data, std::path::Path::new("--out"), &run],
     ));
     let recipe = std::fs::read_to_string(run.join("recipe.toml")).unwrap();
-    assert!(recipe.contains("baseline_m = 0.09"), "{recipe}");
+    assert!(recipe.contains("baseline_m = 0.06"), "{recipe}");
     let kept: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run.join("checkpoint/scene.json")).unwrap()).unwrap();
     assert_eq!(kept, record);
@@ -69,7 +69,7 @@ fn a_policy_is_evaluated_on_the_rig_its_data_was_recorded_with() {
     };
     let err = ok(&eval(&[]));
     assert!(!err.contains("another scene"), "{err}");
-    let err = ok(&eval(&["--baseline-m", "0.06"]));
+    let err = ok(&eval(&["--baseline-m", "0.09"]));
     assert!(
         err.contains("another scene") && err.contains("0.06") && err.contains("0.09"),
         "{err}"

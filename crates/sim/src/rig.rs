@@ -188,7 +188,8 @@ impl std::fmt::Display for ViewAngle {
 /// The external stereo camera: where it stands and its optics.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct RigConfig {
-    /// Metres between the optical centres (6 cm default; the paper sweeps 2-10 cm).
+    /// Metres between the optical centres (9 cm default: r = 0.11 at 0.8 m, inside the paper's
+    /// band [0.09, 0.13]; DESIGN.md's 6 cm is r = 0.075, below it; the paper sweeps 2-10 cm).
     pub baseline_m: f64,
     /// Metres from the rig centre to the workspace centre (0.6-1.0 in the paper's study).
     pub distance_m: f64,
@@ -202,7 +203,7 @@ pub struct RigConfig {
 impl Default for RigConfig {
     fn default() -> Self {
         Self {
-            baseline_m: 0.06,
+            baseline_m: 0.09,
             distance_m: 0.8,
             angle: ViewAngle::Frontview,
             fovy_deg: 45.0,
@@ -323,7 +324,10 @@ mod tests {
             let [u, v, z] = pair.left.project(&k, WORKSPACE_CENTRE);
             // the centre is half a baseline off the left camera's axis
             assert!((v - k.cy).abs() < 1e-6, "{angle:?}");
-            assert!((u - k.cx - k.fx * 0.03 / z).abs() < 1e-6, "{angle:?}");
+            assert!(
+                (u - k.cx - k.fx * config.baseline_m / 2.0 / z).abs() < 1e-6,
+                "{angle:?}"
+            );
             assert!((z - 0.9).abs() < 1e-3, "{angle:?}: depth {z}");
         }
     }
