@@ -7,7 +7,11 @@
 //!
 //! The waypoints (times in 50 Hz control steps, offsets in metres) follow ACT's scripted
 //! policies for these tasks (Zhao et al. 2023, `scripted_policy.py`): the right arm picks, the
-//! arms meet above the table's centre.
+//! arms meet above the table's centre. Ours beyond them, closed loop on privileged state as
+//! scripted experts may be (ACT's scripts are open loop, and users report them failing under
+//! MuJoCo 3, tonyzhaozh/act#37 and #45): the fingers are centred over each part before they
+//! close ([`centre_grasps`]), the transfer's receiving gripper aims at the held cube, and the
+//! insertion's closing phase servos the parts' poses ([`servo_insertion`]).
 
 use std::sync::Arc;
 
@@ -62,6 +66,37 @@ fn rotation(axis: [f64; 3], degrees: f64) -> [f64; 4] {
 
 fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     std::array::from_fn(|i| a[i] + b[i])
+}
+
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    std::array::from_fn(|i| a[i] - b[i])
+}
+
+fn conjugate(q: [f64; 4]) -> [f64; 4] {
+    [q[0], -q[1], -q[2], -q[3]]
+}
+
+/// `v` rotated by the unit quaternion `q`.
+fn rotate(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
+    let r = mul(mul(q, [0.0, v[0], v[1], v[2]]), conjugate(q));
+    [r[1], r[2], r[3]]
+}
+
+/// The rotation that turns the unit vector `from` towards the unit vector `to` by `fraction`
+/// of the angle between them, at most `max_degrees`, about their common normal (no twist).
+fn swing_towards(from: [f64; 3], to: [f64; 3], fraction: f64, max_degrees: f64) -> [f64; 4] {
+    let axis = [
+        from[1] * to[2] - from[2] * to[1],
+        from[2] * to[0] - from[0] * to[2],
+        from[0] * to[1] - from[1] * to[0],
+    ];
+    let sin = axis.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let cos: f64 = (0..3).map(|i| from[i] * to[i]).sum();
+    if sin < 1e-12 {
+        return [1.0, 0.0, 0.0, 0.0];
+    }
+    let degrees = (sin.atan2(cos).to_degrees() * fraction).min(max_degrees);
+    rotation(axis.map(|v| v / sin), degrees)
 }
 
 /// Linear between the waypoints around `t` (the quaternion renormalised), held after the last.
@@ -208,14 +243,22 @@ fn record_end_effector_run(task: AlohaTask, seed: u32) -> Result<Vec<[f32; ACTIO
     let mut paths = waypoints(task, start, &objects);
     let mut record = Vec::with_capacity(EPISODE_STEPS);
     let mut gripper = [0.0; 2];
+    let mut grasp_shift = [[0.0; 3]; 2];
     for t in 0..EPISODE_STEPS {
         // what the arms are at now, with the gripper commands that brought them there
         record.push(joint_action(&data, gripper));
         aim_at_what_is_held(task, t, &data, &mut paths);
+        let servoing = task == AlohaTask::Insertion && t > INSERTION_AIM_STEP;
+        if servoing {
+            servo_insertion(t, &mut data);
+        }
+        centre_grasps(task, t, &data, &mut grasp_shift);
         for (arm, path) in paths.iter().enumerate() {
             let w = interpolate(path, t);
-            data.mocap_pos_mut()[arm] = w.xyz;
-            data.mocap_quat_mut()[arm] = w.quat;
+            if !servoing {
+                data.mocap_pos_mut()[arm] = add(w.xyz, grasp_shift[arm]);
+                data.mocap_quat_mut()[arm] = w.quat;
+            }
             let finger = unnormalize_gripper_position(w.gripper);
             data.ctrl_mut()[2 * arm] = finger;
             data.ctrl_mut()[2 * arm + 1] = -finger;
@@ -228,42 +271,110 @@ fn record_end_effector_run(task: AlohaTask, seed: u32) -> Result<Vec<[f32; ACTIO
     Ok(record)
 }
 
-/// The later waypoints re-aimed at where the objects are held, not where the script assumed they
-/// would be (privileged state, as scripted experts have): the transfer's receiving gripper goes
-/// to the cube; the insertion brings the socket to its meeting point and the peg onto its axis,
-/// 10 cm out, then in until it meets the pin (peg centre 10 cm from the socket's).
+/// The transfer's receiving gripper re-aimed at where the cube is held, not where the script
+/// assumed it would be (privileged state, as scripted experts have).
 fn aim_at_what_is_held(task: AlohaTask, t: usize, data: &Data, paths: &mut [Vec<Waypoint>; 2]) {
-    let model = data.model();
-    let position = |body: &str| {
-        model
-            .name_to_id(MjtObjBase::mjOBJ_BODY, body)
-            .map(|id| data.xpos()[id])
-            .unwrap_or_else(|| unreachable!("gym-aloha's {} model has a body `{body}`", task.name()))
+    if task == AlohaTask::TransferCube && t == HANDOVER_AIM_STEP {
+        let held = body_pose(data, "box").0;
+        for w in paths[0].iter_mut().filter(|w| w.t > HANDOVER_AIM_STEP + 40) {
+            let dx = if w.t >= 360 { -0.1 } else { 0.02 };
+            w.xyz = add(held, [dx, 0.0, -0.02]);
+        }
+    }
+}
+
+/// Control steps in which each picking arm's fingers are centred over its part: from the
+/// approach above it until the fingers close.
+const CENTRE_GRASP_STEPS: std::ops::Range<usize> = 100..200;
+
+/// Moves each picking arm's target (`shift`, added to its waypoints) by a part of the
+/// horizontal offset between its fingers' midpoint and its part (privileged state): the
+/// waypoints aim the gripper link, which the 60-degree pitch puts beside the fingers, so
+/// open-loop grasps close on an edge of the part or miss it.
+fn centre_grasps(task: AlohaTask, t: usize, data: &Data, shift: &mut [[f64; 3]; 2]) {
+    const GAIN: f64 = 0.2;
+    if !CENTRE_GRASP_STEPS.contains(&t) {
+        return;
+    }
+    let parts: &[(usize, &str)] = match task {
+        AlohaTask::TransferCube => &[(1, "box")],
+        AlohaTask::Insertion => &[(0, "socket"), (1, "peg")],
     };
-    match task {
-        AlohaTask::TransferCube if t == HANDOVER_AIM_STEP => {
-            let held = position("box");
-            for w in paths[0].iter_mut().filter(|w| w.t > HANDOVER_AIM_STEP + 40) {
-                let dx = if w.t >= 360 { -0.1 } else { 0.02 };
-                w.xyz = add(held, [dx, 0.0, -0.02]);
-            }
+    for &(arm, part) in parts {
+        let side = ["left", "right"][arm];
+        let finger = |name: &str| {
+            let id = data
+                .model()
+                .name_to_id(MjtObjBase::mjOBJ_GEOM, &format!("vx300s_{side}/{name}"))
+                .unwrap_or_else(|| unreachable!("gym-aloha's grippers have fingers"));
+            data.geom_xpos()[id]
+        };
+        let (a, b) = (
+            finger("10_left_gripper_finger"),
+            finger("10_right_gripper_finger"),
+        );
+        let error = sub(
+            body_pose(data, part).0,
+            std::array::from_fn(|i| (a[i] + b[i]) / 2.0),
+        );
+        for i in 0..2 {
+            shift[arm][i] += GAIN * error[i];
         }
-        AlohaTask::Insertion if t == INSERTION_AIM_STEP => {
-            let mocap = data.mocap_pos();
-            let sub = |a: [f64; 3], b: [f64; 3]| -> [f64; 3] { std::array::from_fn(|i| a[i] - b[i]) };
-            // where each object sits relative to its arm's mocap target
-            let socket_offset = sub(position("socket"), mocap[0]);
-            let peg_offset = sub(position("peg"), mocap[1]);
-            let socket_at = [-0.05, 0.5, 0.15];
-            for w in paths[0].iter_mut().filter(|w| w.t > INSERTION_AIM_STEP) {
-                w.xyz = sub(socket_at, socket_offset);
-            }
-            for w in paths[1].iter_mut().filter(|w| w.t > INSERTION_AIM_STEP) {
-                let out = if w.t < 340 { 0.20 } else { 0.09 };
-                w.xyz = sub(add(socket_at, [out, 0.0, 0.0]), peg_offset);
-            }
-        }
-        _ => {}
+    }
+}
+
+/// Where the socket is brought, level (its tube along x), for the peg to meet it.
+const SOCKET_AT: [f64; 3] = [-0.05, 0.5, 0.15];
+
+/// How far the peg's centre stands out along the socket's axis at step `t`: 20 cm (clear of
+/// it) until step 300, then in to 9 cm, where its tip presses on the pin (the peg is 12 cm
+/// long, the pin 8 cm, both centred).
+fn peg_standoff(t: usize) -> f64 {
+    let f = ((t as f64 - 300.0) / 60.0).clamp(0.0, 1.0);
+    0.20 + (0.09 - 0.20) * f
+}
+
+/// A body's world position and orientation (w, x, y, z).
+fn body_pose(data: &Data, body: &str) -> ([f64; 3], [f64; 4]) {
+    let id = data
+        .model()
+        .name_to_id(MjtObjBase::mjOBJ_BODY, body)
+        .unwrap_or_else(|| unreachable!("gym-aloha's models have a body `{body}`"));
+    (data.xpos()[id], data.xquat()[id])
+}
+
+/// The insertion's closing phase, closed loop on the parts' poses (privileged state): in gym-aloha's
+/// models under MuJoCo 3 the held parts tilt some 20 degrees in the grippers (the peg one way,
+/// the socket the other), so ACT's open-loop meeting point misses the socket's mouth. Each
+/// control step moves each arm's mocap target by a part of its held part's pose error: the
+/// socket to [`SOCKET_AT`], level; the peg level onto the socket's axis at [`peg_standoff`].
+fn servo_insertion(t: usize, data: &mut Data) {
+    const GAIN: f64 = 0.2;
+    const MAX_STEP_M: f64 = 0.01;
+    const MAX_STEP_DEGREES: f64 = 3.0;
+    let along = [1.0, 0.0, 0.0];
+    let (socket, socket_quat) = body_pose(data, "socket");
+    let (peg, peg_quat) = body_pose(data, "peg");
+    let socket_axis = rotate(socket_quat, along);
+    let peg_goal = add(socket, socket_axis.map(|v| v * peg_standoff(t)));
+    // each part's error: where its centre should go, and the swing of its long axis (the parts
+    // are symmetric about it, so their twist is left as the grasp has it)
+    let errors = [
+        (
+            sub(SOCKET_AT, socket),
+            swing_towards(socket_axis, along, GAIN, MAX_STEP_DEGREES),
+        ),
+        (
+            sub(peg_goal, peg),
+            swing_towards(rotate(peg_quat, along), socket_axis, GAIN, MAX_STEP_DEGREES),
+        ),
+    ];
+    for (arm, (position_error, turn)) in errors.into_iter().enumerate() {
+        let step = position_error.map(|e| (GAIN * e).clamp(-MAX_STEP_M, MAX_STEP_M));
+        data.mocap_pos_mut()[arm] = add(data.mocap_pos()[arm], step);
+        let quat = mul(turn, data.mocap_quat()[arm]);
+        let n = quat.iter().map(|v| v * v).sum::<f64>().sqrt();
+        data.mocap_quat_mut()[arm] = quat.map(|v| v / n);
     }
 }
 
