@@ -140,6 +140,8 @@ struct MethodResult {
     /// Policies: the median |value| of each of the task's first-chunk aim metrics (empty for
     /// tasks that measure none).
     aim: std::collections::BTreeMap<&'static str, f64>,
+    /// Policies: how many episodes reached each of the task's stages (None for the expert).
+    stages: Option<String>,
 }
 
 pub fn run(args: DemoArgs, given: &Given) -> anyhow::Result<()> {
@@ -191,6 +193,7 @@ pub fn run(args: DemoArgs, given: &Given) -> anyhow::Result<()> {
         stderr: expert.stderr,
         first_chunk: None,
         aim: Default::default(),
+        stages: None,
     }];
     for (variant, name) in METHODS {
         let dir = out.join(kebab_name(&variant));
@@ -219,9 +222,12 @@ pub fn run(args: DemoArgs, given: &Given) -> anyhow::Result<()> {
         );
         let report = eval(&eval_args, name)?;
         println!(
-            "{name}: success {:.1}% +- {:.1}",
+            "{name}: success {:.1}% +- {:.1}{}",
             100.0 * report.success_rate,
-            100.0 * report.stderr
+            100.0 * report.stderr,
+            report
+                .stages_reached()
+                .map_or(String::new(), |s| format!(" (stages reached: {s})"))
         );
         let policy =
             DiffusionPolicy::load(&outcome.checkpoint, &Device::flex())?.with_scheduler(eval_sampler())?;
@@ -236,6 +242,7 @@ pub fn run(args: DemoArgs, given: &Given) -> anyhow::Result<()> {
             stderr: report.stderr,
             first_chunk: Some(report.success_within(sp_policy::DEFAULT_ACTION_STEPS)),
             aim: median_abs(&aims),
+            stages: report.stages_reached(),
         });
     }
     let wall = started.elapsed().as_secs_f64();
@@ -406,6 +413,12 @@ fn write_report(
                 md,
                 "Training: {} steps, {:.1} samples/s, final loss {:.4}, validation loss {:.4}. Checkpoint `{rel}/checkpoint`.\n",
                 t.steps, t.samples_per_sec, t.final_loss, t.validation_loss
+            );
+        }
+        if let Some(stages) = &r.stages {
+            let _ = writeln!(
+                md,
+                "Stages reached (the furthest each episode got; a stage's failures are the drop from the one before): {stages}.\n"
             );
         }
     }

@@ -158,5 +158,8 @@ pub fn run(mut args: EvalArgs, given: &crate::recipe::Given) -> anyhow::Result<(
         report.wall_secs,
         args.out.display()
     );
+    if let Some(stages) = report.stages_reached() {
+        println!("stages reached: {stages}");
+    }
     Ok(())
 }

@@ -51,6 +51,7 @@ impl ClosedLoop for AlohaEpisode {
         Ok(Stepped {
             seen: self.observe()?,
             success: step.success,
+            stage: usize::from(step.reward),
             done: step.done,
         })
     }
@@ -68,10 +69,17 @@ pub fn evaluate_aloha(
     progress: Option<&ProgressBar>,
 ) -> Result<(EvalReport, Vec<RecordedRollout>), EvalError> {
     let mut episode = AlohaEpisode::new(task, size)?;
-    evaluate_seeds(episodes, seed_offset, keep_frames, progress, |seed| {
-        let gym_seed = u32::try_from(seed)
-            .map_err(|_| EvalError::Unsupported(format!("seed {seed} is above gym-aloha's 2^32 - 1")))?;
-        episode.env.reset(gym_seed);
-        rollout(actor, &mut episode, seed)
-    })
+    evaluate_seeds(
+        episodes,
+        seed_offset,
+        keep_frames,
+        task.stages(),
+        progress,
+        |seed| {
+            let gym_seed = u32::try_from(seed)
+                .map_err(|_| EvalError::Unsupported(format!("seed {seed} is above gym-aloha's 2^32 - 1")))?;
+            episode.env.reset(gym_seed);
+            rollout(actor, &mut episode, seed)
+        },
+    )
 }

@@ -45,6 +45,10 @@ pub struct EpisodeResult {
     pub seed: u64,
     pub success: bool,
     pub steps: usize,
+    /// The furthest of the task's stages ([`EvalReport::stages`]) the episode reached, at any
+    /// step (absent for the scripted expert's episodes).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stage: Option<usize>,
 }
 
 /// A rollout's result and the left external frames it saw.
@@ -57,18 +61,48 @@ pub struct EvalReport {
     /// Standard error of the success rate, sqrt(p (1 - p) / n).
     pub stderr: f64,
     pub wall_secs: f64,
+    /// The task's stages on the way to success, in order (the last is success; empty when the
+    /// episodes did not record them).
+    pub stages: Vec<String>,
+    /// Episodes that reached each of `stages` (so the failures of each stage are the
+    /// difference to the one before).
+    pub reached: Vec<usize>,
 }
 
 impl EvalReport {
-    pub fn from_episodes(episodes: Vec<EpisodeResult>, wall_secs: f64) -> Self {
+    pub fn from_episodes(episodes: Vec<EpisodeResult>, stages: &[&str], wall_secs: f64) -> Self {
         let n = episodes.len().max(1) as f64;
         let p = episodes.iter().filter(|e| e.success).count() as f64 / n;
+        let recorded = episodes.iter().all(|e| e.stage.is_some()) && !episodes.is_empty();
+        let stages: Vec<String> = if recorded {
+            stages.iter().map(|s| s.to_string()).collect()
+        } else {
+            Vec::new()
+        };
+        let reached = (1..=stages.len())
+            .map(|k| episodes.iter().filter(|e| e.stage >= Some(k)).count())
+            .collect();
         Self {
             episodes,
             success_rate: p,
             stderr: (p * (1.0 - p) / n).sqrt(),
             wall_secs,
+            stages,
+            reached,
         }
+    }
+
+    /// "lifted 48, over the goal 40, success 38 of 50": how many episodes reached each stage.
+    pub fn stages_reached(&self) -> Option<String> {
+        (!self.stages.is_empty()).then(|| {
+            let counts: Vec<String> = self
+                .stages
+                .iter()
+                .zip(&self.reached)
+                .map(|(stage, n)| format!("{stage} {n}"))
+                .collect();
+            format!("{} of {}", counts.join(", "), self.episodes.len())
+        })
     }
 
     /// Share of episodes that succeeded within `steps` control steps. With `steps` = Ta (one
@@ -115,11 +149,12 @@ pub fn rollout(
     let mut frames = vec![first.frame];
     let mut history = ObsHistory::new(actor.obs_steps());
     history.push(first.inputs);
-    let mut steps = 0;
+    let (mut steps, mut stage) = (0, 0);
     loop {
         for action in actor.act(&mut history)? {
             let outcome = env.step(&action)?;
             steps += 1;
+            stage = stage.max(outcome.stage);
             frames.push(outcome.seen.frame);
             history.push(outcome.seen.inputs);
             if outcome.done {
@@ -128,6 +163,7 @@ pub fn rollout(
                         seed,
                         success: outcome.success,
                         steps,
+                        stage: Some(stage),
                     },
                     frames,
                 ));
@@ -145,6 +181,8 @@ pub struct Seen {
 pub struct Stepped {
     pub seen: Seen,
     pub success: bool,
+    /// How many of the task's stages the state after the step shows reached.
+    pub stage: usize,
     /// Success, or the step limit reached.
     pub done: bool,
 }
@@ -172,6 +210,7 @@ impl ClosedLoop for Env {
         Ok(Stepped {
             seen: seen(&outcome.observation),
             success: outcome.success,
+            stage: outcome.stage,
             done: outcome.done,
         })
     }
@@ -192,7 +231,8 @@ pub fn evaluate(
         depth: env_config.depth || actor.reads_depth(),
         ..env_config.clone()
     };
-    evaluate_seeds(episodes, seed_offset, keep_frames, progress, |seed| {
+    let stages = env_config.task.build().stages();
+    evaluate_seeds(episodes, seed_offset, keep_frames, stages, progress, |seed| {
         let mut e = Env::next(env.take(), env_config, seed)?;
         let rollout = rollout(actor, &mut e, seed);
         env = Some(e);
@@ -200,12 +240,13 @@ pub fn evaluate(
     })
 }
 
-/// `run(seed)` on seeds EVAL_SEED_BASE + offset .. for `episodes` episodes, the progress shown;
-/// the frames of the first `keep_frames` are kept.
+/// `run(seed)` on seeds EVAL_SEED_BASE + offset .. for `episodes` episodes of a task with
+/// `stages`, the progress shown; the frames of the first `keep_frames` are kept.
 pub(crate) fn evaluate_seeds(
     episodes: usize,
     seed_offset: u64,
     keep_frames: usize,
+    stages: &[&str],
     progress: Option<&ProgressBar>,
     mut run: impl FnMut(u64) -> Result<RecordedRollout, EvalError>,
 ) -> Result<(EvalReport, Vec<RecordedRollout>), EvalError> {
@@ -224,7 +265,7 @@ pub(crate) fn evaluate_seeds(
         }
     }
     Ok((
-        EvalReport::from_episodes(results, started.elapsed().as_secs_f64()),
+        EvalReport::from_episodes(results, stages, started.elapsed().as_secs_f64()),
         kept,
     ))
 }
@@ -246,11 +287,13 @@ pub fn evaluate_expert(
             seed,
             success: episode.is_some(),
             steps: episode.map_or(e.max_steps(), |ep| ep.frames.len() - 1),
+            stage: None,
         });
         env = Some(e);
     }
     Ok(EvalReport::from_episodes(
         results,
+        &[],
         started.elapsed().as_secs_f64(),
     ))
 }
@@ -280,4 +323,33 @@ pub fn rollout_sheet(kept: &[RecordedRollout]) -> Image {
         }
     }
     sp_sim::sheet::contact_sheet(&tiles, 3)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn episode(seed: u64, stage: Option<usize>) -> EpisodeResult {
+        EpisodeResult {
+            seed,
+            success: stage == Some(3),
+            steps: 10,
+            stage,
+        }
+    }
+
+    #[test]
+    fn stages_count_the_episodes_that_reached_each() {
+        let stages = ["lifted", "over the goal", "success"];
+        let episodes = [0, 1, 1, 2, 3, 3].map(|s| episode(s as u64, Some(s))).to_vec();
+        let report = EvalReport::from_episodes(episodes, &stages, 1.0);
+        assert_eq!(report.reached, [5, 3, 2]);
+        assert_eq!(
+            report.stages_reached().as_deref(),
+            Some("lifted 5, over the goal 3, success 2 of 6")
+        );
+        // episodes that did not record their stage (the scripted expert's) count none
+        let report = EvalReport::from_episodes(vec![episode(0, None)], &stages, 1.0);
+        assert!(report.stages.is_empty() && report.stages_reached().is_none());
+    }
 }

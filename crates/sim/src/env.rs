@@ -71,6 +71,8 @@ pub struct Observation {
 pub struct StepOutcome {
     pub observation: Observation,
     pub success: bool,
+    /// How many of the task's stages ([`Env::stages`]) the state after the step shows reached.
+    pub stage: usize,
     /// Success, or the task's step limit reached.
     pub done: bool,
 }
@@ -261,6 +263,11 @@ impl Env {
             .collect())
     }
 
+    /// The stages an episode of the task passes on the way to success, the last being success.
+    pub fn stages(&self) -> &'static [&'static str] {
+        self.task.stages()
+    }
+
     /// The scripted expert's next action.
     pub fn expert_action(&mut self) -> [f32; POSE_DIM] {
         self.task.expert(&self.data, &self.command).to_vector()
@@ -287,10 +294,12 @@ impl Env {
         }
         self.steps += 1;
         let success = self.task.success(&self.data);
+        let stage = self.task.stage(&self.data);
         let observation = self.observe()?;
         Ok(StepOutcome {
             observation,
             success,
+            stage,
             done: success || self.steps >= self.task.max_steps(),
         })
     }

@@ -23,12 +23,33 @@ fn config() -> EnvConfig {
     c
 }
 
-/// Rolls the expert out; returns (success, steps).
+/// Rolls the expert out; returns (success, steps), and checks that it passes the task's stages
+/// in their order: each stage is first reached after the one before it, success last.
 fn expert_episode(env: &mut Env) -> (bool, usize) {
+    let stages = env.stages().len();
+    let mut first_reached = vec![None; stages + 1];
     for step in 1..=env.max_steps() {
         let action = env.expert_action();
         let out = env.step(&action).unwrap();
+        assert_eq!(out.stage == stages, out.success, "the last stage is success");
+        for reached in first_reached.iter_mut().take(out.stage + 1).skip(1) {
+            reached.get_or_insert(step);
+        }
         if out.done {
+            if out.success {
+                let order: Vec<usize> = first_reached.iter().flatten().copied().collect();
+                assert_eq!(
+                    order.len(),
+                    stages,
+                    "stages {:?} reached at {order:?}",
+                    env.stages()
+                );
+                assert!(
+                    order.windows(2).all(|w| w[0] < w[1]),
+                    "stages {:?} reached at {order:?}",
+                    env.stages()
+                );
+            }
             return (out.success, step);
         }
     }

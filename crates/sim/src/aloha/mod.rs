@@ -67,6 +67,14 @@ pub enum AlohaTask {
 }
 
 impl AlohaTask {
+    /// gym-aloha's reward stages 1-4 by name (an episode's stage is its highest reward).
+    pub fn stages(self) -> &'static [&'static str] {
+        match self {
+            Self::TransferCube => &["touched", "lifted", "handover attempted", "transferred"],
+            Self::Insertion => &["touched both", "grasped both", "peg touches socket", "inserted"],
+        }
+    }
+
     pub const ALL: [Self; 2] = [Self::TransferCube, Self::Insertion];
 
     pub fn name(self) -> &'static str {

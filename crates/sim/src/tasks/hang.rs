@@ -25,7 +25,7 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use super::insert::YAW_90;
-use super::pick_script::{CARRY_Z, PickPhase, PickScript, PickTargets};
+use super::pick_script::{CARRY_Z, PICK_STAGES, PickPhase, PickScript, PickTargets, pick_stage};
 use super::{Layout, Task, body_position, pick_start};
 use crate::pose::Pose;
 use crate::vec3::{Vec3, norm, sub};
@@ -89,6 +89,11 @@ impl Default for Hang {
 }
 
 impl Hang {
+    /// Whether the peg's axis passes through the hole of the ring centred at `ring`.
+    fn around_peg_axis(&self, ring: Vec3) -> bool {
+        norm([ring[0] - self.peg[0], ring[1] - self.peg[1], 0.0]) < self.radius - TUBE
+    }
+
     /// `hang-depth`: the peg on an unseen support, on the camera ray at a random depth within
     /// +-3.5 cm (the ring's hole leaves 2-3.5 cm around the peg; along the frontview ray the
     /// base falls 6 cm per 10 cm of depth, and must stay between 1.5 and 7.5 cm high).
@@ -271,12 +276,20 @@ impl Task for Hang {
 
     fn success(&self, data: &Data) -> bool {
         let ring = body_position(data, "ring");
-        let off_axis = norm([ring[0] - self.peg[0], ring[1] - self.peg[1], 0.0]);
         // The peg's axis inside the ring's hole; the tube cannot pass through the peg, so this
         // holds only with the peg through the ring.
-        let around = off_axis < self.radius - TUBE;
         let dropped = ring[2] < self.peg[2] + self.peg_height / 2.0;
         let released = super::gripper_opening(data) > 2.0 * TUBE + 0.008;
-        around && dropped && released
+        self.around_peg_axis(ring) && dropped && released
+    }
+
+    fn stages(&self) -> &'static [&'static str] {
+        PICK_STAGES
+    }
+
+    /// Over the goal: the peg's axis inside the ring's hole, at any height.
+    fn stage(&self, data: &Data) -> usize {
+        let ring = body_position(data, "ring");
+        pick_stage(ring[2], TUBE, self.around_peg_axis(ring), self.success(data))
     }
 }

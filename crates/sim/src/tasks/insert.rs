@@ -14,7 +14,7 @@
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::pick_script::{CARRY_Z, PickPhase, PickScript, PickTargets};
+use super::pick_script::{CARRY_Z, PICK_STAGES, PickPhase, PickScript, PickTargets, pick_stage};
 use super::{Layout, Task, body_position, pick_start, walls};
 use crate::pose::{MAX_OPENING, Mat3, Pose};
 use crate::vec3::{Vec3, norm, sub};
@@ -69,6 +69,12 @@ impl Default for Insert {
 }
 
 impl Insert {
+    /// Whether the tile centred at `tile` is over the slot's opening.
+    fn over_slot(&self, tile: Vec3) -> bool {
+        let [ix, iy] = self.slot_inner();
+        (tile[0] - self.slot[0]).abs() < ix && (tile[1] - self.slot[1]).abs() < iy
+    }
+
     /// Inner half-sizes of the slot (x: across, with the clearance; y: along).
     fn slot_inner(&self) -> [f64; 2] {
         [self.half[0] + CLEARANCE, self.half[1] + 0.012]
@@ -143,10 +149,19 @@ impl Task for Insert {
         SCRIPT.step(&mut self.phase, &targets, last)
     }
 
+    fn stages(&self) -> &'static [&'static str] {
+        PICK_STAGES
+    }
+
+    /// Over the goal: the tile's centre over the slot's opening.
+    fn stage(&self, data: &Data) -> usize {
+        let tile = body_position(data, "tile");
+        pick_stage(tile[2], self.half[2], self.over_slot(tile), self.success(data))
+    }
+
     fn success(&self, data: &Data) -> bool {
         let tile = body_position(data, "tile");
-        let [ix, iy] = self.slot_inner();
-        let inside = (tile[0] - self.slot[0]).abs() < ix && (tile[1] - self.slot[1]).abs() < iy;
+        let inside = self.over_slot(tile);
         let seated = tile[2] - self.half[2] < WALL_HEIGHT / 2.0;
         let upright = super::body_up(data, "tile") > 0.85;
         let released = super::gripper_opening(data) > 2.0 * self.half[0] + 0.01;

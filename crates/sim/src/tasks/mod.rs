@@ -98,6 +98,17 @@ pub trait Task: Send {
     fn expert(&mut self, data: &Data, last_command: &Pose) -> Pose;
     fn success(&self, data: &Data) -> bool;
 
+    /// The stages an episode passes on the way to success, in order, the last being success
+    /// itself (failure modes are told apart by the last stage reached).
+    fn stages(&self) -> &'static [&'static str] {
+        &["success"]
+    }
+
+    /// How many of [`Task::stages`] the state in `data` shows reached (0 ..= `stages().len()`).
+    fn stage(&self, data: &Data) -> usize {
+        usize::from(self.success(data))
+    }
+
     /// Where a plan made before any feedback aims (`aim`: the gripper position that ends the
     /// action chunk sampled from the episode's first observation), measured in the task's own
     /// terms, by name. Empty (the default) for tasks judged by success alone.

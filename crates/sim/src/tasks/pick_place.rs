@@ -8,7 +8,7 @@
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::pick_script::{CARRY_Z, PickPhase, PickScript, PickTargets};
+use super::pick_script::{CARRY_Z, PICK_STAGES, PickPhase, PickScript, PickTargets, pick_stage};
 use super::{Layout, Task, body_position, pick_start, walls};
 use crate::pose::{IDENTITY, MAX_OPENING, Pose};
 use crate::vec3::{Vec3, norm, sub};
@@ -90,6 +90,14 @@ impl Task for PickPlace {
     fn success(&self, data: &Data) -> bool {
         in_bin(data, self.bin, self.half)
     }
+
+    fn stages(&self) -> &'static [&'static str] {
+        PICK_STAGES
+    }
+
+    fn stage(&self, data: &Data) -> usize {
+        bin_stage(data, self.bin, self.half, self.half)
+    }
 }
 
 /// What the pick-place tasks share: the block's material, the instruction, the step limit.
@@ -134,6 +142,14 @@ pub(super) fn to_bin(block: Vec3, grasp_z: f64, bin: Vec3) -> PickTargets {
 }
 
 /// The block (half-size `half`) rests inside the bin and the gripper has let go.
+/// The pick-place stage of the block that rested with its centre at `rest_z` (see
+/// [`PICK_STAGES`]): over the goal is over the bin's floor.
+pub(super) fn bin_stage(data: &Data, bin: Vec3, half: f64, rest_z: f64) -> usize {
+    let block = body_position(data, "block");
+    let over = (block[0] - bin[0]).abs() < BIN_HALF && (block[1] - bin[1]).abs() < BIN_HALF;
+    pick_stage(block[2], rest_z, over, in_bin(data, bin, half))
+}
+
 pub(super) fn in_bin(data: &Data, bin: Vec3, half: f64) -> bool {
     let block = body_position(data, "block");
     let inside = (block[0] - bin[0]).abs() < BIN_HALF && (block[1] - bin[1]).abs() < BIN_HALF;

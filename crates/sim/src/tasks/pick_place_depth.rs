@@ -9,9 +9,9 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use super::pick_place::{
-    ASSETS, BLOCK_MATERIAL, INSTRUCTION, MAX_STEPS, SCRIPT, bin_xml, block_xml, in_bin, to_bin,
+    ASSETS, BLOCK_MATERIAL, INSTRUCTION, MAX_STEPS, SCRIPT, bin_stage, bin_xml, block_xml, in_bin, to_bin,
 };
-use super::pick_script::{CARRY_Z, PickPhase};
+use super::pick_script::{CARRY_Z, PICK_STAGES, PickPhase};
 use super::{Layout, Task, body_position, pick_start};
 use crate::pose::{IDENTITY, Pose};
 use crate::vec3::{Vec3, add, norm, scale, sub};
@@ -119,5 +119,13 @@ impl Task for PickPlaceDepth {
 
     fn success(&self, data: &Data) -> bool {
         in_bin(data, self.bin, self.half)
+    }
+
+    fn stages(&self) -> &'static [&'static str] {
+        PICK_STAGES
+    }
+
+    fn stage(&self, data: &Data) -> usize {
+        bin_stage(data, self.bin, self.half, self.centre[2])
     }
 }

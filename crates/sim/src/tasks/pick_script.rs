@@ -6,6 +6,26 @@ use super::step_toward;
 use crate::pose::Pose;
 use crate::vec3::{Vec3, norm, sub};
 
+/// The stages of the pick tasks: the object off where it rested, then over its goal while off it
+/// (the bin, the peg's axis, the slot), then placed.
+pub(super) const PICK_STAGES: &[&str] = &["lifted", "over the goal", "success"];
+
+/// Metres above its resting height at which an object counts as lifted.
+const LIFTED_M: f64 = 0.01;
+
+/// The [`PICK_STAGES`] stage of a state: the object's centre at `z` (it rested at `rest_z`),
+/// whether it is over its goal, and the task's success.
+pub(super) fn pick_stage(z: f64, rest_z: f64, over_goal: bool, success: bool) -> usize {
+    let lifted = z > rest_z + LIFTED_M;
+    if success {
+        3
+    } else if lifted && over_goal {
+        2
+    } else {
+        usize::from(lifted)
+    }
+}
+
 /// Height the gripper carries objects at (metres; a hung ring's bottom then clears the tallest peg).
 pub(super) const CARRY_Z: f64 = 0.2;
 /// Steps the fingers take to close, and to open, before the script moves on.
