@@ -22,6 +22,11 @@ struct EvalRow {
     success_rate: f64,
     stderr: f64,
     episodes: usize,
+    /// The task's stages and how many episodes reached each (rows of older runs have none).
+    #[serde(default)]
+    stages: Vec<String>,
+    #[serde(default)]
+    reached: Vec<usize>,
 }
 
 fn read_rows(out: &Path) -> anyhow::Result<Vec<EvalRow>> {
@@ -142,13 +147,18 @@ impl<'a> PeriodicEval<'a> {
             success_rate: report.success_rate,
             stderr: report.stderr,
             episodes: report.episodes.len(),
+            stages: report.stages.clone(),
+            reached: report.reached.clone(),
         });
         let line = format!(
-            "step {step}: success {:.0}% +- {:.0} on {} held-out episodes ({:.0} s)",
+            "step {step}: success {:.0}% +- {:.0} on {} held-out episodes ({:.0} s){}",
             100.0 * report.success_rate,
             100.0 * report.stderr,
             report.episodes.len(),
-            report.wall_secs
+            report.wall_secs,
+            report
+                .stages_reached()
+                .map_or(String::new(), |s| format!("; stages reached: {s}"))
         );
         // A hidden bar (no terminal: logs, CI) prints nothing, the line goes to stderr then.
         if self.bar.is_hidden() {
