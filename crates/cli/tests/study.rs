@@ -109,7 +109,11 @@ fn a_design_study_records_a_dataset_per_scene_and_applies_its_overrides() {
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
-    assert_eq!(datasets, ["reach-frontview-b0.060-d0.80-wrist-64x64-3demos"]);
+    let baseline = sp_sim::RigConfig::default().baseline_m;
+    assert_eq!(
+        datasets,
+        [format!("reach-frontview-b{baseline:.3}-d0.80-wrist-64x64-3demos")]
+    );
 
     let components = run("components");
     assert!(
