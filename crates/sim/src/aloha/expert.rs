@@ -21,6 +21,7 @@ use super::{
     ACTION_DIM, AlohaEnv, AlohaTask, CONTROL_DT, MAX_REWARD, START_ARM_POSE, assets,
     unnormalize_gripper_position,
 };
+use crate::vec3::{add, cross, dot, norm, scale, sub};
 use crate::{Data, SimError};
 
 /// When the transfer's left arm aims at the cube the right arm holds (it has arrived at the
@@ -64,14 +65,6 @@ fn rotation(axis: [f64; 3], degrees: f64) -> [f64; 4] {
     ]
 }
 
-fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    std::array::from_fn(|i| a[i] + b[i])
-}
-
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    std::array::from_fn(|i| a[i] - b[i])
-}
-
 fn conjugate(q: [f64; 4]) -> [f64; 4] {
     [q[0], -q[1], -q[2], -q[3]]
 }
@@ -85,18 +78,13 @@ fn rotate(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
 /// The rotation that turns the unit vector `from` towards the unit vector `to` by `fraction`
 /// of the angle between them, at most `max_degrees`, about their common normal (no twist).
 fn swing_towards(from: [f64; 3], to: [f64; 3], fraction: f64, max_degrees: f64) -> [f64; 4] {
-    let axis = [
-        from[1] * to[2] - from[2] * to[1],
-        from[2] * to[0] - from[0] * to[2],
-        from[0] * to[1] - from[1] * to[0],
-    ];
-    let sin = axis.iter().map(|v| v * v).sum::<f64>().sqrt();
-    let cos: f64 = (0..3).map(|i| from[i] * to[i]).sum();
+    let axis = cross(from, to);
+    let sin = norm(axis);
     if sin < 1e-12 {
         return [1.0, 0.0, 0.0, 0.0];
     }
-    let degrees = (sin.atan2(cos).to_degrees() * fraction).min(max_degrees);
-    rotation(axis.map(|v| v / sin), degrees)
+    let degrees = (sin.atan2(dot(from, to)).to_degrees() * fraction).min(max_degrees);
+    rotation(scale(axis, 1.0 / sin), degrees)
 }
 
 /// Linear between the waypoints around `t` (the quaternion renormalised), held after the last.
@@ -313,10 +301,7 @@ fn centre_grasps(task: AlohaTask, t: usize, data: &Data, shift: &mut [[f64; 3]; 
             finger("10_left_gripper_finger"),
             finger("10_right_gripper_finger"),
         );
-        let error = sub(
-            body_pose(data, part).0,
-            std::array::from_fn(|i| (a[i] + b[i]) / 2.0),
-        );
+        let error = sub(body_pose(data, part).0, scale(add(a, b), 0.5));
         for i in 0..2 {
             shift[arm][i] += GAIN * error[i];
         }
@@ -344,7 +329,7 @@ fn body_pose(data: &Data, body: &str) -> ([f64; 3], [f64; 4]) {
 }
 
 /// The insertion's closing phase, closed loop on the parts' poses (privileged state): in gym-aloha's
-/// models under MuJoCo 3 the held parts tilt some 20 degrees in the grippers (the peg one way,
+/// models under MuJoCo 3 the held parts tilt 20-60 degrees in the grippers (the peg one way,
 /// the socket the other), so ACT's open-loop meeting point misses the socket's mouth. Each
 /// control step moves each arm's mocap target by a part of its held part's pose error: the
 /// socket to [`SOCKET_AT`], level; the peg level onto the socket's axis at [`peg_standoff`].
@@ -356,7 +341,7 @@ fn servo_insertion(t: usize, data: &mut Data) {
     let (socket, socket_quat) = body_pose(data, "socket");
     let (peg, peg_quat) = body_pose(data, "peg");
     let socket_axis = rotate(socket_quat, along);
-    let peg_goal = add(socket, socket_axis.map(|v| v * peg_standoff(t)));
+    let peg_goal = add(socket, scale(socket_axis, peg_standoff(t)));
     // each part's error: where its centre should go, and the swing of its long axis (the parts
     // are symmetric about it, so their twist is left as the grasp has it)
     let errors = [
