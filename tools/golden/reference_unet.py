@@ -1,8 +1,8 @@
 """The Diffusion Policy ConditionalUnet1D (Chi et al. 2023), written out for fixture generation.
 
 Architecture and parameter names follow diffusion_policy/model/diffusion/conditional_unet1d.py
-with cond_predict_scale=True, so that a state dict of this module is a state dict of the
-reference. Used only by make_fixtures.py.
+with cond_predict_scale (default True), so that a state dict of this module is a state dict of the
+reference. Used by make_fixtures.py and make_diffusion_policy_fixtures.py.
 """
 import math
 
@@ -38,19 +38,26 @@ class Conv1dBlock(nn.Module):
 
 
 class ConditionalResidualBlock1D(nn.Module):
-    def __init__(self, c_in, c_out, cond_dim, kernel_size=3, n_groups=8):
+    def __init__(self, c_in, c_out, cond_dim, kernel_size=3, n_groups=8, cond_predict_scale=True):
         super().__init__()
         self.blocks = nn.ModuleList(
             [Conv1dBlock(c_in, c_out, kernel_size, n_groups), Conv1dBlock(c_out, c_out, kernel_size, n_groups)]
         )
         self.out_channels = c_out
-        self.cond_encoder = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, 2 * c_out))
+        # FiLM: a scale and a bias per channel, or (cond_predict_scale=False) a bias only.
+        self.cond_predict_scale = cond_predict_scale
+        cond_channels = 2 * c_out if cond_predict_scale else c_out
+        self.cond_encoder = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, cond_channels))
         self.residual_conv = nn.Conv1d(c_in, c_out, 1) if c_in != c_out else nn.Identity()
 
     def forward(self, x, cond):
         out = self.blocks[0](x)
-        embed = self.cond_encoder(cond).reshape(cond.shape[0], 2, self.out_channels, 1)
-        out = embed[:, 0] * out + embed[:, 1]
+        embed = self.cond_encoder(cond)
+        if self.cond_predict_scale:
+            embed = embed.reshape(cond.shape[0], 2, self.out_channels, 1)
+            out = embed[:, 0] * out + embed[:, 1]
+        else:
+            out = out + embed.unsqueeze(-1)
         out = self.blocks[1](out)
         return out + self.residual_conv(x)
 
@@ -75,7 +82,7 @@ class Upsample1d(nn.Module):
 
 class ConditionalUnet1D(nn.Module):
     def __init__(self, input_dim, global_cond_dim, diffusion_step_embed_dim=128,
-                 down_dims=(512, 1024, 2048), kernel_size=5, n_groups=8):
+                 down_dims=(512, 1024, 2048), kernel_size=5, n_groups=8, cond_predict_scale=True):
         super().__init__()
         all_dims = [input_dim] + list(down_dims)
         start_dim = down_dims[0]
@@ -86,7 +93,7 @@ class ConditionalUnet1D(nn.Module):
         cond_dim = dsed + global_cond_dim
         in_out = list(zip(all_dims[:-1], all_dims[1:]))
         mid_dim = all_dims[-1]
-        block = lambda a, b: ConditionalResidualBlock1D(a, b, cond_dim, kernel_size, n_groups)
+        block = lambda a, b: ConditionalResidualBlock1D(a, b, cond_dim, kernel_size, n_groups, cond_predict_scale)
         self.mid_modules = nn.ModuleList([block(mid_dim, mid_dim), block(mid_dim, mid_dim)])
         self.down_modules = nn.ModuleList()
         for ind, (dim_in, dim_out) in enumerate(in_out):

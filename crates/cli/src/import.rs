@@ -1,17 +1,19 @@
 //! `stereopolicy import`: a policy trained elsewhere into our checkpoint format, so that `eval`
-//! and `serve` run it. Today: LeRobot's `DiffusionPolicy` (what `save_pretrained` writes; see
-//! sp_import::lerobot for what is translated and what is refused).
+//! and `serve` run it: LeRobot's `DiffusionPolicy` (what `save_pretrained` writes) or a Diffusion
+//! Policy checkpoint exported by tools/export_diffusion_policy.py (see sp_import for what is
+//! translated and what is refused).
 
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use burn::prelude::*;
-use sp_import::{Provenance, import_lerobot};
+use sp_import::{Provenance, import_policy};
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct ImportArgs {
     /// A LeRobot policy folder (config.json, model.safetensors, policy_preprocessor.json, ...),
-    /// or a LeRobot training checkpoint folder holding `pretrained_model/`.
+    /// a LeRobot training checkpoint folder holding `pretrained_model/`, or the folder
+    /// tools/export_diffusion_policy.py wrote from a Diffusion Policy `.ckpt`.
     #[arg(long)]
     pub from: PathBuf,
     /// The checkpoint folder to write (replaced atomically).
@@ -52,7 +54,7 @@ fn check_out(from: &Path, out: &Path) -> anyhow::Result<()> {
 
 pub fn run(args: ImportArgs) -> anyhow::Result<()> {
     check_out(&args.from, &args.out)?;
-    let imported = import_lerobot(&args.from, &Device::flex())?;
+    let imported = import_policy(&args.from, &Device::flex())?;
     let policy = &imported.policy;
     policy.save(&args.out)?;
     let config = policy.config();
@@ -60,7 +62,7 @@ pub fn run(args: ImportArgs) -> anyhow::Result<()> {
     let serve = format!("stereopolicy serve --checkpoint {}", args.out.display());
     Provenance {
         source: imported.source.display().to_string(),
-        format: "lerobot-diffusion".into(),
+        format: imported.format.into(),
         cameras: imported.cameras.clone(),
         state_key: imported.state_key.clone(),
         sampler: sampler.clone(),
@@ -73,8 +75,12 @@ pub fn run(args: ImportArgs) -> anyhow::Result<()> {
             i.image_size[0], i.image_size[1], i.crop_size[0], i.crop_size[1]
         )
     });
+    let what = match imported.format {
+        sp_import::diffusion_policy::FORMAT => "Diffusion Policy DiffusionUnetHybridImagePolicy",
+        _ => "LeRobot DiffusionPolicy",
+    };
     println!(
-        "imported LeRobot DiffusionPolicy {} -> {}",
+        "imported {what} {} -> {}",
         imported.source.display(),
         args.out.display()
     );
@@ -96,10 +102,13 @@ pub fn run(args: ImportArgs) -> anyhow::Result<()> {
     println!(
         "  sampler: {sampler} (serve and eval use it, and these cameras in this order, unless --scheduler / --cameras say otherwise)"
     );
+    let state = match imported.state_key.as_str() {
+        sp_serve::mapping::STATE_KEY => imported.state_key.clone(),
+        parts => format!("{} (= {parts}, concatenated)", sp_serve::mapping::STATE_KEY),
+    };
     println!(
-        "serve it: {serve}   # requests send {} and {}",
-        imported.cameras.join(", "),
-        imported.state_key
+        "serve it: {serve}   # requests send {} and {state}",
+        imported.cameras.join(", ")
     );
     Ok(())
 }

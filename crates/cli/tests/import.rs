@@ -98,3 +98,44 @@ fn a_lerobot_policy_imports_into_a_checkpoint_that_loads() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The Diffusion Policy fixture `dp-lift` (crates/import) as tools/export_diffusion_policy.py
+/// writes it.
+fn diffusion_policy_export(dir: &Path) -> PathBuf {
+    let fixture = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../import/tests/fixtures/dp-lift");
+    let folder = dir.join("dp-export");
+    std::fs::create_dir_all(&folder).unwrap();
+    std::fs::copy(fixture.join("config.json"), folder.join("config.json")).unwrap();
+    sp_testing::write_hashed_export(
+        &folder.join("model.safetensors"),
+        fixture.join("expected.safetensors"),
+        fixture.join("rest.safetensors"),
+    );
+    folder
+}
+
+#[test]
+fn a_diffusion_policy_checkpoint_imports_and_says_what_requests_send() {
+    let dir = std::env::temp_dir().join(format!("sp-cli-import-dp-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let export = diffusion_policy_export(&dir);
+    let out = dir.join("imported");
+    let run = import(&export, &out);
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(stdout.contains("imported Diffusion Policy"), "{stdout}");
+    assert!(
+        stdout.contains(
+            "requests send agentview_image, robot0_eye_in_hand_image and observation.state (= robot0_eef_pos + robot0_eef_quat + robot0_gripper_qpos, concatenated)"
+        ),
+        "{stdout}"
+    );
+    assert!(stdout.contains("sampler: ddpm-100"), "{stdout}");
+    let provenance: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("imported.json")).unwrap()).unwrap();
+    assert_eq!(provenance["format"], "diffusion-policy");
+    let policy = DiffusionPolicy::load(&out, &Device::flex()).unwrap();
+    assert_eq!(policy.config().state_dim, 9);
+    assert_eq!(policy.config().encoder.images().unwrap().crop_size, [76, 76]);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

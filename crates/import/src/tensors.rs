@@ -24,8 +24,9 @@ impl NamedTensor {
     }
 }
 
-/// Every tensor of the safetensors file `path`, by name; f32 only (f64 is
-/// narrowed), other dtypes refused by key.
+/// Every tensor of the safetensors file `path`, by name, as f32: f64 is narrowed, and integer
+/// tensors (BatchNorm's `num_batches_tracked` counters, which PyTorch saves as i64) are read as
+/// floats; other dtypes are refused by key.
 pub fn read(path: &Path) -> Result<Vec<NamedTensor>, ImportError> {
     let bytes = std::fs::read(path).map_err(|e| ImportError::file(path, e.to_string()))?;
     let file = SafeTensors::deserialize(&bytes)
@@ -42,11 +43,19 @@ pub fn read(path: &Path) -> Result<Vec<NamedTensor>, ImportError> {
                 .chunks_exact(8)
                 .map(|b| f64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]) as f32)
                 .collect(),
+            Dtype::I64 => data
+                .chunks_exact(8)
+                .map(|b| i64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]) as f32)
+                .collect(),
+            Dtype::I32 => data
+                .chunks_exact(4)
+                .map(|b| i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f32)
+                .collect(),
             other => {
                 return Err(ImportError::key(
                     path,
                     &name,
-                    format!("is {other:?}; only F32 and F64 tensors are read"),
+                    format!("is {other:?}; only F32, F64, I64 and I32 tensors are read"),
                 ));
             }
         };

@@ -14,7 +14,7 @@ use std::path::Path;
 use burn::prelude::*;
 use common::{checkpoint, expected, fixture_metadata, observation};
 use sp_diffusion::GivenNoise;
-use sp_import::{ImportError, LeRobotImport, import_lerobot};
+use sp_import::{ImportError, Imported, import_lerobot};
 use sp_policy::DiffusionPolicy;
 use sp_testing::{Array, max_abs_diff, serialize_f32, values};
 
@@ -72,7 +72,7 @@ fn check(what: &str, ours: &[f32], reference: &[f32]) {
 fn parity(name: &str) {
     let device = Device::flex();
     let dir = checkpoint(name, "parity", |_| {});
-    let LeRobotImport { policy, cameras, .. } = import_lerobot(&dir, &device).unwrap();
+    let Imported { policy, cameras, .. } = import_lerobot(&dir, &device).unwrap();
     let expected = expected(name);
     let fixture_cameras: Vec<String> = serde_json::from_str(&fixture_metadata(name, "cameras")).unwrap();
     assert_eq!(cameras, fixture_cameras, "camera order is LeRobot's");

@@ -171,6 +171,63 @@ pub fn write_hashed_state_dict(path: &std::path::Path, shapes_json: &str) {
     std::fs::write(path, serialize_f32(&dict)).unwrap_or_else(|e| panic!("writing {}: {e}", path.display()));
 }
 
+/// A state dict with aliases and unhashed tensors written back (a Diffusion Policy export):
+/// [`hash_weights`] for every `weights` entry of `expected`'s metadata, the same tensor under
+/// each name of its `aliases` metadata (`{alias: original}`), and every tensor of `rest` (a
+/// committed safetensors file) with its own dtype. Returns how many tensors were written.
+pub fn write_hashed_export(path: &std::path::Path, expected: PathBuf, rest: PathBuf) -> usize {
+    use std::collections::BTreeMap;
+    let shapes: BTreeMap<String, Vec<usize>> =
+        serde_json::from_str(&metadata_json(expected.clone(), "weights")).expect("weights metadata");
+    let aliases: BTreeMap<String, String> =
+        serde_json::from_str(&metadata_json(expected, "aliases")).expect("aliases metadata");
+    let f32_bytes = |v: Vec<f32>| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
+    let mut tensors: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = shapes
+        .iter()
+        .map(|(k, shape)| {
+            (
+                k.clone(),
+                Dtype::F32,
+                shape.clone(),
+                f32_bytes(hash_weights(k, shape)),
+            )
+        })
+        .collect();
+    for (alias, original) in &aliases {
+        let shape = &shapes[original];
+        tensors.push((
+            alias.clone(),
+            Dtype::F32,
+            shape.clone(),
+            f32_bytes(hash_weights(original, shape)),
+        ));
+    }
+    let bytes = std::fs::read(&rest).unwrap_or_else(|e| panic!("reading {}: {e}", rest.display()));
+    for (name, view) in SafeTensors::deserialize(&bytes)
+        .expect("valid safetensors")
+        .tensors()
+    {
+        tensors.push((name, view.dtype(), view.shape().to_vec(), view.data().to_vec()));
+    }
+    write_tensors(path, &tensors);
+    tensors.len()
+}
+
+/// Writes (name, dtype, shape, little-endian bytes) tensors as a safetensors file.
+pub fn write_tensors(path: &std::path::Path, tensors: &[(String, Dtype, Vec<usize>, Vec<u8>)]) {
+    let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = tensors
+        .iter()
+        .map(|(k, dtype, shape, data)| {
+            (
+                k.clone(),
+                safetensors::tensor::TensorView::new(*dtype, shape.clone(), data).expect("view"),
+            )
+        })
+        .collect();
+    let bytes = safetensors::serialize(views, None).expect("serialize");
+    std::fs::write(path, bytes).unwrap_or_else(|e| panic!("writing {}: {e}", path.display()));
+}
+
 /// Loads into `module` the hash weights (see [`hash_weights`]) of every tensor under `prefix`
 /// named in the fixture's `weights` metadata (PyTorch names and shapes), with the prefix cut
 /// and `rules` (regex pattern, replacement) mapping the rest to ours. Panics on any missing,

@@ -9,8 +9,8 @@ use super::ConditionalUnet1D;
 use crate::DiffusionError;
 
 /// Regex rewrites from the reference's state-dict keys to this crate's module paths,
-/// applied in order.
-const KEY_RULES: &[(&str, &str)] = &[
+/// applied in order (Diffusion Policy's own key names: its checkpoints' `model.*`).
+pub const REFERENCE_KEY_RULES: &[(&str, &str)] = &[
     (
         r"^diffusion_step_encoder\.1\.",
         "diffusion_step_encoder.linear_in.",
@@ -37,7 +37,7 @@ impl ConditionalUnet1D {
     /// Replaces every parameter with the reference state dict's (shapes checked).
     pub fn load_reference_state_dict(self, source: WeightSource) -> Result<Self, DiffusionError> {
         let keys = KeyMap {
-            rules: KEY_RULES,
+            rules: REFERENCE_KEY_RULES,
             ..KeyMap::IDENTITY
         };
         Ok(load_pytorch_weights(self, source, keys)?)

@@ -16,5 +16,6 @@ mod step_embedding;
 
 pub use blocks::{Conv1dBlock, FilmResidualBlock};
 pub use config::{UnetArchitecture, UnetConfig};
+pub use import::REFERENCE_KEY_RULES;
 pub use model::{ConditionalUnet1D, FilmCache, UnetParamCounts};
 pub use step_embedding::{StepEncoder, sinusoidal_embedding};

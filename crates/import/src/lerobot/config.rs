@@ -2,17 +2,18 @@
 //! read into the fields a translation needs and translated into our [`PolicyConfig`]. Anything
 //! our network cannot run the same way is refused by its field name.
 
-use std::fmt;
 use std::path::Path;
 
-use serde::de::{MapAccess, Visitor};
-use serde::{Deserialize, Deserializer};
-use sp_diffusion::{BetaSchedule, PredictionType, SchedulerConfig, SchedulerKind, UnetArchitecture};
+use serde::Deserialize;
+use sp_diffusion::{SchedulerConfig, SchedulerKind, UnetArchitecture};
 use sp_policy::encoder::{EncoderConfig, ImageConfig, RgbEncoderConfig};
 use sp_policy::{PolicyConfig, TrainingConfig};
 use sp_vision::{NormKind, ResNet18Config};
 
 use crate::ImportError;
+use crate::ordered::InOrder;
+use crate::rgb_encoder::check_centre_crop;
+use crate::scheduler::DiffusersScheduler;
 
 /// One entry of `input_features` / `output_features`.
 #[derive(Debug, Clone, Deserialize)]
@@ -24,28 +25,7 @@ pub struct Feature {
 }
 
 /// Features in the file's order: LeRobot stacks its cameras in this order.
-#[derive(Debug, Clone, Default)]
-pub struct Features(pub Vec<(String, Feature)>);
-
-impl<'de> Deserialize<'de> for Features {
-    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
-        struct InOrder;
-        impl<'de> Visitor<'de> for InOrder {
-            type Value = Features;
-            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-                f.write_str("a map of feature names to {type, shape}")
-            }
-            fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Features, A::Error> {
-                let mut features = Vec::new();
-                while let Some(entry) = map.next_entry::<String, Feature>()? {
-                    features.push(entry);
-                }
-                Ok(Features(features))
-            }
-        }
-        deserializer.deserialize_map(InOrder)
-    }
-}
+pub type Features = InOrder<Feature>;
 
 impl Features {
     fn of_kind<'a>(&'a self, kind: &'a str) -> impl Iterator<Item = &'a (String, Feature)> + 'a {
@@ -203,26 +183,7 @@ pub fn translate(file: &LeRobotDiffusionConfig, path: &Path) -> Result<Translati
         );
     }
     let crop_size = file.crop_shape.unwrap_or(image_size);
-    for axis in 0..2 {
-        let (size, crop) = (image_size[axis], crop_size[axis]);
-        if crop > size {
-            return refuse(
-                "crop_shape",
-                format!("{crop_size:?} is larger than the images {image_size:?}"),
-            );
-        }
-        // torchvision centres at round((H - h) / 2) half to even; ours at floor. They differ
-        // when the margin is 3 mod 4.
-        if (size - crop) % 4 == 3 {
-            return refuse(
-                "crop_shape",
-                format!(
-                    "{crop_size:?} of {image_size:?} leaves a margin of {} pixels, where torchvision's centre crop (round half to even) and ours (floor) differ by one pixel",
-                    size - crop
-                ),
-            );
-        }
-    }
+    check_centre_crop(image_size, crop_size, path, "crop_shape")?;
     let scheduler = scheduler(file, path)?;
     let views = cameras.len();
     let keypoints = file.spatial_softmax_num_keypoints;
@@ -274,43 +235,31 @@ pub fn translate(file: &LeRobotDiffusionConfig, path: &Path) -> Result<Translati
 }
 
 /// diffusers' DDPM / DDIM as LeRobot builds them: only the training schedule is configured,
-/// DDIM runs with eta 0 and `set_alpha_to_one`, and `num_inference_steps` None means every
-/// training step.
+/// DDIM runs with `set_alpha_to_one`, and `num_inference_steps` None means every training step.
 fn scheduler(file: &LeRobotDiffusionConfig, path: &Path) -> Result<SchedulerConfig, ImportError> {
-    let refuse = |key: &str, value: &str| {
-        Err(ImportError::key(
-            path,
-            key,
-            format!("is {value:?}, which is not supported"),
-        ))
-    };
     let kind = match file.noise_scheduler_type.as_str() {
         "DDPM" => SchedulerKind::Ddpm,
         "DDIM" => SchedulerKind::Ddim,
-        other => return refuse("noise_scheduler_type", other),
+        other => {
+            return Err(ImportError::key(
+                path,
+                "noise_scheduler_type",
+                format!("is {other:?}, which is not supported"),
+            ));
+        }
     };
-    let beta_schedule = match file.beta_schedule.as_str() {
-        "squaredcos_cap_v2" => BetaSchedule::SquaredcosCapV2,
-        "linear" => BetaSchedule::Linear {
-            beta_start: file.beta_start,
-            beta_end: file.beta_end,
-        },
-        other => return refuse("beta_schedule", other),
-    };
-    let prediction_type = match file.prediction_type.as_str() {
-        "epsilon" => PredictionType::Epsilon,
-        "sample" => PredictionType::Sample,
-        other => return refuse("prediction_type", other),
-    };
-    Ok(SchedulerConfig {
+    DiffusersScheduler {
+        key: "",
         kind,
         num_train_timesteps: file.num_train_timesteps,
-        beta_schedule,
-        prediction_type,
+        beta_schedule: &file.beta_schedule,
+        beta_start: file.beta_start,
+        beta_end: file.beta_end,
+        prediction_type: &file.prediction_type,
         clip_sample: file.clip_sample,
         clip_sample_range: file.clip_sample_range,
-        inference_steps: file.num_inference_steps.unwrap_or(file.num_train_timesteps),
-        eta: 0.0,
+        inference_steps: file.num_inference_steps,
         set_alpha_to_one: true,
-    })
+    }
+    .translate(path)
 }

@@ -25,21 +25,10 @@ use sp_policy::encoder::EncoderConfig;
 pub use config::{Feature, Features, LeRobotDiffusionConfig, Translation, translate};
 pub use stats::Normalization;
 
-use crate::ImportError;
+use crate::{CONFIG_FILE, ImportError, Imported};
 
-pub const CONFIG_FILE: &str = "config.json";
-
-/// An imported policy and what a client of it needs to know.
-#[derive(Debug)]
-pub struct LeRobotImport {
-    pub policy: DiffusionPolicy,
-    /// The folder the files were read from.
-    pub source: PathBuf,
-    /// LeRobot's camera keys in the policy's view order (`observation.images.top`, ...).
-    pub cameras: Vec<String>,
-    /// LeRobot's state key (`observation.state`).
-    pub state_key: String,
-}
+/// The format name in `imported.json`.
+pub const FORMAT: &str = "lerobot-diffusion";
 
 /// The folder holding `config.json`: `dir` itself, or its `pretrained_model/` (a LeRobot
 /// training checkpoint folder).
@@ -51,12 +40,12 @@ fn model_dir(dir: &Path) -> Result<PathBuf, ImportError> {
     }
     Err(ImportError::file(
         &dir.join(CONFIG_FILE),
-        "is missing (give the folder LeRobot's save_pretrained wrote, e.g. outputs/train/<run>/checkpoints/last/pretrained_model)",
+        "is missing (give the folder LeRobot's save_pretrained wrote, e.g. outputs/train/<run>/checkpoints/last/pretrained_model, or the folder tools/export_diffusion_policy.py wrote)",
     ))
 }
 
 /// Reads the LeRobot policy in `dir` onto `device`.
-pub fn import_lerobot(dir: &Path, device: &Device) -> Result<LeRobotImport, ImportError> {
+pub fn import_lerobot(dir: &Path, device: &Device) -> Result<Imported, ImportError> {
     let dir = model_dir(dir)?;
     let file = LeRobotDiffusionConfig::read(&dir.join(CONFIG_FILE))?;
     let mut translation = translate(&file, &dir.join(CONFIG_FILE))?;
@@ -71,8 +60,9 @@ pub fn import_lerobot(dir: &Path, device: &Device) -> Result<LeRobotImport, Impo
         device,
     )?;
     let policy = weights::load(policy, &dir.join(weights::MODEL_FILE), &translation)?;
-    Ok(LeRobotImport {
+    Ok(Imported {
         policy,
+        format: FORMAT,
         source: dir,
         cameras: translation.cameras,
         state_key: translation.state_key,

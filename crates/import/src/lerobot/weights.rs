@@ -4,11 +4,11 @@
 //! before the key rules rename them and `sp_weights` loads them (transposing Linear weights,
 //! checking every shape and key):
 //! - a camera encoder shared by all cameras (LeRobot's default) is copied to each of ours;
-//! - the FiLM condition of every residual block is reordered: LeRobot's condition holds, per
-//!   observation step, `[state, camera 0, camera 1, ...]`, ours `[camera 0, camera 1, ..., state]`
-//!   (the columns of each `cond_encoder` weight are permuted; the Mish before it acts per value);
+//! - the FiLM condition of every residual block is reordered ([`film`]): LeRobot's condition
+//!   holds, per observation step, `[state, camera 0, camera 1, ...]`, ours
+//!   `[camera 0, camera 1, ..., state]`;
 //! - FiLM without scale (`use_film_scale_modulation: false`) becomes our scale-and-bias FiLM with
-//!   scale 1: zero weight rows and unit biases above LeRobot's bias rows.
+//!   scale 1.
 
 use std::path::Path;
 
@@ -17,6 +17,8 @@ use sp_weights::{KeyMap, WeightSource, load_pytorch_weights};
 
 use super::config::Translation;
 use crate::ImportError;
+use crate::film::{self, ConditionLayout};
+use crate::rgb_encoder::check_keypoint_grid;
 use crate::tensors::{self, NamedTensor};
 
 pub const MODEL_FILE: &str = "model.safetensors";
@@ -92,13 +94,15 @@ pub fn load(
         ));
     }
     let cameras = translation.cameras.len();
+    let layout = ConditionLayout::state_first(&translation.config);
     let mut ours = Vec::with_capacity(tensors.len());
     for tensor in tensors {
         if tensor.name.ends_with(".pool.pos_grid") {
-            check_keypoint_grid(&tensor, path, translation)?;
+            // One (x, y) row per C5 position.
+            check_keypoint_grid(&tensor, |n| vec![n, 2], &translation.config, path)?;
         }
         if tensor.name.contains(".cond_encoder.1.") {
-            ours.push(film_condition(tensor, translation, path)?);
+            ours.push(film::reorder(tensor, &layout, translation.film_scale, path)?);
             continue;
         }
         match tensor.name.strip_prefix(SHARED_ENCODER) {
@@ -123,96 +127,4 @@ pub fn load(
         path: path.to_path_buf(),
         reason: e.reason,
     })
-}
-
-/// LeRobot's spatial-softmax grid has one row per C5 pixel; ours is computed from the crop,
-/// so the two must agree on the feature map's size.
-fn check_keypoint_grid(
-    tensor: &NamedTensor,
-    path: &Path,
-    translation: &Translation,
-) -> Result<(), ImportError> {
-    let crop = translation
-        .config
-        .encoder
-        .images()
-        .map_or([0, 0], |i| i.crop_size);
-    // ResNet18's stem and stages halve the size five times, rounding up.
-    let c5 = |s: usize| (0..5).fold(s, |s, _| s.div_ceil(2));
-    let pixels = c5(crop[0]) * c5(crop[1]);
-    if tensor.shape != [pixels, 2] {
-        return Err(ImportError::key(
-            path,
-            &tensor.name,
-            format!(
-                "has shape {:?}; crops of {crop:?} give a {}x{} feature map ({pixels} positions)",
-                tensor.shape,
-                c5(crop[0]),
-                c5(crop[1])
-            ),
-        ));
-    }
-    Ok(())
-}
-
-/// A FiLM `cond_encoder.1` weight (rows, E + To*W) or bias (rows) in our condition order, with
-/// scale rows added when LeRobot's FiLM has none.
-fn film_condition(
-    tensor: NamedTensor,
-    translation: &Translation,
-    path: &Path,
-) -> Result<NamedTensor, ImportError> {
-    let config = &translation.config;
-    let step_dim = config.unet.step_embed_dim;
-    let state = config.state_dim;
-    let features = config.encoder.feature_dim();
-    let width = features + state;
-    let cond = step_dim + config.obs_steps * width;
-    let is_weight = tensor.name.ends_with(".weight");
-    let NamedTensor { name, shape, values } = tensor;
-    if !is_weight && shape.len() != 1 {
-        return Err(ImportError::key(
-            path,
-            &name,
-            format!("has shape {shape:?}; a FiLM bias is one vector"),
-        ));
-    }
-    if is_weight && (shape.len() != 2 || shape[1] != cond) {
-        return Err(ImportError::key(
-            path,
-            &name,
-            format!(
-                "has shape {shape:?}; the condition is {cond} wide (step embedding {step_dim} + {} steps x ({features} camera features + {state} state))",
-                config.obs_steps
-            ),
-        ));
-    }
-    let (shape, values) = if is_weight {
-        // ours[:, E + s*W + k] = lerobot[:, E + s*W + (k < F ? Ds + k : k - F)]
-        let source_column = |j: usize| {
-            if j < step_dim {
-                return j;
-            }
-            let (s, k) = ((j - step_dim) / width, (j - step_dim) % width);
-            step_dim + s * width + if k < features { state + k } else { k - features }
-        };
-        let permuted: Vec<f32> = values
-            .chunks_exact(cond)
-            .flat_map(|row| (0..cond).map(move |j| row[source_column(j)]))
-            .collect();
-        (shape, permuted)
-    } else {
-        (shape, values)
-    };
-    if translation.film_scale {
-        return Ok(NamedTensor { name, shape, values });
-    }
-    // Bias-only FiLM as scale 1: rows [zeros; LeRobot's] and biases [ones; LeRobot's].
-    let rows = shape[0];
-    let (shape, values) = if is_weight {
-        (vec![2 * rows, cond], [vec![0.0; rows * cond], values].concat())
-    } else {
-        (vec![2 * rows], [vec![1.0; rows], values].concat())
-    };
-    Ok(NamedTensor { name, shape, values })
 }

@@ -22,6 +22,15 @@ impl PixelNorm {
         }
     }
 
+    /// `p * scale + offset` on p = (x + 1) / 2 in [0, 1], written on x (Diffusion Policy's
+    /// per-key normalizer of [0, 1] pixels; scale 2 and offset -1 is the identity on x).
+    pub fn affine_of_unit_pixels(scale: [f32; 3], offset: [f32; 3]) -> Self {
+        Self {
+            scale: scale.map(|s| s / 2.0),
+            offset: std::array::from_fn(|c| scale[c] / 2.0 + offset[c]),
+        }
+    }
+
     /// images (N, 3, H, W) -> (N, 3, H, W)
     pub fn apply(&self, images: Tensor<4>) -> Tensor<4> {
         let device = images.device();
@@ -33,6 +42,13 @@ impl PixelNorm {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn dps_image_range_normalizer_is_the_identity() {
+        let norm = PixelNorm::affine_of_unit_pixels([2.0; 3], [-1.0; 3]);
+        assert_eq!(norm.scale, [1.0; 3]);
+        assert_eq!(norm.offset, [0.0; 3]);
+    }
 
     #[test]
     fn matches_mean_std_on_unit_pixels() {
