@@ -4,6 +4,7 @@
 #   PREFIX/lib/libmujoco.so*             MuJoCo 3.17.0 from .mujoco/lib (tools/setup_mujoco.sh)
 #   PREFIX/share/stereopolicy/bench      the PyTorch peer that `bench --pytorch` runs (and the
 #                                        reference modules it imports, in ../tools/golden)
+# FEATURES adds cargo features (FEATURES=rerun for `stereopolicy view` and `eval --rrd`).
 # The installed binary finds MuJoCo in PREFIX/lib (its rpath is set to $ORIGIN/../lib with
 # patchelf, replacing the build tree's) or, failing that, through LD_LIBRARY_PATH.
 set -euo pipefail
@@ -25,7 +26,7 @@ if ! command -v patchelf >/dev/null; then
 fi
 
 cd "$ROOT"
-cargo install --locked --path crates/cli --root "$PREFIX" --force
+cargo install --locked --path crates/cli --root "$PREFIX" --force ${FEATURES:+--features "$FEATURES"}
 mkdir -p "$PREFIX/lib" "$PREFIX/share/stereopolicy/bench" "$PREFIX/share/stereopolicy/tools/golden"
 cp -P .mujoco/lib/libmujoco.so* "$PREFIX/lib/"
 patchelf --set-rpath '$ORIGIN/../lib' "$PREFIX/bin/stereopolicy"

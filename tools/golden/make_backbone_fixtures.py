@@ -14,6 +14,8 @@ token is kept (each depends on all the others through attention), to keep the fi
 
 - resnet18: torchvision.models.resnet18, eval mode (BatchNorm at its running statistics), the
   outputs of layer1..layer4 (`<case>.output.c2` .. `c5`) for a 64x64 input.
+- edgenext: timm `edgenext_small` (EdgeNeXt-S, the paper's fig. 7 CNN), eval mode, the four
+  stage outputs (`<case>.output.c2` .. `c5`, strides 4..32) for a 64x64 input.
 - dinov2-hub: timm `vit_small_patch14_dinov2` (the facebookresearch key names), ViT-S/14 with all
   12 blocks, at img_size 112 (an 8x8 grid, native: timm resamples position embeddings otherwise);
   output the normed patch tokens (`forward_features` without the CLS token).
@@ -103,6 +105,22 @@ def resnet18():
     return shapes, {f"output.{k}": v for k, v in outputs.items()}
 
 
+def edgenext():
+    import timm
+
+    model = timm.create_model("edgenext_small", pretrained=False).eval()
+    shapes = fill(model)
+    x = image("edgenext", (2, 3, 64, 64))
+    m = model.double()
+    with torch.no_grad():
+        h = m.stem(x.double())
+        outputs = {}
+        for i, stage in enumerate(m.stages):
+            h = stage(h)
+            outputs[f"c{i + 2}"] = h
+    return shapes, {f"output.{k}": v for k, v in outputs.items()}
+
+
 def dinov2_hub():
     import timm
 
@@ -179,6 +197,7 @@ def siglip():
 def main():
     cases = {
         "resnet18": resnet18,
+        "edgenext": edgenext,
         "dinov2-hub": dinov2_hub,
         "dinov2-hf": lambda: dinov2_hf("dinov2-hf", 384, 6, 12, 224),
         "dinov2-hf-base": lambda: dinov2_hf("dinov2-hf-base", 768, 12, 2, 112),

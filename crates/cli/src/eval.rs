@@ -62,6 +62,11 @@ pub struct EvalArgs {
     /// policy: `--image-size`), 14-D joint state and actions, 400 steps as LeRobot evaluates them.
     #[arg(long, value_parser = crate::args::kebab::<sp_sim::aloha::AlohaTask>)]
     pub aloha: Option<sp_sim::aloha::AlohaTask>,
+    /// Also write a rerun recording (.rrd) of each rollout on the contact sheet into this folder:
+    /// frames, states, actions and each chunk the policy returned (builds with `--features
+    /// rerun`).
+    #[arg(long)]
+    pub rrd: Option<PathBuf>,
 }
 
 impl EvalArgs {
@@ -84,11 +89,16 @@ impl EvalArgs {
             scheduler: None,
             out,
             aloha: None,
+            rrd: None,
         }
     }
 }
 
 pub fn eval(args: &EvalArgs, label: &str) -> anyhow::Result<EvalReport> {
+    #[cfg(not(feature = "rerun"))]
+    if args.rrd.is_some() {
+        anyhow::bail!("--rrd: {}", crate::view::NO_RERUN);
+    }
     let env_config = args.scene.env_config();
     let bar = crate::progress::progress_bar(args.episodes as u64, &format!("eval {label}"));
     let policy = match &args.checkpoint {
@@ -134,14 +144,57 @@ pub fn eval(args: &EvalArgs, label: &str) -> anyhow::Result<EvalReport> {
     let rows: Vec<(String, sp_data::Image)> = kept
         .iter()
         .map(|episode| {
-            let (result, _) = episode;
+            let result = &episode.result;
             let outcome = if result.success { "success" } else { "failure" };
             let label = format!("seed {}: {outcome} after {} steps", result.seed, result.steps);
             (label, rollout_sheet(std::slice::from_ref(episode)))
         })
         .collect();
     crate::figure::labelled_rows(&rows)?.write_png(&args.out.join("rollouts.png"))?;
+    #[cfg(feature = "rerun")]
+    if let Some(dir) = &args.rrd {
+        record_rollouts(dir, &kept, args, &env_config)?;
+    }
     Ok(report)
+}
+
+/// One rerun recording per kept rollout, `<dir>/seed_<seed>.rrd`.
+#[cfg(feature = "rerun")]
+fn record_rollouts(
+    dir: &std::path::Path,
+    kept: &[sp_eval::RecordedRollout],
+    args: &EvalArgs,
+    env_config: &sp_sim::EnvConfig,
+) -> anyhow::Result<()> {
+    let (names, fps) = match args.aloha {
+        Some(_) => {
+            let motors = sp_sim::aloha::record::MOTOR_NAMES.map(String::from).to_vec();
+            ((motors.clone(), motors), 1.0 / sp_sim::aloha::CONTROL_DT)
+        }
+        None => {
+            let spec = sp_sim::record::dataset_spec(env_config);
+            ((spec.state_names, spec.action_names), env_config.control_hz)
+        }
+    };
+    std::fs::create_dir_all(dir)?;
+    for rollout in kept {
+        let seed = rollout.result.seed;
+        let path = dir.join(format!("seed_{seed}.rrd"));
+        crate::rrd::write_rollout(
+            &path,
+            &format!("eval_seed_{seed}"),
+            rollout,
+            (&names.0, &names.1),
+            fps,
+        )?;
+    }
+    println!(
+        "{}: rerun recordings of {} rollouts (rerun {}/seed_<n>.rrd)",
+        dir.display(),
+        kept.len(),
+        dir.display()
+    );
+    Ok(())
 }
 
 pub fn run(mut args: EvalArgs, given: &crate::recipe::Given) -> anyhow::Result<()> {

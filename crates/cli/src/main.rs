@@ -17,11 +17,14 @@ mod progress;
 mod recipe;
 mod render;
 mod rig;
+#[cfg(feature = "rerun")]
+mod rrd;
 mod scene_record;
 mod serve;
 mod study;
 mod train;
 mod train_synthetic;
+mod view;
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
@@ -61,9 +64,10 @@ enum Command {
         after_long_help = "Examples:\n  stereopolicy convert --dataset old-v21 --out new-v30 --video\n  stereopolicy convert --dataset lift.hdf5 --stereo left=agentview_left_image,right=agentview_right_image --out lift"
     )]
     Convert(convert::ConvertArgs),
-    /// Turn a policy trained elsewhere (LeRobot's DiffusionPolicy) into a checkpoint that eval and serve run.
+    /// Turn a policy trained elsewhere (LeRobot's DiffusionPolicy, Diffusion Policy's hybrid
+    /// image policy) into a checkpoint that eval and serve run.
     #[command(
-        after_long_help = "Example:\n  stereopolicy import --from outputs/train/pusht/checkpoints/last/pretrained_model --out runs/pusht-imported"
+        after_long_help = "Examples:\n  stereopolicy import --from outputs/train/pusht/checkpoints/last/pretrained_model --out runs/pusht-imported\n  python tools/export_diffusion_policy.py data/outputs/<run>/checkpoints/latest.ckpt dp-export && stereopolicy import --from dp-export --out runs/dp-imported"
     )]
     Import(import::ImportArgs),
     /// The main job: collect demonstrations, train StereoPolicy-DP and RGB-DP, evaluate both.
@@ -102,6 +106,12 @@ enum Command {
         after_long_help = "Examples:\n  stereopolicy rig --distance-m 0.8                       # recommends a baseline\n  stereopolicy rig --distance-m 0.8 --baseline-m 0.06 --image-size 84 84 --preset paper\n  stereopolicy rig --distance-m 1.0 --dataset data/my-rig --json"
     )]
     Rig(rig::RigArgs),
+    /// Write rerun recordings (.rrd) of a dataset's episodes: cameras, depth, state, action
+    /// (needs a build with `--features rerun`).
+    #[command(
+        after_long_help = "Examples:\n  stereopolicy view data/reach --episodes 0,1      # data/reach-rrd/episode_000000.rrd ...\n  rerun data/reach-rrd/episode_000000.rrd          # the rerun viewer 0.36\n  stereopolicy eval --checkpoint runs/stereo/checkpoint --rrd runs/stereo/eval-rrd   # rollouts"
+    )]
+    View(view::ViewArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -124,5 +134,6 @@ fn main() -> anyhow::Result<()> {
         Command::Eval(args) => eval::run(args, &given),
         Command::Serve(args) => serve::run(args),
         Command::Study(args) => study::run(args),
+        Command::View(args) => view::run(args),
     }
 }

@@ -51,8 +51,26 @@ pub struct EpisodeResult {
     pub stage: Option<usize>,
 }
 
-/// A rollout's result and the left external frames it saw.
-pub type RecordedRollout = (EpisodeResult, Vec<Image>);
+/// A rollout as it happened: its result, and per control step the left external frame seen, the
+/// state and the action taken, with the chunks the policy returned.
+#[derive(Debug, Clone)]
+pub struct RecordedRollout {
+    pub result: EpisodeResult,
+    /// One per observation: the first, then one after each step.
+    pub frames: Vec<Image>,
+    /// The proprioceptive state of each observation (as `frames`).
+    pub states: Vec<Vec<f32>>,
+    /// The chunks the actor returned, in order, each with the step it was asked at; their
+    /// actions are the steps taken.
+    pub chunks: Vec<ActionChunk>,
+}
+
+/// Actions an actor returned at once, asked at observation `step`.
+#[derive(Debug, Clone)]
+pub struct ActionChunk {
+    pub step: usize,
+    pub actions: Vec<Vec<f32>>,
+}
 
 #[derive(Debug, Clone, Serialize)]
 pub struct EvalReport {
@@ -139,34 +157,48 @@ pub(crate) fn step_inputs(observation: &Observation) -> StepInputs {
     }
 }
 
-/// One rollout; returns its result and the left external frames seen.
+/// One rollout, recorded.
 pub fn rollout(
     actor: &mut dyn Actor,
     env: &mut dyn ClosedLoop,
     seed: u64,
 ) -> Result<RecordedRollout, EvalError> {
     let first = env.observe()?;
+    let mut states = vec![first.inputs.state.clone()];
     let mut frames = vec![first.frame];
+    let mut chunks = Vec::new();
     let mut history = ObsHistory::new(actor.obs_steps());
     history.push(first.inputs);
     let (mut steps, mut stage) = (0, 0);
     loop {
-        for action in actor.act(&mut history)? {
+        let actions = actor.act(&mut history)?;
+        chunks.push(ActionChunk {
+            step: steps,
+            actions: actions.clone(),
+        });
+        for action in actions {
             let outcome = env.step(&action)?;
             steps += 1;
             stage = stage.max(outcome.stage);
             frames.push(outcome.seen.frame);
+            states.push(outcome.seen.inputs.state.clone());
             history.push(outcome.seen.inputs);
             if outcome.done {
-                return Ok((
-                    EpisodeResult {
+                // The chunk's actions after the last step were not taken.
+                if let Some(last) = chunks.last_mut() {
+                    last.actions.truncate(steps - last.step);
+                }
+                return Ok(RecordedRollout {
+                    result: EpisodeResult {
                         seed,
                         success: outcome.success,
                         steps,
                         stage: Some(stage),
                     },
                     frames,
-                ));
+                    states,
+                    chunks,
+                });
             }
         }
     }
@@ -253,11 +285,11 @@ pub(crate) fn evaluate_seeds(
     let started = std::time::Instant::now();
     let (mut results, mut kept): (Vec<EpisodeResult>, Vec<RecordedRollout>) = (Vec::new(), Vec::new());
     for i in 0..episodes {
-        let (result, frames) = run(EVAL_SEED_BASE + seed_offset + i as u64)?;
+        let recorded = run(EVAL_SEED_BASE + seed_offset + i as u64)?;
+        results.push(recorded.result.clone());
         if kept.len() < keep_frames {
-            kept.push((result.clone(), frames));
+            kept.push(recorded);
         }
-        results.push(result);
         if let Some(bar) = progress {
             let ok = results.iter().filter(|r| r.success).count();
             bar.set_message(format!("success {ok}/{}", results.len()));
@@ -302,7 +334,7 @@ pub fn evaluate_expert(
 /// on failure.
 pub fn rollout_sheet(kept: &[RecordedRollout]) -> Image {
     let mut tiles = Vec::new();
-    for (result, frames) in kept {
+    for RecordedRollout { result, frames, .. } in kept {
         let n = frames.len();
         for &i in &[0, n / 2, n - 1] {
             let mut tile = frames[i].clone();

@@ -102,8 +102,21 @@ fn rollouts_through_the_server_equal_local_rollouts() {
             .collect::<Vec<_>>()
     };
     assert_eq!(summary(&local), summary(&remote));
-    assert_eq!(local_frames[0].1.len(), remote_frames[0].1.len());
-    for (i, (a, b)) in local_frames[0].1.iter().zip(&remote_frames[0].1).enumerate() {
+    assert_eq!(local_frames[0].frames.len(), remote_frames[0].frames.len());
+    assert_eq!(local_frames[0].states, remote_frames[0].states);
+    // A recorded rollout holds one frame and state per observation and the actions taken.
+    let kept = &local_frames[0];
+    assert_eq!(kept.states.len(), kept.frames.len());
+    assert_eq!(kept.frames.len(), kept.result.steps + 1);
+    let taken: usize = kept.chunks.iter().map(|c| c.actions.len()).sum();
+    assert_eq!(taken, kept.result.steps);
+    assert_eq!(kept.chunks[0].step, 0);
+    for (i, (a, b)) in local_frames[0]
+        .frames
+        .iter()
+        .zip(&remote_frames[0].frames)
+        .enumerate()
+    {
         assert!(a.rgb == b.rgb, "frame {i} of the rollouts differs");
     }
     eprintln!("local and remote rollouts agree: {:?}", summary(&remote));

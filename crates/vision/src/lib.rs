@@ -3,6 +3,8 @@
 //! - [`ResNet18`]: torchvision's ResNet18 (7x7/2 stem, 3x3/2 max-pool, four stages of two
 //!   basic blocks), with GroupNorm(C/16) for training from scratch or frozen BatchNorm for
 //!   pretrained weights; returns the stage outputs C2..C5 (strides 4..32).
+//! - [`EdgeNext`]: timm's EdgeNeXt (EdgeNeXt-S: convolution and split depthwise transposed
+//!   attention stages), returning its four stage outputs (strides 4..32).
 //! - [`Fpn`]: torchvision's FeaturePyramidNetwork over C2..C5 -> P2..P5 of one width.
 //! - [`SpatialSoftmax`]: robomimic's keypoint pooling, (B, C, H, W) -> (B, 2K).
 //! - [`Vit`]: the pretrained Vision Transformers (DINOv2 ViT-S/14 and B/14, OpenCLIP ViT-B/16,
@@ -13,6 +15,7 @@
 //! Field names are torchvision's, so its state dicts load with few remappings.
 
 pub mod conv_grad;
+pub mod edgenext;
 pub mod error;
 pub mod fpn;
 pub mod norm;
@@ -21,6 +24,7 @@ pub mod resnet;
 pub mod spatial_softmax;
 pub mod vit;
 
+pub use edgenext::{EdgeNext, EdgeNextConfig};
 pub use error::VisionError;
 pub use fpn::Fpn;
 pub use norm::{FrozenBatchNorm2d, Norm2d, NormKind};

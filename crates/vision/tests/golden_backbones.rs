@@ -9,7 +9,7 @@ use std::sync::OnceLock;
 
 use burn::prelude::*;
 use sp_testing::{Array, fixture_path, hash_weights, load, metadata_json, serialize_f32, values};
-use sp_vision::{NormKind, ResNet18Config, Vit, VitConfig, VitLayout};
+use sp_vision::{EdgeNextConfig, NormKind, ResNet18Config, Vit, VitConfig, VitLayout};
 use sp_weights::{WeightSource, checkpoint_keys};
 
 fn path() -> std::path::PathBuf {
@@ -115,6 +115,24 @@ fn torchvision_resnet18_matches_torchvision() {
         assert_eq!(stage.dims().to_vec(), expected.shape);
         let err = relative_error(&values(stage), expected);
         eprintln!("resnet18 C{}: max error {err:.2e} of the largest value", i + 2);
+        assert!(err < 1e-4, "C{}: {err}", i + 2);
+    }
+}
+
+#[test]
+fn timm_edgenext_small_matches_timm() {
+    let device = Device::flex();
+    let model = EdgeNextConfig::small()
+        .init(&device)
+        .load_timm_weights(state_dict(&shapes("edgenext")))
+        .unwrap();
+    assert_eq!(model.stage_channels(), [48, 96, 160, 304]);
+    let stages = model.forward(input("edgenext", [2, 3, 64, 64], &device));
+    for (i, stage) in stages.into_iter().enumerate() {
+        let expected = &fixture()[&format!("edgenext.output.c{}", i + 2)];
+        assert_eq!(stage.dims().to_vec(), expected.shape);
+        let err = relative_error(&values(stage), expected);
+        eprintln!("edgenext C{}: max error {err:.2e} of the largest value", i + 2);
         assert!(err < 1e-4, "C{}: {err}", i + 2);
     }
 }
