@@ -349,6 +349,8 @@ impl SdtaBlock {
     }
 }
 
+// Eighteen blocks in all; the unboxed variants' sizes do not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Module, Debug)]
 pub enum Block {
     Conv(ConvBlock),
