@@ -4,10 +4,28 @@
 
 use std::path::Path;
 
-use sp_policy::PolicyConfig;
+use burn::prelude::*;
+use sp_policy::encoder::{EncoderConfig, PixelNorm};
+use sp_policy::{DiffusionPolicy, LinearNormalizer, PolicyConfig};
 
 use crate::ImportError;
 use crate::tensors::NamedTensor;
+
+/// The policy of `config` (an `rgb` encoder) with these normalisers and one pixel affine per
+/// camera, its weights still to load.
+pub fn rgb_policy(
+    config: &PolicyConfig,
+    pixels: Vec<PixelNorm>,
+    state: LinearNormalizer,
+    action: LinearNormalizer,
+    device: &Device,
+) -> Result<DiffusionPolicy, ImportError> {
+    let mut config = config.clone();
+    if let EncoderConfig::Rgb(rgb) = &mut config.encoder {
+        rgb.pixel_norm = pixels;
+    }
+    Ok(DiffusionPolicy::new(config, state, action, device)?)
+}
 
 /// Refuses a centre crop of `crop` from `image` that torchvision places elsewhere than ours:
 /// torchvision centres at round((H - h) / 2), half to even, ours at floor; they differ when the

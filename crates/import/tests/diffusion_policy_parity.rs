@@ -11,18 +11,13 @@
 mod common;
 
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use burn::prelude::*;
-use common::observation;
+use common::{check, given_noise, observation, refusal};
 use safetensors::{Dtype, SafeTensors};
-use sp_diffusion::GivenNoise;
-use sp_import::{ImportError, Imported, import_policy};
-use sp_testing::{
-    Array, fixture_path, max_abs_diff, metadata_json, values, write_hashed_export, write_tensors,
-};
-
-const TOLERANCE: f32 = 1e-4;
+use sp_import::{Imported, import_policy};
+use sp_testing::{Array, fixture_path, metadata_json, values, write_hashed_export, write_tensors};
 
 fn fixture(name: &str) -> PathBuf {
     fixture_path(env!("CARGO_MANIFEST_DIR"), &format!("dp-{name}"))
@@ -65,25 +60,6 @@ fn expected(name: &str) -> HashMap<String, Array> {
     sp_testing::load(fixture(name).join("expected.safetensors"))
 }
 
-fn given_noise(expected: &HashMap<String, Array>, device: &Device) -> GivenNoise {
-    let steps = expected.get("noise_steps").map_or_else(Vec::new, |all| {
-        let tensor: Tensor<4> = all.tensor(device);
-        let [n, b, t, a] = tensor.dims();
-        (0..n)
-            .map(|i| {
-                tensor
-                    .clone()
-                    .slice([i..i + 1, 0..b, 0..t, 0..a])
-                    .reshape([b, t, a])
-            })
-            .collect()
-    });
-    GivenNoise {
-        initial: expected["noise_initial"].tensor(device),
-        steps,
-    }
-}
-
 /// DP's condition columns (per step, `condition`: the `shape_meta` keys and widths in DP's
 /// order) in ours (the cameras, then the low-dim keys).
 fn in_our_order(dp: &Array, condition: &[(String, usize)], imported: &Imported) -> Vec<f32> {
@@ -114,13 +90,6 @@ fn in_our_order(dp: &Array, condition: &[(String, usize)], imported: &Imported) 
         .collect()
 }
 
-fn check(what: &str, ours: &[f32], reference: &[f32]) {
-    assert_eq!(ours.len(), reference.len(), "{what}: lengths");
-    let diff = max_abs_diff(ours, reference);
-    println!("{what}: max |ours - DP| = {diff:.3e} over {} values", ours.len());
-    assert!(diff < TOLERANCE, "{what}: {diff}");
-}
-
 fn parity(name: &str) {
     let device = Device::flex();
     let dir = export(name, "parity", |_| {});
@@ -137,6 +106,7 @@ fn parity(name: &str) {
 
     let cond = policy.global_condition(&obs).unwrap();
     check(
+        "DP",
         &format!("{name}: global condition"),
         &values(cond.clone()),
         &in_our_order(&expected["global_cond"], &condition, &imported),
@@ -149,6 +119,7 @@ fn parity(name: &str) {
         .unet
         .forward(noise.initial.clone(), Tensor::full([b], t, &device), cond);
     check(
+        "DP",
         &format!("{name}: UNet output at t = {t}"),
         &values(output),
         &expected["first_unet_output"].f32(),
@@ -156,6 +127,7 @@ fn parity(name: &str) {
 
     let chunk = policy.sample_with_noise(&obs, &noise).unwrap();
     check(
+        "DP",
         &format!("{name}: action chunk (horizon)"),
         &values(chunk.clone()),
         &expected["action_pred"].f32(),
@@ -165,6 +137,7 @@ fn parity(name: &str) {
     let [b, _, a] = chunk.dims();
     let executed = chunk.slice([0..b, c.obs_steps - 1..c.obs_steps - 1 + c.action_steps, 0..a]);
     check(
+        "DP",
         &format!("{name}: executed actions"),
         &values(executed),
         &expected["action"].f32(),
@@ -180,12 +153,6 @@ fn a_robomimic_lift_policy_matches_diffusion_policy() {
 #[test]
 fn a_state_first_batchnorm_ddim_policy_matches_diffusion_policy() {
     parity("pusht");
-}
-
-fn refusal(dir: &Path) -> String {
-    let err: ImportError = import_policy(dir, &Device::flex()).unwrap_err();
-    let _ = std::fs::remove_dir_all(dir);
-    err.to_string()
 }
 
 #[test]
@@ -238,7 +205,7 @@ fn what_cannot_be_run_the_same_way_is_refused_by_name() {
         ),
     ];
     for (tag, edit, expected) in cases {
-        let err = refusal(&export("lift", tag, edit));
+        let err = refusal(&export("lift", tag, edit), import_policy);
         assert!(
             err.contains("config.json") && err.contains(expected),
             "{tag}: {err}"
@@ -302,7 +269,7 @@ fn broken_state_dicts_are_refused_by_key() {
             .collect();
         edit(&mut tensors);
         write_tensors(&model, &tensors);
-        let err = refusal(&dir);
+        let err = refusal(&dir, import_policy);
         assert!(
             err.contains("model.safetensors") && err.contains(expected),
             "{tag}: {err}"

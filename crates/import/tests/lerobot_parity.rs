@@ -12,13 +12,10 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use burn::prelude::*;
-use common::{checkpoint, expected, fixture_metadata, observation};
-use sp_diffusion::GivenNoise;
-use sp_import::{ImportError, Imported, import_lerobot};
+use common::{check, checkpoint, expected, fixture_metadata, given_noise, observation, refusal};
+use sp_import::{Imported, import_lerobot};
 use sp_policy::DiffusionPolicy;
-use sp_testing::{Array, max_abs_diff, serialize_f32, values};
-
-const TOLERANCE: f32 = 1e-4;
+use sp_testing::{Array, serialize_f32, values};
 
 /// LeRobot's condition columns in our order: per step [cameras, state] from [state, cameras].
 fn in_our_order(lerobot: &Array, steps: usize, state_dim: usize) -> Vec<f32> {
@@ -40,35 +37,6 @@ fn in_our_order(lerobot: &Array, steps: usize, state_dim: usize) -> Vec<f32> {
         .collect()
 }
 
-fn given_noise(expected: &HashMap<String, Array>, device: &Device) -> GivenNoise {
-    let steps = expected.get("noise_steps").map_or_else(Vec::new, |all| {
-        let tensor: Tensor<4> = all.tensor(device);
-        let [n, b, t, a] = tensor.dims();
-        (0..n)
-            .map(|i| {
-                tensor
-                    .clone()
-                    .slice([i..i + 1, 0..b, 0..t, 0..a])
-                    .reshape([b, t, a])
-            })
-            .collect()
-    });
-    GivenNoise {
-        initial: expected["noise_initial"].tensor(device),
-        steps,
-    }
-}
-
-fn check(what: &str, ours: &[f32], reference: &[f32]) {
-    assert_eq!(ours.len(), reference.len(), "{what}: lengths");
-    let diff = max_abs_diff(ours, reference);
-    println!(
-        "{what}: max |ours - LeRobot| = {diff:.3e} over {} values",
-        ours.len()
-    );
-    assert!(diff < TOLERANCE, "{what}: {diff}");
-}
-
 fn parity(name: &str) {
     let device = Device::flex();
     let dir = checkpoint(name, "parity", |_| {});
@@ -82,6 +50,7 @@ fn parity(name: &str) {
     let cond = policy.global_condition(&obs).unwrap();
     let lerobot_cond = in_our_order(&expected["global_cond"], config.obs_steps, config.state_dim);
     check(
+        "LeRobot",
         &format!("{name}: global condition"),
         &values(cond.clone()),
         &lerobot_cond,
@@ -94,6 +63,7 @@ fn parity(name: &str) {
         .unet
         .forward(noise.initial.clone(), Tensor::full([b], t, &device), cond);
     check(
+        "LeRobot",
         &format!("{name}: UNet output at t = {t}"),
         &values(output),
         &expected["first_unet_output"].f32(),
@@ -101,6 +71,7 @@ fn parity(name: &str) {
 
     let chunk = values(policy.sample_with_noise(&obs, &noise).unwrap());
     check(
+        "LeRobot",
         &format!("{name}: action chunk"),
         &chunk,
         &expected["actions"].f32(),
@@ -123,12 +94,6 @@ fn lerobot_defaults_match_lerobot() {
 #[test]
 fn lerobot_variant_matches_lerobot() {
     parity("variant");
-}
-
-fn refusal(dir: &Path) -> String {
-    let err: ImportError = import_lerobot(dir, &Device::flex()).unwrap_err();
-    let _ = std::fs::remove_dir_all(dir);
-    err.to_string()
 }
 
 #[test]
@@ -171,7 +136,7 @@ fn what_cannot_be_run_the_same_way_is_refused_by_name() {
         ),
     ];
     for (tag, edit, expected) in cases {
-        let err = refusal(&checkpoint("default", tag, edit));
+        let err = refusal(&checkpoint("default", tag, edit), import_lerobot);
         assert!(
             err.contains("config.json") && err.contains(expected),
             "{tag}: {err}"
@@ -183,7 +148,7 @@ fn what_cannot_be_run_the_same_way_is_refused_by_name() {
 fn broken_files_are_refused_by_name() {
     let dir = checkpoint("default", "no-stats", |_| {});
     std::fs::remove_file(dir.join("policy_preprocessor_step_3_normalizer_processor.safetensors")).unwrap();
-    let err = refusal(&dir);
+    let err = refusal(&dir, import_lerobot);
     assert!(
         err.contains("policy_preprocessor_step_3_normalizer_processor.safetensors"),
         "{err}"
@@ -199,7 +164,7 @@ fn broken_files_are_refused_by_name() {
         .map(|(k, a)| (k, a.shape.clone(), a.f32()))
         .collect();
     std::fs::write(&stats, serialize_f32(&dict)).unwrap();
-    let err = refusal(&dir);
+    let err = refusal(&dir, import_lerobot);
     assert!(
         err.contains("observation.state.min") && err.contains("MIN_MAX"),
         "{err}"
@@ -209,7 +174,7 @@ fn broken_files_are_refused_by_name() {
     let model = dir.join("model.safetensors");
     let bytes = std::fs::read(&model).unwrap();
     std::fs::write(&model, &bytes[..bytes.len() / 2]).unwrap();
-    let err = refusal(&dir);
+    let err = refusal(&dir, import_lerobot);
     assert!(
         err.contains("model.safetensors") && err.contains("not a safetensors file"),
         "{err}"
@@ -226,14 +191,14 @@ fn broken_files_are_refused_by_name() {
             },
         );
     });
-    let err = refusal(&dir);
+    let err = refusal(&dir, import_lerobot);
     assert!(err.contains("migrate_policy_normalization"), "{err}");
 
     let dir = checkpoint("default", "missing-key", |_| {});
     edit_model(&dir, |file| {
         file.remove("diffusion.unet.final_conv.1.bias").unwrap();
     });
-    let err = refusal(&dir);
+    let err = refusal(&dir, import_lerobot);
     assert!(
         err.contains("model.safetensors") && err.contains("final_conv.bias"),
         "{err}"

@@ -1,6 +1,6 @@
 //! A Diffusion Policy checkpoint (real-stanford/diffusion_policy's
 //! `DiffusionUnetHybridImagePolicy`, the policy of its image configs) into our
-//! [`DiffusionPolicy`]. DP saves a dill pickle; tools/export_diffusion_policy.py turns it into the
+//! [`DiffusionPolicy`](sp_policy::DiffusionPolicy). DP saves a dill pickle; tools/export_diffusion_policy.py turns it into the
 //! two files read here: `model.safetensors` (the EMA weights) and `config.json` (the resolved run
 //! config).
 //!
@@ -20,12 +20,11 @@ mod weights;
 use std::path::Path;
 
 use burn::prelude::*;
-use sp_policy::DiffusionPolicy;
-use sp_policy::encoder::EncoderConfig;
 
 pub use config::{DiffusionPolicyRun, POLICY_CLASS, Translation, translate};
 pub use weights::MODEL_FILE;
 
+use crate::rgb_encoder::rgb_policy;
 use crate::{CONFIG_FILE, ImportError, Imported};
 
 /// The format name in `imported.json`.
@@ -35,15 +34,13 @@ pub const FORMAT: &str = "diffusion-policy";
 pub fn import_diffusion_policy(dir: &Path, device: &Device) -> Result<Imported, ImportError> {
     let config_path = dir.join(CONFIG_FILE);
     let run = DiffusionPolicyRun::read(&config_path)?;
-    let mut translation = translate(&run, &config_path)?;
+    let translation = translate(&run, &config_path)?;
     let model_path = dir.join(MODEL_FILE);
     let tensors = crate::tensors::read(&model_path)?;
     let normalization = normalizer::read(&tensors, &translation, &model_path)?;
-    if let EncoderConfig::Rgb(rgb) = &mut translation.config.encoder {
-        rgb.pixel_norm = normalization.pixels;
-    }
-    let policy = DiffusionPolicy::new(
-        translation.config.clone(),
+    let policy = rgb_policy(
+        &translation.config,
+        normalization.pixels,
         normalization.state,
         normalization.action,
         device,

@@ -1,7 +1,7 @@
 //! A LeRobot `DiffusionPolicy` saved by `save_pretrained` (LeRobot 0.4: `config.json`,
 //! `model.safetensors`, `policy_preprocessor.json` / `policy_postprocessor.json` and their
 //! statistics files; a training run keeps them in `checkpoints/<step>/pretrained_model/`) into
-//! our [`DiffusionPolicy`], which `save` writes as a checkpoint that `eval` and `serve` read.
+//! our [`DiffusionPolicy`](sp_policy::DiffusionPolicy), which `save` writes as a checkpoint that `eval` and `serve` read.
 //!
 //! What is translated (research notes: docs/design/lerobot-diffusion-import.md): the network
 //! (ResNet18 with GroupNorm or frozen BatchNorm, spatial softmax, the conditional UNet), the
@@ -19,12 +19,11 @@ mod weights;
 use std::path::{Path, PathBuf};
 
 use burn::prelude::*;
-use sp_policy::DiffusionPolicy;
-use sp_policy::encoder::EncoderConfig;
 
 pub use config::{Feature, Features, LeRobotDiffusionConfig, Translation, translate};
 pub use stats::Normalization;
 
+use crate::rgb_encoder::rgb_policy;
 use crate::{CONFIG_FILE, ImportError, Imported};
 
 /// The format name in `imported.json`.
@@ -48,13 +47,11 @@ fn model_dir(dir: &Path) -> Result<PathBuf, ImportError> {
 pub fn import_lerobot(dir: &Path, device: &Device) -> Result<Imported, ImportError> {
     let dir = model_dir(dir)?;
     let file = LeRobotDiffusionConfig::read(&dir.join(CONFIG_FILE))?;
-    let mut translation = translate(&file, &dir.join(CONFIG_FILE))?;
+    let translation = translate(&file, &dir.join(CONFIG_FILE))?;
     let normalization = stats::read(&dir, &translation)?;
-    if let EncoderConfig::Rgb(rgb) = &mut translation.config.encoder {
-        rgb.pixel_norm = normalization.pixels.clone();
-    }
-    let policy = DiffusionPolicy::new(
-        translation.config.clone(),
+    let policy = rgb_policy(
+        &translation.config,
+        normalization.pixels,
         normalization.state,
         normalization.action,
         device,

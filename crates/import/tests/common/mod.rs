@@ -1,12 +1,60 @@
-//! The LeRobot fixtures of tools/golden/make_lerobot_diffusion_fixtures.py, made whole.
+//! What the import tests share: the LeRobot fixtures of
+//! tools/golden/make_lerobot_diffusion_fixtures.py made whole, a fixture's observation and
+//! noise, the parity check and refusals.
 #![allow(clippy::unwrap_used, clippy::expect_used, dead_code)]
 
 use std::collections::HashMap;
 use std::path::PathBuf;
 
 use burn::prelude::*;
+use sp_diffusion::GivenNoise;
+use sp_import::{ImportError, Imported};
 use sp_policy::{ObsBatch, ViewFrames};
-use sp_testing::{Array, fixture_path, metadata_json, write_hashed_state_dict};
+use sp_testing::{Array, fixture_path, max_abs_diff, metadata_json, write_hashed_state_dict};
+
+/// Every parity check's bound on max |ours - theirs|.
+pub const TOLERANCE: f32 = 1e-4;
+
+/// `ours` against `reference` (what `source` computed), within [`TOLERANCE`].
+pub fn check(source: &str, what: &str, ours: &[f32], reference: &[f32]) {
+    assert_eq!(ours.len(), reference.len(), "{what}: lengths");
+    let diff = max_abs_diff(ours, reference);
+    println!(
+        "{what}: max |ours - {source}| = {diff:.3e} over {} values",
+        ours.len()
+    );
+    assert!(diff < TOLERANCE, "{what}: {diff}");
+}
+
+/// The fixture's sampling noise: x_T and, for DDPM, each step's noise as the source drew it.
+pub fn given_noise(expected: &HashMap<String, Array>, device: &Device) -> GivenNoise {
+    let steps = expected.get("noise_steps").map_or_else(Vec::new, |all| {
+        let tensor: Tensor<4> = all.tensor(device);
+        let [n, b, t, a] = tensor.dims();
+        (0..n)
+            .map(|i| {
+                tensor
+                    .clone()
+                    .slice([i..i + 1, 0..b, 0..t, 0..a])
+                    .reshape([b, t, a])
+            })
+            .collect()
+    });
+    GivenNoise {
+        initial: expected["noise_initial"].tensor(device),
+        steps,
+    }
+}
+
+/// The error `import` gives for the folder `dir` (removed after).
+pub fn refusal(
+    dir: &std::path::Path,
+    import: fn(&std::path::Path, &Device) -> Result<Imported, ImportError>,
+) -> String {
+    let err = import(dir, &Device::flex()).unwrap_err();
+    let _ = std::fs::remove_dir_all(dir);
+    err.to_string()
+}
 
 /// Metadata `key` of fixture `name`'s expected.safetensors.
 pub fn fixture_metadata(name: &str, key: &str) -> String {
