@@ -16,16 +16,23 @@ use sp_sim::scene::{EXTERNAL_VIEW, WRIST_VIEW};
 
 use crate::setup::{TRAIN_ACTION_DIM, policy_config, quantile, untrained_policy};
 
-/// A checkpoint, or an untrained StereoPolicy-DP of a preset on one stereo view of (H, W)
+/// A checkpoint (served as `serve` serves it, frozen BatchNorms folded, unless
+/// `keep_batch_norm`), or an untrained StereoPolicy-DP of a preset on one stereo view of (H, W)
 /// (latency does not depend on the weights' values).
 pub enum PolicySource {
-    Checkpoint(PathBuf),
+    Checkpoint { dir: PathBuf, keep_batch_norm: bool },
     Untrained { preset: PolicyPreset, size: [usize; 2] },
 }
 
 fn policy(source: &PolicySource, device: &Device) -> anyhow::Result<(DiffusionPolicy, String)> {
     match source {
-        PolicySource::Checkpoint(dir) => Ok((DiffusionPolicy::load(dir, device)?, dir.display().to_string())),
+        PolicySource::Checkpoint { dir, keep_batch_norm } => {
+            let policy = DiffusionPolicy::load(dir, device)?;
+            Ok(match keep_batch_norm {
+                true => (policy, format!("{} (BatchNorm kept)", dir.display())),
+                false => (policy.fold_batch_norm(), dir.display().to_string()),
+            })
+        }
         PolicySource::Untrained { preset, size } => {
             let config = policy_config(*preset, EncoderVariant::Stereo, 1, *size, TRAIN_ACTION_DIM);
             let name = format!(

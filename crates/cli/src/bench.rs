@@ -127,6 +127,10 @@ enum BenchWhat {
         /// A checkpoint to serve; without one, an untrained StereoPolicy-DP of --preset.
         #[arg(long)]
         checkpoint: Option<PathBuf>,
+        /// Serve the checkpoint with its frozen BatchNorms as they are, not folded into the
+        /// convolutions as `serve` does (what folding saves, measured).
+        #[arg(long, requires = "checkpoint")]
+        keep_batch_norm: bool,
         /// The untrained policy's preset (without --checkpoint).
         #[arg(long, default_value = "cpu-small", value_parser = kebab::<PolicyPreset>)]
         preset: PolicyPreset,
@@ -201,6 +205,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         } => sp_bench::sim::run(&tasks, size(&image_size), wrist, seconds),
         BenchWhat::Serve {
             checkpoint,
+            keep_batch_norm,
             preset,
             image_size,
             schedulers,
@@ -211,7 +216,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             json,
         } => sp_bench::serve::run(
             match checkpoint {
-                Some(dir) => sp_bench::serve::PolicySource::Checkpoint(dir),
+                Some(dir) => sp_bench::serve::PolicySource::Checkpoint { dir, keep_batch_norm },
                 None => sp_bench::serve::PolicySource::Untrained {
                     preset,
                     size: [image_size[0], image_size[1]],

@@ -142,6 +142,14 @@ fn parity(name: &str) {
         &values(executed),
         &expected["action"].f32(),
     );
+    // As evaluation and serving run it: frozen BatchNorms (pusht's) folded into the convolutions.
+    let folded = imported.policy.clone().fold_batch_norm();
+    check(
+        "DP",
+        &format!("{name}: action chunk, BatchNorm folded"),
+        &values(folded.sample_with_noise(&obs, &noise).unwrap()),
+        &expected["action_pred"].f32(),
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

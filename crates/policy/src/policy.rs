@@ -73,6 +73,15 @@ impl DiffusionPolicy {
         Ok(self)
     }
 
+    /// For inference (evaluation, serving): every frozen BatchNorm of the encoder's CNNs folded
+    /// into the convolution before it, the same function up to float rounding with one
+    /// elementwise pass fewer per norm; GroupNorm networks are unchanged. A folded policy is
+    /// not trained or saved: its checkpoint keeps the norms.
+    pub fn fold_batch_norm(mut self) -> Self {
+        self.encoder = self.encoder.map(ObsEncoderModule::fold_batch_norm);
+        self
+    }
+
     /// The frozen networks' feature caches a later run can share (see
     /// [`crate::encoder::feature_cache`]).
     pub fn shared_feature_caches(&self) -> Vec<SharedFeatureCache> {

@@ -673,6 +673,88 @@ fn a_pretrained_vit_becomes_the_token_source_in_place_of_the_cnn() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `--backbone edgenext-small` with a timm-layout file: EdgeNeXt-S replaces the ResNet18 as the
+/// stereo encoder's CNN (none is built), with the file's weights, ImageNet pixels and trainable
+/// convolutions; the FPN reads its 48..304 channels and the tokens come at its unpadded grid.
+/// The RGB encoder refuses it by name, and a recipe without the field still loads.
+#[test]
+fn a_pretrained_edgenext_replaces_the_resnet18_of_the_stereo_encoder() {
+    use sp_policy::encoder::{Backbone, ObsEncoder, ObsEncoderModule, VitRole, use_pretrained};
+
+    let dir = std::env::temp_dir().join(format!("sp-edgenext-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("edgenext-small.safetensors");
+    let fixture = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../vision/tests/fixtures/backbones.safetensors");
+    sp_testing::write_hashed_state_dict(&file, &sp_testing::metadata_json(fixture, "weights.edgenext"));
+
+    let mut images = ImageConfig::new(1, SIZE);
+    images.crop_size = [36, 36];
+    let mut config = EncoderConfig::cpu_small(EncoderVariant::Stereo, images);
+    use_pretrained(&mut config, Backbone::EdgenextSmall, &file, VitRole::Features).unwrap();
+    let EncoderConfig::Stereo(c) = &config else {
+        unreachable!()
+    };
+    assert_eq!(c.edgenext, Some(sp_vision::EdgeNextConfig::small()));
+    assert_eq!(
+        c.backbone_weights.as_ref().unwrap().backbone,
+        Backbone::EdgenextSmall
+    );
+    assert!(c.pixel_norm.is_some(), "ImageNet pixels");
+    // 36 px: the 4x4/4 stem gives 9, then 4 at stride 8 (ResNet18 would give 5)
+    assert_eq!(config.token_grid(), Some([4, 4]));
+
+    let device = Device::flex().autodiff();
+    let encoder = ObsEncoderModule::new(&config, &device)
+        .unwrap()
+        .unwrap()
+        .load_pretrained()
+        .unwrap();
+    let ObsEncoderModule::Stereo(stereo) = &encoder else {
+        unreachable!()
+    };
+    let view = &stereo.views[0];
+    assert!(
+        view.backbone.is_none() && view.vit_trunk.is_none(),
+        "EdgeNeXt alone"
+    );
+    let edgenext = view.edgenext.as_ref().unwrap();
+    let stem = sp_testing::values(edgenext.stem_conv.weight.val());
+    assert_eq!(stem, sp_testing::hash_weights("stem.0.weight", &[48, 3, 4, 4]));
+    assert!(edgenext.stem_conv.weight.is_require_grad(), "trained on");
+    assert_eq!(view.fpn.inner_blocks[0].weight.dims()[1], 48);
+    assert_eq!(view.fpn.inner_blocks[3].weight.dims()[1], 304);
+    let out = encoder.encode(&obs(2, &device).views, &mut Crop::Center);
+    assert_eq!(out.dims(), [2, 2, 128]);
+    let grads = out.sum().backward();
+    let stem_grad = edgenext.stem_conv.weight.grad(&grads).unwrap();
+    assert!(
+        values(stem_grad).iter().any(|g| *g != 0.0),
+        "gradients reach the stem"
+    );
+
+    // Saved and read back as JSON; a recipe written before the field existed loads without it.
+    let json = serde_json::to_value(&config).unwrap();
+    assert_eq!(serde_json::from_value::<EncoderConfig>(json).unwrap(), config);
+    let mut old = serde_json::to_value(EncoderConfig::cpu_small(EncoderVariant::Stereo, images)).unwrap();
+    assert!(old.get("edgenext").is_none(), "unset, not written");
+    old.as_object_mut().unwrap().remove("edgenext");
+    let EncoderConfig::Stereo(old) = serde_json::from_value::<EncoderConfig>(old).unwrap() else {
+        unreachable!()
+    };
+    assert!(old.edgenext.is_none());
+
+    let mut rgb = EncoderConfig::cpu_small(EncoderVariant::Rgb, images);
+    let err = use_pretrained(&mut rgb, Backbone::EdgenextSmall, &file, VitRole::Features)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("edgenext-small") && err.contains("`stereo`") && err.contains("`rgb`"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// A small ViT trunk through the whole stereo encoder: its stages come at the CNN's grids, the
 /// output is what the CNN version's shape is, gradients reach the FPN and the transformer but
 /// not the frozen ViT, and its features are cached per image with augmentation off. Bad taps are

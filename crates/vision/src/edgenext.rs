@@ -57,6 +57,17 @@ impl EdgeNextConfig {
         }
     }
 
+    /// Channels of the four stage outputs (C2..C5).
+    pub fn stage_channels(&self) -> [usize; 4] {
+        self.dims
+    }
+
+    /// Side of stage `i`'s output (C2..C5 as 0..4) for an input side `side`: the 4x4/4 stem and
+    /// each 2x2/2 downsampling floor, unpadded as timm's.
+    pub fn stage_side(side: usize, stage: usize) -> usize {
+        (side / 4) >> stage
+    }
+
     pub fn init(&self, device: &Device) -> EdgeNext {
         let stages = (0..4)
             .map(|i| {

@@ -27,7 +27,7 @@ pub mod vit;
 pub use edgenext::{EdgeNext, EdgeNextConfig};
 pub use error::VisionError;
 pub use fpn::Fpn;
-pub use norm::{FrozenBatchNorm2d, Norm2d, NormKind};
+pub use norm::{FrozenBatchNorm2d, Norm2d, NormKind, fold_batch_norm};
 pub use point_net::{PointMlpStyle, PointNet, PointNetConfig};
 pub use resnet::{ResNet18, ResNet18Config};
 pub use spatial_softmax::SpatialSoftmax;

@@ -1,8 +1,10 @@
 //! The normalisation of ResNet18: GroupNorm for training from scratch, frozen BatchNorm (a fixed
-//! per-channel affine map from pretrained running statistics) when pretrained weights are loaded.
+//! per-channel affine map from pretrained running statistics) when pretrained weights are loaded,
+//! which inference folds into the convolution before it ([`fold_batch_norm`]).
 
 use burn::module::Param;
-use burn::nn::{GroupNorm, GroupNormConfig};
+use burn::nn::conv::Conv2d;
+use burn::nn::{GroupNorm, GroupNormConfig, Identity};
 use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -38,11 +40,17 @@ impl FrozenBatchNorm2d {
         }
     }
 
+    /// The per-channel (scale, shift) of y = x * scale + shift, each (C).
+    pub fn affine(&self) -> (Tensor<1>, Tensor<1>) {
+        let scale = self.weight.val() / (self.running_var.val() + 1e-5).sqrt();
+        let shift = self.bias.val() - self.running_mean.val() * scale.clone();
+        (scale, shift)
+    }
+
     /// (B, C, H, W) -> (B, C, H, W)
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let c = self.weight.dims()[0];
-        let scale = self.weight.val() / (self.running_var.val() + 1e-5).sqrt();
-        let shift = self.bias.val() - self.running_mean.val() * scale.clone();
+        let (scale, shift) = self.affine();
         x * scale.reshape([1, c, 1, 1]) + shift.reshape([1, c, 1, 1])
     }
 }
@@ -51,6 +59,32 @@ impl FrozenBatchNorm2d {
 pub enum Norm2d {
     Group(GroupNorm),
     FrozenBatch(FrozenBatchNorm2d),
+    /// A frozen BatchNorm folded into the convolution before it: nothing is left to apply.
+    /// Inference only (a folded network is never trained or saved).
+    Folded(Identity),
+}
+
+/// `conv` then `norm` as one convolution: a frozen BatchNorm's affine goes into the weights and
+/// bias (W' = W * scale per output channel, b' = b * scale + shift), and the norm becomes
+/// [`Norm2d::Folded`]. Other norms are returned as they are. The result's parameters need no
+/// gradient.
+pub fn fold_batch_norm(conv: Conv2d, norm: Norm2d) -> (Conv2d, Norm2d) {
+    let Norm2d::FrozenBatch(bn) = norm else {
+        return (conv, norm);
+    };
+    let (scale, shift) = bn.affine();
+    let c_out = scale.dims()[0];
+    let bias = match &conv.bias {
+        Some(b) => b.val() * scale.clone() + shift,
+        None => shift,
+    };
+    let weight = conv.weight.val() * scale.reshape([c_out, 1, 1, 1]);
+    let folded = Conv2d {
+        weight: Param::from_tensor(weight).set_require_grad(false),
+        bias: Some(Param::from_tensor(bias).set_require_grad(false)),
+        ..conv
+    };
+    (folded, Norm2d::Folded(Identity::new()))
 }
 
 impl Norm2d {
@@ -66,6 +100,7 @@ impl Norm2d {
         match self {
             Self::Group(norm) => norm.forward(x),
             Self::FrozenBatch(norm) => norm.forward(x),
+            Self::Folded(_) => x,
         }
     }
 }

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 use sp_weights::{KeyMap, WeightError, WeightSource, load_pytorch_weights};
 
 use crate::conv_grad::conv2d;
-use crate::{Norm2d, NormKind};
+use crate::{Norm2d, NormKind, fold_batch_norm};
 
 /// torchvision's `resnet18` state dict onto our paths: `downsample.0` / `.1` are our
 /// `downsample.conv` / `.norm`; the ImageNet classifier `fc` and BatchNorm's
@@ -60,6 +60,23 @@ impl BasicBlock {
                 conv: conv(c_in, c_out, 1, stride, 0, device),
                 norm: Norm2d::new(norm, c_out, device),
             }),
+        }
+    }
+
+    /// Each frozen BatchNorm folded into its convolution ([`fold_batch_norm`]).
+    fn fold_batch_norm(self) -> Self {
+        let (conv1, bn1) = fold_batch_norm(self.conv1, self.bn1);
+        let (conv2, bn2) = fold_batch_norm(self.conv2, self.bn2);
+        let downsample = self.downsample.map(|d| {
+            let (conv, norm) = fold_batch_norm(d.conv, d.norm);
+            Downsample { conv, norm }
+        });
+        Self {
+            conv1,
+            bn1,
+            conv2,
+            bn2,
+            downsample,
         }
     }
 
@@ -152,6 +169,23 @@ impl ResNet18 {
             });
         }
         load_pytorch_weights(self, source, TORCHVISION_KEYS)
+    }
+
+    /// For inference: each frozen BatchNorm folded into the convolution before it, one
+    /// elementwise pass fewer per norm (the same function up to float rounding); a GroupNorm
+    /// network is returned as it is.
+    pub fn fold_batch_norm(self) -> Self {
+        let (conv1, bn1) = fold_batch_norm(self.conv1, self.bn1);
+        let fold = |blocks: Vec<BasicBlock>| blocks.into_iter().map(BasicBlock::fold_batch_norm).collect();
+        Self {
+            conv1,
+            bn1,
+            maxpool: self.maxpool,
+            layer1: fold(self.layer1),
+            layer2: fold(self.layer2),
+            layer3: fold(self.layer3),
+            layer4: fold(self.layer4),
+        }
     }
 
     /// image (B, 3, H, W) -> [C2 (B, w, H/4, W/4), C3 (B, 2w, H/8), C4 (B, 4w, H/16), C5 (B, 8w, H/32)],

@@ -9,7 +9,7 @@ use std::sync::OnceLock;
 
 use burn::prelude::*;
 use sp_testing::{Array, fixture_path, hash_weights, load, metadata_json, serialize_f32, values};
-use sp_vision::{EdgeNextConfig, NormKind, ResNet18Config, Vit, VitConfig, VitLayout};
+use sp_vision::{EdgeNextConfig, Norm2d, NormKind, ResNet18Config, Vit, VitConfig, VitLayout};
 use sp_weights::{WeightSource, checkpoint_keys};
 
 fn path() -> std::path::PathBuf {
@@ -102,20 +102,32 @@ fn vit_case(case: &str, config: VitConfig, layout: VitLayout, inputs: &[(&str, u
     }
 }
 
+/// torchvision's ResNet18, and the same network with its BatchNorms folded into the
+/// convolutions (as inference runs it), both against torchvision's own output.
 #[test]
-fn torchvision_resnet18_matches_torchvision() {
+fn torchvision_resnet18_matches_torchvision_folded_or_not() {
     let device = Device::flex();
     let model = ResNet18Config::standard(NormKind::FrozenBatch)
         .init(&device)
         .load_torchvision_weights(state_dict(&shapes("resnet18")))
         .unwrap();
-    let stages = model.forward(input("resnet18", [2, 3, 64, 64], &device));
-    for (i, stage) in stages.into_iter().enumerate() {
-        let expected = &fixture()[&format!("resnet18.output.c{}", i + 2)];
-        assert_eq!(stage.dims().to_vec(), expected.shape);
-        let err = relative_error(&values(stage), expected);
-        eprintln!("resnet18 C{}: max error {err:.2e} of the largest value", i + 2);
-        assert!(err < 1e-4, "C{}: {err}", i + 2);
+    let image = input("resnet18", [2, 3, 64, 64], &device);
+    let unfolded = model.forward(image.clone());
+    let folded = model.fold_batch_norm();
+    assert!(matches!(folded.layer4[1].bn2, Norm2d::Folded(_)));
+    assert!(folded.layer4[0].downsample.as_ref().unwrap().conv.bias.is_some());
+    let folded = folded.forward(image);
+    for (name, stages) in [("unfolded", unfolded), ("folded", folded)] {
+        for (i, stage) in stages.into_iter().enumerate() {
+            let expected = &fixture()[&format!("resnet18.output.c{}", i + 2)];
+            assert_eq!(stage.dims().to_vec(), expected.shape);
+            let err = relative_error(&values(stage), expected);
+            eprintln!(
+                "resnet18 {name} C{}: max error {err:.2e} of the largest value",
+                i + 2
+            );
+            assert!(err < 1e-4, "{name} C{}: {err}", i + 2);
+        }
     }
 }
 

@@ -64,7 +64,7 @@ pub struct BackbonesArgs {
     #[command(flatten)]
     pub design: DesignArgs,
     /// A folder of local weights files named `<backbone>.safetensors` (resnet18,
-    /// dinov2-vits14, dinov2-vitb14, openclip-vitb16, siglip-so400m14); a network without its
+    /// edgenext-small, dinov2-vits14, dinov2-vitb14, openclip-vitb16, siglip-so400m14); a network without its
     /// file is reported as skipped, never run on random weights.
     #[arg(long)]
     pub weights_dir: PathBuf,
@@ -382,7 +382,7 @@ fn about(study: &DesignStudy) -> String {
                 list => format!("\n\n**Skipped, no weights file:** {}.", list.join(", ")),
             };
             return format!(
-                "StereoPolicy-DP from the pretrained networks whose files are in `{}` (`train --backbone NAME --backbone-weights FILE [--vit-role tokens|features]`), beside the from-scratch default: torchvision's ResNet18 in place of the from-scratch CNN; each ViT twice, frozen: as the 2D encoder of both images in place of the CNN (its blocks 1/4, 1/2, 3/4 and all the way through the FPN to the token grid: the paper's fig. 7 comparison) and as the feature branch on the external view beside the CNN (the slot of the paper's DINOv2). Each run's recipe records its file's sha256.{skipped}",
+                "StereoPolicy-DP from the pretrained networks whose files are in `{}` (`train --backbone NAME --backbone-weights FILE [--vit-role tokens|features]`), beside the from-scratch default: torchvision's ResNet18 and timm's EdgeNeXt-S (the paper's other multi-scale CNN) in place of the from-scratch CNN, both trained on; each ViT twice, frozen: as the 2D encoder of both images in place of the CNN (its blocks 1/4, 1/2, 3/4 and all the way through the FPN to the token grid: the paper's fig. 7 comparison) and as the feature branch on the external view beside the CNN (the slot of the paper's DINOv2). Each run's recipe records its file's sha256.{skipped}",
                 weights_dir.display()
             );
         }
@@ -457,7 +457,7 @@ mod tests {
     fn each_vit_file_runs_in_both_roles_and_components_cut_the_transformer() {
         let dir = std::env::temp_dir().join(format!("sp-design-plan-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        for name in ["resnet18", "openclip-vitb16"] {
+        for name in ["resnet18", "edgenext-small", "openclip-vitb16"] {
             std::fs::write(dir.join(format!("{name}.safetensors")), b"").unwrap();
         }
         let recipe = Flags::parse_from(["study"]).study.recipe(false);
@@ -480,6 +480,10 @@ mod tests {
                 (
                     "resnet18/stereo/seed-0".into(),
                     Some((Backbone::Resnet18, VitRole::Features))
+                ),
+                (
+                    "edgenext-small/stereo/seed-0".into(),
+                    Some((Backbone::EdgenextSmall, VitRole::Features))
                 ),
                 (
                     "openclip-vitb16-tokens/stereo/seed-0".into(),

@@ -46,7 +46,8 @@ pub struct TrainArgs {
     #[arg(long, value_parser = kebab::<EncoderVariant>)]
     pub variant: Option<EncoderVariant>,
     /// Start from a pretrained network: `resnet18` (torchvision's, in place of the from-scratch
-    /// CNN: full width, frozen BatchNorm, ImageNet pixels; `stereo`, `rgb`, `multi-view`), or a
+    /// CNN: full width, frozen BatchNorm, ImageNet pixels; `stereo`, `rgb`, `multi-view`),
+    /// `edgenext-small` (timm's EdgeNeXt-S in its place, ImageNet pixels; `stereo`), or a
     /// frozen ViT in the stereo encoder in the role `--vit-role` names (`dinov2-vits14`,
     /// `dinov2-vitb14`, `openclip-vitb16`, `siglip-so400m14`) [recipe: the encoder's
     /// backbone_weights / dino.weights / vit_trunk.weights, with the file's sha256].
@@ -59,7 +60,7 @@ pub struct TrainArgs {
     #[arg(long, value_parser = kebab::<VitRole>, requires = "backbone")]
     pub vit_role: Option<VitRole>,
     /// A local safetensors file of --backbone's weights in its publisher's key names
-    /// (torchvision; facebookresearch/dinov2 or transformers; open_clip, alone or a whole CLIP
+    /// (torchvision; timm; facebookresearch/dinov2 or transformers; open_clip, alone or a whole CLIP
     /// file; transformers SigLIP); nothing is downloaded.
     #[arg(long, requires = "backbone")]
     pub backbone_weights: Option<PathBuf>,

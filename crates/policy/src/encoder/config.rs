@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 use sp_stereo::StereoTransformerConfig;
-use sp_vision::{NormKind, ResNet18Config};
+use sp_vision::{EdgeNextConfig, NormKind, ResNet18Config};
 
 use super::{
     DinoFeaturesConfig, PixelNorm, PointCloudEncoderConfig, PretrainedFile, Rgbd3ddaEncoderConfig,
@@ -131,6 +131,11 @@ pub struct StereoEncoderConfig {
     /// `backbone` is then not built.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub vit_trunk: Option<VitTrunkConfig>,
+    /// EdgeNeXt (timm's layout) in place of the ResNet18, its four stages into the FPN (the
+    /// paper's fig. 7 CNN beside ResNet18+FPN; trained on, like a pretrained ResNet18);
+    /// `backbone` is then not built.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub edgenext: Option<EdgeNextConfig>,
 }
 
 /// A stage of the ResNet18 backbone (stride 8, 16 or 32).
@@ -157,10 +162,23 @@ impl KeypointStage {
 impl StereoEncoderConfig {
     /// Channels of the token source's stages C2..C5 (the CNN's, or the ViT trunk's).
     pub fn stage_channels(&self) -> [usize; 4] {
-        match &self.vit_trunk {
-            Some(trunk) => trunk.stage_channels(),
-            None => self.backbone.stage_channels(),
+        match (&self.vit_trunk, &self.edgenext) {
+            (Some(trunk), _) => trunk.stage_channels(),
+            (None, Some(edgenext)) => edgenext.stage_channels(),
+            (None, None) => self.backbone.stage_channels(),
         }
+    }
+
+    /// The token grid (h, w) of a crop: ResNet18's stages (and the ViT trunk, brought to them)
+    /// round up, EdgeNeXt's unpadded ones down.
+    pub fn token_grid(&self) -> [usize; 2] {
+        let level = self.token_level;
+        self.images
+            .crop_size
+            .map(|side| match (&self.vit_trunk, &self.edgenext) {
+                (None, Some(_)) => EdgeNextConfig::stage_side(side, level.index()),
+                _ => side.div_ceil(level.stride()),
+            })
     }
 
     /// The transformer of view `view`: its tokens carry the DINOv2 channels on external views.
@@ -277,6 +295,7 @@ impl EncoderConfig {
                 pixel_norm: None,
                 backbone_weights: None,
                 vit_trunk: None,
+                edgenext: None,
             }),
             EncoderVariant::Rgb => Self::Rgb(rgb(false)),
             EncoderVariant::MultiView => Self::Rgb(rgb(true)),
@@ -366,13 +385,7 @@ impl EncoderConfig {
     /// Tokens per image of the stereo encoder (h, w of its token grid).
     pub fn token_grid(&self) -> Option<[usize; 2]> {
         match self {
-            Self::Stereo(c) => {
-                let s = c.token_level.stride();
-                Some([
-                    c.images.crop_size[0].div_ceil(s),
-                    c.images.crop_size[1].div_ceil(s),
-                ])
-            }
+            Self::Stereo(c) => Some(c.token_grid()),
             _ => None,
         }
     }
@@ -424,6 +437,12 @@ impl EncoderConfig {
                     ));
                 }
                 c.transformer.validate()?;
+                if c.vit_trunk.is_some() && c.edgenext.is_some() {
+                    return Err(bad(
+                        "encoder.edgenext",
+                        "and encoder.vit_trunk both replace the CNN: set one of them".into(),
+                    ));
+                }
                 if let Some(trunk) = &c.vit_trunk {
                     trunk.validate()?;
                     if c.backbone_weights.is_some() || c.pixel_norm.is_some() {

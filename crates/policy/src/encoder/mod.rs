@@ -28,7 +28,7 @@ pub use pixel_norm::PixelNorm;
 pub use point_cloud::PointCloudEncoder;
 pub use pretrained::{Backbone, PretrainedFile, VitRole, use_pretrained};
 pub use rgb::{CameraEncoder, RgbEncoder};
-pub use rgbd::RgbdEncoder;
+pub use rgbd::{RgbdEncoder, RgbdViewEncoder};
 pub use rgbd_3dda::{LiftedTokenHead, Rgbd3ddaEncoder, lift_tokens};
 pub use stereo::{StereoEncoder, StereoViewEncoder};
 pub use vit_trunk::{VitTrunk, VitTrunkConfig};
@@ -74,6 +74,42 @@ impl ObsEncoderModule {
             Self::Rgb(e) => Self::Rgb(e.load_pretrained()?),
             other => other,
         })
+    }
+
+    /// Every ResNet18 with its frozen BatchNorms folded into its convolutions
+    /// ([`sp_vision::ResNet18::fold_batch_norm`]), for inference.
+    pub fn fold_batch_norm(self) -> Self {
+        let cameras = |c: Vec<CameraEncoder>| c.into_iter().map(CameraEncoder::fold_batch_norm).collect();
+        match self {
+            Self::Stereo(mut e) => {
+                for view in &mut e.views {
+                    view.backbone = view.backbone.take().map(sp_vision::ResNet18::fold_batch_norm);
+                }
+                Self::Stereo(e)
+            }
+            Self::Rgb(mut e) => {
+                e.cameras = cameras(std::mem::take(&mut e.cameras));
+                Self::Rgb(e)
+            }
+            Self::Rgbd(mut e) => {
+                e.views = std::mem::take(&mut e.views)
+                    .into_iter()
+                    .map(|v| RgbdViewEncoder {
+                        rgb: v.rgb.fold_batch_norm(),
+                        depth: v.depth.fold_batch_norm(),
+                    })
+                    .collect();
+                Self::Rgbd(e)
+            }
+            Self::Rgbd3dda(mut e) => {
+                e.backbones = std::mem::take(&mut e.backbones)
+                    .into_iter()
+                    .map(sp_vision::ResNet18::fold_batch_norm)
+                    .collect();
+                Self::Rgbd3dda(e)
+            }
+            Self::PointCloud(e) => Self::PointCloud(e),
+        }
     }
 
     /// None for `state-only`, which has no image encoder.

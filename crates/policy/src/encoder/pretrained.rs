@@ -3,6 +3,8 @@
 //!
 //! `resnet18` is torchvision's ImageNet ResNet18 in place of the from-scratch CNN (standard
 //! width, BatchNorm frozen at its statistics, ImageNet pixel normalisation; it trains on).
+//! `edgenext-small` is timm's ImageNet EdgeNeXt-S in its place, in the stereo encoder (ImageNet
+//! pixel normalisation; it trains on: it has LayerNorm only).
 //! A ViT (DINOv2 S/14 and B/14, OpenCLIP ViT-B/16, SigLIP So400m/14) serves the stereo encoder
 //! in one of two roles ([`VitRole`]): the frozen feature branch on the external view beside the
 //! CNN (the paper's DINOv2 branch, which takes any of them, appendix A), or the token source in
@@ -11,7 +13,7 @@
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
-use sp_vision::{NormKind, ResNet18Config, VitConfig, VitLayout};
+use sp_vision::{EdgeNextConfig, NormKind, ResNet18Config, VitConfig, VitLayout};
 use sp_weights::{WeightSource, checkpoint_keys, file_sha256};
 
 use super::{DinoFeaturesConfig, EncoderConfig, PixelNorm, VitTrunkConfig};
@@ -22,6 +24,7 @@ use crate::PolicyError;
 #[serde(rename_all = "kebab-case")]
 pub enum Backbone {
     Resnet18,
+    EdgenextSmall,
     Dinov2Vits14,
     Dinov2Vitb14,
     OpenclipVitb16,
@@ -29,8 +32,9 @@ pub enum Backbone {
 }
 
 impl Backbone {
-    pub const ALL: [Self; 5] = [
+    pub const ALL: [Self; 6] = [
         Self::Resnet18,
+        Self::EdgenextSmall,
         Self::Dinov2Vits14,
         Self::Dinov2Vitb14,
         Self::OpenclipVitb16,
@@ -46,6 +50,7 @@ impl Backbone {
     pub fn describe(self, role: VitRole) -> String {
         let vit = match self {
             Self::Resnet18 => return "ResNet18 ImageNet (torchvision) + FPN".into(),
+            Self::EdgenextSmall => return "EdgeNeXt-S ImageNet (timm) + FPN".into(),
             Self::Dinov2Vits14 => "DINOv2 ViT-S/14",
             Self::Dinov2Vitb14 => "DINOv2 ViT-B/14",
             Self::OpenclipVitb16 => "OpenCLIP ViT-B/16",
@@ -60,7 +65,7 @@ impl Backbone {
     /// The ViT's shapes, for the ViTs.
     pub fn vit(self) -> Option<VitConfig> {
         match self {
-            Self::Resnet18 => None,
+            Self::Resnet18 | Self::EdgenextSmall => None,
             Self::Dinov2Vits14 => Some(VitConfig::dinov2_vits14()),
             Self::Dinov2Vitb14 => Some(VitConfig::dinov2_vitb14()),
             Self::OpenclipVitb16 => Some(VitConfig::openclip_vitb16()),
@@ -143,7 +148,7 @@ impl PretrainedFile {
 }
 
 /// `encoder` changed to start from `backbone`'s weights in `path`, a ViT in `role` (see the
-/// module doc; `resnet18` has no role); the file's layout is read from its keys, and its sha256
+/// module doc; a CNN has no role); a ViT file's layout is read from its keys, and its sha256
 /// recorded.
 pub fn use_pretrained(
     encoder: &mut EncoderConfig,
@@ -160,13 +165,17 @@ pub fn use_pretrained(
     let resnet = ResNet18Config::standard(NormKind::FrozenBatch);
     match (backbone.vit(), encoder) {
         (None, EncoderConfig::Stereo(c)) => {
-            // the CNN is the token source again, in place of a ViT trunk the recipe had
+            // this CNN is the token source, in place of any other the recipe had
             c.vit_trunk = None;
-            c.backbone = resnet;
+            c.edgenext = None;
+            match backbone {
+                Backbone::EdgenextSmall => c.edgenext = Some(EdgeNextConfig::small()),
+                _ => c.backbone = resnet,
+            }
             c.pixel_norm = Some(imagenet);
             c.backbone_weights = Some(file);
         }
-        (None, EncoderConfig::Rgb(c)) => {
+        (None, EncoderConfig::Rgb(c)) if backbone == Backbone::Resnet18 => {
             let cameras = c.images.views * if c.right_as_camera { 2 } else { 1 };
             c.backbone = resnet;
             c.pixel_norm = vec![imagenet; cameras];
@@ -199,6 +208,7 @@ pub fn use_pretrained(
                     // A DINOv2 branch the preset has (`paper`) stays, with its own weights.
                     c.backbone_weights = None;
                     c.pixel_norm = None;
+                    c.edgenext = None;
                     c.vit_trunk = Some(VitTrunkConfig {
                         weights: Some(file),
                         ..VitTrunkConfig::new(vit, backbone.vit_input_size())
@@ -212,7 +222,7 @@ pub fn use_pretrained(
                 format!(
                     "{} weights go into the `stereo`{} encoder, not `{}`",
                     name(&backbone),
-                    if backbone.vit().is_none() {
+                    if backbone == Backbone::Resnet18 {
                         " or `rgb` / `multi-view`"
                     } else {
                         ""

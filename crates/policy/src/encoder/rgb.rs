@@ -28,6 +28,14 @@ impl CameraEncoder {
         }
     }
 
+    /// Its backbone's frozen BatchNorms folded, for inference.
+    pub fn fold_batch_norm(self) -> Self {
+        Self {
+            backbone: self.backbone.fold_batch_norm(),
+            ..self
+        }
+    }
+
     /// images (N, 3, h, w) -> (N, F)
     pub fn forward(&self, images: Tensor<4>) -> Tensor<2> {
         let [_, _, _, c5] = self.backbone.forward(images);

@@ -1,12 +1,13 @@
 //! The StereoPolicy encoder, per camera view: one ResNet18+FPN shared by the left and right
-//! images (or a frozen ViT's blocks through the FPN, [`super::vit_trunk`]), tokens at one FPN
+//! images (or EdgeNeXt+FPN, or a frozen ViT's blocks through the FPN, [`super::vit_trunk`]),
+//! tokens at one FPN
 //! level (with frozen DINOv2 features on external views), the Stereo Transformer, a 128-d vector
 //! per view.
 
 use burn::prelude::*;
 use rand::{Rng, RngCore};
 use sp_stereo::StereoTransformer;
-use sp_vision::{Fpn, ResNet18, SpatialSoftmax};
+use sp_vision::{EdgeNext, Fpn, ResNet18, SpatialSoftmax};
 
 use super::crop::{Crop, crop_frames};
 use super::feature_cache::SharedFeatureCache;
@@ -15,8 +16,9 @@ use crate::{PolicyError, ViewFrames};
 
 #[derive(Module, Debug)]
 pub struct StereoViewEncoder {
-    /// The CNN; None when `vit_trunk` stands in for it.
+    /// The token source, one of three: the ResNet18, or EdgeNeXt or a ViT trunk in its place.
     pub backbone: Option<ResNet18>,
+    pub edgenext: Option<EdgeNext>,
     pub vit_trunk: Option<VitTrunk>,
     pub fpn: Fpn,
     /// On external views only.
@@ -42,7 +44,9 @@ impl StereoEncoder {
         let whole_image = config.images.crop_size == config.images.image_size;
         let views = (0..config.images.views)
             .map(|view| StereoViewEncoder {
-                backbone: config.vit_trunk.is_none().then(|| config.backbone.init(device)),
+                backbone: (config.vit_trunk.is_none() && config.edgenext.is_none())
+                    .then(|| config.backbone.init(device)),
+                edgenext: config.edgenext.as_ref().map(|e| e.init(device)),
                 vit_trunk: config.vit_trunk.as_ref().map(|trunk| {
                     VitTrunk::new(trunk, whole_image, device)
                         .unwrap_or_else(|e| unreachable!("validated ViT trunk config: {e}"))
@@ -89,6 +93,10 @@ impl StereoEncoder {
                         .map(|cnn| cnn.load_torchvision_weights(source.clone()))
                         .transpose()
                         .map_err(error("encoder.backbone_weights"))?;
+                    view.edgenext = (view.edgenext.take())
+                        .map(|cnn| cnn.load_timm_weights(source.clone()))
+                        .transpose()
+                        .map_err(error("encoder.backbone_weights"))?;
                 }
                 if let Some(source) = &trunk {
                     view.vit_trunk = (view.vit_trunk.take())
@@ -127,10 +135,11 @@ impl StereoEncoder {
 impl StereoViewEncoder {
     /// images (N, 3, h, w) -> the token source's stages [C2..C5] (strides 4 to 32).
     fn stages(&self, images: Tensor<4>) -> Vec<Tensor<4>> {
-        match (&self.backbone, &self.vit_trunk) {
-            (None, Some(trunk)) => trunk.forward(images),
-            (Some(cnn), None) => Vec::from(cnn.forward(images)),
-            _ => unreachable!("a stereo view encoder has either a CNN or a ViT trunk"),
+        match (&self.backbone, &self.edgenext, &self.vit_trunk) {
+            (Some(cnn), None, None) => Vec::from(cnn.forward(images)),
+            (None, Some(cnn), None) => Vec::from(cnn.forward(images)),
+            (None, None, Some(trunk)) => trunk.forward(images),
+            _ => unreachable!("a stereo view encoder has one token source"),
         }
     }
 }
