@@ -35,7 +35,7 @@ PY
 
 rate() {  # recipe, run name -> samples/s
     "$BIN" train --config "$1" --steps 24 --batch-size 8 --out "runs/$2" >"runs/$2.log" 2>&1
-    grep -h '"samples_per_sec"' "runs/$2.log" | tail -1 | sed 's/[^0-9.]//g'
+    printf '%.2f' "$(grep -h '"samples_per_sec"' "runs/$2.log" | tail -1 | sed 's/[^0-9.]//g')"
 }
 median() { printf '%s\n' "$@" | sort -g | awk '{a[NR]=$1} END {print a[int((NR+1)/2)]}'; }
 rm -rf data/pp4/.stereopolicy-features

@@ -525,6 +525,15 @@ fn acting_for_several_episodes_at_once_keeps_them_apart() {
     }
 }
 
+/// The encoder `config` names, built and with its pretrained files loaded.
+fn built_and_loaded(config: &EncoderConfig, device: &Device) -> sp_policy::encoder::ObsEncoderModule {
+    sp_policy::encoder::ObsEncoderModule::new(config, device)
+        .unwrap()
+        .unwrap()
+        .load_pretrained()
+        .unwrap()
+}
+
 /// A transformers-layout DINOv2 ViT-S/14 state dict (hash weights of the names and shapes the
 /// backbone fixture records) written in `dir`.
 fn dinov2_small_file(dir: &std::path::Path) -> std::path::PathBuf {
@@ -561,11 +570,7 @@ fn a_pretrained_vit_becomes_the_frozen_feature_branch() {
     assert_eq!(dino.vit.position_resize, PositionResize::ToSize);
     assert_eq!(dino.weights.as_ref().unwrap().backbone, Backbone::Dinov2Vits14);
 
-    let encoder = ObsEncoderModule::new(&config, &device)
-        .unwrap()
-        .unwrap()
-        .load_pretrained()
-        .unwrap();
+    let encoder = built_and_loaded(&config, &device);
     let ObsEncoderModule::Stereo(stereo) = &encoder else {
         unreachable!()
     };
@@ -619,11 +624,7 @@ fn loading_no_pretrained_file_keeps_every_network() {
         ..VitConfig::dinov2_vits14()
     };
     dino.input_size = 28;
-    let encoder = ObsEncoderModule::new(&config, &device)
-        .unwrap()
-        .unwrap()
-        .load_pretrained()
-        .unwrap();
+    let encoder = built_and_loaded(&config, &device);
     let ObsEncoderModule::Stereo(stereo) = &encoder else {
         unreachable!()
     };
@@ -652,11 +653,7 @@ fn a_pretrained_vit_becomes_the_token_source_in_place_of_the_cnn() {
     assert_eq!((trunk.taps, trunk.input_size), ([3, 6, 9, 12], 224));
     assert_eq!(trunk.weights.as_ref().unwrap().backbone, Backbone::Dinov2Vits14);
 
-    let encoder = ObsEncoderModule::new(&config, &Device::flex())
-        .unwrap()
-        .unwrap()
-        .load_pretrained()
-        .unwrap();
+    let encoder = built_and_loaded(&config, &Device::flex());
     let ObsEncoderModule::Stereo(stereo) = &encoder else {
         unreachable!()
     };
@@ -705,11 +702,7 @@ fn a_pretrained_edgenext_replaces_the_resnet18_of_the_stereo_encoder() {
     assert_eq!(config.token_grid(), Some([4, 4]));
 
     let device = Device::flex().autodiff();
-    let encoder = ObsEncoderModule::new(&config, &device)
-        .unwrap()
-        .unwrap()
-        .load_pretrained()
-        .unwrap();
+    let encoder = built_and_loaded(&config, &device);
     let ObsEncoderModule::Stereo(stereo) = &encoder else {
         unreachable!()
     };
