@@ -173,7 +173,8 @@ fn the_backbone_study_runs_the_files_it_has_and_names_the_ones_it_lacks() {
     }
     let report = std::fs::read_to_string(out.join("study/report.md")).unwrap();
     assert!(
-        report.contains("**Skipped, no weights file:** `dinov2-vits14`"),
+        report.contains("**Skipped, no weights file:** `edgenext-small`")
+            && report.contains("`dinov2-vits14` ("),
         "{report}"
     );
     assert!(report.contains("--weights-dir"), "{report}");

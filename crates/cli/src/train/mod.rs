@@ -59,6 +59,11 @@ pub struct TrainArgs {
     /// backbone comparison) [default: features].
     #[arg(long, value_parser = kebab::<VitRole>, requires = "backbone")]
     pub vit_role: Option<VitRole>,
+    /// Keep the pretrained CNN of --backbone (`resnet18`, `edgenext-small`) fixed: only the
+    /// FPN, the Stereo Transformer (or the spatial softmax and Linear) and the head train
+    /// [default: it trains on; recipe: policy.encoder.freeze_backbone].
+    #[arg(long, requires = "backbone")]
+    pub freeze_backbone: bool,
     /// A local safetensors file of --backbone's weights in its publisher's key names
     /// (torchvision; timm; facebookresearch/dinov2 or transformers; open_clip, alone or a whole CLIP
     /// file; transformers SigLIP); nothing is downloaded.

@@ -404,3 +404,85 @@ fn a_pretrained_resnet18_is_loaded_recorded_frozen_and_checked_again() {
     assert!(err.contains("--vit-role") && err.contains("CNN"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `--freeze-backbone`: the pretrained ResNet18 is a fixed feature extractor (its weights are
+/// the file's after training, and stay frozen when the checkpoint is loaded again) while the
+/// rest trains; a CNN without a file, and an encoder without a CNN, are refused by name.
+#[test]
+fn a_frozen_pretrained_backbone_stays_the_files_while_the_rest_trains() {
+    use sp_policy::encoder::{EncoderConfig, ObsEncoderModule};
+
+    let dir = scratch("frozen-backbone");
+    let data = dataset(&dir, 10);
+    let weights = dir.join("resnet18.safetensors");
+    torchvision_resnet18(&weights);
+    let out = dir.join("run");
+    let flags = |extra: &[&str]| {
+        let mut all = vec![
+            "--dataset",
+            data.to_str().unwrap(),
+            "--steps",
+            "2",
+            "--batch-size",
+            "2",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        all.extend_from_slice(extra);
+        parse(&all)
+    };
+    let pretrained = [
+        "--backbone",
+        "resnet18",
+        "--backbone-weights",
+        weights.to_str().unwrap(),
+    ];
+    let frozen = [&pretrained[..], &["--freeze-backbone"][..]].concat();
+    let (args, given) = flags(&frozen);
+    let (recipe, dataset) = resolve(&args, &given).unwrap();
+    let EncoderConfig::Stereo(c) = &recipe.policy.encoder else {
+        unreachable!("the default variant is stereo")
+    };
+    assert!(c.freeze_backbone);
+
+    super::train(&recipe, &dataset, &out, false).unwrap();
+    let device = burn::prelude::Device::flex().autodiff();
+    let policy = sp_policy::DiffusionPolicy::load(&out.join("checkpoint"), &device).unwrap();
+    let Some(ObsEncoderModule::Stereo(stereo)) = &policy.encoder else {
+        unreachable!()
+    };
+    let view = &stereo.views[0];
+    let cnn = view.backbone.as_ref().unwrap();
+    let conv1 = sp_testing::values(cnn.conv1.weight.val());
+    assert_eq!(
+        conv1,
+        sp_testing::hash_weights("conv1.weight", &[64, 3, 7, 7]),
+        "unmoved"
+    );
+    assert!(
+        !cnn.layer3[0].conv2.weight.is_require_grad(),
+        "still frozen when loaded"
+    );
+    assert!(
+        view.fpn.inner_blocks[0].weight.is_require_grad(),
+        "the FPN trains"
+    );
+
+    // Frozen without a file: refused by the recipe key.
+    let (args, given) = flags(&["--config", out.join("recipe.toml").to_str().unwrap()]);
+    let (mut recipe, _) = resolve(&args, &given).unwrap();
+    let EncoderConfig::Stereo(c) = &mut recipe.policy.encoder else {
+        unreachable!()
+    };
+    c.backbone_weights = None;
+    let err = recipe.policy.validate().unwrap_err().to_string();
+    assert!(
+        err.contains("encoder.freeze_backbone") && err.contains("backbone_weights"),
+        "{err}"
+    );
+    // An encoder without a CNN to freeze.
+    let (args, given) = flags(&[&frozen[..], &["--variant", "pcd-dp3"][..]].concat());
+    let err = format!("{:#}", resolve(&args, &given).unwrap_err());
+    assert!(err.contains("pcd-dp3"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -12,7 +12,7 @@ use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
 use sp_data::{Dataset, StereoMapping};
 use sp_policy::encoder::ViewCamera;
-use sp_policy::encoder::{EncoderVariant, use_pretrained};
+use sp_policy::encoder::{EncoderVariant, freeze_backbone, use_pretrained};
 use sp_policy::{DataShape, PolicyConfig, PolicyPreset};
 
 /// How this run is carried out (the policy's config holds what is learned and how).
@@ -224,6 +224,9 @@ pub fn resolve(args: &TrainArgs, given: &Given) -> anyhow::Result<(TrainRecipe, 
             file,
             args.vit_role.unwrap_or_default(),
         )?;
+        if args.freeze_backbone {
+            freeze_backbone(&mut resolved.policy.encoder)?;
+        }
     }
     resolved.policy.validate()?;
     let expected = data_shape(&dataset)?;

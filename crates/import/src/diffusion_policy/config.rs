@@ -280,6 +280,7 @@ pub fn translate(run: &DiffusionPolicyRun, path: &Path) -> Result<Translation, I
         right_as_camera: false,
         pixel_norm: Vec::new(),
         backbone_weights: None,
+        freeze_backbone: false,
     });
     let config = PolicyConfig {
         encoder,

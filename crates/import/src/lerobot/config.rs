@@ -206,6 +206,7 @@ pub fn translate(file: &LeRobotDiffusionConfig, path: &Path) -> Result<Translati
         right_as_camera: false,
         pixel_norm: Vec::new(),
         backbone_weights: None,
+        freeze_backbone: false,
     });
     let config = PolicyConfig {
         encoder,

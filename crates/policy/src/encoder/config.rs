@@ -132,10 +132,15 @@ pub struct StereoEncoderConfig {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub vit_trunk: Option<VitTrunkConfig>,
     /// EdgeNeXt (timm's layout) in place of the ResNet18, its four stages into the FPN (the
-    /// paper's fig. 7 CNN beside ResNet18+FPN; trained on, like a pretrained ResNet18);
-    /// `backbone` is then not built.
+    /// paper's fig. 7 CNN beside ResNet18+FPN; trained on, like a pretrained ResNet18, unless
+    /// `freeze_backbone`); `backbone` is then not built.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub edgenext: Option<EdgeNextConfig>,
+    /// The CNN (ResNet18 or EdgeNeXt) never trains: a pretrained backbone as a fixed feature
+    /// extractor, while the FPN, the transformer and the head train (`--freeze-backbone`).
+    /// Off, it trains on from its weights; a frozen BatchNorm stays frozen either way.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub freeze_backbone: bool,
 }
 
 /// A stage of the ResNet18 backbone (stride 8, 16 or 32).
@@ -213,6 +218,10 @@ pub struct RgbEncoderConfig {
     /// The file every camera's backbone started from (see [`super::pretrained`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub backbone_weights: Option<PretrainedFile>,
+    /// Every camera's ResNet18 never trains (a pretrained backbone as a fixed feature
+    /// extractor); the spatial softmax, the Linear and the head still train.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub freeze_backbone: bool,
 }
 
 /// A policy's observation encoder, validated into a module by `ObsEncoderModule::new`.
@@ -266,6 +275,7 @@ impl EncoderConfig {
             right_as_camera,
             pixel_norm: Vec::new(),
             backbone_weights: None,
+            freeze_backbone: false,
         };
         let cloud = |net| PointCloudEncoderConfig {
             images,
@@ -296,6 +306,7 @@ impl EncoderConfig {
                 backbone_weights: None,
                 vit_trunk: None,
                 edgenext: None,
+                freeze_backbone: false,
             }),
             EncoderVariant::Rgb => Self::Rgb(rgb(false)),
             EncoderVariant::MultiView => Self::Rgb(rgb(true)),
@@ -443,6 +454,7 @@ impl EncoderConfig {
                         "and encoder.vit_trunk both replace the CNN: set one of them".into(),
                     ));
                 }
+                validate_freeze(c.freeze_backbone, c.backbone_weights.as_ref())?;
                 if let Some(trunk) = &c.vit_trunk {
                     trunk.validate()?;
                     if c.backbone_weights.is_some() || c.pixel_norm.is_some() {
@@ -509,7 +521,20 @@ impl EncoderConfig {
     }
 }
 
+/// A frozen CNN must start from a file: random weights that never train would be noise.
+fn validate_freeze(freeze: bool, weights: Option<&PretrainedFile>) -> Result<(), PolicyError> {
+    if freeze && weights.is_none() {
+        return Err(PolicyError::config(
+            "encoder.freeze_backbone",
+            "needs a pretrained CNN (`backbone_weights`, `--backbone resnet18|edgenext-small`): a \
+             frozen CNN of random weights never learns (a ViT trunk is always frozen)",
+        ));
+    }
+    Ok(())
+}
+
 fn validate_rgb(c: &RgbEncoderConfig) -> Result<&ResNet18Config, PolicyError> {
+    validate_freeze(c.freeze_backbone, c.backbone_weights.as_ref())?;
     if c.keypoints == 0 || c.feature_dim == 0 {
         return Err(PolicyError::config(
             "encoder.keypoints",

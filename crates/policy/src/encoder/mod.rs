@@ -26,7 +26,7 @@ pub use depth_config::{PointCloudEncoderConfig, Rgbd3ddaEncoderConfig, RgbdEncod
 pub use dino::{DinoFeatures, DinoFeaturesConfig};
 pub use pixel_norm::PixelNorm;
 pub use point_cloud::PointCloudEncoder;
-pub use pretrained::{Backbone, PretrainedFile, VitRole, use_pretrained};
+pub use pretrained::{Backbone, PretrainedFile, VitRole, freeze_backbone, use_pretrained};
 pub use rgb::{CameraEncoder, RgbEncoder};
 pub use rgbd::{RgbdEncoder, RgbdViewEncoder};
 pub use rgbd_3dda::{LiftedTokenHead, Rgbd3ddaEncoder, lift_tokens};
@@ -36,6 +36,11 @@ pub use vit_trunk::{VitTrunk, VitTrunkConfig};
 use burn::prelude::*;
 
 use crate::{PolicyError, ViewFrames};
+
+/// `module` with no parameter requiring a gradient when `freeze`.
+fn frozen_if<M: Module>(module: M, freeze: bool) -> M {
+    if freeze { module.no_grad() } else { module }
+}
 
 /// Camera views -> per-step features.
 pub trait ObsEncoder {

@@ -111,6 +111,25 @@ fn name(value: &impl Serialize) -> String {
         .unwrap_or_default()
 }
 
+/// `encoder`'s pretrained CNN as a fixed feature extractor (`--freeze-backbone`; see
+/// `StereoEncoderConfig::freeze_backbone`); validation then asks for its file.
+pub fn freeze_backbone(encoder: &mut EncoderConfig) -> Result<(), PolicyError> {
+    match encoder {
+        EncoderConfig::Stereo(c) => c.freeze_backbone = true,
+        EncoderConfig::Rgb(c) => c.freeze_backbone = true,
+        other => {
+            return Err(PolicyError::config(
+                "freeze_backbone",
+                format!(
+                    "`{}` has no pretrained CNN to freeze (`stereo`, `rgb` and `multi-view` have)",
+                    name(&other.variant())
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// A weights file a run started from: loaded when training starts (the trained weights live in
 /// the checkpoint after that), its sha256 checked then and kept as the run's provenance.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]

@@ -8,7 +8,7 @@ use burn::tensor::activation::relu;
 use sp_vision::{ResNet18, SpatialSoftmax};
 
 use super::crop::{Crop, crop_frames};
-use super::{ObsEncoder, RgbEncoderConfig};
+use super::{ObsEncoder, RgbEncoderConfig, frozen_if};
 use crate::{PolicyError, ViewFrames};
 
 #[derive(Module, Debug)]
@@ -22,7 +22,7 @@ impl CameraEncoder {
     /// ResNet18 -> SpatialSoftmax(K) -> Linear(2K, F) of `config`'s sizes.
     pub fn init(config: &RgbEncoderConfig, device: &Device) -> Self {
         Self {
-            backbone: config.backbone.init(device),
+            backbone: frozen_if(config.backbone.init(device), config.freeze_backbone),
             pool: SpatialSoftmax::new(config.backbone.stage_channels()[3], config.keypoints, device),
             linear: LinearConfig::new(2 * config.keypoints, config.feature_dim).init(device),
         }
@@ -58,13 +58,13 @@ impl RgbEncoder {
             return Ok(self);
         };
         let source = file.source()?;
+        let freeze = self.config.freeze_backbone;
         self.cameras = std::mem::take(&mut self.cameras)
             .into_iter()
             .map(|mut camera| {
-                camera.backbone = camera
-                    .backbone
-                    .load_torchvision_weights(source.clone())
+                let loaded = (camera.backbone.load_torchvision_weights(source.clone()))
                     .map_err(|e| PolicyError::config("backbone_weights", e.to_string()))?;
+                camera.backbone = frozen_if(loaded, freeze);
                 Ok(camera)
             })
             .collect::<Result<_, PolicyError>>()?;

@@ -11,7 +11,7 @@ use sp_vision::{EdgeNext, Fpn, ResNet18, SpatialSoftmax};
 
 use super::crop::{Crop, crop_frames};
 use super::feature_cache::SharedFeatureCache;
-use super::{DinoFeatures, ObsEncoder, PretrainedFile, StereoEncoderConfig, VitTrunk};
+use super::{DinoFeatures, ObsEncoder, PretrainedFile, StereoEncoderConfig, VitTrunk, frozen_if};
 use crate::{PolicyError, ViewFrames};
 
 #[derive(Module, Debug)]
@@ -42,11 +42,12 @@ impl StereoEncoder {
     pub fn new(config: &StereoEncoderConfig, device: &Device) -> Self {
         let stride = config.token_level.stride();
         let whole_image = config.images.crop_size == config.images.image_size;
+        let freeze = config.freeze_backbone;
         let views = (0..config.images.views)
             .map(|view| StereoViewEncoder {
                 backbone: (config.vit_trunk.is_none() && config.edgenext.is_none())
-                    .then(|| config.backbone.init(device)),
-                edgenext: config.edgenext.as_ref().map(|e| e.init(device)),
+                    .then(|| frozen_if(config.backbone.init(device), freeze)),
+                edgenext: (config.edgenext.as_ref()).map(|e| frozen_if(e.init(device), freeze)),
                 vit_trunk: config.vit_trunk.as_ref().map(|trunk| {
                     VitTrunk::new(trunk, whole_image, device)
                         .unwrap_or_else(|e| unreachable!("validated ViT trunk config: {e}"))
@@ -81,6 +82,7 @@ impl StereoEncoder {
             |field: &'static str| move |e: sp_weights::WeightError| PolicyError::config(field, e.to_string());
         let source = |file: Option<&PretrainedFile>| file.map(PretrainedFile::source).transpose();
         let c = &self.config;
+        let freeze = c.freeze_backbone;
         let backbone = source(c.backbone_weights.as_ref())?;
         let trunk = source(c.vit_trunk.as_ref().and_then(|t| t.weights.as_ref()))?;
         let vit = source(c.dino.as_ref().and_then(|d| d.weights.as_ref()))?;
@@ -92,11 +94,13 @@ impl StereoEncoder {
                     view.backbone = (view.backbone.take())
                         .map(|cnn| cnn.load_torchvision_weights(source.clone()))
                         .transpose()
-                        .map_err(error("encoder.backbone_weights"))?;
+                        .map_err(error("encoder.backbone_weights"))?
+                        .map(|cnn| frozen_if(cnn, freeze));
                     view.edgenext = (view.edgenext.take())
                         .map(|cnn| cnn.load_timm_weights(source.clone()))
                         .transpose()
-                        .map_err(error("encoder.backbone_weights"))?;
+                        .map_err(error("encoder.backbone_weights"))?
+                        .map(|cnn| frozen_if(cnn, freeze));
                 }
                 if let Some(source) = &trunk {
                     view.vit_trunk = (view.vit_trunk.take())
