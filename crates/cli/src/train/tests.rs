@@ -296,16 +296,40 @@ fn torchvision_resnet18(path: &Path) {
     sp_testing::write_hashed_state_dict(path, &sp_testing::metadata_json(fixture, "weights.resnet18"));
 }
 
+/// A scratch folder with a dataset, torchvision ResNet18 weights and a run folder's path.
+struct PretrainedRun {
+    dir: PathBuf,
+    data: PathBuf,
+    weights: PathBuf,
+    out: PathBuf,
+}
+
+impl PretrainedRun {
+    fn new(name: &str) -> Self {
+        let dir = scratch(name);
+        let data = dataset(&dir, 10);
+        let weights = dir.join("resnet18.safetensors");
+        torchvision_resnet18(&weights);
+        Self {
+            out: dir.join("run"),
+            dir,
+            data,
+            weights,
+        }
+    }
+}
+
 #[test]
 fn a_pretrained_resnet18_is_loaded_recorded_frozen_and_checked_again() {
     use sp_policy::encoder::{Backbone, EncoderConfig};
     use sp_vision::{Norm2d, NormKind};
 
-    let dir = scratch("pretrained");
-    let data = dataset(&dir, 10);
-    let weights = dir.join("resnet18.safetensors");
-    torchvision_resnet18(&weights);
-    let out = dir.join("run");
+    let PretrainedRun {
+        dir,
+        data,
+        weights,
+        out,
+    } = PretrainedRun::new("pretrained");
     let (args, given) = parse(&[
         "--dataset",
         data.to_str().unwrap(),
@@ -412,11 +436,12 @@ fn a_pretrained_resnet18_is_loaded_recorded_frozen_and_checked_again() {
 fn a_frozen_pretrained_backbone_stays_the_files_while_the_rest_trains() {
     use sp_policy::encoder::{EncoderConfig, ObsEncoderModule};
 
-    let dir = scratch("frozen-backbone");
-    let data = dataset(&dir, 10);
-    let weights = dir.join("resnet18.safetensors");
-    torchvision_resnet18(&weights);
-    let out = dir.join("run");
+    let PretrainedRun {
+        dir,
+        data,
+        weights,
+        out,
+    } = PretrainedRun::new("frozen-backbone");
     let flags = |extra: &[&str]| {
         let mut all = vec![
             "--dataset",
