@@ -537,11 +537,20 @@ fn built_and_loaded(config: &EncoderConfig, device: &Device) -> sp_policy::encod
 /// A transformers-layout DINOv2 ViT-S/14 state dict (hash weights of the names and shapes the
 /// backbone fixture records) written in `dir`.
 fn dinov2_small_file(dir: &std::path::Path) -> std::path::PathBuf {
+    hashed_weights_file(dir, "dinov2-hf", "dinov2-small.safetensors")
+}
+
+/// The state dict of the backbone fixture's `case` (hash weights of its names and shapes) as
+/// `dir/name`.
+fn hashed_weights_file(dir: &std::path::Path, case: &str, name: &str) -> std::path::PathBuf {
     std::fs::create_dir_all(dir).unwrap();
-    let file = dir.join("dinov2-small.safetensors");
+    let file = dir.join(name);
     let fixture = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../vision/tests/fixtures/backbones.safetensors");
-    sp_testing::write_hashed_state_dict(&file, &sp_testing::metadata_json(fixture, "weights.dinov2-hf"));
+    sp_testing::write_hashed_state_dict(
+        &file,
+        &sp_testing::metadata_json(fixture, &format!("weights.{case}")),
+    );
     file
 }
 
@@ -679,11 +688,7 @@ fn a_pretrained_edgenext_replaces_the_resnet18_of_the_stereo_encoder() {
     use sp_policy::encoder::{Backbone, ObsEncoder, ObsEncoderModule, VitRole, use_pretrained};
 
     let dir = std::env::temp_dir().join(format!("sp-edgenext-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let file = dir.join("edgenext-small.safetensors");
-    let fixture = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../vision/tests/fixtures/backbones.safetensors");
-    sp_testing::write_hashed_state_dict(&file, &sp_testing::metadata_json(fixture, "weights.edgenext"));
+    let file = hashed_weights_file(&dir, "edgenext", "edgenext-small.safetensors");
 
     let mut images = ImageConfig::new(1, SIZE);
     images.crop_size = [36, 36];
@@ -745,6 +750,43 @@ fn a_pretrained_edgenext_replaces_the_resnet18_of_the_stereo_encoder() {
         err.contains("edgenext-small") && err.contains("`stereo`") && err.contains("`rgb`"),
         "{err}"
     );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `--freeze-backbone` on whole images: the pretrained CNN's four stages are cached per image
+/// (a second pass over the same images is all hits, with the same output); a CNN that trains is
+/// never cached. (That a hit splits back into the network's own stages: `frozen_cnn`'s test.)
+#[test]
+fn a_frozen_cnn_on_whole_images_is_cached_per_image() {
+    use sp_policy::encoder::{
+        Backbone, ObsEncoder, ObsEncoderModule, VitRole, freeze_backbone, use_pretrained,
+    };
+
+    let dir = std::env::temp_dir().join(format!("sp-frozen-cnn-{}", std::process::id()));
+    let file = hashed_weights_file(&dir, "resnet18", "resnet18.safetensors");
+    let mut images = ImageConfig::new(1, SIZE);
+    images.crop_size = SIZE;
+    let encoder = |freeze: bool| {
+        let mut config = EncoderConfig::cpu_small(EncoderVariant::Stereo, images);
+        use_pretrained(&mut config, Backbone::Resnet18, &file, VitRole::Features).unwrap();
+        if freeze {
+            freeze_backbone(&mut config).unwrap();
+        }
+        built_and_loaded(&config, &Device::flex())
+    };
+    let (cached, trained) = (encoder(true), encoder(false));
+    let obs = obs(2, &Device::flex());
+    let view = |e: &ObsEncoderModule| match e {
+        ObsEncoderModule::Stereo(s) => s.views[0].cnn_cache_counts(),
+        _ => unreachable!(),
+    };
+    assert_eq!(view(&trained), None, "a CNN that trains is never cached");
+    let first = values(cached.encode(&obs.views, &mut Crop::Center));
+    // 2 samples x 2 steps x (left, right)
+    assert_eq!(view(&cached), Some((0, 8)));
+    let again = values(cached.encode(&obs.views, &mut Crop::Center));
+    assert_eq!(view(&cached), Some((8, 8)));
+    assert_eq!(first, again, "a hit is what the network gave");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -141,6 +141,11 @@ pub struct StereoEncoderConfig {
     /// Off, it trains on from its weights; a frozen BatchNorm stays frozen either way.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub freeze_backbone: bool,
+    /// Memory (MiB, per view) for the frozen CNN's stages of every distinct image when the crop
+    /// is the whole image (see [`super::frozen_cnn`]): 4096 unless set; 0 turns it off. An entry
+    /// holds the four stage maps (123 KB an image for ResNet18 at 64x64).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cnn_cache_mib: Option<usize>,
 }
 
 /// A stage of the ResNet18 backbone (stride 8, 16 or 32).
@@ -174,16 +179,23 @@ impl StereoEncoderConfig {
         }
     }
 
-    /// The token grid (h, w) of a crop: ResNet18's stages (and the ViT trunk, brought to them)
-    /// round up, EdgeNeXt's unpadded ones down.
+    /// The (C, h, w) of the token source's stages C2..C5 for a crop of `size` (h, w): ResNet18's
+    /// stages (and the ViT trunk, brought to them) round up, EdgeNeXt's unpadded ones down.
+    pub fn stage_shapes(&self, size: [usize; 2]) -> [[usize; 3]; 4] {
+        let channels = self.stage_channels();
+        std::array::from_fn(|i| {
+            let [h, w] = size.map(|side| match (&self.vit_trunk, &self.edgenext) {
+                (None, Some(_)) => EdgeNextConfig::stage_side(side, i),
+                _ => side.div_ceil(4 << i),
+            });
+            [channels[i], h, w]
+        })
+    }
+
+    /// The token grid (h, w) of the crop.
     pub fn token_grid(&self) -> [usize; 2] {
-        let level = self.token_level;
-        self.images
-            .crop_size
-            .map(|side| match (&self.vit_trunk, &self.edgenext) {
-                (None, Some(_)) => EdgeNextConfig::stage_side(side, level.index()),
-                _ => side.div_ceil(level.stride()),
-            })
+        let [_, h, w] = self.stage_shapes(self.images.crop_size)[self.token_level.index()];
+        [h, w]
     }
 
     /// The transformer of view `view`: its tokens carry the DINOv2 channels on external views.
@@ -307,6 +319,7 @@ impl EncoderConfig {
                 vit_trunk: None,
                 edgenext: None,
                 freeze_backbone: false,
+                cnn_cache_mib: None,
             }),
             EncoderVariant::Rgb => Self::Rgb(rgb(false)),
             EncoderVariant::MultiView => Self::Rgb(rgb(true)),

@@ -7,6 +7,7 @@ mod depth_config;
 mod dino;
 pub mod feature_cache;
 mod feature_cache_file;
+mod frozen_cnn;
 mod frozen_vit;
 mod pixel_norm;
 mod point_cloud;

@@ -4,13 +4,16 @@
 //! level (with frozen DINOv2 features on external views), the Stereo Transformer, a 128-d vector
 //! per view.
 
+use std::sync::Arc;
+
 use burn::prelude::*;
 use rand::{Rng, RngCore};
 use sp_stereo::StereoTransformer;
 use sp_vision::{EdgeNext, Fpn, ResNet18, SpatialSoftmax};
 
 use super::crop::{Crop, crop_frames};
-use super::feature_cache::SharedFeatureCache;
+use super::feature_cache::{FeatureCache, SharedFeatureCache};
+use super::frozen_cnn::{cached_stages, cnn_cache, network_description};
 use super::{DinoFeatures, ObsEncoder, PretrainedFile, StereoEncoderConfig, VitTrunk, frozen_if};
 use crate::{PolicyError, ViewFrames};
 
@@ -27,6 +30,9 @@ pub struct StereoViewEncoder {
     /// right.
     pub keypoints: Option<SpatialSoftmax>,
     pub transformer: StereoTransformer,
+    /// The frozen CNN's stages of every distinct image (see [`super::frozen_cnn`]).
+    #[module(skip)]
+    cnn_cache: Option<Arc<FeatureCache>>,
 }
 
 #[derive(Module, Debug)]
@@ -65,6 +71,7 @@ impl StereoEncoder {
                     .view_transformer(view)
                     .init(device)
                     .unwrap_or_else(|e| unreachable!("validated transformer config: {e}")),
+                cnn_cache: cnn_cache(config),
             })
             .collect();
         Self {
@@ -101,6 +108,8 @@ impl StereoEncoder {
                         .transpose()
                         .map_err(error("encoder.backbone_weights"))?
                         .map(|cnn| frozen_if(cnn, freeze));
+                    // stages of the old weights must not be served
+                    view.cnn_cache = cnn_cache(c);
                 }
                 if let Some(source) = &trunk {
                     view.vit_trunk = (view.vit_trunk.take())
@@ -126,7 +135,14 @@ impl StereoEncoder {
     /// file), named by view and role.
     pub fn shared_feature_caches(&self) -> Vec<SharedFeatureCache> {
         let mut caches = Vec::new();
+        let cnn = network_description(&self.config);
         for (i, view) in self.views.iter().enumerate() {
+            let name = format!("view{i}-cnn");
+            caches.extend(SharedFeatureCache::of(
+                name,
+                view.cnn_cache.as_ref(),
+                cnn.as_ref(),
+            ));
             let trunk = view.vit_trunk.as_ref();
             caches.extend(trunk.and_then(|t| t.shared_cache(format!("view{i}-vit-trunk"))));
             let dino = view.dino.as_ref();
@@ -137,14 +153,24 @@ impl StereoEncoder {
 }
 
 impl StereoViewEncoder {
-    /// images (N, 3, h, w) -> the token source's stages [C2..C5] (strides 4 to 32).
-    fn stages(&self, images: Tensor<4>) -> Vec<Tensor<4>> {
-        match (&self.backbone, &self.edgenext, &self.vit_trunk) {
+    /// images (N, 3, h, w) -> the token source's stages [C2..C5] (strides 4 to 32), of `shapes`
+    /// (C, h_i, w_i) each; a frozen CNN's through its cache.
+    fn stages(&self, images: Tensor<4>, shapes: [[usize; 3]; 4]) -> Vec<Tensor<4>> {
+        let run = |images: Tensor<4>| match (&self.backbone, &self.edgenext, &self.vit_trunk) {
             (Some(cnn), None, None) => Vec::from(cnn.forward(images)),
             (None, Some(cnn), None) => Vec::from(cnn.forward(images)),
             (None, None, Some(trunk)) => trunk.forward(images),
             _ => unreachable!("a stereo view encoder has one token source"),
+        };
+        match &self.cnn_cache {
+            Some(cache) => cached_stages(cache, images, shapes, run),
+            None => run(images),
         }
+    }
+
+    /// (hits, misses) of the frozen CNN's cache, when there is one.
+    pub fn cnn_cache_counts(&self) -> Option<(u64, u64)> {
+        self.cnn_cache.as_ref().map(|c| c.counts())
     }
 }
 
@@ -169,10 +195,11 @@ impl ObsEncoder for StereoEncoder {
                 let right = crop_frames(right, &offsets, crop);
                 // Shared weights: left and right go through the backbone as one batch of 2N.
                 let pair = Tensor::cat(vec![left, right], 0);
-                let stages = net.stages(match &self.config.pixel_norm {
+                let normed = match &self.config.pixel_norm {
                     Some(norm) => norm.apply(pair.clone()),
                     None => pair.clone(),
-                });
+                };
+                let stages = net.stages(normed, self.config.stage_shapes(crop));
                 // Keypoints of left and right: (2N, 2K) -> (N, 4K) as [left | right].
                 let keypoints = net.keypoints.as_ref().map(|pool| {
                     let points = pool.forward(stages[self.config.keypoint_stage.index()].clone());
