@@ -16,8 +16,8 @@ use sp_sim::scene::{EXTERNAL_VIEW, WRIST_VIEW};
 
 use crate::setup::{TRAIN_ACTION_DIM, policy_config, quantile, untrained_policy};
 
-/// A checkpoint (served as `serve` serves it, frozen BatchNorms folded, unless
-/// `keep_batch_norm`), or an untrained StereoPolicy-DP of a preset on one stereo view of (H, W)
+/// A checkpoint (prepared as `serve` prepares it, `DiffusionPolicy::for_inference`, but with its
+/// frozen BatchNorms as they are when `keep_batch_norm`), or an untrained StereoPolicy-DP of a preset on one stereo view of (H, W)
 /// (latency does not depend on the weights' values).
 pub enum PolicySource {
     Checkpoint { dir: PathBuf, keep_batch_norm: bool },
@@ -29,8 +29,11 @@ fn policy(source: &PolicySource, device: &Device) -> anyhow::Result<(DiffusionPo
         PolicySource::Checkpoint { dir, keep_batch_norm } => {
             let policy = DiffusionPolicy::load(dir, device)?;
             Ok(match keep_batch_norm {
-                true => (policy, format!("{} (BatchNorm kept)", dir.display())),
-                false => (policy.fold_batch_norm(), dir.display().to_string()),
+                true => (
+                    policy.without_feature_caches(),
+                    format!("{} (BatchNorm kept)", dir.display()),
+                ),
+                false => (policy.for_inference(), dir.display().to_string()),
             })
         }
         PolicySource::Untrained { preset, size } => {

@@ -7,14 +7,13 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::Context;
-use burn::prelude::Device;
 use serde::{Deserialize, Serialize};
 use sp_data::Dataset;
 use sp_diffusion::PredictionType;
 use sp_eval::evaluate_expert;
 use sp_eval::first_chunk::{first_chunk_aims, median_abs};
 use sp_policy::encoder::EncoderVariant;
-use sp_policy::{DiffusionPolicy, PolicyPreset, TrainingConfig};
+use sp_policy::{PolicyPreset, TrainingConfig};
 use toml::Value;
 
 use crate::args::{SceneArgs, kebab_name};
@@ -229,8 +228,7 @@ pub fn run(args: DemoArgs, given: &Given) -> anyhow::Result<()> {
                 .stages_reached()
                 .map_or(String::new(), |s| format!(" (stages reached: {s})"))
         );
-        let policy =
-            DiffusionPolicy::load(&outcome.checkpoint, &Device::flex())?.with_scheduler(eval_sampler())?;
+        let policy = crate::eval::load_for_inference(&outcome.checkpoint, None)?;
         let aims = first_chunk_aims(&policy, &env_config, recipe.eval_episodes, recipe.eval_seed)?;
         if !aims.is_empty() {
             std::fs::write(dir.join("eval/aim.json"), serde_json::to_string_pretty(&aims)?)?;

@@ -17,12 +17,13 @@ pub fn eval_sampler() -> SchedulerConfig {
 
 /// A checkpoint ready to act: with `sampler` when given; else an imported policy with its own
 /// sampler (it says so in imported.json); else a policy trained here with [`eval_sampler`].
-/// Frozen BatchNorms (pretrained and imported ResNets) are folded into their convolutions.
+/// Prepared to act ([`DiffusionPolicy::for_inference`]: frozen BatchNorms folded, no feature
+/// caches).
 pub fn load_for_inference(
     dir: &std::path::Path,
     sampler: Option<&SchedulerConfig>,
 ) -> anyhow::Result<DiffusionPolicy> {
-    let policy = DiffusionPolicy::load(dir, &Device::flex())?.fold_batch_norm();
+    let policy = DiffusionPolicy::load(dir, &Device::flex())?.for_inference();
     Ok(match (sampler, sp_import::Provenance::read(dir)?) {
         (Some(sampler), _) => policy.with_scheduler(sampler.clone())?,
         (None, Some(_)) => policy,

@@ -130,7 +130,9 @@ impl<'a> PeriodicEval<'a> {
     }
 
     fn evaluate(&mut self, step: usize, policy: &DiffusionPolicy) -> anyhow::Result<()> {
-        let policy = policy.clone().with_scheduler(eval_sampler())?;
+        // Acting on a copy without the training run's feature caches: rollout frames are new
+        // and must not fill the cache the dataset's frames are kept in.
+        let policy = policy.clone().for_inference().with_scheduler(eval_sampler())?;
         let mut actor = LocalActor::new(&policy, 0);
         let (report, _) = evaluate(
             &mut actor,

@@ -73,6 +73,19 @@ impl DiffusionPolicy {
         Ok(self)
     }
 
+    /// Ready to act (evaluation, serving): frozen BatchNorms folded ([`Self::fold_batch_norm`])
+    /// and no feature caches ([`Self::without_feature_caches`]). Not to be trained or saved.
+    pub fn for_inference(self) -> Self {
+        self.without_feature_caches().fold_batch_norm()
+    }
+
+    /// Without the frozen networks' per-image feature caches: while acting every frame is new,
+    /// so a cache would only hash images and fill its memory budget with features never read.
+    pub fn without_feature_caches(mut self) -> Self {
+        self.encoder = self.encoder.map(ObsEncoderModule::without_feature_caches);
+        self
+    }
+
     /// For inference (evaluation, serving): every frozen BatchNorm of the encoder's CNNs folded
     /// into the convolution before it, the same function up to float rounding with one
     /// elementwise pass fewer per norm; GroupNorm networks are unchanged. A folded policy is

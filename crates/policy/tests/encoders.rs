@@ -787,6 +787,8 @@ fn a_frozen_cnn_on_whole_images_is_cached_per_image() {
     let again = values(cached.encode(&obs.views, &mut Crop::Center));
     assert_eq!(view(&cached), Some((8, 8)));
     assert_eq!(first, again, "a hit is what the network gave");
+    // Acting sees every frame once: no cache then.
+    assert_eq!(view(&cached.without_feature_caches()), None);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

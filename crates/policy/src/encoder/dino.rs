@@ -102,6 +102,12 @@ impl DinoFeatures {
         })
     }
 
+    /// Without its feature cache (acting: every frame is new, so entries would only fill memory).
+    pub fn without_cache(mut self) -> Self {
+        self.cache = None;
+        self
+    }
+
     /// (hits, misses) of the feature cache, when there is one.
     pub fn cache_counts(&self) -> Option<(u64, u64)> {
         self.cache.as_ref().map(|c| c.counts())

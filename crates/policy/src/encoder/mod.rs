@@ -82,6 +82,14 @@ impl ObsEncoderModule {
         })
     }
 
+    /// Without the frozen networks' feature caches (for acting, where every frame is new).
+    pub fn without_feature_caches(self) -> Self {
+        match self {
+            Self::Stereo(e) => Self::Stereo(e.without_feature_caches()),
+            other => other,
+        }
+    }
+
     /// Every ResNet18 with its frozen BatchNorms folded into its convolutions
     /// ([`sp_vision::ResNet18::fold_batch_norm`]), for inference.
     pub fn fold_batch_norm(self) -> Self {

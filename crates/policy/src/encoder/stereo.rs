@@ -131,8 +131,18 @@ impl StereoEncoder {
 }
 
 impl StereoEncoder {
-    /// The frozen ViTs' feature caches that a later run can share (those with weights from a
-    /// file), named by view and role.
+    /// Without any feature cache (see [`crate::DiffusionPolicy::for_inference`]).
+    pub fn without_feature_caches(mut self) -> Self {
+        for view in &mut self.views {
+            view.cnn_cache = None;
+            view.vit_trunk = view.vit_trunk.take().map(VitTrunk::without_cache);
+            view.dino = view.dino.take().map(DinoFeatures::without_cache);
+        }
+        self
+    }
+
+    /// The frozen networks' feature caches that a later run can share (those with weights from
+    /// a file), named by view and role.
     pub fn shared_feature_caches(&self) -> Vec<SharedFeatureCache> {
         let mut caches = Vec::new();
         let cnn = network_description(&self.config);
