@@ -66,6 +66,12 @@ impl ImageConfig {
             crop_size: [crop(image_size[0]), crop(image_size[1])],
         }
     }
+
+    /// Whether the crop is the whole image (no augmentation: every epoch shows a network the
+    /// same images, which the feature caches rely on).
+    pub fn whole_image(&self) -> bool {
+        self.crop_size == self.image_size
+    }
 }
 
 /// FPN level the stereo tokens come from.

@@ -18,7 +18,7 @@ const FEATURES_VERSION: u32 = 1;
 /// The cache of a stereo view's CNN, when its stages can be cached: frozen, from a file, and
 /// reading whole images; of `cnn_cache_mib` (4096 MiB unless set; 0 turns it off).
 pub(super) fn cnn_cache(config: &StereoEncoderConfig) -> Option<Arc<FeatureCache>> {
-    let whole_image = config.images.crop_size == config.images.image_size;
+    let whole_image = config.images.whole_image();
     let cached = config.freeze_backbone && whole_image && config.backbone_weights.is_some();
     let mib = config.cnn_cache_mib.unwrap_or_else(default_cache_mib);
     if cached { new_cache(mib) } else { None }
@@ -107,10 +107,10 @@ mod tests {
         };
         let images = Tensor::<4>::random([3, 3, 8, 8], Distribution::Uniform(-1.0, 1.0), &device);
         let cache = FeatureCache::new(16);
-        let expected: Vec<Vec<f32>> = run(images.clone()).into_iter().map(sp_values).collect();
+        let expected: Vec<Vec<f32>> = run(images.clone()).into_iter().map(sp_testing::values).collect();
         let missed: Vec<Vec<f32>> = cached_stages(&cache, images.clone(), shapes, run)
             .into_iter()
-            .map(sp_values)
+            .map(sp_testing::values)
             .collect();
         assert_eq!(cache.counts(), (0, 3));
         assert_eq!(missed, expected);
@@ -118,14 +118,10 @@ mod tests {
         let reversed = images.flip([0]);
         let hit: Vec<Vec<f32>> = cached_stages(&cache, reversed.clone(), shapes, run)
             .into_iter()
-            .map(sp_values)
+            .map(sp_testing::values)
             .collect();
         assert_eq!(cache.counts(), (3, 3));
-        let expected: Vec<Vec<f32>> = run(reversed).into_iter().map(sp_values).collect();
+        let expected: Vec<Vec<f32>> = run(reversed).into_iter().map(sp_testing::values).collect();
         assert_eq!(hit, expected);
-    }
-
-    fn sp_values(t: Tensor<4>) -> Vec<f32> {
-        t.into_data().try_to_vec::<f32>().unwrap()
     }
 }

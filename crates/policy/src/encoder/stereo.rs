@@ -47,7 +47,7 @@ impl StereoEncoder {
     /// From a config that `EncoderConfig::validate` accepted.
     pub fn new(config: &StereoEncoderConfig, device: &Device) -> Self {
         let stride = config.token_level.stride();
-        let whole_image = config.images.crop_size == config.images.image_size;
+        let whole_image = config.images.whole_image();
         let freeze = config.freeze_backbone;
         let views = (0..config.images.views)
             .map(|view| StereoViewEncoder {
