@@ -217,15 +217,13 @@ fn the_top_stereo_pair_renders() {
     }
 }
 
-/// The scripted experts over 10 seeds (deterministic physics, so the counts are exact). The
-/// floors are what this code reaches today, well below ACT's: with the fingers centred over
-/// each part before they close, transfer-cube lifts the cube on every seed and hands it over on
-/// 4 of 10 (26 of seeds 0-49, as before the centring); insertion brings the peg against the
-/// socket on 7 of 10 (40 of 50, from 7 of 50) but into it on none here (1 of 50): the parts hang
-/// some 45 degrees apart in the grippers. A regression shows as fewer.
+/// The scripted experts over 10 seeds (deterministic physics, so the counts are exact): ACT's
+/// waypoints through inverse kinematics on the joint model (the insertion's closing phase
+/// servoed) reach the last stage on all of seeds 0-49 for both tasks and on 50 / 48 of seeds
+/// 200-249 (insertion / transfer-cube; the gains and the grasp depth were chosen on seeds
+/// 100-139). The floors leave room for one miss; a regression shows as fewer.
 #[test]
 fn scripted_experts_reach_their_floors() {
-    let mut report = Vec::new();
     for task in AlohaTask::ALL {
         let mut env = AlohaEnv::new(task, 0).unwrap();
         let mut rewards = Vec::new();
@@ -235,18 +233,73 @@ fn scripted_experts_reach_their_floors() {
             rewards.push(episode.max_reward);
         }
         eprintln!("{}: max reward per seed {rewards:?}", task.name());
-        report.push((task, rewards));
+        let successes = rewards.iter().filter(|&&r| r == 4).count();
+        assert!(successes >= 9, "{}: successes {rewards:?}", task.name());
     }
-    let reaching = |rewards: &[u8], stage: u8| rewards.iter().filter(|&&r| r >= stage).count();
-    let (transfer, insertion) = (&report[0].1, &report[1].1);
-    assert!(reaching(transfer, 4) >= 4, "transfer-cube successes {transfer:?}");
-    assert_eq!(
-        reaching(transfer, 2),
-        10,
-        "transfer-cube: the cube lifted {transfer:?}"
-    );
-    assert!(
-        reaching(insertion, 3) >= 7,
-        "insertion: the peg held against the socket {insertion:?}"
-    );
+}
+
+/// A scripted episode's actions, replayed open loop from the same seed, do the same: the
+/// expert acts in the joint-controlled model itself, so a recorded demonstration is what
+/// happened.
+#[test]
+fn a_scripted_episode_replays_to_the_same_end() {
+    let mut env = AlohaEnv::new(AlohaTask::Insertion, 0).unwrap();
+    let episode = sp_sim::aloha::expert::scripted_episode(&mut env, 3).unwrap();
+    let end = env.data().qpos().to_vec();
+    env.reset(3);
+    let mut max_reward = 0;
+    for action in &episode.actions {
+        max_reward = max_reward.max(env.step(action).unwrap().reward);
+    }
+    assert_eq!(max_reward, episode.max_reward);
+    assert_eq!(env.data().qpos(), end.as_slice());
+}
+
+/// The arms' inverse kinematics brings each gripper link to where a known joint configuration
+/// has it (forearm and wrist rolls at zero, where the solver leans when the pose leaves them free).
+#[test]
+fn inverse_kinematics_reaches_a_pose_of_the_arm() {
+    use sp_sim::aloha::ik::ArmIk;
+    use sp_sim::aloha::pose::Pose;
+    let env = AlohaEnv::new(AlohaTask::TransferCube, 0).unwrap();
+    let model = std::sync::Arc::new(env.data().model().clone());
+    let mut data = MjData::new(model.clone());
+    let goal = [[0.3, -0.5, 0.8, 0.0, 0.7, 0.0], [-0.2, -0.3, 0.6, 0.0, 0.9, 0.0]];
+    let qpos = data.qpos_mut();
+    qpos[..16].copy_from_slice(&START_ARM_POSE);
+    for arm in 0..2 {
+        qpos[8 * arm..8 * arm + 6].copy_from_slice(&goal[arm]);
+    }
+    data.forward();
+    let gripper = |data: &MjData<_>, arm: usize| {
+        let side = ["left", "right"][arm];
+        let id = model
+            .name_to_id(MjtObjBase::mjOBJ_BODY, &format!("vx300s_{side}/gripper_link"))
+            .unwrap();
+        Pose {
+            xyz: data.xpos()[id],
+            quat: data.xquat()[id],
+        }
+    };
+    let targets = [gripper(&data, 0), gripper(&data, 1)];
+    let mut ik = ArmIk::new(&model).unwrap();
+    let start: Vec<f64> = env.data().qpos().to_vec();
+    let mut joints = [0, 1].map(|arm| ik.joints(arm, &start));
+    for _ in 0..20 {
+        joints = ik.solve(&start, targets, joints);
+    }
+    let qpos = data.qpos_mut();
+    for arm in 0..2 {
+        qpos[8 * arm..8 * arm + 6].copy_from_slice(&joints[arm]);
+    }
+    data.forward();
+    for arm in 0..2 {
+        let reached = gripper(&data, arm);
+        let dx: f64 = (0..3)
+            .map(|i| (reached.xyz[i] - targets[arm].xyz[i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        let turn = sp_sim::vec3::norm(targets[arm].rotation_from(reached)).to_degrees();
+        assert!(dx < 1e-3 && turn < 0.1, "arm {arm}: {dx} m, {turn} degrees off");
+    }
 }

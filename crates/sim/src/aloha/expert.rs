@@ -1,33 +1,38 @@
 //! Scripted experts for the ALOHA tasks, made as ACT made its demonstrations: timed
-//! end-effector waypoints (position, orientation, gripper) for each arm, interpolated and fed to
-//! the mocap bodies of gym-aloha's end-effector model, whose welds drag the arms along; the
-//! joint positions that result (and the gripper commands) are the joint-space actions, replayed
-//! on the joint-controlled model ([`super::AlohaEnv`]) from the same seed. An episode counts as
-//! an expert demonstration only when the replay reaches the task's last reward stage.
+//! end-effector waypoints (position, orientation, gripper) for each arm, from ACT's scripted
+//! policies for these tasks (Zhao et al. 2023, `scripted_policy.py`: the right arm picks, the
+//! arms meet above the table's centre; times in 50 Hz control steps, offsets in metres), run
+//! closed loop on the joint-controlled model ([`super::AlohaEnv`]) that the policies act in, so
+//! the recorded actions are the ones that did the task.
 //!
-//! The waypoints (times in 50 Hz control steps, offsets in metres) follow ACT's scripted
-//! policies for these tasks (Zhao et al. 2023, `scripted_policy.py`): the right arm picks, the
-//! arms meet above the table's centre. Ours beyond them, closed loop on privileged state as
-//! scripted experts may be (ACT's scripts are open loop, and users report them failing under
-//! MuJoCo 3, tonyzhaozh/act#37 and #45): the fingers are centred over each part before they
-//! close ([`centre_grasps`]), the transfer's receiving gripper aims at the held cube, and the
-//! insertion's closing phase servos the parts' poses ([`servo_insertion`]).
-
-use std::sync::Arc;
+//! ACT's waypoints are poses of the mocap bodies of gym-aloha's end-effector model, which drag
+//! the grippers through soft welds; under MuJoCo 3.17 those welds let the grippers lag their
+//! targets by 1-3 cm and 6-30 degrees while the arms carry a part, which tilted the parts into
+//! each other (users report ACT's scripts failing under MuJoCo 3, tonyzhaozh/act#37 and #45).
+//! Ours instead: each waypoint through the weld's offset ([`weld_relposes`]) is a pose of the
+//! gripper link, the arm joints that reach it come from inverse kinematics ([`ArmIk`]), and an
+//! integral term on each joint's tracking error takes up the sag of the soft wrist actuators.
+//! Beyond ACT, closed loop on privileged state as scripted experts may be: the insertion's
+//! closing phase servos the parts' poses ([`servo_insertion`]), and its grasps go 1.5 cm
+//! deeper than ACT's. An episode counts as an expert demonstration only when it reaches the
+//! task's last reward stage.
 
 use mujoco_rs::prelude::*;
 
-use super::{
-    ACTION_DIM, AlohaEnv, AlohaTask, CONTROL_DT, MAX_REWARD, START_ARM_POSE, assets,
-    unnormalize_gripper_position,
-};
-use crate::vec3::{add, cross, dot, norm, scale, sub};
+use super::ik::{ARM_JOINT_COUNT, ArmIk};
+use super::pose::{Pose, mul, normalized, rotate, rotation, swing_towards};
+use super::{ACTION_DIM, AlohaEnv, AlohaTask, MAX_REWARD, assets};
+use crate::vec3::{add, scale, sub};
 use crate::{Data, SimError};
 
-/// When the transfer's left arm aims at the cube the right arm holds (it has arrived at the
-/// meeting point), and when the insertion's arms, both parts lifted, aim the peg at the socket.
-const HANDOVER_AIM_STEP: usize = 220;
+/// When the insertion's arms, both parts lifted, hand over to [`servo_insertion`].
 const INSERTION_AIM_STEP: usize = 240;
+
+/// Per control step, the gain of each joint target's integral of its tracking error (the
+/// models' wrist actuators are soft, kp 10-50, and sag under the arm's weight), and the
+/// integral's bound (rad).
+const INTEGRAL_GAIN: f64 = 0.1;
+const INTEGRAL_LIMIT: f64 = 0.5;
 
 /// Control steps of a scripted episode (ACT's episode length for these tasks, and the
 /// evaluation's).
@@ -42,49 +47,6 @@ struct Waypoint {
     quat: [f64; 4],
     /// [0 closed, 1 open]
     gripper: f64,
-}
-
-/// Hamilton product a * b.
-fn mul(a: [f64; 4], b: [f64; 4]) -> [f64; 4] {
-    [
-        a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
-        a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
-        a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
-        a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
-    ]
-}
-
-/// The rotation of `degrees` about the unit `axis`.
-fn rotation(axis: [f64; 3], degrees: f64) -> [f64; 4] {
-    let half = degrees.to_radians() / 2.0;
-    [
-        half.cos(),
-        axis[0] * half.sin(),
-        axis[1] * half.sin(),
-        axis[2] * half.sin(),
-    ]
-}
-
-fn conjugate(q: [f64; 4]) -> [f64; 4] {
-    [q[0], -q[1], -q[2], -q[3]]
-}
-
-/// `v` rotated by the unit quaternion `q`.
-fn rotate(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
-    let r = mul(mul(q, [0.0, v[0], v[1], v[2]]), conjugate(q));
-    [r[1], r[2], r[3]]
-}
-
-/// The rotation that turns the unit vector `from` towards the unit vector `to` by `fraction`
-/// of the angle between them, at most `max_degrees`, about their common normal (no twist).
-fn swing_towards(from: [f64; 3], to: [f64; 3], fraction: f64, max_degrees: f64) -> [f64; 4] {
-    let axis = cross(from, to);
-    let sin = norm(axis);
-    if sin < 1e-12 {
-        return [1.0, 0.0, 0.0, 0.0];
-    }
-    let degrees = (sin.atan2(dot(from, to)).to_degrees() * fraction).min(max_degrees);
-    rotation(scale(axis, 1.0 / sin), degrees)
 }
 
 /// Linear between the waypoints around `t` (the quaternion renormalised), held after the last.
@@ -108,7 +70,8 @@ fn interpolate(path: &[Waypoint], t: usize) -> Waypoint {
     }
 }
 
-/// (left, right) waypoints for `task` from the arms' start poses and the objects' positions.
+/// (left, right) waypoints for `task` from the arms' start poses and the objects' positions;
+/// the orientations are ACT's, relative to the mocap bodies' identity.
 fn waypoints(task: AlohaTask, start: [Waypoint; 2], objects: &[[f64; 3]]) -> [Vec<Waypoint>; 2] {
     let [left, right] = start;
     let at = |t: usize, xyz: [f64; 3], quat: [f64; 4], gripper: f64| Waypoint {
@@ -120,7 +83,7 @@ fn waypoints(task: AlohaTask, start: [Waypoint; 2], objects: &[[f64; 3]]) -> [Ve
     match task {
         AlohaTask::TransferCube => {
             let cube = objects[0];
-            let pick = mul(right.quat, rotation([0.0, 1.0, 0.0], -60.0));
+            let pick = rotation([0.0, 1.0, 0.0], -60.0);
             let meet = [0.0, 0.5, 0.25];
             let receive = rotation([1.0, 0.0, 0.0], 90.0);
             [
@@ -135,9 +98,8 @@ fn waypoints(task: AlohaTask, start: [Waypoint; 2], objects: &[[f64; 3]]) -> [Ve
                 vec![
                     right,
                     at(90, add(cube, [0.0, 0.0, 0.08]), pick, 1.0),
-                    // 1.5 cm deeper than ACT's -0.015: in MuJoCo 3.17 the shallower grasp slips
-                    at(130, add(cube, [0.0, 0.0, -0.03]), pick, 1.0),
-                    at(170, add(cube, [0.0, 0.0, -0.03]), pick, 0.0),
+                    at(130, add(cube, [0.0, 0.0, -0.015]), pick, 1.0),
+                    at(170, add(cube, [0.0, 0.0, -0.015]), pick, 0.0),
                     at(200, add(meet, [0.05, 0.0, 0.0]), pick, 0.0),
                     at(220, meet, pick, 0.0),
                     at(310, meet, pick, 1.0),
@@ -148,16 +110,19 @@ fn waypoints(task: AlohaTask, start: [Waypoint; 2], objects: &[[f64; 3]]) -> [Ve
         }
         AlohaTask::Insertion => {
             let (peg, socket) = (objects[0], objects[1]);
-            let pick_right = mul(right.quat, rotation([0.0, 1.0, 0.0], -60.0));
-            let pick_left = mul(left.quat, rotation([0.0, 1.0, 0.0], 60.0));
+            let pick_right = rotation([0.0, 1.0, 0.0], -60.0);
+            let pick_left = rotation([0.0, 1.0, 0.0], 60.0);
             let meet = [0.0, 0.5, 0.15];
             let lift = 0.00715;
+            // 1.5 cm deeper than ACT's -0.015: the shallower grasp lets the peg turn as the
+            // servo brings it in
+            let depth = -0.03;
             [
                 vec![
                     left,
                     at(120, add(socket, [0.0, 0.0, 0.08]), pick_left, 1.0),
-                    at(170, add(socket, [0.0, 0.0, -0.045]), pick_left, 1.0),
-                    at(220, add(socket, [0.0, 0.0, -0.045]), pick_left, 0.0),
+                    at(170, add(socket, [0.0, 0.0, depth]), pick_left, 1.0),
+                    at(220, add(socket, [0.0, 0.0, depth]), pick_left, 0.0),
                     at(285, add(meet, [-0.1, 0.0, 0.0]), pick_left, 0.0),
                     at(340, add(meet, [-0.05, 0.0, 0.0]), pick_left, 0.0),
                     at(400, add(meet, [-0.05, 0.0, 0.0]), pick_left, 0.0),
@@ -165,8 +130,8 @@ fn waypoints(task: AlohaTask, start: [Waypoint; 2], objects: &[[f64; 3]]) -> [Ve
                 vec![
                     right,
                     at(120, add(peg, [0.0, 0.0, 0.08]), pick_right, 1.0),
-                    at(170, add(peg, [0.0, 0.0, -0.045]), pick_right, 1.0),
-                    at(220, add(peg, [0.0, 0.0, -0.045]), pick_right, 0.0),
+                    at(170, add(peg, [0.0, 0.0, depth]), pick_right, 1.0),
+                    at(220, add(peg, [0.0, 0.0, depth]), pick_right, 0.0),
                     at(285, add(meet, [0.1, 0.0, lift]), pick_right, 0.0),
                     at(340, add(meet, [0.05, 0.0, lift]), pick_right, 0.0),
                     at(400, add(meet, [0.05, 0.0, lift]), pick_right, 0.0),
@@ -199,113 +164,103 @@ impl ScriptedEpisode {
     }
 }
 
-/// The joint positions (grippers: the normalised gripper commands) of the end-effector run.
-fn record_end_effector_run(task: AlohaTask, seed: u32) -> Result<Vec<[f32; ACTION_DIM]>, SimError> {
+/// Each arm's gripper link in its mocap body's frame, as the end-effector model's welds hold
+/// them (their `relpose`): ACT's waypoints are mocap poses.
+fn weld_relposes(task: AlohaTask) -> Result<[Pose; 2], SimError> {
     let path = assets::assets_dir()?.join(end_effector_model(task));
     let model = MjModel::from_xml(&path).map_err(|e| SimError::Model(format!("{}: {e}", path.display())))?;
-    let model = Arc::new(model);
-    let per_step = (CONTROL_DT / model.opt().timestep).round().max(1.0) as usize;
-    let mut data: Data = MjData::new(model.clone());
-    let objects = task.initial_objects(seed);
-    let qpos = data.qpos_mut();
-    qpos[..16].copy_from_slice(&START_ARM_POSE);
-    for (i, position) in objects.iter().enumerate() {
-        let at = 16 + 7 * i;
-        qpos[at..at + 3].copy_from_slice(position);
-        qpos[at + 3..at + 7].copy_from_slice(&[1.0, 0.0, 0.0, 0.0]);
+    if model.eq_data().len() < 2 {
+        return Err(SimError::Model(format!(
+            "{}: expected a weld per arm",
+            path.display()
+        )));
     }
-    data.forward();
-    // The mocap bodies start on the grippers (gym-aloha's hard-coded poses are these).
-    let start: [Waypoint; 2] = std::array::from_fn(|arm| {
-        let side = ["left", "right"][arm];
-        let body = model
-            .name_to_id(MjtObjBase::mjOBJ_BODY, &format!("vx300s_{side}/gripper_link"))
-            .unwrap_or_else(|| unreachable!("gym-aloha's arms have gripper links"));
-        Waypoint {
-            t: 0,
-            xyz: data.xpos()[body],
-            quat: [1.0, 0.0, 0.0, 0.0],
-            gripper: 0.0,
+    Ok(std::array::from_fn(|arm| {
+        let e = model.eq_data()[arm];
+        Pose {
+            xyz: [e[3], e[4], e[5]],
+            quat: [e[6], e[7], e[8], e[9]],
         }
-    });
-    let mut paths = waypoints(task, start, &objects);
-    let mut record = Vec::with_capacity(EPISODE_STEPS);
-    let mut gripper = [0.0; 2];
-    let mut grasp_shift = [[0.0; 3]; 2];
-    for t in 0..EPISODE_STEPS {
-        // what the arms are at now, with the gripper commands that brought them there
-        record.push(joint_action(&data, gripper));
-        aim_at_what_is_held(task, t, &data, &mut paths);
-        let servoing = task == AlohaTask::Insertion && t > INSERTION_AIM_STEP;
-        if servoing {
-            servo_insertion(t, &mut data);
-        }
-        centre_grasps(task, t, &data, &mut grasp_shift);
-        for (arm, path) in paths.iter().enumerate() {
-            let w = interpolate(path, t);
-            if !servoing {
-                data.mocap_pos_mut()[arm] = add(w.xyz, grasp_shift[arm]);
-                data.mocap_quat_mut()[arm] = w.quat;
+    }))
+}
+
+/// The scripted expert of one episode.
+struct Expert {
+    task: AlohaTask,
+    ik: ArmIk,
+    welds: [Pose; 2],
+    paths: [Vec<Waypoint>; 2],
+    /// The insertion's mocap-space targets once [`servo_insertion`] has taken over.
+    servo: Option<[Pose; 2]>,
+    /// The last inverse-kinematics solution per arm, the next one's start.
+    joints: [[f64; ARM_JOINT_COUNT]; 2],
+    integral: [[f64; ARM_JOINT_COUNT]; 2],
+}
+
+impl Expert {
+    /// The expert for `env` just reset to `seed`.
+    fn new(env: &AlohaEnv, seed: u32) -> Result<Self, SimError> {
+        let task = env.task();
+        let data = env.data();
+        let ik = ArmIk::new(data.model())?;
+        let welds = weld_relposes(task)?;
+        // the first waypoint: where the arms are, as mocap poses
+        let start: [Waypoint; 2] = std::array::from_fn(|arm| {
+            let mocap = pose_of(data, gripper_link(arm)).then(welds[arm].inverse());
+            Waypoint {
+                t: 0,
+                xyz: mocap.xyz,
+                quat: mocap.quat,
+                gripper: 0.0,
             }
-            let finger = unnormalize_gripper_position(w.gripper);
-            data.ctrl_mut()[2 * arm] = finger;
-            data.ctrl_mut()[2 * arm + 1] = -finger;
-            gripper[arm] = w.gripper;
-        }
-        for _ in 0..per_step {
-            data.step();
-        }
+        });
+        Ok(Self {
+            task,
+            paths: waypoints(task, start, &task.initial_objects(seed)),
+            joints: [0, 1].map(|arm| ik.joints(arm, data.qpos())),
+            ik,
+            welds,
+            servo: None,
+            integral: [[0.0; ARM_JOINT_COUNT]; 2],
+        })
     }
-    Ok(record)
+
+    /// The action at control step `t` in the state `data`.
+    fn act(&mut self, t: usize, data: &Data) -> [f32; ACTION_DIM] {
+        let planned: [Waypoint; 2] = [0, 1].map(|arm| interpolate(&self.paths[arm], t));
+        let mut targets = planned.map(|w| Pose {
+            xyz: w.xyz,
+            quat: w.quat,
+        });
+        if self.task == AlohaTask::Insertion && t > INSERTION_AIM_STEP {
+            let servo = self.servo.get_or_insert(targets);
+            servo_insertion(t, data, servo);
+            targets = *servo;
+        }
+        let grippers = [0, 1].map(|arm| targets[arm].then(self.welds[arm]));
+        self.joints = self.ik.solve(data.qpos(), grippers, self.joints);
+        let mut action = [0.0; ACTION_DIM];
+        for arm in 0..2 {
+            let now = self.ik.joints(arm, data.qpos());
+            for j in 0..ARM_JOINT_COUNT {
+                let integral = &mut self.integral[arm][j];
+                let error = self.joints[arm][j] - now[j];
+                *integral = (*integral + INTEGRAL_GAIN * error).clamp(-INTEGRAL_LIMIT, INTEGRAL_LIMIT);
+                action[7 * arm + j] = (self.joints[arm][j] + *integral) as f32;
+            }
+            action[7 * arm + 6] = planned[arm].gripper as f32;
+        }
+        action
+    }
 }
 
-/// The transfer's receiving gripper re-aimed at where the cube is held, not where the script
-/// assumed it would be (privileged state, as scripted experts have).
-fn aim_at_what_is_held(task: AlohaTask, t: usize, data: &Data, paths: &mut [Vec<Waypoint>; 2]) {
-    if task == AlohaTask::TransferCube && t == HANDOVER_AIM_STEP {
-        let held = body_pose(data, "box").0;
-        for w in paths[0].iter_mut().filter(|w| w.t > HANDOVER_AIM_STEP + 40) {
-            let dx = if w.t >= 360 { -0.1 } else { 0.02 };
-            w.xyz = add(held, [dx, 0.0, -0.02]);
-        }
-    }
+fn gripper_link(arm: usize) -> &'static str {
+    ["vx300s_left/gripper_link", "vx300s_right/gripper_link"][arm]
 }
 
-/// Control steps in which each picking arm's fingers are centred over its part: from the
-/// approach above it until the fingers close.
-const CENTRE_GRASP_STEPS: std::ops::Range<usize> = 100..200;
-
-/// Moves each picking arm's target (`shift`, added to its waypoints) by a part of the
-/// horizontal offset between its fingers' midpoint and its part (privileged state): the
-/// waypoints aim the gripper link, which the 60-degree pitch puts beside the fingers, so
-/// open-loop grasps close on an edge of the part or miss it.
-fn centre_grasps(task: AlohaTask, t: usize, data: &Data, shift: &mut [[f64; 3]; 2]) {
-    const GAIN: f64 = 0.2;
-    if !CENTRE_GRASP_STEPS.contains(&t) {
-        return;
-    }
-    let parts: &[(usize, &str)] = match task {
-        AlohaTask::TransferCube => &[(1, "box")],
-        AlohaTask::Insertion => &[(0, "socket"), (1, "peg")],
-    };
-    for &(arm, part) in parts {
-        let side = ["left", "right"][arm];
-        let finger = |name: &str| {
-            let id = data
-                .model()
-                .name_to_id(MjtObjBase::mjOBJ_GEOM, &format!("vx300s_{side}/{name}"))
-                .unwrap_or_else(|| unreachable!("gym-aloha's grippers have fingers"));
-            data.geom_xpos()[id]
-        };
-        let (a, b) = (
-            finger("10_left_gripper_finger"),
-            finger("10_right_gripper_finger"),
-        );
-        let error = sub(body_pose(data, part).0, scale(add(a, b), 0.5));
-        for i in 0..2 {
-            shift[arm][i] += GAIN * error[i];
-        }
-    }
+fn pose_of(data: &Data, body: &str) -> Pose {
+    let (xyz, quat) = body_pose(data, body);
+    Pose { xyz, quat }
 }
 
 /// Where the socket is brought, level (its tube along x), for the peg to meet it.
@@ -328,13 +283,13 @@ fn body_pose(data: &Data, body: &str) -> ([f64; 3], [f64; 4]) {
     (data.xpos()[id], data.xquat()[id])
 }
 
-/// The insertion's closing phase, closed loop on the parts' poses (privileged state): in gym-aloha's
-/// models under MuJoCo 3 the held parts tilt 20-60 degrees in the grippers (the peg one way,
-/// the socket the other), so ACT's open-loop meeting point misses the socket's mouth. Each
-/// control step moves each arm's mocap target by a part of its held part's pose error: the
-/// socket to [`SOCKET_AT`], level; the peg level onto the socket's axis at [`peg_standoff`].
-fn servo_insertion(t: usize, data: &mut Data) {
-    const GAIN: f64 = 0.2;
+/// The insertion's closing phase, closed loop on the parts' poses (privileged state): ACT's
+/// open-loop meeting point leaves the peg beside the socket's mouth on about one seed in five
+/// (its waypoints alone insert on 32 of seeds 100-139). Each control step moves each arm's
+/// mocap target by a part of its held part's pose error: the socket to [`SOCKET_AT`], level;
+/// the peg level onto the socket's axis at [`peg_standoff`].
+fn servo_insertion(t: usize, data: &Data, targets: &mut [Pose; 2]) {
+    const GAIN: f64 = 0.05;
     const MAX_STEP_M: f64 = 0.01;
     const MAX_STEP_DEGREES: f64 = 3.0;
     let along = [1.0, 0.0, 0.0];
@@ -356,30 +311,24 @@ fn servo_insertion(t: usize, data: &mut Data) {
     ];
     for (arm, (position_error, turn)) in errors.into_iter().enumerate() {
         let step = position_error.map(|e| (GAIN * e).clamp(-MAX_STEP_M, MAX_STEP_M));
-        data.mocap_pos_mut()[arm] = add(data.mocap_pos()[arm], step);
-        let quat = mul(turn, data.mocap_quat()[arm]);
-        let n = quat.iter().map(|v| v * v).sum::<f64>().sqrt();
-        data.mocap_quat_mut()[arm] = quat.map(|v| v / n);
+        targets[arm] = Pose {
+            xyz: add(targets[arm].xyz, step),
+            quat: normalized(mul(turn, targets[arm].quat)),
+        };
     }
 }
 
-/// Arm joints from the state, grippers as commanded: a joint-space action.
-fn joint_action(data: &Data, gripper: [f64; 2]) -> [f32; ACTION_DIM] {
-    let q = data.qpos();
-    std::array::from_fn(|i| {
-        let (arm, j) = (i / 7, i % 7);
-        (if j < 6 { q[8 * arm + j] } else { gripper[arm] }) as f32
-    })
-}
-
-/// The scripted demonstration of `task` on `seed`: recorded on the end-effector model, replayed
-/// on `env` (reset to `seed`), which it leaves at the replay's end.
+/// The scripted demonstration of `env`'s task on `seed`: `env` reset to `seed` and driven by
+/// the expert for an episode, which it leaves at the episode's end.
 pub fn scripted_episode(env: &mut AlohaEnv, seed: u32) -> Result<ScriptedEpisode, SimError> {
-    let actions = record_end_effector_run(env.task(), seed)?;
     env.reset(seed);
+    let mut expert = Expert::new(env, seed)?;
+    let mut actions = Vec::with_capacity(EPISODE_STEPS);
     let mut max_reward = 0;
-    for action in &actions {
-        max_reward = max_reward.max(env.step(action)?.reward);
+    for t in 0..EPISODE_STEPS {
+        let action = expert.act(t, env.data());
+        max_reward = max_reward.max(env.step(&action)?.reward);
+        actions.push(action);
     }
     Ok(ScriptedEpisode {
         seed,

@@ -17,7 +17,9 @@
 pub mod assets;
 pub mod cameras;
 pub mod expert;
+pub mod ik;
 pub mod numpy_random;
+pub mod pose;
 pub mod record;
 pub mod reward;
 
