@@ -260,3 +260,20 @@ pub fn run(args: CollectArgs) -> anyhow::Result<()> {
     );
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    /// An expert that rarely succeeds is refused after a bounded number of seeds, naming its
+    /// rate, and leaves no dataset.
+    #[test]
+    fn a_failing_expert_is_refused_instead_of_searched_forever() {
+        let out = std::env::temp_dir().join(format!("sp-failing-expert-{}", std::process::id()));
+        let spec = sp_sim::record::dataset_spec(&crate::args::SceneArgs::default().env_config());
+        let err = super::record(spec, None, 1, 0, 2, &out, |_: &mut Option<()>, _| Ok(None))
+            .err()
+            .map(|e| format!("{e:#}"))
+            .unwrap_or_default();
+        assert!(err.contains("the expert succeeded on 0 of 30 seeds"), "{err}");
+        assert!(!out.exists());
+    }
+}

@@ -14,6 +14,7 @@ use sp_eval::evaluate_expert;
 use sp_eval::first_chunk::{first_chunk_aims, median_abs};
 use sp_policy::encoder::EncoderVariant;
 use sp_policy::{PolicyPreset, TrainingConfig};
+use sp_sim::aloha::AlohaTask;
 use toml::Value;
 
 use crate::args::{SceneArgs, kebab_name};
@@ -29,7 +30,13 @@ pub struct DemoArgs {
     pub training: TrainingFlags,
     #[command(flatten)]
     pub scene: SceneArgs,
-    /// Expert demonstrations to record [default: 1000; recipe: episodes].
+    /// Run on one of LeRobot's ALOHA tasks (`transfer-cube`, `insertion`) in place of `--task`
+    /// [recipe: aloha]: gym-aloha's models and scripted experts, the stereo pair on `top`,
+    /// 14-D joint actions, 400-step episodes; by default 50 demonstrations (LeRobot's
+    /// aloha_sim datasets have 50) at 96x128.
+    #[arg(long, value_parser = crate::args::kebab::<AlohaTask>)]
+    pub aloha: Option<AlohaTask>,
+    /// Expert demonstrations to record [default: 1000, ALOHA 50; recipe: episodes].
     #[arg(long)]
     pub episodes: Option<usize>,
     /// Held-out evaluation episodes per method [default: 50; recipe: eval_episodes].
@@ -41,7 +48,8 @@ pub struct DemoArgs {
     pub eval_seed: Option<u64>,
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
-    /// A minute-long smoke run (tests use it): 8 demos, 10 steps, 3 evaluation episodes.
+    /// A minute-long smoke run (tests use it): 8 demos, 10 steps, 3 evaluation episodes (ALOHA:
+    /// 2 demos, 2 evaluation episodes).
     #[arg(long)]
     pub quick: bool,
 }
@@ -61,6 +69,9 @@ pub struct DemoRecipe {
     /// What both UNets predict.
     pub prediction: PredictionType,
     pub scene: SceneArgs,
+    /// One of LeRobot's ALOHA tasks in place of `scene.task` (the scene's image size is kept).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub aloha: Option<AlohaTask>,
     /// The training recipe of both methods.
     pub training: TrainingConfig,
     /// The commit, and the fingerprint of the demonstrations it recorded.
@@ -68,9 +79,24 @@ pub struct DemoRecipe {
     pub provenance: Option<Provenance>,
 }
 
+impl DemoRecipe {
+    /// `reach`, `aloha-insertion`.
+    fn task_name(&self) -> String {
+        match self.aloha {
+            Some(aloha) => aloha.name().to_string(),
+            None => self.scene.task.name().to_string(),
+        }
+    }
+}
+
 fn report_seed() -> u64 {
     sp_eval::REPORT_SEED_OFFSET
 }
+
+/// The ALOHA demo's demonstrations (as LeRobot's aloha_sim datasets) and image size (gym-aloha
+/// renders 480x640: a fifth of it, the aspect kept).
+const ALOHA_EPISODES: usize = 50;
+const ALOHA_IMAGE_SIZE: [usize; 2] = [96, 128];
 
 /// The methods the demo compares, by the encoder each policy uses.
 const METHODS: [(EncoderVariant, &str); 2] = [
@@ -84,12 +110,23 @@ fn resolve(args: &DemoArgs, given: &Given) -> anyhow::Result<DemoRecipe> {
     let file = config.map(recipe::read_table).transpose()?;
     let preset = args.training.preset(file.as_ref())?;
     let base = DemoRecipe {
-        episodes: 1000,
+        episodes: if args.aloha.is_some() {
+            ALOHA_EPISODES
+        } else {
+            1000
+        },
         eval_episodes: 50,
         eval_seed: report_seed(),
         preset,
         prediction: preset.scheduler().prediction_type,
-        scene: SceneArgs::default(),
+        scene: SceneArgs {
+            image_size: match args.aloha {
+                Some(_) => ALOHA_IMAGE_SIZE.to_vec(),
+                None => SceneArgs::default().image_size,
+            },
+            ..SceneArgs::default()
+        },
+        aloha: None,
         training: preset.training(),
         provenance: None,
     };
@@ -112,13 +149,16 @@ fn resolve(args: &DemoArgs, given: &Given) -> anyhow::Result<DemoRecipe> {
         recipe::to_value(&args.eval_episodes)?,
     );
     recipe::set(&mut table, "eval_seed", recipe::to_value(&args.eval_seed)?);
+    recipe::set(&mut table, "aloha", recipe::to_value(&args.aloha)?);
     recipe::set_given_scene(&mut table, &args.scene, given)?;
     if args.quick {
+        // ALOHA's episodes are 400 steps: fewer of them
+        let episodes = if args.aloha.is_some() { 2 } else { 8 };
         for (key, n) in [
-            ("episodes", 8),
+            ("episodes", episodes),
             ("training.steps", 10),
             ("training.warmup_steps", 1),
-            ("eval_episodes", 3),
+            ("eval_episodes", episodes.min(3)),
         ] {
             recipe::set(&mut table, key, Value::Integer(n));
         }
@@ -151,7 +191,7 @@ pub fn run(args: DemoArgs, given: &Given) -> anyhow::Result<()> {
         std::fs::remove_dir_all(out).with_context(|| format!("clearing {}", out.display()))?;
     }
     std::fs::create_dir_all(out)?;
-    let task = recipe.scene.task.name();
+    let task = recipe.task_name();
     println!(
         "demo: task {task}, {} demonstrations, {} training steps per method, {} held-out episodes",
         recipe.episodes, recipe.training.steps, recipe.eval_episodes
@@ -159,14 +199,14 @@ pub fn run(args: DemoArgs, given: &Given) -> anyhow::Result<()> {
 
     let env_config = recipe.scene.env_config();
     let data_dir = out.join("data");
-    let collected = crate::collect::collect(
-        &env_config,
-        recipe.episodes,
-        0,
-        2,
-        sp_data::ImageStorage::Png,
-        &data_dir,
-    )?;
+    let storage = sp_data::ImageStorage::Png;
+    let collected = match recipe.aloha {
+        Some(aloha) => {
+            let size = [recipe.scene.image_size[0], recipe.scene.image_size[1]];
+            crate::collect::collect_aloha(aloha, size, recipe.episodes, 0, 2, storage, &data_dir)?
+        }
+        None => crate::collect::collect(&env_config, recipe.episodes, 0, 2, storage, &data_dir)?,
+    };
     println!(
         "collected {} episodes ({} frames) in {:.0} s",
         collected.episodes, collected.frames, collected.seconds
@@ -184,7 +224,10 @@ pub fn run(args: DemoArgs, given: &Given) -> anyhow::Result<()> {
     recipe::write(out, &recipe, "demo")?;
     let dataset = Dataset::open(&data_dir)?;
 
-    let expert = evaluate_expert(&env_config, recipe.eval_episodes, recipe.eval_seed)?;
+    let expert = match recipe.aloha {
+        Some(aloha) => sp_eval::aloha::evaluate_aloha_expert(aloha, recipe.eval_episodes, recipe.eval_seed)?,
+        None => evaluate_expert(&env_config, recipe.eval_episodes, recipe.eval_seed)?,
+    };
     let mut results = vec![MethodResult {
         name: "expert (scripted, privileged state)",
         train: None,
@@ -192,7 +235,7 @@ pub fn run(args: DemoArgs, given: &Given) -> anyhow::Result<()> {
         stderr: expert.stderr,
         first_chunk: None,
         aim: Default::default(),
-        stages: None,
+        stages: expert.stages_reached(),
     }];
     for (variant, name) in METHODS {
         let dir = out.join(kebab_name(&variant));
@@ -212,13 +255,16 @@ pub fn run(args: DemoArgs, given: &Given) -> anyhow::Result<()> {
             outcome.final_loss,
             outcome.validation_loss
         );
-        let eval_args = EvalArgs::local(
-            &outcome.checkpoint,
-            &recipe.scene,
-            recipe.eval_episodes,
-            recipe.eval_seed,
-            dir.join("eval"),
-        );
+        let eval_args = EvalArgs {
+            aloha: recipe.aloha,
+            ..EvalArgs::local(
+                &outcome.checkpoint,
+                &recipe.scene,
+                recipe.eval_episodes,
+                recipe.eval_seed,
+                dir.join("eval"),
+            )
+        };
         let report = eval(&eval_args, name)?;
         println!(
             "{name}: success {:.1}% +- {:.1}{}",
@@ -228,8 +274,13 @@ pub fn run(args: DemoArgs, given: &Given) -> anyhow::Result<()> {
                 .stages_reached()
                 .map_or(String::new(), |s| format!(" (stages reached: {s})"))
         );
-        let policy = crate::eval::load_for_inference(&outcome.checkpoint, None)?;
-        let aims = first_chunk_aims(&policy, &env_config, recipe.eval_episodes, recipe.eval_seed)?;
+        // where the first chunk aims: a measure of the built-in tasks
+        let aims = if recipe.aloha.is_some() {
+            Vec::new()
+        } else {
+            let policy = crate::eval::load_for_inference(&outcome.checkpoint, None)?;
+            first_chunk_aims(&policy, &env_config, recipe.eval_episodes, recipe.eval_seed)?
+        };
         if !aims.is_empty() {
             std::fs::write(dir.join("eval/aim.json"), serde_json::to_string_pretty(&aims)?)?;
         }
@@ -244,7 +295,7 @@ pub fn run(args: DemoArgs, given: &Given) -> anyhow::Result<()> {
         });
     }
     let wall = started.elapsed().as_secs_f64();
-    let table = table(task, collected.episodes, &results);
+    let table = table(&task, collected.episodes, &results);
     println!(
         "\n{table}\ntotal wall time {:.1} min; report in {}",
         wall / 60.0,
@@ -366,13 +417,13 @@ fn write_report(
     wall: f64,
 ) -> anyhow::Result<()> {
     let out = &args.out;
-    let task = recipe.scene.task;
-    write_figures(out, task.name(), recipe, results)?;
+    let task = recipe.task_name();
+    write_figures(out, &task, recipe, results)?;
     let mut md = format!(
         "# StereoPolicy demo: {task}\n\n**{}**\n\nRun: `stereopolicy demo --config recipe.toml` (this folder's resolved recipe; each method's \
          training recipe is `<method>/recipe.toml`), commit {}, on {}, {:.1} min in all. Both policies: {} presets, \
          AdamW lr {:e}, {} steps of batch {}, {} prediction, EMA, {} at evaluation, the same {} held-out seeds (offset {}, the report seeds, which no recipe was chosen on).\n\n{table}\n",
-        headline(task.name(), recipe.eval_episodes, results),
+        headline(&task, recipe.eval_episodes, results),
         crate::recipe::COMMIT,
         sp_bench::machine::describe(),
         wall / 60.0,
@@ -385,7 +436,12 @@ fn write_report(
         recipe.eval_episodes,
         recipe.eval_seed,
     );
-    if let Some(doc) = task.build().aim_metrics_doc() {
+    if let Some(doc) = recipe
+        .aloha
+        .is_none()
+        .then(|| recipe.scene.task.build().aim_metrics_doc())
+        .flatten()
+    {
         let _ = writeln!(
             md,
             "First-chunk aim: {doc}. Median over the held-out seeds; per seed in `<method>/eval/aim.json`.\n"

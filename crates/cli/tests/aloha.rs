@@ -67,30 +67,47 @@ fn an_aloha_dataset_records_with_lerobots_keys_and_trains() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// An expert that rarely succeeds is refused after a bounded number of seeds, naming its rate,
-/// and leaves no dataset (insertion's scripted expert does not insert yet).
+/// `demo --aloha insertion`, shortened: gym-aloha's scripted expert records, both policies
+/// train and run closed loop on the same seeds as the expert, with the task's reward stages.
 #[test]
-fn a_failing_expert_is_refused_instead_of_searched_forever() {
-    let dir = std::env::temp_dir().join(format!("sp-aloha-insertion-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let collect = Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
+fn a_quick_aloha_demo_compares_both_policies_with_the_expert() {
+    let out = std::env::temp_dir().join(format!("sp-aloha-demo-{}", std::process::id()));
+    let run = Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
         .args([
-            "collect",
+            "demo",
+            "--quick",
             "--aloha",
             "insertion",
-            "--episodes",
-            "1",
             "--image-size",
             "48",
             "64",
             "--out",
         ])
-        .arg(dir.join("data"))
+        .arg(&out)
         .output()
         .unwrap();
-    let err = String::from_utf8_lossy(&collect.stderr);
-    assert!(!collect.status.success());
-    assert!(err.contains("the expert succeeded on 0 of 30 seeds"), "{err}");
-    assert!(!dir.join("data").exists());
-    let _ = std::fs::remove_dir_all(&dir);
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    assert!(
+        stdout.contains("| aloha-insertion | 2 | expert (scripted, privileged state) | 100.0%"),
+        "{stdout}"
+    );
+    for method in ["StereoPolicy-DP", "RGB-DP"] {
+        assert!(
+            stdout.contains(&format!("| aloha-insertion | 2 | {method}")),
+            "{stdout}"
+        );
+    }
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("stereo/eval/results.json")).unwrap())
+            .unwrap();
+    assert_eq!(results["episodes"].as_array().unwrap().len(), 2);
+    assert_eq!(results["stages"][3], "inserted");
+    let recipe = std::fs::read_to_string(out.join("recipe.toml")).unwrap();
+    assert!(recipe.contains("aloha = \"insertion\""), "{recipe}");
+    let _ = std::fs::remove_dir_all(&out);
 }

@@ -9,7 +9,8 @@ use sp_sim::aloha::{AlohaEnv, AlohaTask};
 use sp_sim::render::Cameras;
 
 use crate::{
-    Actor, ClosedLoop, EvalError, EvalReport, RecordedRollout, Seen, Stepped, evaluate_seeds, rollout,
+    Actor, ClosedLoop, EVAL_SEED_BASE, EpisodeResult, EvalError, EvalReport, RecordedRollout, Seen, Stepped,
+    evaluate_seeds, rollout,
 };
 
 /// An ALOHA episode with its renderer.
@@ -82,4 +83,33 @@ pub fn evaluate_aloha(
             rollout(actor, &mut episode, seed)
         },
     )
+}
+
+/// The scripted expert of `task` on the same seeds as [`evaluate_aloha`] (what the policies
+/// are measured against), each episode's furthest reward stage kept.
+pub fn evaluate_aloha_expert(
+    task: AlohaTask,
+    episodes: usize,
+    seed_offset: u64,
+) -> Result<EvalReport, EvalError> {
+    let started = std::time::Instant::now();
+    let mut env = AlohaEnv::new(task, 0)?;
+    let mut results = Vec::with_capacity(episodes);
+    for i in 0..episodes {
+        let seed = EVAL_SEED_BASE + seed_offset + i as u64;
+        let gym_seed = u32::try_from(seed)
+            .map_err(|_| EvalError::Unsupported(format!("seed {seed} is above gym-aloha's 2^32 - 1")))?;
+        let episode = sp_sim::aloha::expert::scripted_episode(&mut env, gym_seed)?;
+        results.push(EpisodeResult {
+            seed,
+            success: episode.success(),
+            steps: episode.actions.len(),
+            stage: Some(usize::from(episode.max_reward)),
+        });
+    }
+    Ok(EvalReport::from_episodes(
+        results,
+        task.stages(),
+        started.elapsed().as_secs_f64(),
+    ))
 }
