@@ -45,10 +45,16 @@ enum What {
         views: usize,
     },
     /// A dataset's format, episodes, frames, fps, features, camera pairs with their calibration,
-    /// and statistics, from its metadata alone (no frames are decoded).
+    /// and statistics, from its metadata alone (no frames are decoded unless `--sheet`).
     Dataset {
         /// The dataset: a LeRobot v3 folder or a robomimic HDF5 file.
         path: std::path::PathBuf,
+        /// Also write a contact sheet to this PNG: a row per episode (the first
+        /// `--sheet-episodes`), six frames from its first to its last, of the first camera.
+        #[arg(long)]
+        sheet: Option<std::path::PathBuf>,
+        #[arg(long, default_value_t = 3, requires = "sheet")]
+        sheet_episodes: usize,
     },
     /// Betas, cumulative alphas and inference timesteps of a scheduler.
     Scheduler {
@@ -108,7 +114,16 @@ pub fn run(args: InspectArgs) -> anyhow::Result<()> {
                 "feature_dim_per_step": config.feature_dim(),
             })
         }
-        What::Dataset { path } => crate::inspect_dataset::describe(&path)?,
+        What::Dataset {
+            path,
+            sheet,
+            sheet_episodes,
+        } => {
+            if let Some(png) = &sheet {
+                crate::inspect_dataset::write_sheet(&path, sheet_episodes, png)?;
+            }
+            crate::inspect_dataset::describe(&path)?
+        }
         What::Scheduler {
             kind,
             inference_steps,

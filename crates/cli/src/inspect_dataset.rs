@@ -99,3 +99,42 @@ fn stereo_pairs(cameras: &[CameraSpec]) -> Vec<Value> {
         })
         .collect()
 }
+
+/// Frames per episode on a dataset's contact sheet.
+const SHEET_COLUMNS: usize = 6;
+
+/// A contact sheet of the dataset at `path` into `png`: a labelled row per episode (the first
+/// `episodes`), [`SHEET_COLUMNS`] frames evenly spaced from its first to its last, of its first
+/// camera.
+pub fn write_sheet(path: &Path, episodes: usize, png: &Path) -> anyhow::Result<()> {
+    let dataset = sp_data::Dataset::open(path)?;
+    let camera = dataset
+        .spec
+        .cameras
+        .first()
+        .map(|c| c.key.clone())
+        .ok_or_else(|| anyhow::anyhow!("{}: the dataset has no camera", path.display()))?;
+    let rows: Vec<(String, sp_data::Image)> = dataset
+        .episodes
+        .iter()
+        .take(episodes)
+        .enumerate()
+        .map(|(i, episode)| {
+            let last = episode.frames.len().saturating_sub(1);
+            let steps: Vec<usize> = (0..SHEET_COLUMNS)
+                .map(|k| k * last / (SHEET_COLUMNS - 1))
+                .collect();
+            let tiles: Vec<sp_data::Image> = steps
+                .iter()
+                .map(|&t| episode.frames[t].images[0].clone())
+                .collect();
+            let label = format!("episode {i}, {camera}: steps {steps:?}");
+            (label, sp_sim::sheet::contact_sheet(&tiles, SHEET_COLUMNS))
+        })
+        .collect();
+    if rows.is_empty() {
+        anyhow::bail!("{}: no episodes for a sheet", path.display());
+    }
+    crate::figure::labelled_rows(&rows)?.write_png(png)?;
+    Ok(())
+}

@@ -81,3 +81,26 @@ fn impossible_configuration_is_refused_with_the_field() {
     let out = run_inspect(&["scheduler", "--kind", "ddim", "--inference-steps", "0"]);
     assert!(String::from_utf8_lossy(&out.stderr).contains("inference_steps"));
 }
+
+mod common;
+
+/// `inspect dataset`: a collected dataset's counts and stereo pairs from its metadata, and with
+/// `--sheet` a PNG of its episodes.
+#[test]
+fn a_dataset_is_described_and_drawn() {
+    let dir = common::collected("inspect-dataset", 2);
+    let sheet = dir.join("sheet.png");
+    let v = inspect(&[
+        "dataset",
+        dir.join("data").to_str().unwrap(),
+        "--sheet",
+        sheet.to_str().unwrap(),
+        "--sheet-episodes",
+        "2",
+    ]);
+    assert_eq!(v["episodes"], 2);
+    assert!(!v["stereo_pairs"].as_array().unwrap().is_empty(), "{v}");
+    let png = std::fs::read(&sheet).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+    let _ = std::fs::remove_dir_all(&dir);
+}
