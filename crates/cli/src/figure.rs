@@ -103,7 +103,10 @@ pub struct Bar {
 
 /// Success rates as bars with +- one standard error, each labelled with its value.
 pub fn success_bars(stem: &Path, title: &str, bars: &[Bar]) -> anyhow::Result<()> {
-    let width = (140 + 120 * bars.len() as u32).max(360);
+    // each bar as wide as its longest label needs at the label font (about 7.5 px a character)
+    let longest = bars.iter().map(|b| b.label.chars().count()).max().unwrap_or(0);
+    let per_bar = (longest as u32 * 15 / 2 + 12).max(120);
+    let width = (140 + per_bar * bars.len() as u32).max(360);
     write(stem, (width, 360), &Bars { title, bars })
 }
 

@@ -103,15 +103,20 @@ pub fn write(
     text: &ReportText,
 ) -> anyhow::Result<()> {
     use crate::figure::{Bar, method_colour, success_bars};
-    let bars: Vec<Bar> = cells(results)
+    let grouped = cells(results);
+    // one method throughout (`components`): the title names it, the bars their condition alone
+    let one_method = grouped.windows(2).all(|w| w[0].label == w[1].label);
+    let bars: Vec<Bar> = grouped
         .iter()
         .map(|cell| {
             let (rate, stderr) = cell.success();
+            // the table has the condition in full, the bar its name before any explanation
+            let condition = cell.condition.split(" (").next().unwrap_or(cell.condition);
             Bar {
-                label: if cell.condition.is_empty() {
-                    cell.label.to_string()
-                } else {
-                    format!("{} {}", cell.label, cell.condition)
+                label: match (one_method, condition.is_empty()) {
+                    (true, false) => condition.to_string(),
+                    (_, true) => cell.label.to_string(),
+                    (false, false) => format!("{} {condition}", cell.label),
                 },
                 rate,
                 stderr,
@@ -119,10 +124,14 @@ pub fn write(
             }
         })
         .collect();
+    let method = match (one_method, grouped.first()) {
+        (true, Some(cell)) => format!(" ({})", cell.label),
+        _ => String::new(),
+    };
     success_bars(
         &out.join("success"),
         &format!(
-            "{}: final-checkpoint success on {} study seeds",
+            "{}{method}: final-checkpoint success on {} study seeds",
             text.title, recipe.eval_episodes
         ),
         &bars,
