@@ -114,10 +114,7 @@ pub fn collect_aloha(
                 *state = Some((env, cameras));
             }
             let (env, cameras) = state.as_mut().unwrap_or_else(|| unreachable!("made above"));
-            let seed = u32::try_from(seed).map_err(|_| sp_sim::SimError::BadAction {
-                name: "seed".into(),
-                reason: format!("{seed} is above gym-aloha's 2^32 - 1"),
-            })?;
+            let seed = sp_sim::aloha::gym_seed(seed)?;
             sp_sim::aloha::record::expert_episode(env, cameras, seed)
         },
     )

@@ -77,8 +77,7 @@ pub fn evaluate_aloha(
         task.stages(),
         progress,
         |seed| {
-            let gym_seed = u32::try_from(seed)
-                .map_err(|_| EvalError::Unsupported(format!("seed {seed} is above gym-aloha's 2^32 - 1")))?;
+            let gym_seed = sp_sim::aloha::gym_seed(seed)?;
             episode.env.reset(gym_seed);
             rollout(actor, &mut episode, seed)
         },
@@ -97,8 +96,7 @@ pub fn evaluate_aloha_expert(
     let mut results = Vec::with_capacity(episodes);
     for i in 0..episodes {
         let seed = EVAL_SEED_BASE + seed_offset + i as u64;
-        let gym_seed = u32::try_from(seed)
-            .map_err(|_| EvalError::Unsupported(format!("seed {seed} is above gym-aloha's 2^32 - 1")))?;
+        let gym_seed = sp_sim::aloha::gym_seed(seed)?;
         let episode = sp_sim::aloha::expert::scripted_episode(&mut env, gym_seed)?;
         results.push(EpisodeResult {
             seed,

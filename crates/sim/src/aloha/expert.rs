@@ -148,13 +148,13 @@ fn end_effector_model(task: AlohaTask) -> &'static str {
     }
 }
 
-/// A scripted demonstration: the joint-space actions and how their replay ended.
+/// A scripted demonstration: the joint-space actions the expert sent and how the episode ended.
 #[derive(Debug, Clone)]
 pub struct ScriptedEpisode {
     pub seed: u32,
     /// One 14-D action per control step (see [`super`]).
     pub actions: Vec<[f32; ACTION_DIM]>,
-    /// The highest reward stage the joint-space replay reached.
+    /// The highest reward stage the episode reached.
     pub max_reward: u8,
 }
 
@@ -165,8 +165,18 @@ impl ScriptedEpisode {
 }
 
 /// Each arm's gripper link in its mocap body's frame, as the end-effector model's welds hold
-/// them (their `relpose`): ACT's waypoints are mocap poses.
+/// them (their `relpose`): ACT's waypoints are mocap poses. Read from the model file once per
+/// task and process.
 fn weld_relposes(task: AlohaTask) -> Result<[Pose; 2], SimError> {
+    static READ: [std::sync::OnceLock<Result<[Pose; 2], String>>; 2] =
+        [std::sync::OnceLock::new(), std::sync::OnceLock::new()];
+    let slot = &READ[AlohaTask::ALL.iter().position(|&t| t == task).unwrap_or(0)];
+    slot.get_or_init(|| read_weld_relposes(task).map_err(|e| e.to_string()))
+        .clone()
+        .map_err(SimError::Model)
+}
+
+fn read_weld_relposes(task: AlohaTask) -> Result<[Pose; 2], SimError> {
     let path = assets::assets_dir()?.join(end_effector_model(task));
     let model = MjModel::from_xml(&path).map_err(|e| SimError::Model(format!("{}: {e}", path.display())))?;
     if model.eq_data().len() < 2 {
@@ -206,7 +216,7 @@ impl Expert {
         let welds = weld_relposes(task)?;
         // the first waypoint: where the arms are, as mocap poses
         let start: [Waypoint; 2] = std::array::from_fn(|arm| {
-            let mocap = pose_of(data, gripper_link(arm)).then(welds[arm].inverse());
+            let mocap = ik.gripper(data, arm).then(welds[arm].inverse());
             Waypoint {
                 t: 0,
                 xyz: mocap.xyz,
@@ -252,15 +262,6 @@ impl Expert {
         }
         action
     }
-}
-
-fn gripper_link(arm: usize) -> &'static str {
-    ["vx300s_left/gripper_link", "vx300s_right/gripper_link"][arm]
-}
-
-fn pose_of(data: &Data, body: &str) -> Pose {
-    let (xyz, quat) = body_pose(data, body);
-    Pose { xyz, quat }
 }
 
 /// Where the socket is brought, level (its tube along x), for the peg to meet it.

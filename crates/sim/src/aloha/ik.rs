@@ -72,6 +72,15 @@ impl ArmIk {
         })
     }
 
+    /// The pose of `arm`'s gripper link in `data`.
+    pub fn gripper(&self, data: &Data, arm: usize) -> Pose {
+        let body = self.arms[arm].gripper_body;
+        Pose {
+            xyz: data.xpos()[body],
+            quat: data.xquat()[body],
+        }
+    }
+
     /// The arm joints of `arm` in the state `qpos`.
     pub fn joints(&self, arm: usize, qpos: &[f64]) -> [f64; 6] {
         self.arms[arm].qpos.map(|i| qpos[i])

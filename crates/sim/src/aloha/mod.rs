@@ -61,6 +61,14 @@ pub fn unnormalize_gripper_position(g: f64) -> f64 {
     g * (PUPPET_GRIPPER_POSITION_OPEN - PUPPET_GRIPPER_POSITION_CLOSE) + PUPPET_GRIPPER_POSITION_CLOSE
 }
 
+/// `seed` as gym-aloha's numpy seed (at most 2^32 - 1).
+pub fn gym_seed(seed: u64) -> Result<u32, SimError> {
+    u32::try_from(seed).map_err(|_| SimError::BadAction {
+        name: "seed".into(),
+        reason: format!("{seed} is above gym-aloha's 2^32 - 1"),
+    })
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum AlohaTask {
