@@ -17,7 +17,12 @@ pub fn assets_dir() -> Result<PathBuf, SimError> {
     let installed = PathBuf::from(format!(".aloha/gym_aloha-{GYM_ALOHA_VERSION}/assets"));
     let candidates = match std::env::var_os(ASSETS_ENV) {
         Some(dir) => vec![PathBuf::from(dir)],
-        None => vec![PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..").join(&installed), installed],
+        None => vec![
+            PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+                .join("../..")
+                .join(&installed),
+            installed,
+        ],
     };
     first_with_models(&candidates)
 }
@@ -52,9 +57,14 @@ mod tests {
 
         let found = first_with_models(&[empty.clone(), installed.clone()]).unwrap();
         assert_eq!(found, installed);
-        let message = first_with_models(std::slice::from_ref(&empty)).unwrap_err().to_string();
+        let message = first_with_models(std::slice::from_ref(&empty))
+            .unwrap_err()
+            .to_string();
         assert!(message.contains(&empty.display().to_string()), "{message}");
-        assert!(message.contains(PROBE) && message.contains(ASSETS_ENV), "{message}");
+        assert!(
+            message.contains(PROBE) && message.contains(ASSETS_ENV),
+            "{message}"
+        );
         std::fs::remove_dir_all(&root).unwrap();
     }
 }
