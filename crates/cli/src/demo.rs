@@ -475,7 +475,7 @@ fn write_report(
     let mut md = format!(
         "# StereoPolicy demo: {task}\n\n**{}**\n\nRun: `stereopolicy demo --config recipe.toml` (this folder's resolved recipe; each method's \
          training recipe is `<method>/recipe.toml`), commit {}, on {}, {:.1} min in all{}. Both policies: {} presets, \
-         AdamW lr {:e}, {} steps of batch {}, {} prediction, EMA, {} at evaluation, the same {} held-out seeds (offset {}, the report seeds, which no recipe was chosen on).\n\n{table}\n",
+         AdamW lr {:e}, {} steps of batch {}, {} prediction, EMA, {} at evaluation, the same {} held-out seeds (offset {}, {}).\n\n{table}\n",
         headline(&task, recipe.eval_episodes, results),
         crate::recipe::COMMIT,
         sp_bench::machine::describe(),
@@ -493,6 +493,7 @@ fn write_report(
         eval_sampler(),
         recipe.eval_episodes,
         recipe.eval_seed,
+        sp_eval::seed_set_description(recipe.eval_seed),
     );
     if let Some(doc) = recipe
         .aloha

@@ -81,6 +81,8 @@ fn a_quick_aloha_demo_compares_both_policies_with_the_expert() {
             "--image-size",
             "48",
             "64",
+            "--eval-seed",
+            "5000",
             "--out",
         ])
         .arg(&out)
@@ -109,6 +111,12 @@ fn a_quick_aloha_demo_compares_both_policies_with_the_expert() {
     assert_eq!(results["stages"][3], "inserted");
     let recipe = std::fs::read_to_string(out.join("recipe.toml")).unwrap();
     assert!(recipe.contains("aloha = \"insertion\""), "{recipe}");
+    // Off the report seeds the report says its figures are development figures.
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        report.contains("offset 5000, not the report or study seeds"),
+        "{report}"
+    );
     let _ = std::fs::remove_dir_all(&out);
 }
 

@@ -29,6 +29,10 @@ fn quick_demo_writes_a_report_with_every_method() {
     }
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(report.contains("StereoPolicy-DP") && report.contains("success.png"));
+    assert!(
+        report.contains("offset 500000, the report seeds, which no recipe was chosen on"),
+        "{report}"
+    );
     for file in [
         "success.png",
         "loss.png",

@@ -28,6 +28,17 @@ pub const REPORT_SEED_OFFSET: u64 = 500_000;
 /// it, and neither `demo`, `eval`'s default nor `train --eval-every` uses it.
 pub const STUDY_SEED_OFFSET: u64 = 700_000;
 
+/// Which seed set an evaluation offset is, as a report states it: only the report and study
+/// seeds are held out from choosing recipes; any other offset (the development seeds at 0 and
+/// 5000 among them) is one that a recipe may have been chosen on.
+pub fn seed_set_description(offset: u64) -> &'static str {
+    match offset {
+        REPORT_SEED_OFFSET => "the report seeds, which no recipe was chosen on",
+        STUDY_SEED_OFFSET => "the study seeds, which no recipe was chosen on",
+        _ => "not the report or study seeds: recipes may be chosen on these, so they are development figures",
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
     #[error(transparent)]
@@ -383,5 +394,23 @@ mod tests {
         // episodes that did not record their stage (the scripted expert's) count none
         let report = EvalReport::from_episodes(vec![episode(0, None)], &stages, 1.0);
         assert!(report.stages.is_empty() && report.stages_reached().is_none());
+    }
+}
+
+#[cfg(test)]
+mod seed_set_tests {
+    use super::*;
+
+    #[test]
+    fn only_the_report_and_study_offsets_are_called_held_out() {
+        assert!(seed_set_description(REPORT_SEED_OFFSET).starts_with("the report seeds"));
+        assert!(seed_set_description(STUDY_SEED_OFFSET).starts_with("the study seeds"));
+        for development in [0, 5000, REPORT_SEED_OFFSET + 1] {
+            let said = seed_set_description(development);
+            assert!(
+                said.contains("development") && !said.contains("no recipe"),
+                "{development}: {said}"
+            );
+        }
     }
 }

@@ -159,7 +159,7 @@ pub fn write(
         "# {}\n\nRun: `{}` at commit {}, on {}; training and evaluation took {:.1} min in all (the runs' own \
          times, whichever invocation ran them).\n\n\
          Every run: preset {}, {} steps of batch {} at lr {:e}, {} at evaluation, {} episodes per checkpoint on the \
-         study seeds (offset {}, which no recipe was chosen on), in the scene its dataset was recorded in{}. {}\n\n\
+         evaluation seeds (offset {}, {}), in the scene its dataset was recorded in{}. {}\n\n\
          Success is the final checkpoint's; the bars show its mean over training seeds with +- one standard error (over \
          seeds when there are several, else the binomial one). \"Best over checkpoints\" is the paper's protocol ({} \
          checkpoints per run) and picks on the seeds it reports, so it reads high.\n\n{}\n\
@@ -178,6 +178,7 @@ pub fn write(
         crate::eval::eval_sampler(),
         recipe.eval_episodes,
         recipe.eval_seed,
+        sp_eval::seed_set_description(recipe.eval_seed),
         if recipe.depth {
             format!(" (recorded with depth: {depth}, quantised to the millimetre)")
         } else {
