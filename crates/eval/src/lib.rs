@@ -395,11 +395,6 @@ mod tests {
         let report = EvalReport::from_episodes(vec![episode(0, None)], &stages, 1.0);
         assert!(report.stages.is_empty() && report.stages_reached().is_none());
     }
-}
-
-#[cfg(test)]
-mod seed_set_tests {
-    use super::*;
 
     #[test]
     fn only_the_report_and_study_offsets_are_called_held_out() {
