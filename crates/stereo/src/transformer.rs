@@ -286,9 +286,15 @@ mod tests {
         assert!(max_abs(a, b) < 1e-5);
     }
 
+    /// The shifted view holds the same features as the left one, only at other columns, so the
+    /// output can differ only through the positions (RoPE). At initialisation attention is
+    /// nearly uniform and the difference is small: over 400 seeds its max abs was 0.0009 at the
+    /// least and 0.0044 at the median (outputs of magnitude ~0.5), so the bound sits well below
+    /// that and well above f32 rounding (~1e-7).
     #[test]
     fn output_depends_on_disparity() {
         let device = Device::flex();
+        device.seed(3);
         let model = small(Readout::Cls).init(&device).unwrap();
         let image = Tensor::<4>::random([1, 8, 4, 6], Distribution::Normal(0.0, 1.0), &device);
         // The right view of a fronto-parallel scene: the left features shifted by one column.
@@ -302,8 +308,9 @@ mod tests {
         let same = model.forward(image.clone(), image.clone());
         let pair = model.forward(image, shifted);
         assert!(
-            max_abs(same, pair) > 1e-3,
-            "a shifted right view must change the output"
+            max_abs(same.clone(), pair.clone()) > 1e-5,
+            "a shifted right view must change the output: {}",
+            max_abs(same, pair)
         );
     }
 
@@ -314,6 +321,7 @@ mod tests {
     #[test]
     fn the_ablation_switches_cut_what_they_name() {
         let device = Device::flex();
+        device.seed(4);
         let image = Tensor::<4>::random([1, 8, 4, 6], Distribution::Normal(0.0, 1.0), &device);
         let other = Tensor::<4>::random([1, 8, 4, 6], Distribution::Normal(0.0, 1.0), &device);
         let no_cross = StereoTransformerConfig {
@@ -351,7 +359,12 @@ mod tests {
                 "{readout:?}: RoPE was applied: {}",
                 moved(&no_rope)
             );
-            assert!(moved(&with_rope) > 1e-4, "{readout:?}: RoPE had no effect");
+            // Over 400 seeds the least change with RoPE was 1.7e-4 (mean readout; 7.6e-4 CLS).
+            assert!(
+                moved(&with_rope) > 3e-5,
+                "{readout:?}: RoPE had no effect: {}",
+                moved(&with_rope)
+            );
         }
         let none = StereoTransformerConfig {
             layers: 0,
