@@ -8,8 +8,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use serde::{Deserialize, Serialize};
-use sp_data::Dataset;
+use sp_data::{Dataset, StereoMapping};
 use sp_diffusion::PredictionType;
+use sp_eval::aloha::AlohaView;
 use sp_eval::evaluate_expert;
 use sp_eval::first_chunk::{first_chunk_aims, median_abs};
 use sp_policy::encoder::EncoderVariant;
@@ -288,7 +289,21 @@ pub fn run(args: DemoArgs, given: &Given) -> anyhow::Result<()> {
     }];
     for (variant, name) in METHODS {
         let dir = out.join(kebab_name(&variant));
-        let mut method = TrainRecipe::preset(recipe.preset, variant, &dataset)?;
+        // On ALOHA, RGB-DP reads gym-aloha's `top` itself, as LeRobot's ALOHA policies do.
+        let cameras = match (recipe.aloha, variant) {
+            (Some(_), EncoderVariant::Rgb) => AlohaView::Top.mapping(),
+            _ => StereoMapping::default(),
+        };
+        let mapped;
+        let dataset = match cameras.is_empty() {
+            true => &dataset,
+            false => {
+                mapped = Dataset::open_mapped(&data_dir, &cameras)?;
+                &mapped
+            }
+        };
+        let mut method = TrainRecipe::preset(recipe.preset, variant, dataset)?;
+        method.stereo = cameras;
         method.policy.training = recipe.training.clone();
         method.policy.scheduler.prediction_type = recipe.prediction;
         method.scene = recipe.scene.clone();
@@ -296,7 +311,7 @@ pub fn run(args: DemoArgs, given: &Given) -> anyhow::Result<()> {
         method.provenance = recipe.provenance.clone();
         method.policy.validate()?;
         // A method stopped mid-training left its state: continue it.
-        let outcome = train(&method, &dataset, &dir, resuming && dir.join("state").exists())?;
+        let outcome = train(&method, dataset, &dir, resuming && dir.join("state").exists())?;
         println!(
             "{name}: trained {} steps in {:.0} s ({:.1} samples/s), loss {:.4}, validation {:.4}",
             outcome.steps,

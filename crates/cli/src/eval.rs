@@ -118,10 +118,16 @@ pub fn eval(args: &EvalArgs, label: &str) -> anyhow::Result<EvalReport> {
                 Some(policy) => policy.config().data_shape().image_size,
                 None => [args.scene.image_size[0], args.scene.image_size[1]],
             };
+            // A server's policy is shown the pair (its own mapping is the server's business).
+            let view = match &args.checkpoint {
+                Some(dir) => sp_eval::aloha::AlohaView::of_mapping(&crate::camera_record::read(dir)?)?,
+                None => sp_eval::aloha::AlohaView::TopPair,
+            };
             sp_eval::aloha::evaluate_aloha(
                 actor.as_mut(),
                 task,
                 size,
+                view,
                 args.scene.depth_model,
                 args.episodes,
                 args.seed,

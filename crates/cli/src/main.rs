@@ -2,6 +2,7 @@
 
 mod args;
 mod bench;
+mod camera_record;
 mod collect;
 mod convert;
 mod demo;

@@ -111,6 +111,15 @@ fn a_quick_aloha_demo_compares_both_policies_with_the_expert() {
     assert_eq!(results["stages"][3], "inserted");
     let recipe = std::fs::read_to_string(out.join("recipe.toml")).unwrap();
     assert!(recipe.contains("aloha = \"insertion\""), "{recipe}");
+    // RGB-DP reads gym-aloha's `top` itself (LeRobot's default), recorded beside its checkpoint
+    // for `eval`; the stereo policy reads the dataset's own pair.
+    let rgb = std::fs::read_to_string(out.join("rgb/recipe.toml")).unwrap();
+    assert!(
+        rgb.contains("[stereo.top]") && rgb.contains("left = \"observation.images.top\""),
+        "{rgb}"
+    );
+    assert!(out.join("rgb/checkpoint/stereo_mapping.json").exists());
+    assert!(!out.join("stereo/checkpoint/stereo_mapping.json").exists());
     // Off the report seeds the report says its figures are development figures.
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(

@@ -2,9 +2,11 @@
 //! a key can as well mean two wrist cameras, so pairs are never guessed from names: a mapping
 //! names them, view by view, and the dataset is read as if it were written in our convention
 //! (`observation.images.<view>_left` / `_right`). A side-by-side frame (both images in one, left
-//! half first) is split at half width. Calibration comes from the feature's `info.stereo` when
-//! the dataset has it, else from the mapping; without either the pair is uncalibrated (methods
-//! that need the rig's geometry say so).
+//! half first) is split at half width. A view given `left` alone is one camera (`<view>_left`
+//! without `_right`): what a monocular baseline reads, e.g. RGB-DP on LeRobot's own
+//! `observation.images.top` of the ALOHA datasets. Calibration comes from the feature's
+//! `info.stereo` when the dataset has it, else from the mapping; without either the pair is
+//! uncalibrated (methods that need the rig's geometry say so).
 //!
 //! In a recipe file, one table per view:
 //!
@@ -17,7 +19,8 @@
 //! ```
 //!
 //! or on the command line, `--stereo view=head,left=...,right=...` (`view` defaults to `front`),
-//! `--stereo side-by-side=observation.images.head`.
+//! `--stereo side-by-side=observation.images.head`, `--stereo view=top,left=observation.images.top`
+//! (one camera).
 
 use std::collections::BTreeMap;
 
@@ -50,10 +53,15 @@ pub struct StereoSource {
 #[serde(transparent)]
 pub struct StereoMapping(pub BTreeMap<String, StereoSource>);
 
-/// Where a view's two images come from.
+/// Where a view's images come from.
 enum Frames<'a> {
-    Pair { left: &'a str, right: &'a str },
+    Pair {
+        left: &'a str,
+        right: &'a str,
+    },
     SideBySide(&'a str),
+    /// One camera: the view's left image, no right.
+    Single(&'a str),
 }
 
 impl StereoSource {
@@ -61,6 +69,10 @@ impl StereoSource {
         match (&self.left, &self.right, &self.side_by_side) {
             (Some(left), Some(right), None) => Ok(Frames::Pair { left, right }),
             (None, None, Some(key)) => Ok(Frames::SideBySide(key)),
+            (Some(_), None, None) if self.baseline_m.is_some() => Err(format!(
+                "stereo view `{view}`: `left` alone is one camera, which has no `baseline_m`"
+            )),
+            (Some(left), None, None) => Ok(Frames::Single(left)),
             _ => {
                 let given: Vec<&str> = [
                     ("left", &self.left),
@@ -71,7 +83,7 @@ impl StereoSource {
                 .filter_map(|(name, key)| key.as_ref().map(|_| name))
                 .collect();
                 Err(format!(
-                    "stereo view `{view}`: give `left` and `right`, or `side-by-side`; got {given:?}"
+                    "stereo view `{view}`: give `left` and `right`, `side-by-side`, or `left` alone (one camera); got {given:?}"
                 ))
             }
         }
@@ -145,7 +157,7 @@ impl StereoMapping {
         for (view, source) in &self.0 {
             match source.frames(view)? {
                 Frames::Pair { left, right } => keys.extend([left.to_string(), right.to_string()]),
-                Frames::SideBySide(key) => keys.push(key.to_string()),
+                Frames::SideBySide(key) | Frames::Single(key) => keys.push(key.to_string()),
             }
         }
         if let Some(key) = keys
@@ -161,7 +173,7 @@ impl StereoMapping {
     }
 
     /// Rewrites `cameras` (read in [`Self::source_keys`] order) and every frame's images into
-    /// the mapped views' `<view>_left` / `_right` cameras.
+    /// the mapped views' `<view>_left` / `_right` cameras (`_left` alone for a one-camera view).
     pub fn apply(&self, cameras: &mut Vec<CameraSpec>, episodes: &mut [Episode]) -> Result<(), DataError> {
         let mut mapped = Vec::new();
         // (source camera index, left half / right half / whole) for each mapped camera.
@@ -175,7 +187,8 @@ impl StereoMapping {
         };
         for (view, source) in &self.0 {
             let frames = source.frames(view).map_err(DataError::Invalid)?;
-            let (sides, size): ([(usize, Half); 2], [usize; 2]) = match frames {
+            // (camera index, part of its frame) of the view's left and, for a pair, right image
+            let (sides, size): (Vec<(usize, Half)>, [usize; 2]) = match frames {
                 Frames::Pair { left, right } => {
                     let (l, r) = (index(left)?, index(right)?);
                     if cameras[l].size != cameras[r].size {
@@ -184,7 +197,7 @@ impl StereoMapping {
                             cameras[l].size, cameras[r].size
                         )));
                     }
-                    ([(l, Half::Whole), (r, Half::Whole)], cameras[l].size)
+                    (vec![(l, Half::Whole), (r, Half::Whole)], cameras[l].size)
                 }
                 Frames::SideBySide(key) => {
                     let i = index(key)?;
@@ -194,7 +207,11 @@ impl StereoMapping {
                             "stereo view `{view}`: side-by-side frames of `{key}` are {w} wide, not an even width"
                         )));
                     }
-                    ([(i, Half::Left), (i, Half::Right)], [h, w / 2])
+                    (vec![(i, Half::Left), (i, Half::Right)], [h, w / 2])
+                }
+                Frames::Single(key) => {
+                    let i = index(key)?;
+                    (vec![(i, Half::Whole)], cameras[i].size)
                 }
             };
             for (side, pick) in [Side::Left, Side::Right].into_iter().zip(sides) {
@@ -305,9 +322,14 @@ mod tests {
             ]
         );
         assert!(
-            m.add_flag("left=a")
+            m.add_flag("right=a")
                 .unwrap_err()
                 .contains("give `left` and `right`")
+        );
+        assert!(
+            m.add_flag("view=top,left=a,baseline_m=0.1")
+                .unwrap_err()
+                .contains("one camera, which has no `baseline_m`")
         );
         assert!(
             m.add_flag("left=a,right=b")
@@ -341,6 +363,35 @@ mod tests {
             e.contains("`observation.images.r`, which is not an RGB camera"),
             "{e}"
         );
+    }
+
+    /// LeRobot's ALOHA datasets: `top` read as the one camera of view `top`, the stereo pair
+    /// beside it left out.
+    #[test]
+    fn a_left_camera_alone_is_a_view_of_one_camera() {
+        let mut m = StereoMapping::default();
+        m.add_flag("view=top,left=observation.images.top")
+            .expect("one camera");
+        assert_eq!(m.source_keys().expect("keys"), ["observation.images.top"]);
+        let mut cameras = vec![
+            camera("observation.images.top", [2, 3]),
+            camera("observation.images.top_left", [2, 3]),
+        ];
+        let (top, pair_left) = (image(3, 2, 3), image(3, 2, 5));
+        let mut episodes = vec![Episode {
+            task: "t".into(),
+            frames: vec![Frame {
+                images: vec![top.clone(), pair_left],
+                depths: Vec::new(),
+                state: Vec::new(),
+                action: Vec::new(),
+                timestamp: 0.0,
+            }],
+        }];
+        m.apply(&mut cameras, &mut episodes).expect("apply");
+        let keys: Vec<&str> = cameras.iter().map(|c| c.key.as_str()).collect();
+        assert_eq!(keys, ["observation.images.top_left"]);
+        assert_eq!(episodes[0].frames[0].images, [top]);
     }
 
     #[test]

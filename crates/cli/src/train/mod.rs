@@ -218,6 +218,7 @@ pub fn train(
     if let Some(scene) = crate::scene_record::read(&dataset.root.join(crate::scene_record::DATASET_FILE))? {
         crate::scene_record::write(&checkpoint.join(crate::scene_record::CHECKPOINT_FILE), &scene)?;
     }
+    crate::camera_record::write(&checkpoint, &recipe.stereo)?;
     write_metrics(
         &out.join("metrics.jsonl"),
         &report.losses,
