@@ -297,6 +297,20 @@ mod tests {
         }
     }
 
+    /// An episode of one frame holding `images`.
+    fn one_frame(images: Vec<Image>) -> Vec<Episode> {
+        vec![Episode {
+            task: "t".into(),
+            frames: vec![Frame {
+                images,
+                depths: Vec::new(),
+                state: Vec::new(),
+                action: Vec::new(),
+                timestamp: 0.0,
+            }],
+        }]
+    }
+
     fn camera(key: &str, size: [usize; 2]) -> CameraSpec {
         CameraSpec {
             key: key.into(),
@@ -378,16 +392,7 @@ mod tests {
             camera("observation.images.top_left", [2, 3]),
         ];
         let (top, pair_left) = (image(3, 2, 3), image(3, 2, 5));
-        let mut episodes = vec![Episode {
-            task: "t".into(),
-            frames: vec![Frame {
-                images: vec![top.clone(), pair_left],
-                depths: Vec::new(),
-                state: Vec::new(),
-                action: Vec::new(),
-                timestamp: 0.0,
-            }],
-        }];
+        let mut episodes = one_frame(vec![top.clone(), pair_left]);
         m.apply(&mut cameras, &mut episodes).expect("apply");
         let keys: Vec<&str> = cameras.iter().map(|c| c.key.as_str()).collect();
         assert_eq!(keys, ["observation.images.top_left"]);
@@ -408,16 +413,7 @@ mod tests {
             camera("observation.images.sbs", [2, 8]),
         ];
         let (l, r, sbs) = (image(3, 2, 3), image(3, 2, 5), image(8, 2, 7));
-        let mut episodes = vec![Episode {
-            task: "t".into(),
-            frames: vec![Frame {
-                images: vec![l.clone(), r.clone(), sbs.clone()],
-                depths: Vec::new(),
-                state: Vec::new(),
-                action: Vec::new(),
-                timestamp: 0.0,
-            }],
-        }];
+        let mut episodes = one_frame(vec![l.clone(), r.clone(), sbs.clone()]);
         m.apply(&mut cameras, &mut episodes).expect("apply");
         let keys: Vec<&str> = cameras.iter().map(|c| c.key.as_str()).collect();
         assert_eq!(
