@@ -8,7 +8,7 @@ use std::sync::mpsc;
 use anyhow::Context;
 use sp_data::{DatasetSpec, Episode, ImageStorage, LeRobotWriter};
 use sp_sim::EnvConfig;
-use sp_sim::aloha::cameras::TopCameras;
+use sp_sim::aloha::cameras::AlohaCameras;
 use sp_sim::aloha::{AlohaEnv, AlohaTask};
 use sp_sim::depth_sensor::DepthModel;
 use sp_sim::record::{dataset_spec, expert_episode};
@@ -39,7 +39,9 @@ pub struct CollectArgs {
     /// with its scripted expert instead of `--task`, at `--image-size` (LeRobot's aloha
     /// datasets are 480 640): `observation.images.top` as gym-aloha renders it, the stereo pair
     /// on it (`top_left`, `top_right`), 14-D state and action at 50 fps; with `--depth`, the
-    /// pair's left depth (`observation.depth.top_left`) as `--depth-model` reads it.
+    /// pair's left depth (`observation.depth.top_left`) as `--depth-model` reads it; with
+    /// `--wrist`, a stereo pair on each gripper (`left_wrist_left`, ..., 3 cm, centred on
+    /// gym-aloha's wrist cameras).
     #[arg(long, value_parser = crate::args::kebab::<AlohaTask>)]
     pub aloha: Option<AlohaTask>,
     /// Store the camera images as video, as LeRobot does by default (AV1 through libsvtav1,
@@ -91,21 +93,34 @@ pub fn collect(
 pub const ALOHA_EPISODES: usize = 50;
 pub const ALOHA_IMAGE_SIZE: [usize; 2] = [96, 128];
 
-/// Records `episodes` successful scripted demonstrations of the ALOHA task `task` (images
-/// `size` [H, W], and the pair's left depth through `depth` when Some) from seeds
+/// What an ALOHA dataset records: the task, images of `size` [H, W] from `top` and the pair on
+/// it, with `wrist` the pair on each gripper too, and each pair's left depth through `depth`
+/// when Some.
+#[derive(Debug, Clone, Copy)]
+pub struct AlohaRecording {
+    pub task: AlohaTask,
+    pub size: [usize; 2],
+    pub wrist: bool,
+    pub depth: Option<DepthModel>,
+}
+
+/// Records `episodes` successful scripted demonstrations of `recording` from seeds
 /// `first_seed..`.
-#[allow(clippy::too_many_arguments)]
 pub fn collect_aloha(
-    task: AlohaTask,
-    size: [usize; 2],
-    depth: Option<DepthModel>,
+    recording: AlohaRecording,
     episodes: usize,
     first_seed: u64,
     workers: usize,
     storage: ImageStorage,
     out: &Path,
 ) -> anyhow::Result<Collected> {
-    let spec = sp_sim::aloha::record::dataset_spec(&AlohaEnv::new(task, 0)?, size, depth.is_some())?;
+    let AlohaRecording {
+        task,
+        size,
+        wrist,
+        depth,
+    } = recording;
+    let spec = sp_sim::aloha::record::dataset_spec(&AlohaEnv::new(task, 0)?, size, wrist, depth.is_some())?;
     record(
         spec.with_image_storage(storage),
         None,
@@ -113,10 +128,10 @@ pub fn collect_aloha(
         first_seed,
         workers,
         out,
-        |state: &mut Option<(AlohaEnv, TopCameras)>, seed| {
+        |state: &mut Option<(AlohaEnv, AlohaCameras)>, seed| {
             if state.is_none() {
                 let env = AlohaEnv::new(task, 0)?;
-                let cameras = TopCameras::new(env.data().model(), size, depth)?;
+                let cameras = AlohaCameras::new(env.data().model(), size, wrist, depth)?;
                 *state = Some((env, cameras));
             }
             let (env, cameras) = state.as_mut().unwrap_or_else(|| unreachable!("made above"));
@@ -224,10 +239,14 @@ pub fn run(args: CollectArgs) -> anyhow::Result<()> {
     let (c, task) = match args.aloha {
         Some(task) => {
             let size = [args.scene.image_size[0], args.scene.image_size[1]];
-            let c = collect_aloha(
+            let recording = AlohaRecording {
                 task,
                 size,
-                args.depth.then_some(args.scene.depth_model),
+                wrist: args.scene.wrist,
+                depth: args.depth.then_some(args.scene.depth_model),
+            };
+            let c = collect_aloha(
+                recording,
                 args.episodes,
                 args.seed,
                 args.workers,

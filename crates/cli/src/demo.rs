@@ -10,7 +10,7 @@ use anyhow::Context;
 use serde::{Deserialize, Serialize};
 use sp_data::{Dataset, StereoMapping};
 use sp_diffusion::PredictionType;
-use sp_eval::aloha::AlohaView;
+use sp_eval::aloha::AlohaViews;
 use sp_eval::evaluate_expert;
 use sp_eval::first_chunk::{first_chunk_aims, median_abs};
 use sp_policy::encoder::EncoderVariant;
@@ -241,16 +241,13 @@ pub fn run(args: DemoArgs, given: &Given) -> anyhow::Result<()> {
             let collected = match recipe.aloha {
                 Some(aloha) => {
                     let size = [recipe.scene.image_size[0], recipe.scene.image_size[1]];
-                    crate::collect::collect_aloha(
-                        aloha,
+                    let recording = crate::collect::AlohaRecording {
+                        task: aloha,
                         size,
-                        None,
-                        recipe.episodes,
-                        0,
-                        2,
-                        storage,
-                        &data_dir,
-                    )?
+                        wrist: recipe.scene.wrist,
+                        depth: None,
+                    };
+                    crate::collect::collect_aloha(recording, recipe.episodes, 0, 2, storage, &data_dir)?
                 }
                 None => crate::collect::collect(&env_config, recipe.episodes, 0, 2, storage, &data_dir)?,
             };
@@ -289,9 +286,10 @@ pub fn run(args: DemoArgs, given: &Given) -> anyhow::Result<()> {
     }];
     for (variant, name) in METHODS {
         let dir = out.join(kebab_name(&variant));
-        // On ALOHA, RGB-DP reads gym-aloha's `top` itself, as LeRobot's ALOHA policies do.
+        // On ALOHA, RGB-DP reads gym-aloha's `top` itself, as LeRobot's ALOHA policies do (and
+        // with --wrist each gripper pair's left image).
         let cameras = match (recipe.aloha, variant) {
-            (Some(_), EncoderVariant::Rgb) => AlohaView::Top.mapping(),
+            (Some(_), EncoderVariant::Rgb) => AlohaViews::lerobot(recipe.scene.wrist).mapping(),
             _ => StereoMapping::default(),
         };
         let mapped;

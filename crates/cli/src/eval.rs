@@ -118,16 +118,20 @@ pub fn eval(args: &EvalArgs, label: &str) -> anyhow::Result<EvalReport> {
                 Some(policy) => policy.config().data_shape().image_size,
                 None => [args.scene.image_size[0], args.scene.image_size[1]],
             };
-            // A server's policy is shown the pair (its own mapping is the server's business).
-            let view = match &args.checkpoint {
-                Some(dir) => sp_eval::aloha::AlohaView::of_mapping(&crate::camera_record::read(dir)?)?,
-                None => sp_eval::aloha::AlohaView::TopPair,
+            // A server's policy is shown the pairs (with `--wrist` the grippers' too; its own
+            // mapping is the server's business).
+            let views = match (&args.checkpoint, &policy) {
+                (Some(dir), Some(policy)) => sp_eval::aloha::AlohaViews::of_mapping(
+                    &crate::camera_record::read(dir)?,
+                    policy.config().data_shape().views,
+                )?,
+                _ => sp_eval::aloha::AlohaViews::pairs(args.scene.wrist),
             };
             sp_eval::aloha::evaluate_aloha(
                 actor.as_mut(),
                 task,
                 size,
-                view,
+                views,
                 args.scene.depth_model,
                 args.episodes,
                 args.seed,

@@ -67,6 +67,79 @@ fn an_aloha_dataset_records_with_lerobots_keys_and_trains() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `collect --aloha --wrist`: a pair on each gripper beside the one on `top`, calibrated
+/// without a pose in the world (they move); a stereo policy trains on all three pairs and an RGB
+/// policy on LeRobot's cameras (`top` itself and each wrist pair's left image, named by a
+/// one-camera mapping), and `eval --aloha` renders for each what it was trained on.
+#[test]
+fn wrist_pairs_record_and_both_camera_sets_train_and_run_closed_loop() {
+    let dir = std::env::temp_dir().join(format!("sp-aloha-wrist-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let data = dir.join("data");
+    let stereopolicy = || Command::new(env!("CARGO_BIN_EXE_stereopolicy"));
+    let succeed = |command: &mut Command| {
+        let run = command.output().unwrap();
+        assert!(
+            run.status.success(),
+            "{}\n{}",
+            String::from_utf8_lossy(&run.stdout),
+            String::from_utf8_lossy(&run.stderr)
+        );
+    };
+    succeed(
+        stereopolicy()
+            .args(["collect", "--aloha", "insertion", "--wrist", "--episodes", "1"])
+            .args(["--workers", "1", "--image-size", "48", "64", "--out"])
+            .arg(&data),
+    );
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(data.join("meta/info.json")).unwrap()).unwrap();
+    let features = &info["features"];
+    for view in ["left_wrist", "right_wrist"] {
+        let stereo = &features[format!("observation.images.{view}_left")]["info"]["stereo"];
+        assert_eq!(
+            stereo["baseline_m"].as_f64().map(|b| (b * 1e6).round()),
+            Some(30000.0)
+        );
+        assert!(
+            stereo.get("world_from_camera").is_none_or(|p| p.is_null()),
+            "{stereo}"
+        );
+        assert!(features.get(format!("observation.images.{view}_right")).is_some());
+    }
+    let lerobot = "--stereo=view=top,left=observation.images.top";
+    let wrist_lefts = [
+        "--stereo=view=left_wrist,left=observation.images.left_wrist_left",
+        "--stereo=view=right_wrist,left=observation.images.right_wrist_left",
+    ];
+    for (name, extra) in [
+        ("stereo", vec![]),
+        (
+            "rgb",
+            [vec!["--variant", "rgb", lerobot], wrist_lefts.to_vec()].concat(),
+        ),
+    ] {
+        let run = dir.join(name);
+        succeed(
+            stereopolicy()
+                .args(["train", "--steps", "2", "--batch-size", "2", "--dataset"])
+                .arg(&data)
+                .args(&extra)
+                .arg("--out")
+                .arg(&run),
+        );
+        succeed(
+            stereopolicy()
+                .args(["eval", "--aloha", "insertion", "--episodes", "1", "--checkpoint"])
+                .arg(run.join("checkpoint"))
+                .arg("--out")
+                .arg(run.join("eval")),
+        );
+        assert!(run.join("eval/results.json").exists());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// `demo --aloha insertion`, shortened: gym-aloha's scripted expert records, both policies
 /// train and run closed loop on the same seeds as the expert, with the task's reward stages.
 #[test]

@@ -163,30 +163,61 @@ fn a_malformed_action_is_refused_by_name() {
     assert!(err.contains("action[8]"), "{err}");
 }
 
-/// The pair on `top` is rectified: same orientation as `top`, `baseline` apart along its x axis,
-/// centred on it; a point on the table shows the disparity f b / z between the two images.
+/// Each pair is rectified (its two cameras in one orientation, `baseline` apart along their x
+/// axis) and, at the start pose, centred on gym-aloha's camera of its name in that camera's
+/// orientation: `top` (8 cm) and each wrist camera (3 cm). A point on the table shows the
+/// disparity f b / z between the two images.
 #[test]
-fn the_top_stereo_pair_is_rectified_around_top() {
-    let env = AlohaEnv::new(AlohaTask::TransferCube, 0).unwrap();
+fn the_stereo_pairs_are_rectified_around_gym_alohas_cameras() {
+    use sp_sim::aloha::cameras::{TOP_STEREO_BASELINE_M, WRIST_STEREO_BASELINE_M, WRIST_STEREO_VIEWS};
+    let mut env = AlohaEnv::new(AlohaTask::TransferCube, 0).unwrap();
+    let pairs = std::iter::once(("top", TOP_STEREO_BASELINE_M))
+        .chain(WRIST_STEREO_VIEWS.map(|view| (view, WRIST_STEREO_BASELINE_M)));
+    for (view, baseline) in pairs {
+        let (data, model) = (env.data(), env.data().model());
+        let cam = |name: &str| model.name_to_id(MjtObjBase::mjOBJ_CAMERA, name).unwrap();
+        let (centre, left, right) = (
+            cam(view),
+            cam(&format!("{view}_left")),
+            cam(&format!("{view}_right")),
+        );
+        assert_rectified(data, left, right, baseline);
+        for i in 0..9 {
+            assert!(
+                (data.cam_xmat()[left][i] - data.cam_xmat()[centre][i]).abs() < 1e-9,
+                "{view}"
+            );
+        }
+        for i in 0..3 {
+            let middle = (data.cam_xpos()[left][i] + data.cam_xpos()[right][i]) / 2.0;
+            assert!((middle - data.cam_xpos()[centre][i]).abs() < 1e-9, "{view}");
+        }
+    }
+    // The wrist pairs are screwed to the grippers: rotated with the wrist, still rectified.
+    let rotate = 5; // left_wrist_rotate in qpos
+    env.data_mut().qpos_mut()[rotate] += 0.7;
+    env.data_mut().forward();
     let (data, model) = (env.data(), env.data().model());
     let cam = |name: &str| model.name_to_id(MjtObjBase::mjOBJ_CAMERA, name).unwrap();
-    let (top, left, right) = (cam("top"), cam("top_left"), cam("top_right"));
+    let (left, right) = (cam("left_wrist_left"), cam("left_wrist_right"));
+    assert_rectified(data, left, right, WRIST_STEREO_BASELINE_M);
+    let moved = (0..9).map(|i| (data.cam_xmat()[left][i] - data.cam_xmat()[cam("left_wrist")][i]).abs());
+    assert!(moved.fold(0.0, f64::max) > 0.1, "the pair turned with the wrist");
+}
+
+/// `left` and `right` share one orientation and sit `baseline` apart along its x axis.
+fn assert_rectified(data: &sp_sim::Data, left: usize, right: usize, baseline: f64) {
     for i in 0..9 {
-        assert!((data.cam_xmat()[left][i] - data.cam_xmat()[top][i]).abs() < 1e-9);
-        assert!((data.cam_xmat()[right][i] - data.cam_xmat()[top][i]).abs() < 1e-9);
+        assert!((data.cam_xmat()[left][i] - data.cam_xmat()[right][i]).abs() < 1e-9);
     }
-    let x_axis = [
-        data.cam_xmat()[top][0],
-        data.cam_xmat()[top][3],
-        data.cam_xmat()[top][6],
-    ];
-    let offset: Vec<f64> = (0..3)
-        .map(|i| data.cam_xpos()[right][i] - data.cam_xpos()[left][i])
-        .collect();
+    let rotation = data.cam_xmat()[left];
+    let x_axis = [rotation[0], rotation[3], rotation[6]];
     for i in 0..3 {
-        assert!((offset[i] - sp_sim::aloha::cameras::TOP_STEREO_BASELINE_M * x_axis[i]).abs() < 1e-9);
-        let centre = (data.cam_xpos()[left][i] + data.cam_xpos()[right][i]) / 2.0;
-        assert!((centre - data.cam_xpos()[top][i]).abs() < 1e-9);
+        let offset = data.cam_xpos()[right][i] - data.cam_xpos()[left][i];
+        assert!(
+            (offset - baseline * x_axis[i]).abs() < 1e-9,
+            "offset {offset} along axis {i}"
+        );
     }
 }
 
@@ -310,12 +341,12 @@ fn inverse_kinematics_reaches_a_pose_of_the_arm() {
 #[test]
 fn the_depth_cloud_of_an_aloha_frame_lands_on_the_peg() {
     use sp_data::point_cloud::{DepthView, fused_cloud};
-    use sp_sim::aloha::cameras::TopCameras;
+    use sp_sim::aloha::cameras::AlohaCameras;
     use sp_sim::depth_sensor::DepthModel;
     // the 2 cm peg is a few pixels wide at this size
     let size = [240, 320];
     let mut env = AlohaEnv::new(AlohaTask::Insertion, 3).unwrap();
-    let spec = sp_sim::aloha::record::dataset_spec(&env, size, true).unwrap();
+    let spec = sp_sim::aloha::record::dataset_spec(&env, size, false, true).unwrap();
     assert_eq!(spec.depth_cameras[0].key, "observation.depth.top_left");
     let camera = spec.depth_cameras[0]
         .calibration
@@ -323,7 +354,7 @@ fn the_depth_cloud_of_an_aloha_frame_lands_on_the_peg() {
         .unwrap()
         .pinhole()
         .unwrap();
-    let mut cameras = match TopCameras::new(env.data().model(), size, Some(DepthModel::Perfect)) {
+    let mut cameras = match AlohaCameras::new(env.data().model(), size, false, Some(DepthModel::Perfect)) {
         Ok(cameras) => cameras,
         Err(sp_sim::SimError::NoRenderer) => {
             assert!(
@@ -334,7 +365,7 @@ fn the_depth_cloud_of_an_aloha_frame_lands_on_the_peg() {
         }
         Err(e) => panic!("{e}"),
     };
-    let pair = cameras.pair(env.data_mut()).unwrap();
+    let pair = cameras.pairs(env.data_mut()).unwrap().swap_remove(0);
     let depth = pair.depth.unwrap();
     let rgb: Vec<[f32; 3]> = pair
         .left

@@ -250,7 +250,13 @@ fn dataset(recipe: &StudyRecipe, spec: &RunSpec, out: &Path) -> anyhow::Result<D
         Some(task) => {
             let size = [spec.scene.image_size[0], spec.scene.image_size[1]];
             let depth = recipe.depth.then_some(spec.scene.depth_model);
-            crate::collect::collect_aloha(task, size, depth, spec.demos, 0, 2, storage, &dir)?
+            let recording = crate::collect::AlohaRecording {
+                task,
+                size,
+                wrist: spec.scene.wrist,
+                depth,
+            };
+            crate::collect::collect_aloha(recording, spec.demos, 0, 2, storage, &dir)?
         }
         None => {
             let env = sp_sim::EnvConfig {

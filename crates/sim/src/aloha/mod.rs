@@ -164,7 +164,7 @@ impl AlohaEnv {
     /// As [`AlohaEnv::new`], the stereo pair `baseline_m` wide.
     pub fn with_baseline(task: AlohaTask, seed: u32, baseline_m: f64) -> Result<Self, SimError> {
         let path = assets::assets_dir()?.join(task.model_file());
-        let model = Arc::new(cameras::model_with_top_stereo(&path, baseline_m)?);
+        let model = Arc::new(cameras::model_with_stereo(&path, baseline_m)?);
         let physics_per_step = (CONTROL_DT / model.opt().timestep).round().max(1.0) as usize;
         let rewards = RewardGeoms::find(&model, task)?;
         let mut env = Self {

@@ -1,13 +1,14 @@
 //! ALOHA demonstrations as LeRobot episodes, with LeRobot's aloha key names
 //! (`observation.images.top`, `observation.state` and `action`, 14-D, 50 fps) plus the stereo
-//! pair on `top` (`observation.images.top_left` / `top_right`, calibrated), so LeRobot's own
+//! pair on `top` (`observation.images.top_left` / `top_right`, calibrated) and, with the wrist
+//! pairs, `observation.images.left_wrist_left` ... `right_wrist_right`, so LeRobot's own
 //! tools read them and our stereo policies train on them.
 
 use sp_data::lerobot::Side;
-use sp_data::lerobot::keys::{depth_key, image_key};
+use sp_data::lerobot::keys::{camera_name, depth_key, image_key};
 use sp_data::{CameraSpec, DatasetSpec, DepthImage, Episode, Frame, StereoCalibration};
 
-use super::cameras::{TOP_STEREO_VIEW, TopCameras};
+use super::cameras::{AlohaCameras, TOP_STEREO_VIEW, stereo_views};
 use super::expert::scripted_episode;
 use super::{AlohaEnv, AlohaTask};
 use crate::SimError;
@@ -48,32 +49,41 @@ fn world_from_camera(position: [f64; 3], rotation: [f64; 9]) -> [[f64; 4]; 4] {
     m
 }
 
-/// The dataset spec of ALOHA episodes rendered at `size` [H, W] from `env`'s cameras, with the
-/// pair's left depth (`observation.depth.top_left`) when `depth`.
-pub fn dataset_spec(env: &AlohaEnv, size: [usize; 2], depth: bool) -> Result<DatasetSpec, SimError> {
+/// The dataset spec of ALOHA episodes rendered at `size` [H, W] from `env`'s cameras: `top`,
+/// then the pairs of [`stereo_views`]`(wrist)`, with each pair's left depth
+/// (`observation.depth.<view>_left`) when `depth`. The wrist pairs move with the grippers, so
+/// their calibration has no pose in the world.
+pub fn dataset_spec(
+    env: &AlohaEnv,
+    size: [usize; 2],
+    wrist: bool,
+    depth: bool,
+) -> Result<DatasetSpec, SimError> {
     let (data, model) = (env.data(), env.data().model());
     let camera = |name: &str| {
         model
             .name_to_id(mujoco_rs::prelude::MjtObjBase::mjOBJ_CAMERA, name)
             .ok_or_else(|| SimError::MissingCamera(name.to_string()))
     };
-    let top = camera("top")?;
-    let k = Intrinsics::from_fovy(model.cam_fovy()[top], size[1], size[0]);
-    // the pair's own baseline (AlohaEnv::with_baseline may have chosen another than the default)
-    let (l, r) = (camera("top_left")?, camera("top_right")?);
-    let b = (0..3)
-        .map(|i| (data.cam_xpos()[r][i] - data.cam_xpos()[l][i]).powi(2))
-        .sum::<f64>()
-        .sqrt();
-    let stereo = |key: String, side: Side| -> Result<CameraSpec, SimError> {
-        let id = camera(&format!("{TOP_STEREO_VIEW}_{}", side.name()))?;
+    let stereo = |key: String, view: &str, side: Side| -> Result<CameraSpec, SimError> {
+        let id = camera(&camera_name(view, side))?;
+        let k = Intrinsics::from_fovy(model.cam_fovy()[id], size[1], size[0]);
+        // the pair's own baseline (AlohaEnv::with_baseline may have chosen another than the default)
+        let (l, r) = (
+            camera(&camera_name(view, Side::Left))?,
+            camera(&camera_name(view, Side::Right))?,
+        );
+        let b = (0..3)
+            .map(|i| (data.cam_xpos()[r][i] - data.cam_xpos()[l][i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
         Ok(CameraSpec {
             key,
             size,
             calibration: Some(StereoCalibration {
-                view: TOP_STEREO_VIEW.into(),
+                view: view.into(),
                 side,
-                pair: image_key(TOP_STEREO_VIEW, side.other()),
+                pair: image_key(view, side.other()),
                 baseline_m: b,
                 intrinsics: [k.fx, k.fy, k.cx, k.cy],
                 left_from_right: [
@@ -82,28 +92,36 @@ pub fn dataset_spec(env: &AlohaEnv, size: [usize; 2], depth: bool) -> Result<Dat
                     [0.0, 0.0, 1.0, 0.0],
                     [0.0, 0.0, 0.0, 1.0],
                 ],
-                world_from_camera: Some(world_from_camera(data.cam_xpos()[id], data.cam_xmat()[id])),
+                world_from_camera: (view == TOP_STEREO_VIEW)
+                    .then(|| world_from_camera(data.cam_xpos()[id], data.cam_xmat()[id])),
             }),
             storage: Default::default(),
         })
     };
+    let views = stereo_views(wrist);
+    let mut cameras = vec![CameraSpec {
+        key: TOP_KEY.into(),
+        size,
+        calibration: None,
+        storage: Default::default(),
+    }];
+    for view in &views {
+        for side in [Side::Left, Side::Right] {
+            cameras.push(stereo(image_key(view, side), view, side)?);
+        }
+    }
+    let depth_cameras = match depth {
+        true => views
+            .iter()
+            .map(|view| stereo(depth_key(view), view, Side::Left))
+            .collect::<Result<_, _>>()?,
+        false => Vec::new(),
+    };
     Ok(DatasetSpec {
         fps: (1.0 / super::CONTROL_DT).round() as u32,
         robot_type: super::ROBOT_TYPE.into(),
-        cameras: vec![
-            CameraSpec {
-                key: TOP_KEY.into(),
-                size,
-                calibration: None,
-                storage: Default::default(),
-            },
-            stereo(image_key(TOP_STEREO_VIEW, Side::Left), Side::Left)?,
-            stereo(image_key(TOP_STEREO_VIEW, Side::Right), Side::Right)?,
-        ],
-        depth_cameras: match depth {
-            true => vec![stereo(depth_key(TOP_STEREO_VIEW), Side::Left)?],
-            false => Vec::new(),
-        },
+        cameras,
+        depth_cameras,
         state_names: MOTOR_NAMES.map(String::from).to_vec(),
         action_names: MOTOR_NAMES.map(String::from).to_vec(),
     })
@@ -114,7 +132,7 @@ pub fn dataset_spec(env: &AlohaEnv, size: [usize; 2], depth: bool) -> Result<Dat
 /// observation and the action the expert took from it.
 pub fn expert_episode(
     env: &mut AlohaEnv,
-    cameras: &mut TopCameras,
+    cameras: &mut AlohaCameras,
     seed: u32,
 ) -> Result<Option<Episode>, SimError> {
     let script = scripted_episode(env, seed)?;
@@ -125,14 +143,16 @@ pub fn expert_episode(
     cameras.reset(seed);
     let mut frames = Vec::with_capacity(script.actions.len());
     for (t, action) in script.actions.iter().enumerate() {
-        let top = cameras.top(env.data_mut())?;
-        let pair = cameras.pair(env.data_mut())?;
-        let depths = (pair.depth.as_ref())
-            .map(|d| DepthImage::from_metres(pair.left.width, pair.left.height, d))
-            .into_iter()
-            .collect();
+        let mut images = vec![cameras.top(env.data_mut())?];
+        let mut depths = Vec::new();
+        for pair in cameras.pairs(env.data_mut())? {
+            if let Some(d) = &pair.depth {
+                depths.push(DepthImage::from_metres(pair.left.width, pair.left.height, d));
+            }
+            images.extend([pair.left, pair.right]);
+        }
         frames.push(Frame {
-            images: vec![top, pair.left, pair.right],
+            images,
             depths,
             state: env.qpos().to_vec(),
             action: action.to_vec(),
