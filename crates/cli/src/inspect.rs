@@ -50,11 +50,15 @@ enum What {
         /// The dataset: a LeRobot v3 folder or a robomimic HDF5 file.
         path: std::path::PathBuf,
         /// Also write a contact sheet to this PNG: a row per episode (the first
-        /// `--sheet-episodes`), six frames from its first to its last, of the first camera.
+        /// `--sheet-episodes`), six frames from its first to its last, of `--sheet-camera`.
         #[arg(long)]
         sheet: Option<std::path::PathBuf>,
         #[arg(long, default_value_t = 3, requires = "sheet")]
         sheet_episodes: usize,
+        /// The camera on the sheet (a feature key, `observation.images.top_left`) [default: the
+        /// first].
+        #[arg(long, requires = "sheet")]
+        sheet_camera: Option<String>,
     },
     /// Betas, cumulative alphas and inference timesteps of a scheduler.
     Scheduler {
@@ -118,9 +122,10 @@ pub fn run(args: InspectArgs) -> anyhow::Result<()> {
             path,
             sheet,
             sheet_episodes,
+            sheet_camera,
         } => {
             if let Some(png) = &sheet {
-                crate::inspect_dataset::write_sheet(&path, sheet_episodes, png)?;
+                crate::inspect_dataset::write_sheet(&path, sheet_episodes, sheet_camera.as_deref(), png)?;
             }
             crate::inspect_dataset::describe(&path)?
         }

@@ -104,16 +104,20 @@ fn stereo_pairs(cameras: &[CameraSpec]) -> Vec<Value> {
 const SHEET_COLUMNS: usize = 6;
 
 /// A contact sheet of the dataset at `path` into `png`: a labelled row per episode (the first
-/// `episodes`), [`SHEET_COLUMNS`] frames evenly spaced from its first to its last, of its first
-/// camera.
-pub fn write_sheet(path: &Path, episodes: usize, png: &Path) -> anyhow::Result<()> {
+/// `episodes`), [`SHEET_COLUMNS`] frames evenly spaced from its first to its last, of `camera`
+/// (a feature key; None: the first camera).
+pub fn write_sheet(path: &Path, episodes: usize, camera: Option<&str>, png: &Path) -> anyhow::Result<()> {
     let dataset = sp_data::Dataset::open(path)?;
-    let camera = dataset
-        .spec
-        .cameras
-        .first()
-        .map(|c| c.key.clone())
-        .ok_or_else(|| anyhow::anyhow!("{}: the dataset has no camera", path.display()))?;
+    let keys: Vec<&str> = dataset.spec.cameras.iter().map(|c| c.key.as_str()).collect();
+    let index = match camera {
+        None if keys.is_empty() => anyhow::bail!("{}: the dataset has no camera", path.display()),
+        None => 0,
+        Some(key) => keys
+            .iter()
+            .position(|k| *k == key)
+            .ok_or_else(|| anyhow::anyhow!("{}: no camera `{key}` (cameras: {keys:?})", path.display()))?,
+    };
+    let camera = keys[index];
     let rows: Vec<(String, sp_data::Image)> = dataset
         .episodes
         .iter()
@@ -126,7 +130,7 @@ pub fn write_sheet(path: &Path, episodes: usize, png: &Path) -> anyhow::Result<(
                 .collect();
             let tiles: Vec<sp_data::Image> = steps
                 .iter()
-                .map(|&t| episode.frames[t].images[0].clone())
+                .map(|&t| episode.frames[t].images[index].clone())
                 .collect();
             let label = format!("episode {i}, {camera}: steps {steps:?}");
             (label, sp_sim::sheet::contact_sheet(&tiles, SHEET_COLUMNS))

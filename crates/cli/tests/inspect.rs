@@ -102,5 +102,26 @@ fn a_dataset_is_described_and_drawn() {
     assert!(!v["stereo_pairs"].as_array().unwrap().is_empty(), "{v}");
     let png = std::fs::read(&sheet).unwrap();
     assert_eq!(&png[1..4], b"PNG");
+    // another camera by its key; a key the dataset lacks is named with the ones it has
+    let data = dir.join("data");
+    let with_camera = |key: &str| {
+        run_inspect(&[
+            "dataset",
+            data.to_str().unwrap(),
+            "--sheet",
+            sheet.to_str().unwrap(),
+            "--sheet-camera",
+            key,
+        ])
+    };
+    assert!(with_camera("observation.images.front_right").status.success());
+    let missing = with_camera("observation.images.top");
+    let err = String::from_utf8_lossy(&missing.stderr);
+    assert!(
+        !missing.status.success()
+            && err.contains("no camera `observation.images.top`")
+            && err.contains("front_left"),
+        "{err}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
