@@ -70,8 +70,8 @@ pub fn run(tasks: &[TaskKind], image_size: [usize; 2], wrist: bool, seconds: f64
 }
 
 /// The ALOHA tasks' physics (gym-aloha's models: two ViperX arms, meshes): control steps/s with
-/// the arms tracking a slow joint sine, physics steps/s, rendered stereo pairs/s on `top`, and
-/// what 50 episodes of 400 steps cost.
+/// the arms tracking a slow joint sine, physics steps/s, rendered stereo pairs/s on `top` (and
+/// with the wrist pairs), and what 50 episodes of 400 steps cost.
 fn aloha(seconds: f64) -> anyhow::Result<()> {
     use sp_sim::aloha::{AlohaEnv, AlohaTask};
     let mut rows = Vec::new();
@@ -98,10 +98,13 @@ fn aloha(seconds: f64) -> anyhow::Result<()> {
             }
             Ok(())
         })?;
-        // the stereo pair on `top`, at gym-aloha's 480x640 and at a quarter of it
+        // the stereo pair on `top`, at gym-aloha's 480x640 and at a quarter of it; then with the
+        // wrist pairs (three pairs a step) at the quarter size
         let mut pairs = Vec::new();
-        for size in [[480, 640], [240, 320]] {
-            let mut cameras = sp_sim::render::Cameras::new(env.data().model(), &["top"], size, false)?;
+        let sizes = [([480, 640], false), ([240, 320], false), ([240, 320], true)];
+        for (size, wrist) in sizes {
+            let views = sp_sim::aloha::cameras::stereo_views(wrist);
+            let mut cameras = sp_sim::render::Cameras::new(env.data().model(), &views, size, false)?;
             if !cameras.can_render() {
                 anyhow::bail!("no EGL renderer on this machine: the benchmark renders the ALOHA pair");
             }
@@ -111,15 +114,16 @@ fn aloha(seconds: f64) -> anyhow::Result<()> {
     }
     println!("\nALOHA (gym-aloha 0.1.5 models; the stereo pair on `top`, 8 cm)\n");
     println!(
-        "| task | control steps/s (50 Hz, physics only) | physics steps/s | stereo pairs/s 480x640 | stereo pairs/s 240x320 | 50 episodes of 400 steps with the pair at 240x320, one worker |"
+        "| task | control steps/s (50 Hz, physics only) | physics steps/s | stereo pairs/s 480x640 | stereo pairs/s 240x320 | top + wrist pairs (3) per s, 240x320 | 50 episodes of 400 steps with the pair at 240x320, one worker |"
     );
-    println!("|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|");
     for (name, steps, physics, pairs) in rows {
         let per_step = 1.0 / steps + 1.0 / pairs[1];
         println!(
-            "| {name} | {steps:.0} | {physics:.0} | {:.1} | {:.1} | {:.0} s |",
+            "| {name} | {steps:.0} | {physics:.0} | {:.1} | {:.1} | {:.1} | {:.0} s |",
             pairs[0],
             pairs[1],
+            pairs[2],
             50.0 * 400.0 * per_step
         );
     }
