@@ -204,7 +204,8 @@ fn a_quick_aloha_demo_compares_both_policies_with_the_expert() {
 
 /// `study modalities --aloha`, shortened: depth methods train on an ALOHA dataset recorded with
 /// the pair's left depth, and are evaluated in gym-aloha's scene with depth; their clouds are
-/// cropped to ALOHA's table. A study that moves the benchmark's cameras is refused by name.
+/// cropped to ALOHA's table. `no-wrist` runs with and without the grippers' pairs; a study that
+/// moves the benchmark's cameras is refused by name.
 #[test]
 fn an_aloha_study_runs_the_depth_methods_and_refuses_to_move_the_cameras() {
     let out = std::env::temp_dir().join(format!("sp-aloha-study-{}", std::process::id()));
@@ -218,12 +219,24 @@ fn an_aloha_study_runs_the_depth_methods_and_refuses_to_move_the_cameras() {
             .output()
             .unwrap()
     };
-    let wrist = study(&["no-wrist"]);
-    let stderr = String::from_utf8_lossy(&wrist.stderr);
-    assert!(!wrist.status.success());
+    let angles = study(&["camera-angles"]);
+    let stderr = String::from_utf8_lossy(&angles.stderr);
+    assert!(!angles.status.success());
     assert!(
-        stderr.contains("study no-wrist moves the benchmark's cameras"),
+        stderr.contains("study camera-angles moves the benchmark's cameras"),
         "{stderr}"
+    );
+    // no-wrist runs: with the grippers' pairs (three views) and without
+    let wrist = study(&["no-wrist", "--methods", "stereo"]);
+    assert!(
+        wrist.status.success(),
+        "{}",
+        String::from_utf8_lossy(&wrist.stderr)
+    );
+    let report = std::fs::read_to_string(out.join("no-wrist/report.md")).unwrap();
+    assert!(
+        report.contains("with wrist") && report.contains("no wrist"),
+        "{report}"
     );
 
     let run = study(&["modalities", "--methods", "rgbd,pcd-dp3"]);

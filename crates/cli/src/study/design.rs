@@ -407,7 +407,7 @@ fn about(study: &DesignStudy) -> String {
             "Each named view records its own dataset with the external rig there. The paper (fig. 5) finds the largest stereo gain on front views (+18 / +14)."
         }
         DesignStudy::NoWrist => {
-            "With the wrist stereo camera as a second view, and without it. The paper (table 5): stereo 96 -> 94, RGB 90 -> 86 without the wrist camera."
+            "With the wrist stereo camera as a second view (on ALOHA a pair on each gripper: two more views), and without it. The paper (table 5): stereo 96 -> 94, RGB 90 -> 86 without the wrist camera."
         }
         DesignStudy::Data { .. } => "The first n demonstrations of the same seeds at each size.",
         DesignStudy::Components => {
@@ -443,17 +443,18 @@ pub fn run(kind: DesignStudy, args: &DesignArgs) -> anyhow::Result<()> {
         list => list.iter().map(|&v| (v, super::modalities::label(v))).collect(),
     };
     let recipe = args.flags.recipe(methods.iter().any(|(v, _)| v.reads_depth()));
+    // (no-wrist runs on ALOHA too: its wrist pairs are on the grippers)
     let moves_cameras = matches!(
         kind,
-        DesignStudy::BaselineDistance { .. } | DesignStudy::CameraAngles | DesignStudy::NoWrist
+        DesignStudy::BaselineDistance { .. } | DesignStudy::CameraAngles
     );
     if let Some(task) = recipe.aloha
         && moves_cameras
     {
         anyhow::bail!(
             "study {study} moves the benchmark's cameras, and {} keeps gym-aloha's (the stereo \
-             pair on `top`): run it on a benchmark --task, or run data, components or backbones \
-             on ALOHA",
+             pair on `top`): run it on a benchmark --task, or run data, components, no-wrist or \
+             backbones on ALOHA",
             task.name()
         );
     }
