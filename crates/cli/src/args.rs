@@ -44,7 +44,8 @@ pub struct SceneArgs {
     /// Image height and width.
     #[arg(long, num_args = 2, value_names = ["H", "W"], default_values_t = SceneArgs::default().image_size)]
     pub image_size: Vec<usize>,
-    /// Add the wrist stereo camera (2 cm baseline) as a second view.
+    /// Add the wrist stereo camera (2 cm baseline) as a second view; on ALOHA (`--aloha`), a pair
+    /// on each gripper (3 cm) as the second and third views.
     #[arg(long)]
     pub wrist: bool,
     /// The depth recorded and observed (depth and point-cloud policies read it): `perfect` as
