@@ -43,17 +43,15 @@ impl AlohaViews {
     /// LeRobot's camera: gym-aloha's `top` itself, and with `wrist` the left image of each
     /// gripper's pair (in the order the mapping reads them).
     pub fn lerobot(wrist: bool) -> Self {
-        let mut mapping = StereoMapping::default();
-        let flags = std::iter::once(format!("view={TOP_STEREO_VIEW},left={TOP_KEY}")).chain(
+        let cameras = std::iter::once(AlohaSource::Top).chain(
             WRIST_STEREO_VIEWS
                 .iter()
                 .filter(|_| wrist)
-                .map(|view| format!("view={view},left={}", image_key(view, Side::Left))),
+                .map(|&view| AlohaSource::Left(view)),
         );
-        for flag in flags {
-            mapping.add_flag(&flag).expect("a one-camera view");
-        }
-        Self::of_mapping(&mapping, mapping.0.len()).expect("views of the scene")
+        let views = Self(cameras.collect());
+        // A policy trained on these holds them in its mapping's order (by view name).
+        Self::of_mapping(&views.mapping(), views.0.len()).expect("views of the scene")
     }
 
     /// The views of a policy with `policy_views` views trained with `mapping` (its recipe's

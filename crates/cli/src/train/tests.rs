@@ -288,6 +288,29 @@ fn a_lerobot_video_dataset_with_a_named_pair_trains() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+#[test]
+fn a_depth_method_with_a_stereo_mapping_is_refused_by_name() {
+    let dir = scratch("mapped-depth");
+    let data = dataset(&dir, 3);
+    let err = resolved(&[
+        "--dataset",
+        data.to_str().unwrap(),
+        "--stereo",
+        "view=top,left=observation.images.front_left",
+        "--variant",
+        "rgbd",
+        "--out",
+        dir.join("run").to_str().unwrap(),
+    ])
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("`rgbd` encoder reads depth") && err.contains("observation.images.front_left"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// torchvision's ResNet18 state dict (hash weights of its names and shapes, as
 /// crates/vision's backbone fixture records them) written to `path`.
 fn torchvision_resnet18(path: &Path) {

@@ -179,6 +179,14 @@ pub fn resolve(args: &TrainArgs, given: &Given) -> anyhow::Result<(TrainRecipe, 
         .variant
         .or(recipe::choice(file.as_ref(), "policy.encoder.variant")?)
         .unwrap_or(EncoderVariant::Stereo);
+    if variant.reads_depth() && !stereo.is_empty() {
+        bail!(
+            "the `{}` encoder reads depth, and a stereo mapping ({:?}) reads RGB cameras only: \
+             depth methods train on the dataset's own `observation.depth.<view>_left` without `--stereo` / `[stereo]`",
+            crate::args::kebab_name(&variant),
+            stereo.source_keys().unwrap_or_default()
+        );
+    }
     let mut table = recipe::to_table(&TrainRecipe::preset(preset, variant, &dataset)?)?;
     // The scene the data was recorded in, unless the file or a flag names another.
     if let Some(recorded) = scene_record::read(&dataset.root.join(scene_record::DATASET_FILE))? {
