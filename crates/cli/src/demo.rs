@@ -442,6 +442,7 @@ fn write_figures(
             rate: r.success,
             stderr: r.stderr,
             colour: colour(r),
+            runs: Vec::new(),
         })
         .collect();
     crate::figure::success_bars(

@@ -150,9 +150,9 @@ pub fn eval(args: &EvalArgs, label: &str) -> anyhow::Result<EvalReport> {
     };
     bar.finish();
     std::fs::create_dir_all(&args.out)?;
-    std::fs::write(
-        args.out.join("results.json"),
-        serde_json::to_string_pretty(&report)?,
+    sp_io::write_bytes_atomically(
+        &args.out.join("results.json"),
+        serde_json::to_string_pretty(&report)?.as_bytes(),
     )?;
     let rows: Vec<(String, sp_data::Image)> = kept
         .iter()

@@ -99,6 +99,8 @@ pub struct Bar {
     pub rate: f64,
     pub stderr: f64,
     pub colour: RGBColor,
+    /// The rate of each run the bar averages (training seeds), drawn as dots; empty: none.
+    pub runs: Vec<f64>,
 }
 
 /// Success rates as bars with +- one standard error, each labelled with its value.
@@ -162,6 +164,12 @@ impl Chart for Bars<'_> {
                 BLACK.stroke_width(2),
                 12,
             )])?;
+            // the runs side by side across the bar's middle half
+            let spacing = 0.36 / bar.runs.len().max(1) as f64;
+            chart.draw_series(bar.runs.iter().enumerate().map(|(j, run)| {
+                let dx = (j as f64 - (bar.runs.len() as f64 - 1.0) / 2.0) * spacing;
+                Circle::new((x + dx, 100.0 * run), 4, ShapeStyle::from(&BLACK).stroke_width(2))
+            }))?;
             chart.draw_series([Text::new(
                 format!("{value:.0}% ± {err:.0}"),
                 (x - 0.3, hi + 7.0),
@@ -422,12 +430,14 @@ mod tests {
                 rate: 0.9,
                 stderr: 0.04,
                 colour: PALETTE[1],
+                runs: vec![0.86, 0.94],
             },
             Bar {
                 label: "RGB-DP".into(),
                 rate: 0.5,
                 stderr: 0.07,
                 colour: PALETTE[2],
+                runs: Vec::new(),
             },
         ];
         success_bars(&dir.join("success"), "reach: success over 50 seeds", &bars)

@@ -4,6 +4,7 @@ mod args;
 mod bench;
 mod camera_record;
 mod collect;
+mod compare;
 mod convert;
 mod demo;
 mod eval;
@@ -96,6 +97,12 @@ enum Command {
         after_long_help = "Examples:\n  stereopolicy study modalities --task reach                      # six methods, about 1-2 h on 2 cores\n  stereopolicy study modalities --task hang --budget full         # 3 training seeds, 5 checkpoints each\n  stereopolicy study modalities --methods stereo,rgb,pcd-dp3 --demos 200 --steps 500"
     )]
     Study(study::StudyArgs),
+    /// Evaluations side by side: success per run, mean and spread per method over its runs
+    /// (training seeds), per-seed paired counts and the exact McNemar test between methods.
+    #[command(
+        after_long_help = "Examples:\n  stereopolicy compare stereo=runs/stereo/eval rgb=runs/rgb/eval\n  stereopolicy compare stereo=s0/eval stereo=s1/eval rgb=r0/eval rgb=r1/eval --out cmp   # two training seeds each"
+    )]
+    Compare(compare::CompareArgs),
     /// Render a benchmark scene's cameras as a contact sheet (left, right, depth, wrist).
     #[command(
         after_long_help = "Example:\n  stereopolicy render --task hang --wrist --baseline-m 0.1 --out scene.png"
@@ -135,6 +142,7 @@ fn main() -> anyhow::Result<()> {
         Command::Eval(args) => eval::run(args, &given),
         Command::Serve(args) => serve::run(args),
         Command::Study(args) => study::run(args),
+        Command::Compare(args) => compare::run(args),
         Command::View(args) => view::run(args),
     }
 }

@@ -5,7 +5,7 @@
 //! Seeds are disjoint from the ones demonstrations are recorded on.
 
 use indicatif::ProgressBar;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use sp_data::{DepthImage, Image};
 use sp_policy::{ObsHistory, PolicyError, StepInputs, ViewImages};
 use sp_sim::{Env, EnvConfig, Observation, SimError};
@@ -13,6 +13,7 @@ use sp_sim::{Env, EnvConfig, Observation, SimError};
 pub mod actor;
 pub mod aloha;
 pub mod first_chunk;
+pub mod paired;
 
 pub use actor::{Actor, LocalActor, RemoteActor};
 
@@ -51,14 +52,14 @@ pub enum EvalError {
     Unsupported(String),
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EpisodeResult {
     pub seed: u64,
     pub success: bool,
     pub steps: usize,
     /// The furthest of the task's stages ([`EvalReport::stages`]) the episode reached, at any
     /// step (absent for the scripted expert's episodes).
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stage: Option<usize>,
 }
 
@@ -83,7 +84,7 @@ pub struct ActionChunk {
     pub actions: Vec<Vec<f32>>,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EvalReport {
     pub episodes: Vec<EpisodeResult>,
     pub success_rate: f64,
@@ -92,9 +93,11 @@ pub struct EvalReport {
     pub wall_secs: f64,
     /// The task's stages on the way to success, in order (the last is success; empty when the
     /// episodes did not record them).
+    #[serde(default)]
     pub stages: Vec<String>,
     /// Episodes that reached each of `stages` (so the failures of each stage are the
     /// difference to the one before).
+    #[serde(default)]
     pub reached: Vec<usize>,
 }
 

@@ -6,7 +6,7 @@
 mod design;
 mod modalities;
 mod report;
-mod runner;
+pub mod runner;
 
 pub use runner::CheckpointEval;
 

@@ -121,6 +121,10 @@ pub fn write(
                 rate,
                 stderr,
                 colour: method_colour(cell.runs[0].variant),
+                runs: match cell.runs.len() {
+                    1 => Vec::new(),
+                    _ => cell.finals(),
+                },
             }
         })
         .collect();
