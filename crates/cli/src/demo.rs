@@ -204,6 +204,8 @@ struct MethodResult {
     aim: std::collections::BTreeMap<&'static str, f64>,
     /// Policies: how many episodes reached each of the task's stages (None for the expert).
     stages: Option<String>,
+    /// Policies: the evaluation, episode by episode (None for the expert).
+    report: Option<sp_eval::EvalReport>,
 }
 
 pub fn run(args: DemoArgs, given: &Given) -> anyhow::Result<()> {
@@ -283,6 +285,7 @@ pub fn run(args: DemoArgs, given: &Given) -> anyhow::Result<()> {
         first_chunk: None,
         aim: Default::default(),
         stages: expert.stages_reached(),
+        report: None,
     }];
     for (variant, name) in METHODS {
         let dir = out.join(kebab_name(&variant));
@@ -355,12 +358,14 @@ pub fn run(args: DemoArgs, given: &Given) -> anyhow::Result<()> {
             first_chunk: Some(report.success_within(sp_policy::DEFAULT_ACTION_STEPS)),
             aim: median_abs(&aims),
             stages: report.stages_reached(),
+            report: Some(report),
         });
     }
     let wall = started.elapsed().as_secs_f64();
     let table = table(&task, episodes, &results);
     println!(
-        "\n{table}\ntotal wall time {:.1} min; report in {}",
+        "\n{table}\n{}\ntotal wall time {:.1} min; report in {}",
+        headline(&recipe.task_name(), recipe.eval_episodes, &results),
         wall / 60.0,
         out.join("report.md").display()
     );
@@ -409,12 +414,26 @@ fn headline(task: &str, episodes: usize, results: &[MethodResult]) -> String {
     let lead = match policies.as_slice() {
         [stereo, rgb, ..] => {
             let points = 100.0 * (stereo.success - rgb.success);
-            if points >= 0.5 {
+            let lead = if points >= 0.5 {
                 format!("; stereo leads by {points:.0} points")
             } else if points <= -0.5 {
                 format!("; stereo trails by {:.0} points", -points)
             } else {
                 "; level".to_string()
+            };
+            let paired = match (&stereo.report, &rgb.report) {
+                (Some(a), Some(b)) => sp_eval::paired::PairedCounts::of(a, b).ok(),
+                _ => None,
+            };
+            match paired {
+                Some(k) => format!(
+                    "{lead} (per seed: {} solved by both, {} by stereo alone, {} by RGB alone; exact McNemar p = {:.2})",
+                    k.both,
+                    k.first_only,
+                    k.second_only,
+                    k.mcnemar_p()
+                ),
+                None => lead,
             }
         }
         _ => String::new(),
