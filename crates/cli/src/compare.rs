@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use serde::Serialize;
 use sp_eval::EvalReport;
-use sp_eval::paired::PairedCounts;
+use sp_eval::paired::{PairedCounts, format_p};
 
 use crate::study::runner::mean_and_spread;
 
@@ -284,8 +284,14 @@ fn markdown(c: &Comparison) -> String {
         for (run, k) in rows {
             let _ = writeln!(
                 t,
-                "| {} | {} | {run} | {} | {} | {} | {} | {:.3} |",
-                p.first, p.second, k.both, k.first_only, k.second_only, k.neither, k.mcnemar_p
+                "| {} | {} | {run} | {} | {} | {} | {} | {} |",
+                p.first,
+                p.second,
+                k.both,
+                k.first_only,
+                k.second_only,
+                k.neither,
+                format_p(k.mcnemar_p)
             );
         }
     }

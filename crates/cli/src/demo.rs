@@ -427,11 +427,11 @@ fn headline(task: &str, episodes: usize, results: &[MethodResult]) -> String {
             };
             match paired {
                 Some(k) => format!(
-                    "{lead} (per seed: {} solved by both, {} by stereo alone, {} by RGB alone; exact McNemar p = {:.2})",
+                    "{lead} (per seed: {} solved by both, {} by stereo alone, {} by RGB alone; exact McNemar p: {})",
                     k.both,
                     k.first_only,
                     k.second_only,
-                    k.mcnemar_p()
+                    sp_eval::paired::format_p(k.mcnemar_p())
                 ),
                 None => lead,
             }

@@ -63,6 +63,18 @@ fn a_study_runs_continues_and_refuses_another_recipe() {
     let stdout = String::from_utf8_lossy(&again.stdout);
     assert!(again.status.success(), "{stdout}");
     assert_eq!(stdout.matches("done before, skipped").count(), 2, "{stdout}");
+    // The continued study still pairs the runs' episodes (read back from each run's eval).
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    let paired = report
+        .split("Seed by seed")
+        .nth(1)
+        .unwrap_or_else(|| panic!("{report}"));
+    assert!(
+        paired
+            .lines()
+            .any(|l| l.starts_with("| PCD-DP3") && l.contains("| RGBD-DP") && l.contains(" | 1 | ")),
+        "{paired}"
+    );
 
     let other = study(&out, "6");
     let stderr = String::from_utf8_lossy(&other.stderr);

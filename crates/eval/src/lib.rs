@@ -52,7 +52,7 @@ pub enum EvalError {
     Unsupported(String),
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeResult {
     pub seed: u64,
     pub success: bool,

@@ -4,7 +4,7 @@
 //! seed removes the episodes' own difficulty from the comparison, which two success rates
 //! side by side do not.
 
-use crate::{EvalError, EvalReport};
+use crate::{EpisodeResult, EvalError, EvalReport};
 
 /// Episode outcomes of two evaluations on the same seeds.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -19,8 +19,13 @@ impl PairedCounts {
     /// Pairs `first` and `second` episode by episode; an error names the seeds when the two
     /// were not evaluated on the same ones.
     pub fn of(first: &EvalReport, second: &EvalReport) -> Result<Self, EvalError> {
-        let seeds = |r: &EvalReport| {
-            let mut s: Vec<u64> = r.episodes.iter().map(|e| e.seed).collect();
+        Self::of_episodes(&first.episodes, &second.episodes)
+    }
+
+    /// [`Self::of`] on the two evaluations' episodes.
+    pub fn of_episodes(first: &[EpisodeResult], second: &[EpisodeResult]) -> Result<Self, EvalError> {
+        let seeds = |episodes: &[EpisodeResult]| {
+            let mut s: Vec<u64> = episodes.iter().map(|e| e.seed).collect();
             s.sort_unstable();
             s
         };
@@ -37,9 +42,8 @@ impl PairedCounts {
             )));
         }
         let mut counts = Self::default();
-        for episode in &first.episodes {
+        for episode in first {
             let other = second
-                .episodes
                 .iter()
                 .find(|e| e.seed == episode.seed)
                 .is_some_and(|e| e.success);
@@ -73,6 +77,15 @@ impl PairedCounts {
     }
 }
 
+/// A p-value as reports print it: three decimals, or "< 0.001".
+pub fn format_p(p: f64) -> String {
+    if p < 0.001 {
+        "< 0.001".to_string()
+    } else {
+        format!("{p:.3}")
+    }
+}
+
 /// The exact two-sided McNemar p-value for `b` and `c` discordant pairs: twice the binomial
 /// probability of a split at least as uneven, P(X <= min(b, c)) with X ~ Bin(b + c, 1/2),
 /// capped at 1 (1 when there are no discordant pairs). Summed in log space, so it holds for
@@ -100,7 +113,6 @@ pub fn exact_mcnemar(b: usize, c: usize) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::EpisodeResult;
 
     fn report(outcomes: &[(u64, bool)]) -> EvalReport {
         let episodes = outcomes
@@ -131,6 +143,8 @@ mod tests {
         let p = exact_mcnemar(1200, 1000);
         assert!(p > 0.0 && p < 1e-4, "{p}");
         assert!((exact_mcnemar(2000, 2000) - 1.0).abs() < 1e-9);
+        assert_eq!(format_p(exact_mcnemar(22, 3)), "< 0.001");
+        assert_eq!(format_p(exact_mcnemar(15, 5)), "0.041");
     }
 
     fn choose(n: u64, k: u64) -> u64 {

@@ -6,6 +6,8 @@ use std::path::Path;
 
 use super::runner::{RunResult, StudyRecipe, mean_and_spread};
 use crate::args::kebab_name;
+use sp_eval::paired::{PairedCounts, format_p};
+use sp_policy::encoder::EncoderVariant;
 
 /// The runs of one (condition, method) cell, in the order they first appear.
 pub struct Cell<'a> {
@@ -83,6 +85,71 @@ pub fn table(results: &[RunResult]) -> String {
         );
     }
     t
+}
+
+/// The cell each cell is compared with, seed by seed: StereoPolicy-DP under the same condition
+/// when the cell is another method, else the first StereoPolicy-DP cell (the full model of a
+/// one-method study, the condition-free stereo run of `modalities`), else the first cell.
+fn reference<'c, 'a>(cells: &'c [Cell<'a>], cell: &Cell<'a>) -> Option<&'c Cell<'a>> {
+    let stereo = |c: &&Cell| c.runs[0].variant == EncoderVariant::Stereo;
+    let same = |c: &&Cell| c.condition == cell.condition && c.label == cell.label;
+    let reference = cells
+        .iter()
+        .filter(stereo)
+        .find(|c| c.condition == cell.condition && !stereo(&cell))
+        .or_else(|| cells.iter().find(stereo))
+        .or(cells.first())?;
+    (!same(&reference)).then_some(reference)
+}
+
+/// The Markdown table of every cell against its [`reference`], the runs paired by training
+/// seed and their episodes by episode seed (runs without recorded episodes left out).
+pub fn paired_table(results: &[RunResult]) -> String {
+    let cells = cells(results);
+    let mut t = String::new();
+    for cell in &cells {
+        let Some(reference) = reference(&cells, cell) else {
+            continue;
+        };
+        let counts: Vec<PairedCounts> = cell
+            .runs
+            .iter()
+            .filter_map(|run| {
+                let other = reference.runs.iter().find(|r| r.seed == run.seed)?;
+                PairedCounts::of_episodes(&run.episodes, &other.episodes)
+                    .ok()
+                    .filter(|k| k.episodes() > 0)
+            })
+            .collect();
+        if counts.is_empty() {
+            continue;
+        }
+        let k = PairedCounts::pooled(&counts);
+        let name = |c: &Cell| match c.condition {
+            "" => c.label.to_string(),
+            condition => format!("{} ({condition})", c.label),
+        };
+        let _ = writeln!(
+            t,
+            "| {} | {} | {} | {} | {} | {} | {} | {} |",
+            name(cell),
+            name(reference),
+            counts.len(),
+            k.both,
+            k.first_only,
+            k.second_only,
+            k.neither,
+            format_p(k.mcnemar_p())
+        );
+    }
+    if t.is_empty() {
+        return t;
+    }
+    format!(
+        "Seed by seed (episodes of the same training seed paired by episode seed, pooled over seeds; exact McNemar p \
+         on the discordant episodes):\n\n| run | against | training seeds paired | both | run alone | against alone | neither | McNemar p |\n\
+         |---|---|---|---|---|---|---|---|\n{t}"
+    )
 }
 
 /// What a report says beyond the table.
@@ -167,7 +234,7 @@ pub fn write(
          Success is the final checkpoint's; the bars show its mean over training seeds with +- one standard error (over \
          seeds when there are several, else the binomial one). \"Best over checkpoints\" is the paper's protocol ({} \
          checkpoints per run) and picks on the seeds it reports, so it reads high.\n\n{}\n\
-         ![final-checkpoint success](success.png)\n\n\
+         {}\n![final-checkpoint success](success.png)\n\n\
          The shared recipe: `study.toml`. Per run: `runs/<...>/seed-<s>/` (recipe, checkpoint, loss curve, \
          `eval/rollouts.png`, `result.json`); all numbers in `study.json`.\n",
         text.title,
@@ -191,6 +258,7 @@ pub fn write(
         text.about,
         recipe.checkpoints,
         table(results),
+        paired_table(results),
     );
     std::fs::write(out.join("report.md"), md)?;
     println!(

@@ -147,6 +147,10 @@ pub struct RunResult {
     pub final_loss: f32,
     pub validation_loss: f32,
     pub eval_secs: f64,
+    /// The final checkpoint's episodes (its `eval/results.json`, read back with the result;
+    /// empty where that file is missing).
+    #[serde(skip)]
+    pub episodes: Vec<sp_eval::EpisodeResult>,
 }
 
 impl RunResult {
@@ -304,12 +308,18 @@ pub fn run_all(recipe: &StudyRecipe, specs: &[RunSpec], out: &Path) -> anyhow::R
 /// The result of `spec` when it finished in an earlier invocation.
 fn finished(spec: &RunSpec, out: &Path) -> anyhow::Result<Option<RunResult>> {
     let path = spec.dir(out).join(RESULT_FILE);
-    match std::fs::read_to_string(&path) {
-        Ok(text) => Ok(Some(
-            serde_json::from_str(&text).with_context(|| format!("reading {}", path.display()))?,
-        )),
-        Err(_) => Ok(None),
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        return Ok(None);
+    };
+    let mut result: RunResult =
+        serde_json::from_str(&text).with_context(|| format!("reading {}", path.display()))?;
+    let episodes = spec.dir(out).join("eval/results.json");
+    if let Ok(text) = std::fs::read_to_string(&episodes) {
+        let report: sp_eval::EvalReport =
+            serde_json::from_str(&text).with_context(|| format!("reading {}", episodes.display()))?;
+        result.episodes = report.episodes;
     }
+    Ok(Some(result))
 }
 
 /// Trains and evaluates `spec` on `dataset`.
@@ -383,6 +393,7 @@ fn run(recipe: &StudyRecipe, dataset: &Dataset, spec: &RunSpec, out: &Path) -> a
         final_loss: outcome.final_loss,
         validation_loss: outcome.validation_loss,
         eval_secs: report.wall_secs,
+        episodes: report.episodes.clone(),
     };
     sp_io::write_bytes_atomically(&result_path, serde_json::to_string_pretty(&result)?.as_bytes())?;
     println!(
