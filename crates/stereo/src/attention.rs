@@ -2,7 +2,7 @@
 
 use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
-use burn::tensor::activation::softmax;
+use sp_vision::attention::scaled_dot_product;
 
 use crate::RopeTables;
 
@@ -52,11 +52,8 @@ impl Attention {
             q = r.query.apply(q);
             k = r.key.apply(k);
         }
-        let scale = ((d / self.heads) as f64).sqrt().recip();
-        // (B, H, Nq, dh) x (B, H, dh, Nk) -> (B, H, Nq, Nk)
-        let weights = softmax(q.matmul(k.swap_dims(2, 3)) * scale, 3);
         // (B, H, Nq, dh) -> (B, Nq, d)
-        let out = weights.matmul(v).swap_dims(1, 2).reshape([b, nq, d]);
+        let out = scaled_dot_product(q, k, v).swap_dims(1, 2).reshape([b, nq, d]);
         self.proj.forward(out)
     }
 }

@@ -12,8 +12,11 @@
 //! - [`PointNet`]: the point-cloud encoders of the PCD-PointNet and DP3 baselines,
 //!   (B, N, C) -> (B, out).
 //!
+//! - [`attention::scaled_dot_product`]: the attention product of every attention layer.
+//!
 //! Field names are torchvision's, so its state dicts load with few remappings.
 
+pub mod attention;
 pub mod conv_grad;
 pub mod edgenext;
 pub mod error;

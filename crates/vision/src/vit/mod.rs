@@ -24,7 +24,7 @@ use burn::module::Param;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::prelude::*;
-use burn::tensor::activation::{gelu, sigmoid, softmax};
+use burn::tensor::activation::{gelu, sigmoid};
 use sp_weights::{WeightError, WeightSource, checkpoint_keys, load_pytorch_weights};
 
 use crate::VisionError;
@@ -107,9 +107,9 @@ impl VitAttention {
                 .reshape([b, self.heads, n, dh])
         };
         let (q, k, v) = (part(0), part(1), part(2));
-        let scale = (dh as f64).sqrt().recip();
-        let weights = softmax(q.matmul(k.swap_dims(2, 3)) * scale, 3);
-        let out = weights.matmul(v).swap_dims(1, 2).reshape([b, n, d]);
+        let out = crate::attention::scaled_dot_product(q, k, v)
+            .swap_dims(1, 2)
+            .reshape([b, n, d]);
         self.proj.forward(out)
     }
 }
