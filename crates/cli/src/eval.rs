@@ -107,30 +107,38 @@ pub fn eval(args: &EvalArgs, label: &str) -> anyhow::Result<EvalReport> {
         Some(dir) => Some(load_for_inference(dir, args.scheduler.as_ref())?),
         None => None,
     };
-    let mut actor: Box<dyn Actor> = match (&policy, &args.server) {
-        (Some(policy), _) => Box::new(LocalActor::new(policy, args.seed)),
-        (None, Some(url)) => Box::new(RemoteActor::connect(url, args.api_key.as_deref())?),
-        (None, None) => anyhow::bail!("give --checkpoint or --server"),
-    };
+    // The cameras the policy's views were trained on and their image size: the checkpoint's, or
+    // what its server says (no cameras: the dataset's own pairs).
+    let (mut actor, training_cameras, image_size): (Box<dyn Actor>, _, _) =
+        match (&policy, &args.server, &args.checkpoint) {
+            (Some(policy), _, Some(dir)) => (
+                Box::new(LocalActor::new(policy, args.seed)),
+                crate::camera_record::read(dir)?,
+                policy.config().data_shape().image_size,
+            ),
+            (None, Some(url), _) => {
+                let remote = RemoteActor::connect(url, args.api_key.as_deref())?;
+                let mapping = remote.mapping().clone();
+                (Box::new(remote), mapping.training_cameras, mapping.image_size)
+            }
+            _ => anyhow::bail!("give --checkpoint or --server"),
+        };
     let (report, kept) = match args.aloha {
         Some(task) => {
-            let size = match &policy {
-                Some(policy) => policy.config().data_shape().image_size,
-                None => [args.scene.image_size[0], args.scene.image_size[1]],
-            };
-            // A server's policy is shown the pairs (with `--wrist` the grippers' too; its own
-            // mapping is the server's business).
-            let views = match (&args.checkpoint, &policy) {
-                (Some(dir), Some(policy)) => sp_eval::aloha::AlohaViews::of_mapping(
-                    &crate::camera_record::read(dir)?,
+            // A server's policy without a record of its cameras is shown the pairs (with
+            // `--wrist` the grippers' too).
+            let views = match &policy {
+                Some(policy) => sp_eval::aloha::AlohaViews::of_mapping(
+                    &training_cameras,
                     policy.config().data_shape().views,
                 )?,
-                _ => sp_eval::aloha::AlohaViews::pairs(args.scene.wrist),
+                None if training_cameras.is_empty() => sp_eval::aloha::AlohaViews::pairs(args.scene.wrist),
+                None => sp_eval::aloha::AlohaViews::of_mapping(&training_cameras, training_cameras.0.len())?,
             };
             sp_eval::aloha::evaluate_aloha(
                 actor.as_mut(),
                 task,
-                size,
+                image_size,
                 views,
                 args.scene.depth_model,
                 args.episodes,

@@ -84,10 +84,10 @@ fn api_key(args: &ServeArgs) -> anyhow::Result<Option<String>> {
     Ok(std::env::var(API_KEY_VARIABLE).ok().filter(|k| !k.is_empty()))
 }
 
-/// The policy's camera names: the flag's, or an imported policy's own keys, or `front,wrist`.
-/// An imported policy's cameras must come in its order: swapped, each image would reach the
-/// other camera's network.
-fn cameras(args: &ServeArgs) -> anyhow::Result<Vec<String>> {
+/// The policy's camera names: the flag's, or an imported policy's own keys, or the views of the
+/// checkpoint's stereo mapping (in the policy's order), or `front,wrist`. An imported policy's
+/// cameras must come in its order: swapped, each image would reach the other camera's network.
+fn cameras(args: &ServeArgs, training_cameras: &sp_data::StereoMapping) -> anyhow::Result<Vec<String>> {
     let imported = sp_import::Provenance::read(&args.checkpoint)?;
     match (&args.cameras, imported) {
         (Some(given), Some(imported))
@@ -101,6 +101,7 @@ fn cameras(args: &ServeArgs) -> anyhow::Result<Vec<String>> {
         }
         (Some(given), _) => Ok(given.clone()),
         (None, Some(imported)) => Ok(imported.cameras),
+        (None, None) if !training_cameras.is_empty() => Ok(training_cameras.0.keys().cloned().collect()),
         (None, None) => Ok(vec![EXTERNAL_VIEW.to_string(), WRIST_VIEW.to_string()]),
     }
 }
@@ -109,8 +110,12 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
     let api_key = api_key(&args)?;
     let policy = crate::eval::load_for_inference(&args.checkpoint, args.scheduler.as_ref())?;
     let sampler = policy.config().scheduler.label();
-    let cameras = cameras(&args)?;
-    let mapping = ObservationMapping::for_policy(&policy, &cameras)?;
+    let training_cameras = crate::camera_record::read(&args.checkpoint)?;
+    let cameras = cameras(&args, &training_cameras)?;
+    let mapping = ObservationMapping {
+        training_cameras,
+        ..ObservationMapping::for_policy(&policy, &cameras)?
+    };
     let config = ServerConfig {
         host: args.host.clone(),
         port: args.port,

@@ -137,6 +137,59 @@ fn wrist_pairs_record_and_both_camera_sets_train_and_run_closed_loop() {
         );
         assert!(run.join("eval/results.json").exists());
     }
+    // Served, the RGB policy's server says which cameras its views were trained on, and the
+    // evaluation renders those (`top` itself): the rollout equals the local one frame for frame.
+    let rgb = dir.join("rgb");
+    let mut server = stereopolicy()
+        .args(["serve", "--port", "0", "--checkpoint"])
+        .arg(rgb.join("checkpoint"))
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The reader lives until the server is killed: closing the pipe early would fail the
+    // server's next line ("request keys: ...").
+    let mut server_stdout = std::io::BufReader::new(server.stdout.take().unwrap());
+    let mut banner = String::new();
+    std::io::BufRead::read_line(&mut server_stdout, &mut banner).unwrap();
+    let url = banner
+        .split_whitespace()
+        .find(|w| w.starts_with("ws://"))
+        .unwrap_or_else(|| panic!("no address in {banner:?}"))
+        .to_string();
+    let served = stereopolicy()
+        .args([
+            "eval",
+            "--aloha",
+            "insertion",
+            "--episodes",
+            "1",
+            "--server",
+            &url,
+            "--out",
+        ])
+        .arg(rgb.join("served"))
+        .output()
+        .unwrap();
+    let _ = server.kill();
+    let _ = server.wait();
+    drop(server_stdout);
+    assert!(
+        served.status.success(),
+        "{}",
+        String::from_utf8_lossy(&served.stderr)
+    );
+    let episodes = |eval: &str| {
+        let json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(rgb.join(eval).join("results.json")).unwrap())
+                .unwrap();
+        json["episodes"].clone()
+    };
+    assert_eq!(episodes("eval"), episodes("served"));
+    assert!(
+        std::fs::read(rgb.join("eval/rollouts.png")).unwrap()
+            == std::fs::read(rgb.join("served/rollouts.png")).unwrap(),
+        "the served rollout's frames differ from the local one's"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

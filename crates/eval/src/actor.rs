@@ -70,6 +70,11 @@ impl RemoteActor {
             obs_steps,
         })
     }
+
+    /// What the server's metadata said the policy reads.
+    pub fn mapping(&self) -> &ObservationMapping {
+        &self.mapping
+    }
 }
 
 impl Actor for RemoteActor {

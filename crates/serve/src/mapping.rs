@@ -61,6 +61,9 @@ pub struct ObservationMapping {
     pub depth: bool,
     /// Ds.
     pub state_dim: usize,
+    /// The dataset cameras each view was trained on (a checkpoint's `[stereo]` mapping; empty:
+    /// the dataset's own pairs), told to clients so that a simulator renders what the policy saw.
+    pub training_cameras: sp_data::StereoMapping,
 }
 
 /// One decoded client message.
@@ -507,6 +510,7 @@ impl ObservationMapping {
             stereo,
             depth: config.encoder.reads_depth(),
             state_dim: config.state_dim,
+            training_cameras: Default::default(),
         })
     }
 

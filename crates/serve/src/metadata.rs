@@ -7,14 +7,15 @@ use crate::WireError;
 use crate::mapping::{ObservationMapping, STATE_KEY};
 
 /// The metadata map: policy name and variant, dimensions, horizon, the scheduler, the request
-/// keys to send with image sizes, and the full policy configuration as JSON.
+/// keys to send with image sizes, the full policy configuration as JSON, and (when the views
+/// were trained on mapped cameras) `training_cameras`, the checkpoint's stereo mapping as JSON.
 pub fn metadata(policy: &DiffusionPolicy, mapping: &ObservationMapping) -> Value {
     let config = policy.config();
     let s = |v: &str| Value::from(v);
     let n = |v: usize| Value::from(v as u64);
     let [h, w] = mapping.image_size;
     let scheduler = config.scheduler.label();
-    Value::Map(vec![
+    let mut fields = vec![
         (s("policy"), s("stereopolicy")),
         (
             s("variant"),
@@ -50,7 +51,14 @@ pub fn metadata(policy: &DiffusionPolicy, mapping: &ObservationMapping) -> Value
         (s("image_size"), Value::Array(vec![n(h), n(w)])),
         (s("scheduler"), s(&scheduler)),
         (s("config"), s(&serde_json::to_string(config).unwrap_or_default())),
-    ])
+    ];
+    if !mapping.training_cameras.is_empty() {
+        fields.push((
+            s("training_cameras"),
+            s(&serde_json::to_string(&mapping.training_cameras).unwrap_or_default()),
+        ));
+    }
+    Value::Map(fields)
 }
 
 /// What a client needs from the metadata: the mapping to write requests with, and To.
@@ -99,6 +107,16 @@ pub fn client_mapping(meta: &Value) -> Result<(ObservationMapping, usize), WireE
             .and_then(Value::as_bool)
             .unwrap_or(false),
         state_dim: number("state_dim")?,
+        training_cameras: match crate::msgpack::get(meta, "training_cameras") {
+            None => Default::default(),
+            Some(value) => value
+                .as_str()
+                .and_then(|json| serde_json::from_str(json).ok())
+                .ok_or_else(|| WireError::Key {
+                    key: "training_cameras".into(),
+                    reason: "is not a stereo mapping as JSON".into(),
+                })?,
+        },
     };
     Ok((mapping, number("obs_steps")?))
 }

@@ -36,6 +36,7 @@ fn mapping() -> ObservationMapping {
         stereo: true,
         depth: false,
         state_dim: 3,
+        training_cameras: Default::default(),
     }
 }
 

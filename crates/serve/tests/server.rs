@@ -119,6 +119,29 @@ fn remove(map: &mut Value, key: &str) {
 }
 
 #[test]
+fn the_metadata_tells_clients_the_cameras_the_views_were_trained_on() {
+    use sp_serve::metadata::{client_mapping, metadata};
+    let policy = stereo_policy();
+    let mut mapping = ObservationMapping::for_policy(&policy, &cameras()).unwrap();
+    // the dataset's own pairs: nothing said, nothing read back
+    let (read, _) = client_mapping(&metadata(&policy, &mapping)).unwrap();
+    assert!(read.training_cameras.is_empty());
+    assert!(sp_serve::msgpack::get(&metadata(&policy, &mapping), "training_cameras").is_none());
+    mapping.training_cameras = sp_data::StereoMapping::from_flags(&[
+        "view=front,left=observation.images.cam_high,right=observation.images.cam_low".to_string(),
+    ])
+    .unwrap();
+    let meta = metadata(&policy, &mapping);
+    let (read, obs_steps) = client_mapping(&meta).unwrap();
+    assert_eq!(read, mapping);
+    assert_eq!(obs_steps, policy.config().obs_steps);
+    let mut bad = meta.clone();
+    set(&mut bad, "training_cameras", Value::from("{not json"));
+    let e = client_mapping(&bad).unwrap_err().to_string();
+    assert!(e.contains("training_cameras"), "{e}");
+}
+
+#[test]
 fn a_round_trip_returns_what_the_policy_computes_locally() {
     let policy = stereo_policy();
     let reference = policy.clone();

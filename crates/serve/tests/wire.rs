@@ -34,6 +34,7 @@ fn a_python_client_request_decodes_to_the_arrays_it_was_made_from() {
         stereo: true,
         depth: false,
         state_dim: 10,
+        training_cameras: Default::default(),
     };
     let Request::Infer { steps, seed } = mapping.parse(&message).unwrap() else {
         panic!("an observation was read as a reset");
@@ -71,6 +72,7 @@ fn depth_travels_as_float_metres_and_bad_depth_is_refused_by_key() {
         stereo: false,
         depth: true,
         state_dim: 1,
+        training_cameras: Default::default(),
     };
     assert!(
         mapping
@@ -135,6 +137,7 @@ fn a_view_named_by_a_whole_key_is_read_from_that_key() {
         stereo: false,
         depth: false,
         state_dim: 1,
+        training_cameras: Default::default(),
     };
     assert_eq!(
         mapping.expected_keys(),
