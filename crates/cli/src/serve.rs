@@ -1,5 +1,6 @@
 //! `stereopolicy serve`: a trained policy behind the openpi websocket protocol.
 
+use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::Context;
@@ -135,7 +136,11 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
     };
     let variant = policy.variant();
     let server = sp_serve::spawn(policy, mapping.clone(), config)?;
-    println!(
+    // A closed stdout (`serve | head -1`, a log pipe that went away) must not take the server
+    // down with a panic in `println!`: the banner is written and its errors ignored.
+    let mut stdout = std::io::stdout();
+    let _ = writeln!(
+        stdout,
         "serving the {} policy of {} ({}) on ws://{addr} (health: http://{addr}/healthz){}",
         crate::args::kebab_name(&variant),
         args.checkpoint.display(),
@@ -147,7 +152,8 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
         },
         addr = server.addr,
     );
-    println!("request keys: {}", mapping.expected_keys().join(", "));
+    let _ = writeln!(stdout, "request keys: {}", mapping.expected_keys().join(", "));
+    let _ = stdout.flush();
     server.wait();
     Ok(())
 }
