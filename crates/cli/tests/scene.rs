@@ -3,6 +3,8 @@
 //! says otherwise (then it says so).
 #![allow(clippy::unwrap_used)] // a failing unwrap is a failing test
 
+mod common;
+
 use std::process::Command;
 
 fn stereopolicy(args: &[&str], paths: &[&std::path::Path]) -> std::process::Output {
@@ -35,19 +37,7 @@ fn a_policy_is_evaluated_on_the_rig_its_data_was_recorded_with() {
     assert_eq!(record["baseline_m"], 0.06);
 
     let run = dir.join("run");
-    ok(&stereopolicy(
-        &[
-            "train",
-            "--variant",
-            "rgb",
-            "--steps",
-            "2",
-            "--batch-size",
-            "2",
-            "--dataset",
-        ],
-        &[&data, std::path::Path::new("--out"), &run],
-    ));
+    common::trained_rgb(&data, &run);
     let recipe = std::fs::read_to_string(run.join("recipe.toml")).unwrap();
     assert!(recipe.contains("baseline_m = 0.06"), "{recipe}");
     let kept: serde_json::Value =

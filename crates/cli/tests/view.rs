@@ -82,24 +82,7 @@ mod with_rerun {
     fn an_evaluation_records_its_rollouts_and_their_chunks() {
         let dir = common::collected("view-eval", 2);
         let run_dir = dir.join("run");
-        let train = stereopolicy(&[
-            "train",
-            "--variant",
-            "rgb",
-            "--steps",
-            "2",
-            "--batch-size",
-            "2",
-            "--dataset",
-            dir.join("data").to_str().unwrap(),
-            "--out",
-            run_dir.to_str().unwrap(),
-        ]);
-        assert!(
-            train.status.success(),
-            "{}",
-            String::from_utf8_lossy(&train.stderr)
-        );
+        common::trained_rgb(&dir.join("data"), &run_dir);
         let rrd = dir.join("eval-rrd");
         let eval = stereopolicy(&[
             "eval",
