@@ -108,7 +108,9 @@ pub fn success_bars(stem: &Path, title: &str, bars: &[Bar]) -> anyhow::Result<()
     // each bar as wide as its longest label needs at the label font (about 7.5 px a character)
     let longest = bars.iter().map(|b| b.label.chars().count()).max().unwrap_or(0);
     let per_bar = (longest as u32 * 15 / 2 + 12).max(120);
-    let width = (140 + per_bar * bars.len() as u32).max(360);
+    // and the title whole at the caption font (about 9 px a character)
+    let title_width = title.chars().count() as u32 * 9 + 40;
+    let width = (140 + per_bar * bars.len() as u32).max(360).max(title_width);
     write(stem, (width, 360), &Bars { title, bars })
 }
 
@@ -170,9 +172,11 @@ impl Chart for Bars<'_> {
                 let dx = (j as f64 - (bar.runs.len() as f64 - 1.0) / 2.0) * spacing;
                 Circle::new((x + dx, 100.0 * run), 4, ShapeStyle::from(&BLACK).stroke_width(2))
             }))?;
+            // the value above the error bar and above every run's dot
+            let top = bar.runs.iter().fold(hi, |top, run| top.max(100.0 * run));
             chart.draw_series([Text::new(
                 format!("{value:.0}% ± {err:.0}"),
-                (x - 0.3, hi + 7.0),
+                (x - 0.3, (top + 9.0).min(108.0)),
                 (FONT, 13),
             )])?;
         }
@@ -454,6 +458,16 @@ mod tests {
         }
         let png = std::fs::read(dir.join("success.png")).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(&png[1..4], b"PNG");
+        // A long title widens the chart instead of running off its edge.
+        let title = "hang, 5 training seeds per method, 50 report seeds each, DDPM-100";
+        success_bars(&dir.join("long"), title, &bars).unwrap_or_else(|e| panic!("{e}"));
+        let png = std::fs::read(dir.join("long.png")).unwrap_or_else(|e| panic!("{e}"));
+        let width = u32::from_be_bytes([png[16], png[17], png[18], png[19]]);
+        assert!(
+            width >= title.len() as u32 * 9,
+            "{width} px for a title of {} characters",
+            title.len()
+        );
         let loss = Series {
             label: "training".into(),
             points: (1..100).map(|i| (i as f64, 1.0 / i as f64)).collect(),
