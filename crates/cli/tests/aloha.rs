@@ -3,6 +3,8 @@
 //! runs closed loop.
 #![allow(clippy::unwrap_used)] // a failing unwrap is a failing test
 
+mod common;
+
 use std::process::Command;
 
 #[test]
@@ -52,18 +54,7 @@ fn an_aloha_dataset_records_with_lerobots_keys_and_trains() {
     assert_eq!(stereo["baseline_m"], 0.08);
     assert_eq!(stereo["pair"], "observation.images.top_right");
 
-    let train = Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
-        .args(["train", "--steps", "2", "--batch-size", "2", "--dataset"])
-        .arg(&data)
-        .arg("--out")
-        .arg(dir.join("run"))
-        .output()
-        .unwrap();
-    assert!(
-        train.status.success(),
-        "{}",
-        String::from_utf8_lossy(&train.stderr)
-    );
+    common::trained("stereo", &data, &dir.join("run"));
     let _ = std::fs::remove_dir_all(&dir);
 }
 

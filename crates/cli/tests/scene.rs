@@ -37,7 +37,7 @@ fn a_policy_is_evaluated_on_the_rig_its_data_was_recorded_with() {
     assert_eq!(record["baseline_m"], 0.06);
 
     let run = dir.join("run");
-    common::trained_rgb(&data, &run);
+    common::trained("rgb", &data, &run);
     let recipe = std::fs::read_to_string(run.join("recipe.toml")).unwrap();
     assert!(recipe.contains("baseline_m = 0.06"), "{recipe}");
     let kept: serde_json::Value =

@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 fn a_server_whose_stdout_is_closed_still_answers() {
     let dir = common::collected("serve-closed-stdout", 2);
     let run = dir.join("run");
-    common::trained_rgb(&dir.join("data"), &run);
+    common::trained("rgb", &dir.join("data"), &run);
 
     // A port nobody holds, and a stdout whose reading end is already closed.
     let port = std::net::TcpListener::bind("127.0.0.1:0")

@@ -82,7 +82,7 @@ mod with_rerun {
     fn an_evaluation_records_its_rollouts_and_their_chunks() {
         let dir = common::collected("view-eval", 2);
         let run_dir = dir.join("run");
-        common::trained_rgb(&dir.join("data"), &run_dir);
+        common::trained("rgb", &dir.join("data"), &run_dir);
         let rrd = dir.join("eval-rrd");
         let eval = stereopolicy(&[
             "eval",

@@ -20,14 +20,14 @@ pub fn collected(name: &str, episodes: usize) -> std::path::PathBuf {
     dir
 }
 
-/// Trains an RGB-DP for 2 steps of batch 2 on `data` into `out` (its checkpoint at
+/// Trains a `variant` policy for 2 steps of batch 2 on `data` into `out` (its checkpoint at
 /// `out/checkpoint`): a policy that exists, for tests of what comes after training.
-pub fn trained_rgb(data: &std::path::Path, out: &std::path::Path) {
+pub fn trained(variant: &str, data: &std::path::Path, out: &std::path::Path) {
     let train = Command::new(env!("CARGO_BIN_EXE_stereopolicy"))
         .args([
             "train",
             "--variant",
-            "rgb",
+            variant,
             "--steps",
             "2",
             "--batch-size",
