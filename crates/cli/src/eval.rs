@@ -107,34 +107,35 @@ pub fn eval(args: &EvalArgs, label: &str) -> anyhow::Result<EvalReport> {
         Some(dir) => Some(load_for_inference(dir, args.scheduler.as_ref())?),
         None => None,
     };
-    // The cameras the policy's views were trained on and their image size: the checkpoint's, or
-    // what its server says (no cameras: the dataset's own pairs).
-    let (mut actor, training_cameras, image_size): (Box<dyn Actor>, _, _) =
+    // The cameras the policy's views were trained on, how many views it reads and their image
+    // size: the checkpoint's, or what its server says (no cameras: the dataset's own pairs).
+    let (mut actor, training_cameras, views, image_size): (Box<dyn Actor>, _, _, _) =
         match (&policy, &args.server, &args.checkpoint) {
-            (Some(policy), _, Some(dir)) => (
-                Box::new(LocalActor::new(policy, args.seed)),
-                crate::camera_record::read(dir)?,
-                policy.config().data_shape().image_size,
-            ),
+            (Some(policy), _, Some(dir)) => {
+                let shape = policy.config().data_shape();
+                (
+                    Box::new(LocalActor::new(policy, args.seed)),
+                    crate::camera_record::read(dir)?,
+                    shape.views,
+                    shape.image_size,
+                )
+            }
             (None, Some(url), _) => {
                 let remote = RemoteActor::connect(url, args.api_key.as_deref())?;
                 let mapping = remote.mapping().clone();
-                (Box::new(remote), mapping.training_cameras, mapping.image_size)
+                let views = mapping.cameras.len();
+                (
+                    Box::new(remote),
+                    mapping.training_cameras,
+                    views,
+                    mapping.image_size,
+                )
             }
             _ => anyhow::bail!("give --checkpoint or --server"),
         };
     let (report, kept) = match args.aloha {
         Some(task) => {
-            // A server's policy without a record of its cameras is shown the pairs (with
-            // `--wrist` the grippers' too).
-            let views = match &policy {
-                Some(policy) => sp_eval::aloha::AlohaViews::of_mapping(
-                    &training_cameras,
-                    policy.config().data_shape().views,
-                )?,
-                None if training_cameras.is_empty() => sp_eval::aloha::AlohaViews::pairs(args.scene.wrist),
-                None => sp_eval::aloha::AlohaViews::of_mapping(&training_cameras, training_cameras.0.len())?,
-            };
+            let views = sp_eval::aloha::AlohaViews::of_mapping(&training_cameras, views)?;
             sp_eval::aloha::evaluate_aloha(
                 actor.as_mut(),
                 task,
